@@ -1,0 +1,367 @@
+//! MicCapture: multichannel audio from an ALSA device, a WAV file, or the simulated room.
+//!
+//! A capture thread reads blocks of `sample_rate / rate_hz` frames, keeps the channels that are
+//! microphones (in array order), and hands [`AudioFrame`]s to the actor through a bounded source
+//! channel; the actor only forwards them. ALSA overruns are recovered, counted and reported as
+//! `overrun` events, never fatal. Timestamps: a file's are sample counts; a live device's are the
+//! run clock at the end of the read, minus the block and the device's delay.
+
+use crate::fields;
+use crate::messages::{AudioFrame, Message, MessageKind};
+use crate::pipeline::params::Params;
+use crate::pipeline::schema::OverflowPolicy;
+use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
+use crate::runtime::stats::thread_cpu_time;
+use crate::runtime::Env;
+use ndarray::Array2;
+use serde::Deserialize;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+pub const KIND: KindSpec = KindSpec {
+    name: "mic_capture",
+    summary: "audio from an ALSA device, a WAV file or the simulated room",
+    inputs: &[PortSpec {
+        name: "heading",
+        kind: MessageKind::Heading,
+        required: false,
+    }],
+    outputs: &[PortSpec {
+        name: "audio",
+        kind: MessageKind::Audio,
+        required: false,
+    }],
+    rate: RateSpec {
+        default_hz: 50.0,
+        min_hz: 31.25,
+        max_hz: 62.5,
+        meaning: "audio blocks per second (16 to 32 ms blocks)",
+        bounded_by_input: None,
+    },
+    parse,
+    build,
+};
+
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+enum SourceKind {
+    Alsa,
+    Wav,
+    Sim,
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+pub enum SampleFormat {
+    #[serde(rename = "S16_LE")]
+    S16Le,
+    #[serde(rename = "S32_LE")]
+    S32Le,
+}
+
+/// Known microphone arrays: their ALSA channel count, sample format and mic channels.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+enum ArrayPreset {
+    /// ReSpeaker 4-Mic Array HAT for Raspberry Pi: 4 channels, S32_LE.
+    Respeaker4Hat,
+    /// ReSpeaker USB 4-mic array: 6 channels (0 processed, 1-4 raw mics, 5 playback), S16_LE.
+    RespeakerUsb,
+}
+
+/// Whether a file plays at the speed it was recorded or as fast as the pipeline takes it.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Pace {
+    Realtime,
+    Fast,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct AlsaConfig {
+    pub device: String,
+    pub sample_rate: u32,
+    pub channels: u32,
+    pub format: SampleFormat,
+    pub mic_channels: Vec<usize>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum MicSource {
+    Alsa(AlsaConfig),
+    Wav {
+        path: PathBuf,
+        pace: Pace,
+        /// `None`: every channel of the file is a microphone.
+        mic_channels: Option<Vec<usize>>,
+    },
+    Sim,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct MicConfig {
+    pub source: MicSource,
+    pub block_s: f64,
+    /// Capacity of the channel from the capture thread.
+    pub queue: usize,
+}
+
+fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
+    let source = p.required::<SourceKind>("source", "\"alsa\", \"wav\" or \"sim\"")?;
+    let queue = p.or::<usize>("queue", 8);
+    let source = match source {
+        SourceKind::Alsa => {
+            let preset = p.or("array", ArrayPreset::Respeaker4Hat);
+            let (channels, format, mics) = match preset {
+                ArrayPreset::Respeaker4Hat => (4, SampleFormat::S32Le, vec![0, 1, 2, 3]),
+                ArrayPreset::RespeakerUsb => (6, SampleFormat::S16Le, vec![1, 2, 3, 4]),
+            };
+            let cfg = AlsaConfig {
+                device: p.or("device", "default".to_string()),
+                sample_rate: p.or("sample_rate", 16_000),
+                channels: p.or("channels", channels),
+                format: p.or("format", format),
+                mic_channels: p.or("mic_channels", mics),
+            };
+            if let Some(&c) = cfg.mic_channels.iter().find(|&&c| c >= cfg.channels as usize) {
+                p.reject("mic_channels", format!("channel {c} does not exist in a {}-channel stream", cfg.channels));
+            }
+            MicSource::Alsa(cfg)
+        }
+        SourceKind::Wav => {
+            let path = ctx.resolve(&p.required::<String>("path", "the WAV file to play")?);
+            if !path.is_file() {
+                p.reject("path", format!("no such file: {}", path.display()));
+            }
+            MicSource::Wav {
+                path,
+                pace: p.or("pace", Pace::Realtime),
+                mic_channels: p.optional("mic_channels"),
+            }
+        }
+        SourceKind::Sim => {
+            p.reject("source", "the simulated room is not available yet: use \"wav\" or \"alsa\"");
+            MicSource::Sim
+        }
+    };
+    Some(Arc::new(MicConfig {
+        source,
+        block_s: 1.0 / ctx.rate_hz,
+        queue: queue.max(1),
+    }))
+}
+
+fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
+    Ok(Box::new(MicCapture {
+        config: spec.config::<MicConfig>().clone(),
+        capture: None,
+        overruns: Arc::new(AtomicU64::new(0)),
+        overruns_reported: 0,
+    }))
+}
+
+struct Capture {
+    sender: SourceSender,
+    thread: JoinHandle<()>,
+}
+
+pub struct MicCapture {
+    config: MicConfig,
+    capture: Option<Capture>,
+    overruns: Arc<AtomicU64>,
+    overruns_reported: u64,
+}
+
+impl Behavior for MicCapture {
+    fn start(&mut self, ctx: &mut StartContext<'_>) -> Result<(), String> {
+        let policy = match &self.config.source {
+            // A file read as fast as the pipeline takes it must wait, not lose blocks.
+            MicSource::Wav { pace: Pace::Fast, .. } => OverflowPolicy::Block,
+            _ => OverflowPolicy::DropOldest,
+        };
+        let sender = ctx.source("capture", self.config.queue, policy);
+        let thread = match &self.config.source {
+            MicSource::Alsa(cfg) => spawn_alsa(cfg.clone(), self.config.block_s, sender.clone(), ctx.env().clone(), self.overruns.clone())?,
+            MicSource::Wav { path, pace, mic_channels } => {
+                spawn_wav(path.clone(), *pace, mic_channels.clone(), self.config.block_s, sender.clone())?
+            }
+            MicSource::Sim => return Err("the simulated room is not available yet".into()),
+        };
+        self.capture = Some(Capture { sender, thread });
+        Ok(())
+    }
+
+    fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
+        let t = msg.t();
+        if let Message::Audio(_) = msg {
+            out.send(msg);
+        }
+        let overruns = self.overruns.load(Ordering::Relaxed);
+        if overruns > self.overruns_reported {
+            out.event(t, "overrun", fields! {"count" => overruns - self.overruns_reported, "total" => overruns});
+            self.overruns_reported = overruns;
+        }
+        Ok(())
+    }
+
+    fn stop(&mut self) {
+        if let Some(c) = self.capture.take() {
+            c.sender.close();
+            let _ = c.thread.join();
+        }
+    }
+}
+
+/// Turns interleaved frames into a planar block of the chosen channels.
+fn planar(interleaved: &[f32], channels: usize, mics: &[usize]) -> Array2<f32> {
+    let frames = interleaved.len() / channels;
+    Array2::from_shape_fn((mics.len(), frames), |(m, i)| interleaved[i * channels + mics[m]])
+}
+
+fn spawn_wav(path: PathBuf, pace: Pace, mics: Option<Vec<usize>>, block_s: f64, sender: SourceSender) -> Result<JoinHandle<()>, String> {
+    let reader = hound::WavReader::open(&path).map_err(|e| format!("cannot read WAV file {}: {e}", path.display()))?;
+    let spec = reader.spec();
+    let channels = spec.channels as usize;
+    let mics = mics.unwrap_or_else(|| (0..channels).collect());
+    if let Some(&c) = mics.iter().find(|&&c| c >= channels) {
+        return Err(format!("WAV file {} has {channels} channels; mic channel {c} does not exist", path.display()));
+    }
+    let rate = spec.sample_rate;
+    let block = ((rate as f64 * block_s).round() as usize).max(1);
+    let samples = crate::audio::wav::samples_f32(reader).map_err(|e| format!("WAV file {}: {e}", path.display()))?;
+    std::thread::Builder::new()
+        .name("mic-wav".into())
+        .spawn(move || {
+            let started = Instant::now();
+            let mut frame_index = 0usize;
+            let mut buf = Vec::with_capacity(block * channels);
+            let mut samples = samples;
+            let mut cpu_mark = thread_cpu_time();
+            loop {
+                if sender.is_closed() {
+                    return;
+                }
+                buf.clear();
+                buf.extend(samples.by_ref().take(block * channels).map_while(Result::ok));
+                let frames = buf.len() / channels;
+                if frames == 0 {
+                    sender.finish();
+                    return;
+                }
+                let t = frame_index as f64 / rate as f64;
+                if pace == Pace::Realtime {
+                    let due = Duration::from_secs_f64(t + frames as f64 / rate as f64);
+                    if let Some(wait) = due.checked_sub(started.elapsed()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+                let block = planar(&buf[..frames * channels], channels, &mics);
+                frame_index += frames;
+                let now = thread_cpu_time();
+                sender.add_cpu(now.saturating_sub(cpu_mark));
+                cpu_mark = now;
+                sender.send(Message::Audio(AudioFrame {
+                    t,
+                    sample_rate: rate,
+                    samples: Arc::new(block),
+                }));
+            }
+        })
+        .map_err(|e| format!("cannot start the capture thread: {e}"))
+}
+
+fn spawn_alsa(cfg: AlsaConfig, block_s: f64, sender: SourceSender, env: Arc<Env>, overruns: Arc<AtomicU64>) -> Result<JoinHandle<()>, String> {
+    use alsa::pcm::{Access, Format, HwParams, PCM};
+    use alsa::{Direction, ValueOr};
+    let device = cfg.device.clone();
+    let err = |what: &str, e: alsa::Error| format!("ALSA device \"{device}\": {what}: {e}");
+    let pcm = PCM::new(&cfg.device, Direction::Capture, false).map_err(|e| err("cannot open it for capture", e))?;
+    let block = ((cfg.sample_rate as f64 * block_s).round() as usize).max(1);
+    {
+        let hw = HwParams::any(&pcm).map_err(|e| err("no hardware parameters", e))?;
+        hw.set_access(Access::RWInterleaved).map_err(|e| err("interleaved access refused", e))?;
+        let format = match cfg.format {
+            SampleFormat::S16Le => Format::S16LE,
+            SampleFormat::S32Le => Format::S32LE,
+        };
+        hw.set_format(format).map_err(|e| err(&format!("format {format} refused"), e))?;
+        hw.set_channels(cfg.channels)
+            .map_err(|e| err(&format!("{} channels refused (pipeline file says channels = {})", cfg.channels, cfg.channels), e))?;
+        hw.set_rate(cfg.sample_rate, ValueOr::Nearest)
+            .map_err(|e| err(&format!("rate {} Hz refused", cfg.sample_rate), e))?;
+        hw.set_period_size_near(block as alsa::pcm::Frames, ValueOr::Nearest)
+            .map_err(|e| err("period size refused", e))?;
+        hw.set_buffer_size_near((block * 8) as alsa::pcm::Frames)
+            .map_err(|e| err("buffer size refused", e))?;
+        pcm.hw_params(&hw).map_err(|e| err("cannot apply the hardware parameters", e))?;
+    }
+    pcm.prepare().map_err(|e| err("cannot prepare", e))?;
+    let channels = cfg.channels as usize;
+    let rate = cfg.sample_rate as f64;
+    std::thread::Builder::new()
+        .name("mic-alsa".into())
+        .spawn(move || {
+            let mut raw16 = vec![0i16; block * channels];
+            let mut raw32 = vec![0i32; block * channels];
+            let mut floats = vec![0f32; block * channels];
+            let mut cpu_mark = thread_cpu_time();
+            while !sender.is_closed() {
+                let read = match cfg.format {
+                    SampleFormat::S16Le => pcm.io_i16().and_then(|io| io.readi(&mut raw16)).inspect(|&n| {
+                        for (f, s) in floats.iter_mut().zip(&raw16[..n * channels]) {
+                            *f = *s as f32 / 32768.0;
+                        }
+                    }),
+                    SampleFormat::S32Le => pcm.io_i32().and_then(|io| io.readi(&mut raw32)).inspect(|&n| {
+                        for (f, s) in floats.iter_mut().zip(&raw32[..n * channels]) {
+                            *f = *s as f32 / 2_147_483_648.0;
+                        }
+                    }),
+                };
+                match read {
+                    Ok(n) if n > 0 => {
+                        let delay = pcm.delay().unwrap_or(0).max(0) as f64;
+                        let t = env.now() - (n as f64 + delay) / rate;
+                        let now = thread_cpu_time();
+                        sender.add_cpu(now.saturating_sub(cpu_mark));
+                        cpu_mark = now;
+                        sender.send(Message::Audio(AudioFrame {
+                            t,
+                            sample_rate: cfg.sample_rate,
+                            samples: Arc::new(planar(&floats[..n * channels], channels, &cfg.mic_channels)),
+                        }));
+                    }
+                    Ok(_) => {}
+                    Err(e) => {
+                        // EPIPE is an overrun: the pipeline fell behind the device. Recover and go on.
+                        if e.errno() == libc::EPIPE {
+                            overruns.fetch_add(1, Ordering::Relaxed);
+                        }
+                        if let Err(e) = pcm.try_recover(e, true) {
+                            sender.fail(format!("ALSA device \"{}\" failed: {e}", cfg.device));
+                            return;
+                        }
+                    }
+                }
+            }
+        })
+        .map_err(|e| format!("cannot start the capture thread: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planar_picks_the_mic_channels_in_array_order() {
+        // 2 frames of a 6-channel stream, value = 10 * frame + channel.
+        let interleaved: Vec<f32> = (0..2).flat_map(|f| (0..6).map(move |c| (10 * f + c) as f32)).collect();
+        let p = planar(&interleaved, 6, &[1, 2, 3, 4]);
+        assert_eq!(p.shape(), &[4, 2]);
+        assert_eq!(p.row(0).to_vec(), vec![1.0, 11.0]);
+        assert_eq!(p.row(3).to_vec(), vec![4.0, 14.0]);
+    }
+}

@@ -1,0 +1,139 @@
+//! The `avatar` command line: glue between the library and a person at a terminal.
+//!
+//! Errors are one line on stderr and exit code 2 (bad input: a file, a device, an argument);
+//! a run that escalates exits 3; a run that ends normally exits 0.
+
+use avatar::pipeline::{self, FaultSpec};
+use avatar::runtime::{stats, Env, Outcome, RunLimits, Runtime};
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(name = "avatar", version, about = "Onboard runtime of a telepresence robot that attends meetings for you")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a pipeline file until its source ends, --duration passes, or Ctrl-C; edits to the
+    /// file are applied while it runs.
+    Run {
+        /// Pipeline file (TOML), for example pipelines/meeting.toml.
+        file: PathBuf,
+        /// Stop after this many seconds (capture time, or wall time if that comes first).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Write every lifecycle event and decision to this file, one JSON object per line.
+        #[arg(long)]
+        events: Option<PathBuf>,
+        /// Print per-actor figures at the end: messages, CPU, handler latency, drops, restarts.
+        #[arg(long)]
+        stats: bool,
+        /// Inject a fault: kill:ACTOR@T, panic:ACTOR@T or stall:ACTOR@T+D (seconds of capture time).
+        #[arg(long = "fault", value_parser = pipeline::spec::parse_fault_arg)]
+        faults: Vec<FaultSpec>,
+        /// Do not watch the file for changes.
+        #[arg(long)]
+        no_reload: bool,
+    },
+    /// Validate a pipeline file without opening any device: exit 0, or print every error and exit 2.
+    Check {
+        file: PathBuf,
+    },
+}
+
+/// A failure to report as one line with exit code 2.
+struct Failure(String);
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging();
+    let result = match cli.command {
+        Command::Run {
+            file,
+            duration,
+            events,
+            stats,
+            faults,
+            no_reload,
+        } => run(&file, duration, events.as_deref(), stats, faults, !no_reload),
+        Command::Check { file } => check(&file),
+    };
+    result.unwrap_or_else(|Failure(message)| {
+        eprintln!("avatar: {message}");
+        ExitCode::from(2)
+    })
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "avatar=info".into());
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
+    // A panic inside an actor is a crash the supervisor handles; log it as one line.
+    std::panic::set_hook(Box::new(|info| {
+        let thread = std::thread::current().name().unwrap_or("?").to_string();
+        tracing::error!("panic in thread {thread}: {info}");
+    }));
+}
+
+fn load(file: &Path) -> Result<pipeline::PipelineSpec, Failure> {
+    pipeline::load(file, avatar::actors::KINDS).map_err(|errors| Failure(errors.to_string().replace('\n', "\navatar: ")))
+}
+
+fn check(file: &Path) -> Result<ExitCode, Failure> {
+    let spec = load(file)?;
+    println!(
+        "{}: ok ({} actors, {} edges, {} groups, {} faults)",
+        file.display(),
+        spec.actors.len(),
+        spec.edges.len(),
+        spec.groups.len(),
+        spec.faults.len()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run(file: &Path, duration: Option<f64>, events: Option<&Path>, show_stats: bool, faults: Vec<FaultSpec>, watch: bool) -> Result<ExitCode, Failure> {
+    let spec = load(file)?;
+    for f in &faults {
+        if spec.actor(&f.actor).is_none() {
+            return Err(Failure(format!("--fault {f}: the pipeline has no actor \"{}\"", f.actor)));
+        }
+    }
+    let env = Arc::new(Env::new());
+    if let Some(path) = events {
+        env.events
+            .write_to(path)
+            .map_err(|e| Failure(format!("cannot write the event log {}: {e}", path.display())))?;
+    }
+    let (interrupt_tx, interrupt) = crossbeam_channel::bounded(1);
+    ctrlc::set_handler(move || {
+        let _ = interrupt_tx.try_send(());
+    })
+    .map_err(|e| Failure(format!("cannot handle Ctrl-C: {e}")))?;
+    let mut runtime = Runtime::start(spec, env.clone(), faults).map_err(|e| Failure(e.to_string()))?;
+    let outcome = runtime.run(&RunLimits {
+        duration_s: duration,
+        interrupt: Some(interrupt),
+        watch: watch.then(|| file.to_path_buf()),
+    });
+    let report = runtime.report();
+    runtime.shutdown();
+    if show_stats {
+        print!("{}", stats::format_table(&report, env.events.wall()));
+    }
+    match outcome {
+        Outcome::Escalated(message) => {
+            eprintln!("avatar: the run escalated and stopped (base stopped first): {message}");
+            Ok(ExitCode::from(3))
+        }
+        Outcome::SourceFinished => {
+            tracing::info!("the source ended; pipeline drained and stopped");
+            Ok(ExitCode::SUCCESS)
+        }
+        Outcome::DurationElapsed | Outcome::Interrupted => Ok(ExitCode::SUCCESS),
+    }
+}

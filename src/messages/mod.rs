@@ -1,0 +1,322 @@
+//! Typed payloads of every pipeline edge (DESIGN.md section 3), and nothing else.
+//!
+//! Each payload carries the capture time `t` of the data it derives from: seconds on the
+//! pipeline's monotonic clock (sample index / rate for a file, simulated time for the simulated
+//! room). Angles are degrees, robot or room frame as the field name says. [`Message`] is what an
+//! edge carries; [`MessageKind`] is the type name the pipeline file checks edges against.
+
+use ndarray::Array2;
+use serde::Serialize;
+use std::fmt;
+use std::sync::Arc;
+
+/// A block of multichannel audio, planar: `samples[[channel, i]]`, in [-1, 1].
+#[derive(Clone, Debug)]
+pub struct AudioFrame {
+    /// Capture time of the first sample.
+    pub t: f64,
+    pub sample_rate: u32,
+    pub samples: Arc<Array2<f32>>,
+}
+
+/// Where a VAD frame sits in a voiced segment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SegmentEdge {
+    None,
+    Started,
+    Ended,
+}
+
+/// A stretch of voice without a break longer than the VAD's hangover.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct VoicedSegment {
+    pub id: u64,
+    pub start: f64,
+    /// Length so far (or final length when the segment has ended).
+    pub length_s: f64,
+    /// The segment has lasted longer than `speech_activity_s` (DESIGN.md section 4).
+    pub speech_activity: bool,
+}
+
+/// The VAD's verdict on one analysis frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct VoiceActivity {
+    /// Capture time of the frame's first sample.
+    pub t: f64,
+    pub t_end: f64,
+    /// This frame holds voice.
+    pub voiced: bool,
+    /// The voiced segment this frame belongs to, if any (hangover frames included).
+    pub segment: Option<VoicedSegment>,
+    pub edge: SegmentEdge,
+}
+
+/// The robot's heading in the room frame, from the base's gyro.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Heading {
+    pub t: f64,
+    /// [0, 360), counter-clockwise from the heading at driver start.
+    pub heading_deg: f64,
+    /// Turn rate, counter-clockwise positive.
+    pub rate_dps: f64,
+}
+
+/// One direction-of-arrival estimate for a voiced segment.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct DoaEstimate {
+    /// Capture time of the end of the analysed window.
+    pub t: f64,
+    pub window_start: f64,
+    pub robot_azimuth_deg: f64,
+    /// `robot_azimuth_deg` plus the heading at capture time.
+    pub room_azimuth_deg: f64,
+    /// The heading used for the conversion.
+    pub heading_deg: f64,
+    /// In [0, 1]: how strongly the window's power points this way.
+    pub confidence: f64,
+    pub segment_id: u64,
+    pub segment_start: f64,
+    pub speech_activity: bool,
+    /// Captured while the robot turned faster than `max_listen_rate_dps`: never qualifies a turn.
+    pub while_turning: bool,
+}
+
+/// The cluster (room frame) a DOA estimate joined.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ClusterInfo {
+    pub id: u64,
+    pub mean_deg: f64,
+    pub members: usize,
+    /// Distinct talkers inside the cluster.
+    pub people: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ClusteredDoa {
+    pub doa: DoaEstimate,
+    pub cluster: ClusterInfo,
+}
+
+/// Why a DOA qualified for a turn (DESIGN.md section 4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QualifiedKind {
+    /// Rule 1: a lone new speaker.
+    Speaker,
+    /// Rule 2: several DOAs in a short time; look at their circular mean.
+    Neutral,
+    /// Rule 4: speech activity from a cluster of people; look at its mean.
+    Group,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct QualifiedDoa {
+    pub t: f64,
+    pub kind: QualifiedKind,
+    /// Room-frame direction to turn to.
+    pub target_room_deg: f64,
+    pub doa: DoaEstimate,
+}
+
+/// A camera image, BGR, row-major, 3 bytes a pixel.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub t: f64,
+    pub width: u32,
+    pub height: u32,
+    pub bgr: Arc<Vec<u8>>,
+}
+
+/// One detected face. Pixel coordinates of the frame it was found in.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Face {
+    /// Stable across frames while the face stays tracked.
+    pub id: u64,
+    pub x: f32,
+    pub y: f32,
+    pub w: f32,
+    pub h: f32,
+    /// Right eye, left eye, nose tip, right mouth corner, left mouth corner (YuNet only).
+    pub landmarks: Option<[(f32, f32); 5]>,
+    pub score: f32,
+    /// Bearing of the box center from the optical axis, positive = left.
+    pub bearing_deg: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Faces {
+    pub t: f64,
+    pub width: u32,
+    pub height: u32,
+    pub faces: Vec<Face>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SpeakingFace {
+    pub id: u64,
+    pub bearing_deg: f64,
+    pub speaking: bool,
+    pub score: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SpeakingFaces {
+    pub t: f64,
+    pub faces: Vec<SpeakingFace>,
+}
+
+/// Which part of the state model asked for a turn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TurnReason {
+    /// θ1: a qualified speaker DOA.
+    Speaker,
+    /// θ2: center the single face in view.
+    CenterFace,
+    /// θ3: neutral direction or group mean.
+    Neutral,
+    /// θ4: the speaking face, or the midpoint of several.
+    SpeakingFace,
+}
+
+/// Turn the base to a room-frame heading.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TurnCommand {
+    pub t: f64,
+    pub target_room_deg: f64,
+    pub reason: TurnReason,
+}
+
+/// The state tuple S(θ1, f1, θ2, f2, θ3, f3, θ4, f4) after a transition. Each θ is a signed
+/// rotation in degrees from the heading at the time of the transition; `f` says it is valid.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AttentionState {
+    pub t: f64,
+    pub theta: [f64; 4],
+    pub f: [bool; 4],
+    /// Room-frame heading the robot is turning to or holding.
+    pub target_room_deg: Option<f64>,
+    pub reason: String,
+}
+
+/// Why the base stopped its motors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    TargetReached,
+    DeadLink,
+    Bumper,
+    Cliff,
+    WheelDrop,
+    Commanded,
+    Shutdown,
+    DriverRestart,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct BaseStatus {
+    pub t: f64,
+    pub battery_v: f64,
+    pub bumper: u8,
+    pub wheel_drop: u8,
+    pub cliff: u8,
+    pub moving: bool,
+    pub stop_reason: Option<StopReason>,
+}
+
+/// What an edge carries.
+#[derive(Clone, Debug)]
+pub enum Message {
+    Audio(AudioFrame),
+    Voice(VoiceActivity),
+    Heading(Heading),
+    Doa(DoaEstimate),
+    ClusteredDoa(ClusteredDoa),
+    QualifiedDoa(QualifiedDoa),
+    Frame(Frame),
+    Faces(Faces),
+    SpeakingFaces(SpeakingFaces),
+    Turn(TurnCommand),
+    State(AttentionState),
+    BaseStatus(BaseStatus),
+}
+
+/// The type of a port, as the pipeline file names it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum MessageKind {
+    Audio,
+    Voice,
+    Heading,
+    Doa,
+    ClusteredDoa,
+    QualifiedDoa,
+    Frame,
+    Faces,
+    SpeakingFaces,
+    Turn,
+    State,
+    BaseStatus,
+}
+
+impl Message {
+    pub fn kind(&self) -> MessageKind {
+        match self {
+            Message::Audio(_) => MessageKind::Audio,
+            Message::Voice(_) => MessageKind::Voice,
+            Message::Heading(_) => MessageKind::Heading,
+            Message::Doa(_) => MessageKind::Doa,
+            Message::ClusteredDoa(_) => MessageKind::ClusteredDoa,
+            Message::QualifiedDoa(_) => MessageKind::QualifiedDoa,
+            Message::Frame(_) => MessageKind::Frame,
+            Message::Faces(_) => MessageKind::Faces,
+            Message::SpeakingFaces(_) => MessageKind::SpeakingFaces,
+            Message::Turn(_) => MessageKind::Turn,
+            Message::State(_) => MessageKind::State,
+            Message::BaseStatus(_) => MessageKind::BaseStatus,
+        }
+    }
+
+    /// Capture time of the data the message derives from.
+    pub fn t(&self) -> f64 {
+        match self {
+            Message::Audio(m) => m.t,
+            Message::Voice(m) => m.t,
+            Message::Heading(m) => m.t,
+            Message::Doa(m) => m.t,
+            Message::ClusteredDoa(m) => m.doa.t,
+            Message::QualifiedDoa(m) => m.t,
+            Message::Frame(m) => m.t,
+            Message::Faces(m) => m.t,
+            Message::SpeakingFaces(m) => m.t,
+            Message::Turn(m) => m.t,
+            Message::State(m) => m.t,
+            Message::BaseStatus(m) => m.t,
+        }
+    }
+}
+
+impl MessageKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            MessageKind::Audio => "AudioFrame",
+            MessageKind::Voice => "VoiceActivity",
+            MessageKind::Heading => "Heading",
+            MessageKind::Doa => "DoaEstimate",
+            MessageKind::ClusteredDoa => "ClusteredDoa",
+            MessageKind::QualifiedDoa => "QualifiedDoa",
+            MessageKind::Frame => "Frame",
+            MessageKind::Faces => "Faces",
+            MessageKind::SpeakingFaces => "SpeakingFaces",
+            MessageKind::Turn => "TurnCommand",
+            MessageKind::State => "AttentionState",
+            MessageKind::BaseStatus => "BaseStatus",
+        }
+    }
+}
+
+impl fmt::Display for MessageKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
