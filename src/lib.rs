@@ -9,3 +9,5 @@ pub mod messages;
 pub mod pipeline;
 pub mod runtime;
 pub mod audio;
+pub mod base;
+pub mod sim;

@@ -44,6 +44,34 @@ enum Command {
     Check {
         file: PathBuf,
     },
+    /// Check a Kobuki base by hand: status, turn, spin, stop.
+    Base {
+        /// Serial device of the base (for example /dev/kobuki), or "sim" for the simulated base.
+        #[arg(long)]
+        port: String,
+        #[command(subcommand)]
+        action: BaseAction,
+    },
+}
+
+#[derive(Subcommand)]
+enum BaseAction {
+    /// Print battery, bumpers, wheel drops, cliffs and the gyro heading.
+    Status,
+    /// Rotate by DEG degrees from the heading at start (positive = counter-clockwise), then stop.
+    Turn {
+        #[arg(allow_hyphen_values = true)]
+        degrees: f64,
+    },
+    /// Spin at DEG_PER_S degrees per second for --for seconds, then stop.
+    Spin {
+        #[arg(allow_hyphen_values = true)]
+        deg_per_s: f64,
+        #[arg(long = "for")]
+        seconds: f64,
+    },
+    /// Send a stop and confirm the base is still.
+    Stop,
 }
 
 /// A failure to report as one line with exit code 2.
@@ -62,6 +90,7 @@ fn main() -> ExitCode {
             no_reload,
         } => run(&file, duration, events.as_deref(), stats, faults, !no_reload),
         Command::Check { file } => check(&file),
+        Command::Base { port, action } => base(&port, action),
     };
     result.unwrap_or_else(|Failure(message)| {
         eprintln!("avatar: {message}");
@@ -136,4 +165,22 @@ fn run(file: &Path, duration: Option<f64>, events: Option<&Path>, show_stats: bo
         }
         Outcome::DurationElapsed | Outcome::Interrupted => Ok(ExitCode::SUCCESS),
     }
+}
+
+fn base(port: &str, action: BaseAction) -> Result<ExitCode, Failure> {
+    use avatar::base::manual::{self, BaseCommand};
+    let command = match action {
+        BaseAction::Status => BaseCommand::Status,
+        BaseAction::Turn { degrees } => BaseCommand::Turn { degrees },
+        BaseAction::Spin { deg_per_s, seconds } => BaseCommand::Spin { dps: deg_per_s, seconds },
+        BaseAction::Stop => BaseCommand::Stop,
+    };
+    let (interrupt_tx, interrupt) = crossbeam_channel::bounded(1);
+    ctrlc::set_handler(move || {
+        let _ = interrupt_tx.try_send(());
+    })
+    .map_err(|e| Failure(format!("cannot handle Ctrl-C: {e}")))?;
+    let report = manual::run(port, command, Default::default(), interrupt).map_err(Failure)?;
+    println!("{report}");
+    Ok(ExitCode::SUCCESS)
 }

@@ -225,6 +225,25 @@ pub struct BaseStatus {
     pub stop_reason: Option<StopReason>,
 }
 
+/// What the base's serial link delivered to the BaseDriver (its capture edge).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum BaseFeedback {
+    /// A feedback packet; the heading is already in the room frame.
+    Sensors {
+        t: f64,
+        heading_deg: f64,
+        /// The gyro's own angle, before the room-frame offset.
+        gyro_deg: f64,
+        rate_dps: f64,
+        bumper: u8,
+        wheel_drop: u8,
+        cliff: u8,
+        battery_v: f64,
+    },
+    /// Nothing arrived for a feedback period (or the line failed).
+    Silence { t: f64 },
+}
+
 /// What an edge carries.
 #[derive(Clone, Debug)]
 pub enum Message {
@@ -240,6 +259,7 @@ pub enum Message {
     Turn(TurnCommand),
     State(AttentionState),
     BaseStatus(BaseStatus),
+    BaseFeedback(BaseFeedback),
 }
 
 /// The type of a port, as the pipeline file names it.
@@ -257,6 +277,7 @@ pub enum MessageKind {
     Turn,
     State,
     BaseStatus,
+    BaseFeedback,
 }
 
 impl Message {
@@ -274,6 +295,7 @@ impl Message {
             Message::Turn(_) => MessageKind::Turn,
             Message::State(_) => MessageKind::State,
             Message::BaseStatus(_) => MessageKind::BaseStatus,
+            Message::BaseFeedback(_) => MessageKind::BaseFeedback,
         }
     }
 
@@ -292,6 +314,7 @@ impl Message {
             Message::Turn(m) => m.t,
             Message::State(m) => m.t,
             Message::BaseStatus(m) => m.t,
+            Message::BaseFeedback(BaseFeedback::Sensors { t, .. } | BaseFeedback::Silence { t }) => *t,
         }
     }
 }
@@ -311,6 +334,7 @@ impl MessageKind {
             MessageKind::Turn => "TurnCommand",
             MessageKind::State => "AttentionState",
             MessageKind::BaseStatus => "BaseStatus",
+            MessageKind::BaseFeedback => "BaseFeedback",
         }
     }
 }

@@ -1,0 +1,190 @@
+//! `avatar base`: drive a Kobuki by hand to check it, with the same codec and rotation control
+//! as the pipeline's BaseDriver but no pipeline: `status`, `turn DEG`, `spin DEG_PER_S --for S`
+//! and `stop`. Every way out stops the motors.
+
+use super::drive::{wrap_delta, DriveAction, DriveConfig, DriveCore, SensorReading};
+use super::kobuki;
+use super::link::{FeedbackReader, SerialLink};
+use crate::messages::{BaseFeedback, StopReason};
+use crate::runtime::Env;
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BaseCommand {
+    Status,
+    /// Rotate by this many degrees from the heading at start, counter-clockwise positive.
+    Turn { degrees: f64 },
+    Spin { dps: f64, seconds: f64 },
+    Stop,
+}
+
+/// How long a silent device may take to say anything.
+const FIRST_PACKET_S: f64 = 1.0;
+/// A turn that has not settled by then has failed.
+const TURN_LIMIT_S: f64 = 30.0;
+
+struct Session {
+    env: Env,
+    link: Arc<SerialLink>,
+    reader: FeedbackReader,
+    interrupt: crossbeam_channel::Receiver<()>,
+}
+
+#[derive(Clone, Copy)]
+struct Reading {
+    sensors: SensorReading,
+    gyro_deg: f64,
+    battery_v: f64,
+}
+
+impl Session {
+    fn next_reading(&mut self, deadline: f64) -> Result<Reading, String> {
+        loop {
+            if self.interrupt.try_recv().is_ok() {
+                return Err("interrupted".into());
+            }
+            if self.env.now() > deadline {
+                return Err(format!("no feedback from {} for {FIRST_PACKET_S} s: is the Kobuki switched on and is this its port?", self.link.path));
+            }
+            if let Some(BaseFeedback::Sensors {
+                t,
+                heading_deg,
+                gyro_deg,
+                rate_dps,
+                bumper,
+                wheel_drop,
+                cliff,
+                battery_v,
+            }) = self.reader.next(&self.env)
+            {
+                return Ok(Reading {
+                    sensors: SensorReading {
+                        t,
+                        heading_deg,
+                        rate_dps,
+                        bumper,
+                        wheel_drop,
+                        cliff,
+                    },
+                    gyro_deg,
+                    battery_v,
+                });
+            }
+        }
+    }
+
+    fn reading_soon(&mut self) -> Result<Reading, String> {
+        let deadline = self.env.now() + FIRST_PACKET_S;
+        self.next_reading(deadline)
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        self.link.stop_motors("avatar base done");
+    }
+}
+
+fn describe(r: &Reading) -> String {
+    let mut s = String::new();
+    let _ = write!(s, "battery {:.1} V, bumper {}", r.battery_v, flags(r.sensors.bumper, &["right", "centre", "left"]));
+    let _ = write!(s, ", wheel drop {}", flags(r.sensors.wheel_drop, &["right", "left"]));
+    let _ = write!(s, ", cliff {}", flags(r.sensors.cliff, &["right", "centre", "left"]));
+    let _ = write!(s, ", gyro heading {:.2}°, turning {:.1}°/s", r.gyro_deg, r.sensors.rate_dps);
+    s
+}
+
+fn flags(bits: u8, names: &[&str]) -> String {
+    let on: Vec<&str> = names.iter().enumerate().filter(|(i, _)| bits & (1 << i) != 0).map(|(_, n)| *n).collect();
+    if on.is_empty() {
+        "clear".into()
+    } else {
+        on.join("+")
+    }
+}
+
+/// Runs one command against the base on `port` (a device path, or "sim"); returns what to print.
+pub fn run(port: &str, command: BaseCommand, cfg: DriveConfig, interrupt: crossbeam_channel::Receiver<()>) -> Result<String, String> {
+    let env = Env::new();
+    let link = Arc::new(SerialLink::open(port, &env)?);
+    let reader = link.reader()?;
+    let mut s = Session { env, link, reader, interrupt };
+    let first = s.reading_soon()?;
+    match command {
+        BaseCommand::Status => Ok(describe(&first)),
+        BaseCommand::Stop => {
+            s.link.send(&kobuki::spin(0.0))?;
+            let mut r = first;
+            for _ in 0..50 {
+                r = s.reading_soon()?;
+                if r.sensors.rate_dps.abs() < 0.5 {
+                    return Ok(format!("stopped: {}", describe(&r)));
+                }
+            }
+            Err(format!("the base still turns at {:.1}°/s one second after the stop", r.sensors.rate_dps))
+        }
+        BaseCommand::Spin { dps, seconds } => {
+            let limit = cfg.max_rate_dps;
+            if dps.abs() > limit {
+                return Err(format!("{dps}°/s is faster than the limit of {limit}°/s"));
+            }
+            let end = first.sensors.t + seconds;
+            let mut command = 0.0f64;
+            let mut r = first;
+            while r.sensors.t < end {
+                if let Some(reason) = safety(&r) {
+                    return Err(format!("stopped early: {reason:?} ({})", describe(&r)));
+                }
+                let step = cfg.max_accel_dps2 * 0.02;
+                command = dps.clamp(command - step, command + step);
+                s.link.send(&kobuki::spin(command.to_radians()))?;
+                r = s.reading_soon()?;
+            }
+            s.link.send(&kobuki::spin(0.0))?;
+            Ok(format!("spun {seconds} s at {dps}°/s: {}", describe(&r)))
+        }
+        BaseCommand::Turn { degrees } => {
+            let start = first.sensors.heading_deg;
+            let target = start + degrees;
+            let mut core = DriveCore::new(cfg);
+            core.turn_to(target);
+            let mut r = first;
+            let mut overshoot = 0.0f64;
+            loop {
+                if r.sensors.t - first.sensors.t > TURN_LIMIT_S {
+                    return Err(format!("the turn did not settle within {TURN_LIMIT_S} s"));
+                }
+                let progress = wrap_delta(r.sensors.heading_deg, start) * degrees.signum();
+                overshoot = overshoot.max(progress - degrees.abs());
+                match core.on_sensors(r.sensors) {
+                    Some(DriveAction::Spin(v)) => s.link.send(&kobuki::spin(v.to_radians()))?,
+                    Some(DriveAction::Stop(StopReason::TargetReached)) => {
+                        s.link.send(&kobuki::spin(0.0))?;
+                        let took = r.sensors.t - first.sensors.t;
+                        let err = wrap_delta(target, r.sensors.heading_deg);
+                        return Ok(format!("turned {degrees}° in {took:.2} s: error {err:+.2}°, overshoot {:.2}°", overshoot.max(0.0)));
+                    }
+                    Some(DriveAction::Stop(reason)) => {
+                        s.link.send(&kobuki::spin(0.0))?;
+                        return Err(format!("stopped early: {reason:?} ({})", describe(&r)));
+                    }
+                    None => {}
+                }
+                r = s.reading_soon()?;
+            }
+        }
+    }
+}
+
+fn safety(r: &Reading) -> Option<StopReason> {
+    if r.sensors.bumper != 0 {
+        Some(StopReason::Bumper)
+    } else if r.sensors.cliff != 0 {
+        Some(StopReason::Cliff)
+    } else if r.sensors.wheel_drop != 0 {
+        Some(StopReason::WheelDrop)
+    } else {
+        None
+    }
+}
