@@ -273,7 +273,7 @@ mod tests {
         }
         assert!(v > 50.0);
         core.turn_to(300.0);
-        let Some(DriveAction::Spin(next)) = core.on_sensors(reading(0.42, 20.0, v)) else { panic!("still moving") };
+        let Some(DriveAction::Spin(next)) = core.on_sensors(reading(0.40, 20.0, v)) else { panic!("still moving") };
         assert!(next < v && v - next <= cfg.max_accel_dps2 * 0.02 + 1e-9, "{v} -> {next}");
     }
 

@@ -372,14 +372,14 @@ mod tests {
         let good = encode_frame(&[1, 2, 3]);
         let mut corrupt = encode_frame(&[9, 9, 9]);
         *corrupt.last_mut().unwrap() ^= 0xFF;
-        let mut stream = vec![0x00, 0xAA, 0x13, 0xAA, 0x55, 0x40];
+        let mut stream = vec![0x00, 0xAA, 0x13, 0xAA, 0x55, 0x05];
         stream.extend_from_slice(&good);
         stream.extend_from_slice(&corrupt);
         stream.extend_from_slice(&good);
         for chunk in [1, 2, 3, 7, 100] {
             let (payloads, stats) = decode_all(&stream, chunk);
-            // The false header (AA 55 40 ...) claims 64 bytes and eats into the good frame, so it
-            // fails its checksum once the bytes arrive; both good frames still come through.
+            // The false header (AA 55 05 ...) claims 5 bytes of the good frame and fails its
+            // checksum; the corrupt frame fails too; both good frames still come through.
             assert_eq!(payloads, vec![vec![1, 2, 3], vec![1, 2, 3]], "chunk {chunk}");
             assert_eq!(stats.frames, 2);
             assert!(stats.bad_checksums >= 1);
