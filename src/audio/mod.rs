@@ -1,3 +1,9 @@
-//! Audio cores: WAV decoding, voice activity, direction of arrival. Pure: no devices, no clock.
+//! Audio cores: WAV decoding, array geometry, voice activity, direction of arrival. Pure: no
+//! devices, no clock.
 
+pub mod doa;
+pub mod geometry;
+#[cfg(test)]
+pub mod testing;
+pub mod vad;
 pub mod wav;

@@ -1,0 +1,395 @@
+//! Direction of arrival from an array, by SRP-PHAT over all mic pairs (our method) or by the
+//! paper's integer-lag GCC-PHAT on the two diagonals (`gcc2pair`, the baseline to beat).
+//!
+//! [`DoaEstimator`] is planned once: the FFT, the window, the band's bins, a table of
+//! `cos/sin(ω·τ)` over a fine lag grid (0.02 samples), and, for every (azimuth, elevation) of
+//! the search grid, each pair's position on that lag grid. Frames added with
+//! [`DoaEstimator::add_frame`] only accumulate PHAT-weighted cross-spectra (no allocation);
+//! [`DoaEstimator::estimate`] turns them into each pair's GCC on the fine lag grid (an exact,
+//! band-limited evaluation, so there is no integer-sample quantisation), sums the GCCs along
+//! each direction's delays, and refines the best azimuth by a parabola. Searching elevations
+//! too keeps the azimuth right for voices above the array plane, whose delays shrink by
+//! cos(elevation). Confidence is the steered response at the peak over the number of pairs:
+//! about 1 for one coherent source, near 0 for diffuse noise.
+
+use super::geometry::{ArrayGeometry, SPEED_OF_SOUND};
+use realfft::num_complex::Complex;
+use realfft::{RealFftPlanner, RealToComplex};
+use std::sync::Arc;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DoaMethod {
+    /// SRP-PHAT over every pair, fine lag grid, azimuth × elevation search.
+    Srp,
+    /// The paper's method: integer-sample GCC-PHAT on the two longest pairs, full band.
+    Gcc2pair,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct DoaConfig {
+    pub method: DoaMethod,
+    pub sample_rate: u32,
+    pub frame_len: usize,
+    pub band_hz: (f64, f64),
+    pub az_step_deg: f64,
+    pub elevations_deg: Vec<f64>,
+}
+
+impl DoaConfig {
+    pub fn new(method: DoaMethod, sample_rate: u32) -> Self {
+        let band_hz = match method {
+            DoaMethod::Srp => (300.0, 3500.0),
+            DoaMethod::Gcc2pair => (0.0, sample_rate as f64 / 2.0),
+        };
+        DoaConfig {
+            method,
+            sample_rate,
+            frame_len: 512,
+            band_hz,
+            az_step_deg: 1.0,
+            elevations_deg: vec![0.0, 10.0, 20.0, 30.0, 40.0, 50.0],
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct DoaResult {
+    /// Robot frame, [0, 360).
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+    pub confidence: f64,
+    /// Frames the estimate is made of.
+    pub frames: usize,
+}
+
+/// Lag grid resolution, in samples.
+const LAG_STEP_SAMPLES: f64 = 0.02;
+
+pub struct DoaEstimator {
+    cfg: DoaConfig,
+    fft: Arc<dyn RealToComplex<f32>>,
+    window: Vec<f32>,
+    input: Vec<f32>,
+    scratch: Vec<Complex<f32>>,
+    spectra: Vec<Vec<Complex<f32>>>,
+    pairs: Vec<(usize, usize)>,
+    /// Pair separations r_j - r_i, for the gcc2pair solve.
+    baselines: Vec<[f64; 3]>,
+    first_bin: usize,
+    bins: usize,
+    /// Sum over frames of the PHAT cross-spectrum, `pairs × bins`.
+    acc: Vec<Complex<f64>>,
+    frames: usize,
+    /// Lag grid: lag `l` is `lag0 + l·lag_step` seconds.
+    lag0: f64,
+    lag_step: f64,
+    lags: usize,
+    /// `cos(ω_k τ_l)` and `sin(ω_k τ_l)`, `lags × bins`.
+    cos: Vec<f32>,
+    sin: Vec<f32>,
+    /// GCC per pair on the lag grid, `pairs × lags` (reused).
+    gcc: Vec<f64>,
+    /// For each elevation row and azimuth column, each pair's fractional lag index.
+    grid: Vec<f32>,
+    azimuths: usize,
+}
+
+impl DoaEstimator {
+    pub fn new(geometry: &ArrayGeometry, cfg: DoaConfig) -> Result<Self, String> {
+        let n = cfg.frame_len;
+        if n < 64 || !n.is_power_of_two() {
+            return Err(format!("frame length {n} must be a power of two of at least 64"));
+        }
+        let fs = cfg.sample_rate as f64;
+        let first_bin = ((cfg.band_hz.0 * n as f64 / fs).ceil() as usize).max(1);
+        let last_bin = ((cfg.band_hz.1 * n as f64 / fs).floor() as usize).min(n / 2 - 1);
+        if last_bin <= first_bin {
+            return Err(format!("band {:?} Hz holds no frequency bins", cfg.band_hz));
+        }
+        let bins = last_bin - first_bin + 1;
+        let pairs = match cfg.method {
+            DoaMethod::Srp => geometry.pairs(),
+            DoaMethod::Gcc2pair => two_longest_pairs(geometry)?,
+        };
+        let baselines = pairs
+            .iter()
+            .map(|&(i, j)| {
+                let (a, b) = (geometry.mics[i], geometry.mics[j]);
+                [b[0] - a[0], b[1] - a[1], b[2] - a[2]]
+            })
+            .collect();
+        let max_lag = geometry.aperture() / SPEED_OF_SOUND + 2.0 / fs;
+        let lag_step = LAG_STEP_SAMPLES / fs;
+        let lags = (2.0 * max_lag / lag_step).ceil() as usize + 1;
+        let lag0 = -max_lag;
+        let mut cos = Vec::with_capacity(lags * bins);
+        let mut sin = Vec::with_capacity(lags * bins);
+        for l in 0..lags {
+            let tau = lag0 + l as f64 * lag_step;
+            for k in first_bin..=last_bin {
+                let w = 2.0 * std::f64::consts::PI * k as f64 * fs / n as f64;
+                cos.push((w * tau).cos() as f32);
+                sin.push((w * tau).sin() as f32);
+            }
+        }
+        let azimuths = (360.0 / cfg.az_step_deg).round() as usize;
+        let mut grid = Vec::with_capacity(cfg.elevations_deg.len() * azimuths * pairs.len());
+        for &el in &cfg.elevations_deg {
+            for a in 0..azimuths {
+                let az = a as f64 * cfg.az_step_deg;
+                for &(i, j) in &pairs {
+                    let tau = geometry.pair_delay(i, j, az, el);
+                    grid.push(((tau - lag0) / lag_step) as f32);
+                }
+            }
+        }
+        let mut planner = RealFftPlanner::<f32>::new();
+        let fft = planner.plan_fft_forward(n);
+        let window = (0..n)
+            .map(|i| (0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / n as f64).cos()) as f32)
+            .collect();
+        Ok(DoaEstimator {
+            input: fft.make_input_vec(),
+            scratch: fft.make_scratch_vec(),
+            spectra: (0..geometry.mics.len()).map(|_| fft.make_output_vec()).collect(),
+            fft,
+            window,
+            acc: vec![Complex::new(0.0, 0.0); pairs.len() * bins],
+            gcc: vec![0.0; pairs.len() * lags],
+            pairs,
+            baselines,
+            first_bin,
+            bins,
+            frames: 0,
+            lag0,
+            lag_step,
+            lags,
+            cos,
+            sin,
+            grid,
+            azimuths,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &DoaConfig {
+        &self.cfg
+    }
+
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    pub fn clear(&mut self) {
+        self.acc.iter_mut().for_each(|c| *c = Complex::new(0.0, 0.0));
+        self.frames = 0;
+    }
+
+    /// Adds one frame: `channels[m]` holds `frame_len` samples of mic m.
+    pub fn add_frame(&mut self, channels: &[&[f32]]) {
+        for (m, x) in channels.iter().enumerate().take(self.spectra.len()) {
+            for ((dst, &s), &w) in self.input.iter_mut().zip(x.iter()).zip(&self.window) {
+                *dst = s * w;
+            }
+            // Lengths come from the plan, so this cannot fail.
+            let _ = self.fft.process_with_scratch(&mut self.input, &mut self.spectra[m], &mut self.scratch);
+        }
+        for (p, &(i, j)) in self.pairs.iter().enumerate() {
+            let (xi, xj) = (&self.spectra[i], &self.spectra[j]);
+            let acc = &mut self.acc[p * self.bins..(p + 1) * self.bins];
+            for (b, a) in acc.iter_mut().enumerate() {
+                let k = self.first_bin + b;
+                let c = xi[k] * xj[k].conj();
+                let m = c.norm();
+                if m > 1e-20 {
+                    *a += Complex::new((c.re / m) as f64, (c.im / m) as f64);
+                }
+            }
+        }
+        self.frames += 1;
+    }
+
+    /// Each pair's GCC on the lag grid, normalised to [-1, 1].
+    fn compute_gcc(&mut self) {
+        let norm = 1.0 / (self.frames as f64 * self.bins as f64);
+        for p in 0..self.pairs.len() {
+            let acc = &self.acc[p * self.bins..(p + 1) * self.bins];
+            for l in 0..self.lags {
+                let (cs, sn) = (&self.cos[l * self.bins..(l + 1) * self.bins], &self.sin[l * self.bins..(l + 1) * self.bins]);
+                let mut s = 0.0f64;
+                for b in 0..self.bins {
+                    s += acc[b].re * cs[b] as f64 - acc[b].im * sn[b] as f64;
+                }
+                self.gcc[p * self.lags + l] = s * norm;
+            }
+        }
+    }
+
+    fn gcc_at(&self, p: usize, index: f32) -> f64 {
+        let i = (index.max(0.0) as usize).min(self.lags - 2);
+        let f = (index as f64 - i as f64).clamp(0.0, 1.0);
+        let g = &self.gcc[p * self.lags..(p + 1) * self.lags];
+        g[i] * (1.0 - f) + g[i + 1] * f
+    }
+
+    /// Steered response of grid point (elevation row, azimuth column), averaged over pairs.
+    fn response(&self, row: usize, col: usize) -> f64 {
+        let n = self.pairs.len();
+        let base = (row * self.azimuths + col) * n;
+        (0..n).map(|p| self.gcc_at(p, self.grid[base + p])).sum::<f64>() / n as f64
+    }
+
+    /// The direction the accumulated frames point to, or `None` before any frame.
+    pub fn estimate(&mut self) -> Option<DoaResult> {
+        if self.frames == 0 {
+            return None;
+        }
+        self.compute_gcc();
+        match self.cfg.method {
+            DoaMethod::Srp => Some(self.srp_peak()),
+            DoaMethod::Gcc2pair => self.gcc2pair(),
+        }
+    }
+
+    /// The whole azimuth profile (best over elevations) of the last estimate: for finding
+    /// several talkers.
+    pub fn azimuth_profile(&self) -> Vec<f64> {
+        (0..self.azimuths)
+            .map(|c| (0..self.cfg.elevations_deg.len()).map(|r| self.response(r, c)).fold(f64::MIN, f64::max))
+            .collect()
+    }
+
+    fn srp_peak(&self) -> DoaResult {
+        let (mut best, mut row, mut col) = (f64::MIN, 0, 0);
+        for r in 0..self.cfg.elevations_deg.len() {
+            for c in 0..self.azimuths {
+                let v = self.response(r, c);
+                if v > best {
+                    (best, row, col) = (v, r, c);
+                }
+            }
+        }
+        let left = self.response(row, (col + self.azimuths - 1) % self.azimuths);
+        let right = self.response(row, (col + 1) % self.azimuths);
+        let curvature = left - 2.0 * best + right;
+        let offset = if curvature < 0.0 { (0.5 * (left - right) / curvature).clamp(-0.5, 0.5) } else { 0.0 };
+        DoaResult {
+            azimuth_deg: ((col as f64 + offset) * self.cfg.az_step_deg).rem_euclid(360.0),
+            elevation_deg: self.cfg.elevations_deg[row],
+            confidence: best.clamp(0.0, 1.0),
+            frames: self.frames,
+        }
+    }
+
+    /// Integer-lag peak of each of the two pairs, then the direction whose delays they are.
+    fn gcc2pair(&self) -> Option<DoaResult> {
+        let fs = self.cfg.sample_rate as f64;
+        let mut taus = [0.0; 2];
+        let mut peaks = [0.0; 2];
+        for p in 0..2 {
+            let max_lag = (self.lag0.abs() * fs).floor() as i64;
+            let (mut best, mut best_lag) = (f64::MIN, 0i64);
+            for lag in -max_lag..=max_lag {
+                let index = ((lag as f64 / fs - self.lag0) / self.lag_step).round() as usize;
+                let v = self.gcc[p * self.lags + index.min(self.lags - 1)];
+                if v > best {
+                    (best, best_lag) = (v, lag);
+                }
+            }
+            taus[p] = best_lag as f64 / fs;
+            peaks[p] = best;
+        }
+        // Solve [b1; b2] · u = c·τ for the planar direction u.
+        let (b1, b2) = (self.baselines[0], self.baselines[1]);
+        let det = b1[0] * b2[1] - b1[1] * b2[0];
+        if det.abs() < 1e-9 {
+            return None;
+        }
+        let (r1, r2) = (SPEED_OF_SOUND * taus[0], SPEED_OF_SOUND * taus[1]);
+        let ux = (r1 * b2[1] - r2 * b1[1]) / det;
+        let uy = (b1[0] * r2 - b2[0] * r1) / det;
+        if ux == 0.0 && uy == 0.0 {
+            return None;
+        }
+        Some(DoaResult {
+            azimuth_deg: uy.atan2(ux).to_degrees().rem_euclid(360.0),
+            elevation_deg: 0.0,
+            confidence: (0.5 * (peaks[0] + peaks[1])).clamp(0.0, 1.0),
+            frames: self.frames,
+        })
+    }
+}
+
+/// The two longest pairs that are not parallel (the diagonals of a square array).
+fn two_longest_pairs(geometry: &ArrayGeometry) -> Result<Vec<(usize, usize)>, String> {
+    let mut pairs = geometry.pairs();
+    let len = |&(i, j): &(usize, usize)| super::geometry::distance(&geometry.mics[i], &geometry.mics[j]);
+    pairs.sort_by(|a, b| len(b).total_cmp(&len(a)));
+    let first = pairs[0];
+    let d = |(i, j): (usize, usize)| {
+        let (a, b) = (geometry.mics[i], geometry.mics[j]);
+        [b[0] - a[0], b[1] - a[1]]
+    };
+    let f = d(first);
+    pairs
+        .iter()
+        .skip(1)
+        .find(|&&p| {
+            let g = d(p);
+            (f[0] * g[1] - f[1] * g[0]).abs() > 1e-6 * len(&first) * len(&p)
+        })
+        .map(|&second| vec![first, second])
+        .ok_or_else(|| "gcc2pair needs two non-parallel mic pairs".to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::audio::testing::{far_field_noise, wrap_error};
+
+    fn run(method: DoaMethod, az: f64, el: f64) -> DoaResult {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let mut est = DoaEstimator::new(&g, DoaConfig::new(method, 16000)).unwrap();
+        let signals = far_field_noise(&g, az, el, 16000, 8192, 7);
+        for start in (0..8192 - 512).step_by(256) {
+            let frame: Vec<&[f32]> = signals.iter().map(|s| &s[start..start + 512]).collect();
+            est.add_frame(&frame);
+        }
+        est.estimate().unwrap()
+    }
+
+    #[test]
+    fn srp_finds_a_far_source_at_every_azimuth_within_a_degree() {
+        for az in (0..360).step_by(15) {
+            let r = run(DoaMethod::Srp, az as f64 + 0.4, 0.0);
+            assert!(wrap_error(r.azimuth_deg, az as f64 + 0.4) < 1.0, "az {az}: got {}", r.azimuth_deg);
+            assert!(r.confidence > 0.8, "az {az}: confidence {}", r.confidence);
+        }
+    }
+
+    #[test]
+    fn srp_azimuth_stays_right_for_a_source_above_the_array() {
+        for el in [15.0, 30.0, 40.0] {
+            for az in [10.0, 100.0, 222.0] {
+                let r = run(DoaMethod::Srp, az, el);
+                assert!(wrap_error(r.azimuth_deg, az) < 1.5, "az {az} el {el}: got {}", r.azimuth_deg);
+            }
+        }
+    }
+
+    #[test]
+    fn gcc2pair_is_coarse_but_in_the_right_quadrant() {
+        for az in [0.0, 45.0, 90.0, 200.0, 300.0] {
+            let r = run(DoaMethod::Gcc2pair, az, 0.0);
+            assert!(wrap_error(r.azimuth_deg, az) < 25.0, "az {az}: got {}", r.azimuth_deg);
+        }
+    }
+
+    #[test]
+    fn no_frames_no_estimate() {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let mut est = DoaEstimator::new(&g, DoaConfig::new(DoaMethod::Srp, 16000)).unwrap();
+        assert_eq!(est.estimate(), None);
+    }
+}

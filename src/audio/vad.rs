@@ -1,0 +1,525 @@
+//! Voice activity: which frames hold a human voice, and the voiced segments they make.
+//!
+//! A [`VadCore`] mixes the array to mono, cuts it into the engine's frames, asks the engine for
+//! a verdict per frame, and runs the [`Segmenter`]: a segment is confirmed once it holds
+//! `min_segment_s` of voiced frames (clicks never are), lasts through gaps shorter than
+//! `hangover_s`, and is speech activity once longer than `speech_activity_s` (DESIGN.md 4).
+//!
+//! Engines, compared in `avatar bench audio` on labelled speech and non-speech sounds:
+//! - `earshot`: a small neural VAD in pure Rust (16 ms frames);
+//! - `webrtc`: the WebRTC VAD (Gaussian mixtures; 10, 20 or 30 ms frames) through `webrtc-vad`;
+//! - either combined with our voicing check ([`VoicingCheck`]): a 70-400 Hz pitch with a
+//!   harmonic series, which beeps, dual tones and chimes (taken for voice by both engines) lack.
+
+use crate::messages::{SegmentEdge, VoiceActivity, VoicedSegment};
+use realfft::num_complex::Complex;
+use realfft::{RealFftPlanner, RealToComplex};
+use std::sync::Arc;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VadEngine {
+    Earshot,
+    Webrtc,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct VadConfig {
+    pub engine: VadEngine,
+    pub sample_rate: u32,
+    /// Frame length: 16 ms for earshot; 10, 20 or 30 ms for webrtc.
+    pub frame_s: f64,
+    /// earshot score above which a frame is voiced.
+    pub threshold: f32,
+    /// webrtc aggressiveness, 0 (quality) to 3 (very aggressive).
+    pub webrtc_mode: u8,
+    /// Also require our voicing check on frames the engine calls voice.
+    pub voicing_check: bool,
+    /// Voicing check: least normalised autocorrelation at the pitch period.
+    pub min_periodicity: f32,
+    /// Voicing check: least number of harmonics within 30 dB of the strongest, below 4 kHz.
+    pub min_harmonics: usize,
+    pub hangover_s: f64,
+    pub min_segment_s: f64,
+    pub speech_activity_s: f64,
+}
+
+impl VadConfig {
+    pub fn new(engine: VadEngine) -> Self {
+        VadConfig {
+            engine,
+            sample_rate: 16_000,
+            frame_s: match engine {
+                VadEngine::Earshot => 0.016,
+                VadEngine::Webrtc => 0.02,
+            },
+            threshold: 0.5,
+            webrtc_mode: 3,
+            voicing_check: true,
+            min_periodicity: 0.3,
+            min_harmonics: 5,
+            hangover_s: 0.3,
+            min_segment_s: 0.12,
+            speech_activity_s: 1.0,
+        }
+    }
+
+    /// Checks the engine's constraints on rate and frame length.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.sample_rate != 16_000 {
+            return Err(format!("the VAD runs on 16 kHz audio, not {} Hz", self.sample_rate));
+        }
+        let ms = (self.frame_s * 1000.0).round() as u32;
+        match self.engine {
+            VadEngine::Earshot if ms != 16 => Err(format!("earshot takes 16 ms frames (rate_hz = 62.5), not {ms} ms")),
+            VadEngine::Webrtc if ![10, 20, 30].contains(&ms) => {
+                Err(format!("webrtc takes 10, 20 or 30 ms frames (rate_hz = 100, 50 or 33.3), not {ms} ms"))
+            }
+            _ if self.webrtc_mode > 3 => Err(format!("webrtc_mode {} is not 0 to 3", self.webrtc_mode)),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The WebRTC VAD handle. The C state has no thread affinity; it is only ever used by one
+/// thread at a time (the actor that owns it), so moving it between threads is sound.
+struct WebrtcVad(webrtc_vad::Vad);
+
+// SAFETY: see the type's comment: exclusive ownership, no thread-local state in libfvad.
+unsafe impl Send for WebrtcVad {}
+
+enum Engine {
+    Earshot(Box<earshot::Detector>),
+    Webrtc(WebrtcVad, Vec<i16>),
+}
+
+/// Our voicing check: is there a voice-like pitch with a voice-like harmonic series?
+///
+/// On a 32 ms window (zero-padded to 64 ms for 15.6 Hz bins): the normalised autocorrelation
+/// (from the power spectrum) must peak at a lag of a 70-400 Hz pitch, with no as-strong peak at a
+/// shorter lag (a tone above 400 Hz), and the spectrum must hold at least `min_harmonics`
+/// harmonics of that pitch below 4 kHz within 30 dB of the strongest. The defaults (0.3, 5) were
+/// chosen on the fixture sounds: every speech file but one keeps a segment of 0.3 s or more,
+/// and no non-speech sound does (musical chimes with 2-3 partials were the last to go). Voiced speech passes; the
+/// beeps, dual tones and chimes that neural and GMM VADs take for voice do not (figures in
+/// README). Run only on frames the engine already calls voice, so it costs nothing in silence.
+pub struct VoicingCheck {
+    fft: Arc<dyn RealToComplex<f32>>,
+    ifft: Arc<dyn realfft::ComplexToReal<f32>>,
+    input: Vec<f32>,
+    spectrum: Vec<Complex<f32>>,
+    scratch: Vec<Complex<f32>>,
+    scratch_inv: Vec<Complex<f32>>,
+    power: Vec<f32>,
+    autocorr: Vec<f32>,
+    /// Autocorrelation of the window itself, to undo its taper bias.
+    window_ac: Vec<f32>,
+    window: Vec<f32>,
+    sample_rate: f32,
+    min_periodicity: f32,
+    min_harmonics: usize,
+}
+
+/// What [`VoicingCheck::check`] found.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Voicing {
+    pub f0_hz: Option<f32>,
+    pub periodicity: f32,
+    pub harmonics: usize,
+    pub voice: bool,
+}
+
+const VOICING_WINDOW: usize = 512;
+
+impl VoicingCheck {
+    pub fn new(sample_rate: u32, min_periodicity: f32, min_harmonics: usize) -> Self {
+        let n = VOICING_WINDOW * 2;
+        let mut planner = RealFftPlanner::<f32>::new();
+        let fft = planner.plan_fft_forward(n);
+        let ifft = planner.plan_fft_inverse(n);
+        let window: Vec<f32> = (0..VOICING_WINDOW)
+            .map(|i| 0.5 - 0.5 * (2.0 * std::f32::consts::PI * i as f32 / VOICING_WINDOW as f32).cos())
+            .collect();
+        let window_ac = (0..VOICING_WINDOW)
+            .map(|lag| window.iter().zip(&window[lag..]).map(|(a, b)| a * b).sum::<f32>())
+            .collect();
+        VoicingCheck {
+            input: fft.make_input_vec(),
+            spectrum: fft.make_output_vec(),
+            scratch: fft.make_scratch_vec(),
+            scratch_inv: ifft.make_scratch_vec(),
+            power: vec![0.0; n / 2 + 1],
+            autocorr: vec![0.0; n],
+            window_ac,
+            window,
+            fft,
+            ifft,
+            sample_rate: sample_rate as f32,
+            min_periodicity,
+            min_harmonics,
+        }
+    }
+
+    /// `window` holds the last 32 ms of audio (shorter is zero-padded).
+    pub fn check(&mut self, window: &[f32]) -> Voicing {
+        let none = Voicing {
+            f0_hz: None,
+            periodicity: 0.0,
+            harmonics: 0,
+            voice: false,
+        };
+        self.input.iter_mut().for_each(|x| *x = 0.0);
+        let start = window.len().saturating_sub(VOICING_WINDOW);
+        for ((dst, &s), &w) in self.input.iter_mut().zip(&window[start..]).zip(&self.window) {
+            *dst = s * w;
+        }
+        let _ = self.fft.process_with_scratch(&mut self.input, &mut self.spectrum, &mut self.scratch);
+        for (p, c) in self.power.iter_mut().zip(self.spectrum.iter_mut()) {
+            *p = c.norm_sqr();
+            *c = Complex::new(*p, 0.0);
+        }
+        let _ = self.ifft.process_with_scratch(&mut self.spectrum, &mut self.autocorr, &mut self.scratch_inv);
+        let r0 = self.autocorr[0];
+        if r0 <= 1e-12 {
+            return none;
+        }
+        let fs = self.sample_rate;
+        let norm = |lag: usize, ac: &[f32], wac: &[f32]| ac[lag] / r0 * wac[0] / wac[lag].max(1e-6);
+        let (lo, hi) = ((fs / 400.0) as usize, (fs / 70.0) as usize);
+        let (mut best, mut best_lag) = (f32::MIN, lo);
+        for lag in lo..=hi.min(VOICING_WINDOW / 2) {
+            let v = norm(lag, &self.autocorr, &self.window_ac);
+            if v > best {
+                (best, best_lag) = (v, lag);
+            }
+        }
+        // A repeat at a shorter lag means the fundamental is above the voice range.
+        let higher = ((fs / 1000.0) as usize..lo).any(|lag| norm(lag, &self.autocorr, &self.window_ac) >= 0.9 * best);
+        if best < self.min_periodicity || higher {
+            return Voicing { periodicity: best.max(0.0), ..none };
+        }
+        // Prefer the shortest lag that repeats about as well: the true period, not a multiple
+        // (a multiple halves the pitch and doubles the harmonics counted).
+        let period = (lo..best_lag)
+            .find(|&lag| {
+                let v = norm(lag, &self.autocorr, &self.window_ac);
+                v >= 0.85 * best && v >= norm(lag.saturating_sub(1).max(lo), &self.autocorr, &self.window_ac) && v >= norm(lag + 1, &self.autocorr, &self.window_ac)
+            })
+            .unwrap_or(best_lag);
+        let f0 = fs / period as f32;
+        let bin_hz = fs / (VOICING_WINDOW * 2) as f32;
+        let mut peaks = Vec::with_capacity(64);
+        let mut k = 1.0;
+        while k * f0 < 4000.0 {
+            let b = (k * f0 / bin_hz).round() as usize;
+            let lo_b = b.saturating_sub(1).max(1);
+            let hi_b = (b + 1).min(self.power.len() - 1);
+            peaks.push(self.power[lo_b..=hi_b].iter().copied().fold(0.0, f32::max));
+            k += 1.0;
+        }
+        let strongest = peaks.iter().copied().fold(0.0, f32::max);
+        let harmonics = peaks.iter().filter(|&&p| p > strongest * 1e-3).count();
+        Voicing {
+            f0_hz: Some(f0),
+            periodicity: best,
+            harmonics,
+            voice: harmonics >= self.min_harmonics,
+        }
+    }
+}
+
+/// Turns per-frame verdicts into voiced segments.
+#[derive(Clone, Debug)]
+pub struct Segmenter {
+    hangover_s: f64,
+    min_segment_s: f64,
+    speech_activity_s: f64,
+    next_id: u64,
+    state: SegState,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum SegState {
+    Idle,
+    Candidate { start: f64, voiced_s: f64, last_voiced: f64 },
+    Active { id: u64, start: f64, last_voiced: f64 },
+}
+
+impl Segmenter {
+    pub fn new(hangover_s: f64, min_segment_s: f64, speech_activity_s: f64) -> Self {
+        Segmenter {
+            hangover_s,
+            min_segment_s,
+            speech_activity_s,
+            next_id: 1,
+            state: SegState::Idle,
+        }
+    }
+
+    fn segment(&self, id: u64, start: f64, end: f64) -> VoicedSegment {
+        let length_s = end - start;
+        VoicedSegment {
+            id,
+            start,
+            length_s,
+            speech_activity: length_s > self.speech_activity_s,
+        }
+    }
+
+    /// The verdict on the frame `[t, t_end)`.
+    pub fn push(&mut self, t: f64, t_end: f64, voiced: bool) -> VoiceActivity {
+        let mut edge = SegmentEdge::None;
+        let mut segment = None;
+        self.state = match (self.state, voiced) {
+            (SegState::Idle, false) => SegState::Idle,
+            (SegState::Idle, true) => self.confirm(t, t_end - t, t_end, &mut edge, &mut segment),
+            (SegState::Candidate { start, voiced_s, .. }, true) => self.confirm(start, voiced_s + (t_end - t), t_end, &mut edge, &mut segment),
+            (SegState::Candidate { last_voiced, .. }, false) if t_end - last_voiced > self.hangover_s => SegState::Idle,
+            (s @ SegState::Candidate { .. }, false) => s,
+            (SegState::Active { id, start, .. }, true) => {
+                segment = Some(self.segment(id, start, t_end));
+                SegState::Active { id, start, last_voiced: t_end }
+            }
+            (SegState::Active { id, start, last_voiced }, false) => {
+                segment = Some(self.segment(id, start, last_voiced));
+                if t_end - last_voiced > self.hangover_s {
+                    edge = SegmentEdge::Ended;
+                    SegState::Idle
+                } else {
+                    SegState::Active { id, start, last_voiced }
+                }
+            }
+        };
+        VoiceActivity {
+            t,
+            t_end,
+            voiced,
+            segment,
+            edge,
+        }
+    }
+
+    fn confirm(&mut self, start: f64, voiced_s: f64, t_end: f64, edge: &mut SegmentEdge, segment: &mut Option<VoicedSegment>) -> SegState {
+        if voiced_s + 1e-9 < self.min_segment_s {
+            return SegState::Candidate {
+                start,
+                voiced_s,
+                last_voiced: t_end,
+            };
+        }
+        let id = self.next_id;
+        self.next_id += 1;
+        *edge = SegmentEdge::Started;
+        *segment = Some(self.segment(id, start, t_end));
+        SegState::Active {
+            id,
+            start,
+            last_voiced: t_end,
+        }
+    }
+}
+
+pub struct VadCore {
+    cfg: VadConfig,
+    engine: Engine,
+    voicing: VoicingCheck,
+    /// The last 32 ms of mono audio, for the voicing check.
+    recent: Vec<f32>,
+    segmenter: Segmenter,
+    frame_len: usize,
+    mono: Vec<f32>,
+    frame: Vec<f32>,
+    /// Capture time of `mono[0]`.
+    mono_t: f64,
+    /// Last frame's engine score (earshot) or 0/1 (webrtc), and our check's verdict.
+    pub last_score: f32,
+    pub last_voicing: Option<Voicing>,
+}
+
+impl VadCore {
+    pub fn new(cfg: VadConfig) -> Result<Self, String> {
+        cfg.validate()?;
+        let frame_len = (cfg.frame_s * cfg.sample_rate as f64).round() as usize;
+        let engine = match cfg.engine {
+            VadEngine::Earshot => Engine::Earshot(earshot::Detector::default_boxed()),
+            VadEngine::Webrtc => {
+                let mode = match cfg.webrtc_mode {
+                    0 => webrtc_vad::VadMode::Quality,
+                    1 => webrtc_vad::VadMode::LowBitrate,
+                    2 => webrtc_vad::VadMode::Aggressive,
+                    _ => webrtc_vad::VadMode::VeryAggressive,
+                };
+                let vad = webrtc_vad::Vad::new_with_rate_and_mode(webrtc_vad::SampleRate::Rate16kHz, mode);
+                Engine::Webrtc(WebrtcVad(vad), vec![0; frame_len])
+            }
+        };
+        Ok(VadCore {
+            voicing: VoicingCheck::new(cfg.sample_rate, cfg.min_periodicity, cfg.min_harmonics),
+            recent: vec![0.0; VOICING_WINDOW],
+            segmenter: Segmenter::new(cfg.hangover_s, cfg.min_segment_s, cfg.speech_activity_s),
+            engine,
+            frame_len,
+            mono: Vec::with_capacity(frame_len * 4),
+            frame: Vec::with_capacity(frame_len),
+            mono_t: 0.0,
+            last_score: 0.0,
+            last_voicing: None,
+            cfg,
+        })
+    }
+
+    pub fn frame_len(&self) -> usize {
+        self.frame_len
+    }
+
+
+    /// One frame's verdict, before segmenting.
+    pub fn classify(&mut self, frame: &[f32]) -> bool {
+        let score = match &mut self.engine {
+            Engine::Earshot(d) => d.predict_f32(frame),
+            Engine::Webrtc(v, pcm) => {
+                for (dst, &s) in pcm.iter_mut().zip(frame) {
+                    *dst = (s.clamp(-1.0, 1.0) * 32767.0) as i16;
+                }
+                match v.0.is_voice_segment(pcm) {
+                    Ok(true) => 1.0,
+                    _ => 0.0,
+                }
+            }
+        };
+        self.last_score = score;
+        self.recent.drain(..frame.len().min(VOICING_WINDOW));
+        self.recent.extend_from_slice(&frame[frame.len().saturating_sub(VOICING_WINDOW)..]);
+        let voiced = score >= self.cfg.threshold;
+        self.last_voicing = None;
+        if voiced && self.cfg.voicing_check {
+            let v = self.voicing.check(&self.recent);
+            self.last_voicing = Some(v);
+            v.voice
+        } else {
+            voiced
+        }
+    }
+
+    /// Takes a block of planar audio (`channels[m][i]`) starting at capture time `t`, and
+    /// appends the verdict of every frame it completes to `out`.
+    pub fn push(&mut self, t: f64, channels: &[&[f32]], out: &mut Vec<VoiceActivity>) {
+        let fs = self.cfg.sample_rate as f64;
+        let expected = self.mono_t + self.mono.len() as f64 / fs;
+        if self.mono.is_empty() || (t - expected).abs() > 0.5 / fs {
+            // First block, or a gap (dropped blocks): start framing afresh at this block.
+            self.mono.clear();
+            self.mono_t = t;
+        }
+        let n = channels.first().map_or(0, |c| c.len());
+        let scale = 1.0 / channels.len().max(1) as f32;
+        self.mono.extend((0..n).map(|i| channels.iter().map(|c| c[i]).sum::<f32>() * scale));
+        let mut consumed = 0;
+        while self.mono.len() - consumed >= self.frame_len {
+            let frame_t = self.mono_t + consumed as f64 / fs;
+            let mut frame = std::mem::take(&mut self.frame);
+            frame.clear();
+            frame.extend_from_slice(&self.mono[consumed..consumed + self.frame_len]);
+            let voiced = self.classify(&frame);
+            self.frame = frame;
+            out.push(self.segmenter.push(frame_t, frame_t + self.frame_len as f64 / fs, voiced));
+            consumed += self.frame_len;
+        }
+        self.mono.drain(..consumed);
+        self.mono_t += consumed as f64 / fs;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Frames of 10 ms from a string: '#' voiced, '.' not.
+    fn run(pattern: &str) -> Vec<VoiceActivity> {
+        let mut s = Segmenter::new(0.05, 0.03, 0.1);
+        pattern
+            .chars()
+            .enumerate()
+            .map(|(i, c)| s.push(i as f64 * 0.01, (i + 1) as f64 * 0.01, c == '#'))
+            .collect()
+    }
+
+    fn edges(v: &[VoiceActivity]) -> Vec<(usize, SegmentEdge)> {
+        v.iter().enumerate().filter(|(_, a)| a.edge != SegmentEdge::None).map(|(i, a)| (i, a.edge)).collect()
+    }
+
+    #[test]
+    fn a_click_shorter_than_the_minimum_is_never_a_segment() {
+        let v = run("..##........");
+        assert!(edges(&v).is_empty());
+        assert!(v.iter().all(|a| a.segment.is_none()));
+    }
+
+    #[test]
+    fn a_segment_starts_once_confirmed_and_ends_after_the_hangover() {
+        let v = run("..######.......");
+        // Confirmed at the third voiced frame (30 ms); ends 6 frames after the last voiced one.
+        assert_eq!(edges(&v), vec![(4, SegmentEdge::Started), (13, SegmentEdge::Ended)]);
+        let seg = v[4].segment.unwrap();
+        assert!((seg.start - 0.02).abs() < 1e-9);
+        let end = v[13].segment.unwrap();
+        assert!((end.length_s - 0.06).abs() < 1e-9, "{end:?}");
+    }
+
+    #[test]
+    fn gaps_shorter_than_the_hangover_do_not_split_a_segment() {
+        let v = run("####...####..####........");
+        let e = edges(&v);
+        assert_eq!(e.len(), 2);
+        let ids: std::collections::BTreeSet<u64> = v.iter().filter_map(|a| a.segment.map(|s| s.id)).collect();
+        assert_eq!(ids.len(), 1);
+    }
+
+    #[test]
+    fn speech_activity_is_flagged_once_longer_than_its_threshold() {
+        let v = run("##############......");
+        assert!(!v[8].segment.unwrap().speech_activity);
+        assert!(v[12].segment.unwrap().speech_activity);
+    }
+
+    fn tone(partials: &[(f32, f32)]) -> Vec<f32> {
+        (0..512)
+            .map(|i| partials.iter().map(|&(f, a)| a * (2.0 * std::f32::consts::PI * f * i as f32 / 16000.0).sin()).sum())
+            .collect()
+    }
+
+    #[test]
+    fn the_voicing_check_passes_a_harmonic_series_in_the_voice_range() {
+        let mut c = VoicingCheck::new(16000, 0.3, 5);
+        // 150 Hz with 12 harmonics falling off like a vowel.
+        let vowel: Vec<(f32, f32)> = (1..=12).map(|k| (150.0 * k as f32, 1.0 / k as f32)).collect();
+        let v = c.check(&tone(&vowel));
+        assert!(v.voice, "{v:?}");
+        assert!((v.f0_hz.unwrap() - 150.0).abs() < 5.0 || (v.f0_hz.unwrap() - 75.0).abs() < 3.0, "{v:?}");
+    }
+
+    #[test]
+    fn the_voicing_check_rejects_tones_chimes_and_noise() {
+        let mut c = VoicingCheck::new(16000, 0.3, 5);
+        // A 1 kHz beep, a 480 + 620 Hz busy tone, a 200 Hz note with one overtone, white noise.
+        for (name, x) in [
+            ("beep", tone(&[(1000.0, 1.0)])),
+            ("busy tone", tone(&[(480.0, 1.0), (620.0, 1.0)])),
+            ("chime", tone(&[(200.0, 1.0), (800.0, 0.3)])),
+            ("noise", crate::audio::testing::white_noise(512, 5)),
+        ] {
+            let v = c.check(&x);
+            assert!(!v.voice, "{name}: {v:?}");
+        }
+    }
+
+    #[test]
+    fn engines_refuse_frame_lengths_they_cannot_take() {
+        let mut c = VadConfig::new(VadEngine::Earshot);
+        c.frame_s = 0.02;
+        assert!(c.validate().unwrap_err().contains("16 ms"));
+        let mut w = VadConfig::new(VadEngine::Webrtc);
+        w.frame_s = 0.016;
+        assert!(w.validate().unwrap_err().contains("10, 20 or 30 ms"));
+    }
+}
