@@ -5,6 +5,8 @@
 //! pure cores (`audio`, `attention`, `vision`, `base`). `sim` holds the simulated meeting room.
 
 pub mod actors;
+pub mod angles;
+pub mod attention;
 pub mod messages;
 pub mod pipeline;
 pub mod runtime;

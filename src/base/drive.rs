@@ -8,6 +8,7 @@
 //! jerking it. Safety stops (bumper, cliff, wheel drop, dead link) clear the target: the robot
 //! moves again only on a new command.
 
+use crate::angles::{wrap_360, wrap_delta};
 use crate::messages::StopReason;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -54,26 +55,6 @@ pub enum DriveAction {
     Spin(f64),
     /// Zero speed, and why.
     Stop(StopReason),
-}
-
-/// Signed shortest rotation from `from` to `to`, in (-180, 180].
-pub fn wrap_delta(to: f64, from: f64) -> f64 {
-    let d = (to - from).rem_euclid(360.0);
-    if d > 180.0 {
-        d - 360.0
-    } else {
-        d
-    }
-}
-
-/// An angle in [0, 360).
-pub fn wrap_360(a: f64) -> f64 {
-    let w = a.rem_euclid(360.0);
-    if w >= 360.0 {
-        0.0
-    } else {
-        w
-    }
 }
 
 pub struct DriveCore {
@@ -198,16 +179,6 @@ mod tests {
             wheel_drop: 0,
             cliff: 0,
         }
-    }
-
-    #[test]
-    fn wrapping_takes_the_short_way_round() {
-        assert_eq!(wrap_delta(10.0, 350.0), 20.0);
-        assert_eq!(wrap_delta(350.0, 10.0), -20.0);
-        assert_eq!(wrap_delta(180.0, 0.0), 180.0);
-        assert_eq!(wrap_delta(0.0, 180.0), 180.0);
-        assert_eq!(wrap_360(-90.0), 270.0);
-        assert_eq!(wrap_360(720.0), 0.0);
     }
 
     /// A base that follows the command exactly one packet later, as the real one does.

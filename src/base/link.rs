@@ -83,7 +83,7 @@ impl SerialLink {
     pub fn room_heading(&self, gyro_deg: f64) -> f64 {
         let mut offset = self.gyro_offset.lock().unwrap_or_else(|e| e.into_inner());
         let zero = *offset.get_or_insert(gyro_deg);
-        super::drive::wrap_360(gyro_deg - zero)
+        crate::angles::wrap_360(gyro_deg - zero)
     }
 
     /// A reader of decoded feedback on its own handle of the port.

@@ -2,7 +2,8 @@
 //! as the pipeline's BaseDriver but no pipeline: `status`, `turn DEG`, `spin DEG_PER_S --for S`
 //! and `stop`. Every way out stops the motors.
 
-use super::drive::{wrap_delta, DriveAction, DriveConfig, DriveCore, SensorReading};
+use super::drive::{DriveAction, DriveConfig, DriveCore, SensorReading};
+use crate::angles::wrap_delta;
 use super::kobuki;
 use super::link::{FeedbackReader, SerialLink};
 use crate::messages::{BaseFeedback, StopReason};

@@ -9,7 +9,7 @@
 //! unplug the cable; every command received is logged with its time for tests.
 
 use super::clock::SimClock;
-use crate::base::drive::{wrap_360, wrap_delta};
+use crate::angles::{wrap_360, wrap_delta};
 use crate::base::kobuki::{self, BaseControl, BasicSensorData, FrameDecoder, InertialSensor};
 use serialport::{SerialPort, TTYPort};
 use std::io::{Read, Write};

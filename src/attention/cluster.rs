@@ -1,0 +1,173 @@
+//! Online clustering of DOAs in the room frame (Rascon et al. 2015, DESIGN.md section 4).
+//!
+//! A new DOA joins the nearest cluster whose circular mean is within `radius_deg`, and the mean
+//! is updated; otherwise it starts a cluster. Members older than `forget_s` fade out, and a
+//! cluster with no members left is gone. The number of people in a cluster is the number of
+//! groups its members form when split wherever two neighbouring azimuths are more than
+//! `person_gap_deg` apart: one talker's DOAs scatter by a few degrees, neighbours at a table sit
+//! 15° or more apart.
+
+use crate::angles::{circular_mean, wrap_delta};
+use crate::messages::{ClusterInfo, DoaEstimate};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClusterConfig {
+    pub radius_deg: f64,
+    pub forget_s: f64,
+    pub person_gap_deg: f64,
+}
+
+impl Default for ClusterConfig {
+    fn default() -> Self {
+        ClusterConfig {
+            radius_deg: 20.0,
+            forget_s: 30.0,
+            person_gap_deg: 8.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Cluster {
+    id: u64,
+    mean_deg: f64,
+    /// (capture time, room azimuth).
+    members: Vec<(f64, f64)>,
+}
+
+impl Cluster {
+    fn people(&self, gap_deg: f64) -> usize {
+        // Members lie within ±radius of the mean, so their signed offsets sort without wrapping.
+        let mut az: Vec<f64> = self.members.iter().map(|&(_, a)| wrap_delta(a, self.mean_deg)).collect();
+        az.sort_by(f64::total_cmp);
+        1 + az.windows(2).filter(|w| w[1] - w[0] > gap_deg).count()
+    }
+}
+
+pub struct Clusterer {
+    cfg: ClusterConfig,
+    clusters: Vec<Cluster>,
+    next_id: u64,
+}
+
+impl Clusterer {
+    pub fn new(cfg: ClusterConfig) -> Self {
+        Clusterer {
+            cfg,
+            clusters: Vec::new(),
+            next_id: 1,
+        }
+    }
+
+    /// Assigns a DOA to a cluster and says which, with the cluster after the update.
+    pub fn add(&mut self, d: &DoaEstimate) -> ClusterInfo {
+        let now = d.t;
+        for c in &mut self.clusters {
+            c.members.retain(|&(t, _)| now - t <= self.cfg.forget_s);
+            if let Some(m) = circular_mean(c.members.iter().map(|&(_, a)| a)) {
+                c.mean_deg = m;
+            }
+        }
+        self.clusters.retain(|c| !c.members.is_empty());
+        let az = d.room_azimuth_deg;
+        let nearest = self
+            .clusters
+            .iter_mut()
+            .map(|c| (wrap_delta(az, c.mean_deg).abs(), c))
+            .filter(|(dist, _)| *dist <= self.cfg.radius_deg)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, c)| c);
+        let cluster = match nearest {
+            Some(c) => c,
+            None => {
+                self.clusters.push(Cluster {
+                    id: self.next_id,
+                    mean_deg: az,
+                    members: Vec::new(),
+                });
+                self.next_id += 1;
+                self.clusters.last_mut().expect("just pushed")
+            }
+        };
+        cluster.members.push((now, az));
+        cluster.mean_deg = circular_mean(cluster.members.iter().map(|&(_, a)| a)).unwrap_or(az);
+        // A moved mean may leave old members outside the radius: they start over on their own.
+        let (mean, radius) = (cluster.mean_deg, self.cfg.radius_deg);
+        cluster.members.retain(|&(_, a)| wrap_delta(a, mean).abs() <= radius);
+        ClusterInfo {
+            id: cluster.id,
+            mean_deg: cluster.mean_deg,
+            members: cluster.members.len(),
+            people: cluster.people(self.cfg.person_gap_deg),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.clusters.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.clusters.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub fn doa(t: f64, az: f64) -> DoaEstimate {
+        DoaEstimate {
+            t,
+            window_start: t - 0.3,
+            robot_azimuth_deg: az,
+            room_azimuth_deg: az,
+            heading_deg: 0.0,
+            confidence: 0.9,
+            segment_id: t as u64,
+            segment_start: t - 0.3,
+            speech_activity: false,
+            while_turning: false,
+        }
+    }
+
+    fn check(doas: &[(f64, f64)], expected: &[(u64, f64, usize, usize)]) {
+        let mut c = Clusterer::new(ClusterConfig::default());
+        for (i, (&(t, az), &(id, mean, members, people))) in doas.iter().zip(expected).enumerate() {
+            let info = c.add(&doa(t, az));
+            assert_eq!((info.id, info.members, info.people), (id, members, people), "doa {i} ({az}°)");
+            assert!(wrap_delta(info.mean_deg, mean).abs() < 0.01, "doa {i}: mean {} vs {mean}", info.mean_deg);
+        }
+    }
+
+    #[test]
+    fn nearby_doas_share_a_cluster_and_far_ones_start_their_own() {
+        check(
+            &[(0.0, 30.0), (1.0, 34.0), (2.0, 120.0), (3.0, 26.0)],
+            &[(1, 30.0, 1, 1), (1, 32.0, 2, 1), (2, 120.0, 1, 1), (1, 30.0, 3, 1)],
+        );
+    }
+
+    #[test]
+    fn clusters_wrap_across_zero() {
+        check(&[(0.0, 358.0), (1.0, 2.0), (2.0, 14.0)], &[(1, 358.0, 1, 1), (1, 0.0, 2, 1), (1, 4.658, 3, 2)]);
+    }
+
+    #[test]
+    fn two_people_side_by_side_are_one_cluster_of_two() {
+        check(
+            &[(0.0, 80.0), (1.0, 81.0), (2.0, 96.0), (3.0, 95.0)],
+            &[(1, 80.0, 1, 1), (1, 80.5, 2, 1), (1, 85.653, 3, 2), (1, 88.0, 4, 2)],
+        );
+    }
+
+    #[test]
+    fn people_who_stopped_speaking_fade_out() {
+        let mut c = Clusterer::new(ClusterConfig::default());
+        c.add(&doa(0.0, 40.0));
+        c.add(&doa(1.0, 200.0));
+        assert_eq!(c.len(), 2);
+        let info = c.add(&doa(31.5, 200.0));
+        assert_eq!(c.len(), 1);
+        assert_eq!(info.members, 1);
+    }
+}

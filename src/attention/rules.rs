@@ -1,0 +1,265 @@
+//! The paper's four rules, as DESIGN.md section 4 reads them: which DOAs qualify for a turn, and
+//! to where. Pure: decisions depend only on the DOAs' capture times and directions.
+//!
+//! For each DOA `d` (room frame), against the last accepted one `p` and the current attention
+//! target: a DOA captured while turning, or below `min_confidence`, is rejected; Rule 4 (speech
+//! activity from a cluster of two or more people) aims at the cluster's mean; Rule 1 (more than
+//! `gap_s` since `p`, or the same segment continuing) aims at `d`; Rule 2 (a different segment
+//! within `gap_s`) aims at the neutral direction: the circular mean of the last `gap_s` seconds
+//! of DOAs, taken per cluster first so that a talker who speaks twice does not pull the middle
+//! toward them (A, B, A looks between A and B, and stays there); Rule 3 then vetoes the turn if
+//! `d`, or the aim, is within `min_turn_deg` of the current target.
+
+use crate::angles::{circular_mean, wrap_delta};
+use crate::messages::{ClusteredDoa, DoaEstimate, QualifiedDoa, QualifiedKind};
+use std::collections::VecDeque;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RuleConfig {
+    pub min_turn_deg: f64,
+    pub gap_s: f64,
+    pub min_confidence: f64,
+}
+
+impl Default for RuleConfig {
+    fn default() -> Self {
+        RuleConfig {
+            min_turn_deg: 5.0,
+            gap_s: 2.0,
+            min_confidence: 0.0,
+        }
+    }
+}
+
+/// Which rule decided, for the event log.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    Rule1,
+    Rule2,
+    Rule3,
+    Rule4,
+    WhileTurning,
+    LowConfidence,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RuleDecision {
+    pub verdict: Verdict,
+    /// Set when the DOA qualifies a turn.
+    pub qualified: Option<QualifiedDoa>,
+    /// Where the rule aimed (also when Rule 3 vetoed it).
+    pub aim_deg: Option<f64>,
+}
+
+pub struct RuleGate {
+    cfg: RuleConfig,
+    last: Option<DoaEstimate>,
+    /// Accepted DOAs of the last `gap_s` seconds: (capture time, cluster id, room azimuth).
+    recent: VecDeque<(f64, u64, f64)>,
+    target: Option<f64>,
+}
+
+impl RuleGate {
+    pub fn new(cfg: RuleConfig) -> Self {
+        RuleGate {
+            cfg,
+            last: None,
+            recent: VecDeque::new(),
+            target: None,
+        }
+    }
+
+    pub fn target(&self) -> Option<f64> {
+        self.target
+    }
+
+    /// Circular mean over the clusters heard in the last `gap_s`, each counted once.
+    fn neutral(&self) -> Option<f64> {
+        let mut ids: Vec<u64> = self.recent.iter().map(|r| r.1).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        let per_cluster = ids
+            .iter()
+            .filter_map(|&id| circular_mean(self.recent.iter().filter(|r| r.1 == id).map(|r| r.2)))
+            .collect::<Vec<f64>>();
+        circular_mean(per_cluster)
+    }
+
+    pub fn handle_doa(&mut self, c: &ClusteredDoa) -> RuleDecision {
+        let d = c.doa;
+        let reject = |verdict| RuleDecision {
+            verdict,
+            qualified: None,
+            aim_deg: None,
+        };
+        if d.while_turning {
+            return reject(Verdict::WhileTurning);
+        }
+        if d.confidence < self.cfg.min_confidence {
+            return reject(Verdict::LowConfidence);
+        }
+        while self.recent.front().is_some_and(|r| d.t - r.0 > self.cfg.gap_s) {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((d.t, c.cluster.id, d.room_azimuth_deg));
+        let continuing = self.last.is_some_and(|p| p.segment_id == d.segment_id);
+        let lone = self.last.is_none_or(|p| d.t - p.t > self.cfg.gap_s);
+        let (verdict, kind, aim) = if d.speech_activity && c.cluster.people >= 2 {
+            (Verdict::Rule4, QualifiedKind::Group, c.cluster.mean_deg)
+        } else if lone || continuing {
+            (Verdict::Rule1, QualifiedKind::Speaker, d.room_azimuth_deg)
+        } else {
+            (Verdict::Rule2, QualifiedKind::Neutral, self.neutral().unwrap_or(d.room_azimuth_deg))
+        };
+        self.last = Some(d);
+        let near = |a: f64| self.target.is_some_and(|t| wrap_delta(a, t).abs() <= self.cfg.min_turn_deg);
+        if near(d.room_azimuth_deg) || near(aim) {
+            return RuleDecision {
+                verdict: Verdict::Rule3,
+                qualified: None,
+                aim_deg: Some(aim),
+            };
+        }
+        self.target = Some(aim);
+        RuleDecision {
+            verdict,
+            qualified: Some(QualifiedDoa {
+                t: d.t,
+                kind,
+                target_room_deg: aim,
+                doa: d,
+            }),
+            aim_deg: Some(aim),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::ClusterInfo;
+
+    /// A DOA at time t from azimuth az, in segment seg, with speech activity and cluster people.
+    fn doa(t: f64, az: f64, seg: u64, speech: bool, people: usize, mean: f64) -> ClusteredDoa {
+        person(t, az, seg, speech, people, mean, 1)
+    }
+
+    fn person(t: f64, az: f64, seg: u64, speech: bool, people: usize, mean: f64, cluster: u64) -> ClusteredDoa {
+        ClusteredDoa {
+            doa: DoaEstimate {
+                t,
+                window_start: t - 0.3,
+                robot_azimuth_deg: az,
+                room_azimuth_deg: az,
+                heading_deg: 0.0,
+                confidence: 0.8,
+                segment_id: seg,
+                segment_start: t - 0.3,
+                speech_activity: speech,
+                while_turning: false,
+            },
+            cluster: ClusterInfo {
+                id: cluster,
+                mean_deg: mean,
+                members: people,
+                people,
+            },
+        }
+    }
+
+    /// A lone talker's DOA; the talker's cluster is numbered after their azimuth's tens.
+    fn lone(t: f64, az: f64, seg: u64) -> ClusteredDoa {
+        person(t, az, seg, false, 1, az, (az / 10.0).round() as u64)
+    }
+
+    /// Feeds DOAs in order; each expected entry is (verdict, Some(aim) if a turn qualifies).
+    fn check(name: &str, doas: &[ClusteredDoa], expected: &[(Verdict, Option<f64>)]) {
+        let mut g = RuleGate::new(RuleConfig::default());
+        for (i, (d, &(verdict, aim))) in doas.iter().zip(expected).enumerate() {
+            let r = g.handle_doa(d);
+            assert_eq!(r.verdict, verdict, "{name}: doa {i}");
+            match (r.qualified, aim) {
+                (None, None) => {}
+                (Some(q), Some(a)) => assert!(wrap_delta(q.target_room_deg, a).abs() < 0.01, "{name}: doa {i}: aim {} vs {a}", q.target_room_deg),
+                (q, a) => panic!("{name}: doa {i}: qualified {q:?}, expected {a:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn rule1_a_lone_speaker_after_silence_is_faced() {
+        check("first ever", &[lone(1.0, 90.0, 1)], &[(Verdict::Rule1, Some(90.0))]);
+        check(
+            "after a silence",
+            &[lone(1.0, 90.0, 1), lone(5.0, 200.0, 2)],
+            &[(Verdict::Rule1, Some(90.0)), (Verdict::Rule1, Some(200.0))],
+        );
+    }
+
+    #[test]
+    fn rule2_a_quick_exchange_looks_at_the_middle() {
+        check(
+            "two speakers 1 s apart",
+            &[lone(1.0, 60.0, 1), lone(2.0, 120.0, 2)],
+            &[(Verdict::Rule1, Some(60.0)), (Verdict::Rule2, Some(90.0))],
+        );
+        // Back and forth: the aim stays near the middle, so Rule 3 keeps the robot still.
+        check(
+            "back and forth",
+            &[lone(1.0, 60.0, 1), lone(2.0, 120.0, 2), lone(3.0, 62.0, 3), lone(3.9, 118.0, 4)],
+            &[(Verdict::Rule1, Some(60.0)), (Verdict::Rule2, Some(90.0)), (Verdict::Rule3, None), (Verdict::Rule3, None)],
+        );
+    }
+
+    #[test]
+    fn rule3_small_changes_never_turn() {
+        check(
+            "same direction again",
+            &[lone(1.0, 90.0, 1), lone(5.0, 93.0, 2), lone(9.0, 86.0, 3)],
+            &[(Verdict::Rule1, Some(90.0)), (Verdict::Rule3, None), (Verdict::Rule3, None)],
+        );
+    }
+
+    #[test]
+    fn rule3_wraps_at_zero() {
+        check(
+            "across 0°",
+            &[lone(1.0, 358.0, 1), lone(5.0, 2.0, 2), lone(9.0, 10.0, 3)],
+            &[(Verdict::Rule1, Some(358.0)), (Verdict::Rule3, None), (Verdict::Rule1, Some(10.0))],
+        );
+    }
+
+    #[test]
+    fn a_continuing_segment_never_triggers_rule2_against_itself() {
+        check(
+            "monologue drifting",
+            &[lone(1.0, 90.0, 1), lone(2.0, 97.0, 1), lone(3.0, 104.0, 1)],
+            &[(Verdict::Rule1, Some(90.0)), (Verdict::Rule1, Some(97.0)), (Verdict::Rule1, Some(104.0))],
+        );
+    }
+
+    #[test]
+    fn rule4_speech_from_a_group_aims_at_its_mean() {
+        check(
+            "group",
+            &[lone(1.0, 80.0, 1), doa(6.0, 100.0, 2, true, 3, 92.0), doa(7.0, 84.0, 3, true, 3, 91.0)],
+            &[(Verdict::Rule1, Some(80.0)), (Verdict::Rule4, Some(92.0)), (Verdict::Rule3, None)],
+        );
+        // Speech activity from a single person is Rule 1, not a group.
+        check("one person talking long", &[doa(1.0, 80.0, 1, true, 1, 80.0)], &[(Verdict::Rule1, Some(80.0))]);
+    }
+
+    #[test]
+    fn doas_heard_while_turning_or_unsure_never_qualify() {
+        let mut turning = lone(1.0, 90.0, 1);
+        turning.doa.while_turning = true;
+        let mut g = RuleGate::new(RuleConfig { min_confidence: 0.5, ..Default::default() });
+        assert_eq!(g.handle_doa(&turning).verdict, Verdict::WhileTurning);
+        let mut unsure = lone(2.0, 90.0, 2);
+        unsure.doa.confidence = 0.2;
+        assert_eq!(g.handle_doa(&unsure).verdict, Verdict::LowConfidence);
+        // Neither became the reference: the next DOA is a lone speaker.
+        assert_eq!(g.handle_doa(&lone(2.5, 200.0, 3)).verdict, Verdict::Rule1);
+    }
+}

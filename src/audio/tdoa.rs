@@ -1,0 +1,367 @@
+//! When to estimate a direction, over which audio, and in which frame (DESIGN.md section 4).
+//!
+//! [`TdoaCore`] keeps the last seconds of array audio, the VAD's frame verdicts and the base's
+//! headings, all by capture time, so it gives the same estimates whatever order its three inputs
+//! arrive in. A voiced segment gets its first estimate once it has lasted `min_voiced_s` (over
+//! the whole segment so far), then one every `update_s` while it continues (over the audio since
+//! the last). Only STFT frames the VAD called voiced enter an estimate. The robot-frame azimuth
+//! is turned into the room frame with the heading at the window's middle; a window during which
+//! the robot turned faster than `max_listen_rate_dps` is marked `while_turning`.
+
+use super::doa::{DoaConfig, DoaEstimator};
+use super::geometry::ArrayGeometry;
+use crate::angles::{lerp_angle, wrap_360};
+use crate::messages::{AudioFrame, DoaEstimate, Heading, VoiceActivity};
+use std::collections::VecDeque;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct TdoaConfig {
+    pub doa: DoaConfig,
+    pub min_voiced_s: f64,
+    pub update_s: f64,
+    /// Longest stretch of audio one estimate looks at.
+    pub max_window_s: f64,
+    pub max_listen_rate_dps: f64,
+    /// How much audio, VAD and heading history is kept.
+    pub history_s: f64,
+}
+
+impl TdoaConfig {
+    pub fn new(doa: DoaConfig) -> Self {
+        TdoaConfig {
+            doa,
+            min_voiced_s: 0.3,
+            update_s: 1.0,
+            max_window_s: 1.0,
+            max_listen_rate_dps: 20.0,
+            history_s: 4.0,
+        }
+    }
+}
+
+/// A window waiting for its audio.
+#[derive(Clone, Copy, Debug)]
+struct Request {
+    t0: f64,
+    t1: f64,
+    segment_id: u64,
+    segment_start: f64,
+    speech_activity: bool,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Track {
+    segment_id: u64,
+    /// End of the audio the last estimate covered, once there was one.
+    covered_until: Option<f64>,
+}
+
+pub struct TdoaCore {
+    cfg: TdoaConfig,
+    estimator: DoaEstimator,
+    fs: f64,
+    hop: usize,
+    /// Per-channel audio history and the capture time of its first sample.
+    audio: Vec<VecDeque<f32>>,
+    audio_t0: f64,
+    voice: VecDeque<VoiceActivity>,
+    headings: VecDeque<Heading>,
+    track: Option<Track>,
+    pending: VecDeque<Request>,
+    frame: Vec<Vec<f32>>,
+}
+
+impl TdoaCore {
+    pub fn new(geometry: &ArrayGeometry, cfg: TdoaConfig) -> Result<Self, String> {
+        let estimator = DoaEstimator::new(geometry, cfg.doa.clone())?;
+        let n = cfg.doa.frame_len;
+        Ok(TdoaCore {
+            fs: cfg.doa.sample_rate as f64,
+            hop: n / 2,
+            audio: vec![VecDeque::new(); geometry.mics.len()],
+            audio_t0: 0.0,
+            voice: VecDeque::new(),
+            headings: VecDeque::new(),
+            track: None,
+            pending: VecDeque::new(),
+            frame: vec![vec![0.0; n]; geometry.mics.len()],
+            estimator,
+            cfg,
+        })
+    }
+
+    fn audio_end(&self) -> f64 {
+        self.audio_t0 + self.audio.first().map_or(0, |c| c.len()) as f64 / self.fs
+    }
+
+    /// A block of array audio; returns the estimates it completed.
+    pub fn on_audio(&mut self, a: &AudioFrame) -> Result<Vec<DoaEstimate>, String> {
+        if a.samples.nrows() != self.audio.len() {
+            return Err(format!("audio has {} channels but the array has {} mics", a.samples.nrows(), self.audio.len()));
+        }
+        if a.sample_rate as f64 != self.fs {
+            return Err(format!("audio at {} Hz, but DOA is set up for {} Hz", a.sample_rate, self.fs));
+        }
+        let empty = self.audio[0].is_empty();
+        if empty || (a.t - self.audio_end()).abs() > 0.5 / self.fs {
+            // First block, or a gap: the history starts again here.
+            self.audio.iter_mut().for_each(VecDeque::clear);
+            self.audio_t0 = a.t;
+        }
+        for (ring, row) in self.audio.iter_mut().zip(a.samples.rows()) {
+            ring.extend(row.iter().copied());
+        }
+        let keep = (self.cfg.history_s * self.fs) as usize;
+        let excess = self.audio[0].len().saturating_sub(keep);
+        if excess > 0 {
+            for ring in &mut self.audio {
+                ring.drain(..excess);
+            }
+            self.audio_t0 += excess as f64 / self.fs;
+        }
+        Ok(self.serve())
+    }
+
+    pub fn on_heading(&mut self, h: &Heading) {
+        self.headings.push_back(*h);
+        while self.headings.front().is_some_and(|f| h.t - f.t > self.cfg.history_s) {
+            self.headings.pop_front();
+        }
+    }
+
+    /// A VAD verdict; returns the estimates it completed (if the audio is already here).
+    pub fn on_voice(&mut self, v: &VoiceActivity) -> Vec<DoaEstimate> {
+        self.voice.push_back(*v);
+        while self.voice.front().is_some_and(|f| v.t_end - f.t_end > self.cfg.history_s) {
+            self.voice.pop_front();
+        }
+        match v.segment {
+            None => self.track = None,
+            Some(seg) => {
+                if self.track.is_none_or(|t| t.segment_id != seg.id) {
+                    self.track = Some(Track {
+                        segment_id: seg.id,
+                        covered_until: None,
+                    });
+                }
+                let track = self.track.as_mut().expect("just set");
+                let due = match track.covered_until {
+                    None => v.t_end - seg.start >= self.cfg.min_voiced_s - 1e-9,
+                    Some(until) => v.t_end - until >= self.cfg.update_s - 1e-9,
+                };
+                if due {
+                    let from = track.covered_until.unwrap_or(seg.start).max(v.t_end - self.cfg.max_window_s);
+                    track.covered_until = Some(v.t_end);
+                    self.pending.push_back(Request {
+                        t0: from,
+                        t1: v.t_end,
+                        segment_id: seg.id,
+                        segment_start: seg.start,
+                        speech_activity: seg.speech_activity,
+                    });
+                }
+                if v.edge == crate::messages::SegmentEdge::Ended {
+                    self.track = None;
+                }
+            }
+        }
+        self.serve()
+    }
+
+    /// Estimates every pending window whose audio has arrived.
+    fn serve(&mut self) -> Vec<DoaEstimate> {
+        let mut out = Vec::new();
+        while let Some(r) = self.pending.front().copied() {
+            if r.t1 > self.audio_end() + 0.5 / self.fs {
+                break;
+            }
+            self.pending.pop_front();
+            if let Some(d) = self.estimate(r) {
+                out.push(d);
+            }
+        }
+        out
+    }
+
+    fn voiced_at(&self, t: f64) -> bool {
+        self.voice.iter().any(|v| v.t <= t && t < v.t_end && v.voiced)
+    }
+
+    /// Heading (room frame) and turn rate at capture time `t`; 0 without a base.
+    pub fn heading_at(&self, t: f64) -> (f64, f64) {
+        let h = &self.headings;
+        match h.iter().position(|x| x.t >= t) {
+            None => h.back().map_or((0.0, 0.0), |x| (x.heading_deg, x.rate_dps)),
+            Some(0) => (h[0].heading_deg, h[0].rate_dps),
+            Some(i) => {
+                let (a, b) = (&h[i - 1], &h[i]);
+                let f = if b.t > a.t { (t - a.t) / (b.t - a.t) } else { 1.0 };
+                (lerp_angle(a.heading_deg, b.heading_deg, f), a.rate_dps + (b.rate_dps - a.rate_dps) * f)
+            }
+        }
+    }
+
+    fn max_rate_between(&self, t0: f64, t1: f64) -> f64 {
+        let inside = self.headings.iter().filter(|h| h.t >= t0 && h.t <= t1).map(|h| h.rate_dps.abs());
+        inside.fold(self.heading_at(t0).1.abs().max(self.heading_at(t1).1.abs()), f64::max)
+    }
+
+    fn estimate(&mut self, r: Request) -> Option<DoaEstimate> {
+        let n = self.cfg.doa.frame_len;
+        let frame_s = n as f64 / self.fs;
+        self.estimator.clear();
+        // STFT frames on the audio history's sample grid, inside [t0, t1].
+        let first = ((r.t0 - self.audio_t0) * self.fs).ceil().max(0.0) as usize;
+        let last = ((r.t1 - self.audio_t0) * self.fs).floor() as usize;
+        let mut start = first;
+        while start + n <= last.min(self.audio[0].len()) {
+            let t = self.audio_t0 + start as f64 / self.fs;
+            if self.voiced_at(t + frame_s / 2.0) {
+                for (dst, ring) in self.frame.iter_mut().zip(&self.audio) {
+                    for (d, s) in dst.iter_mut().zip(ring.range(start..start + n)) {
+                        *d = *s;
+                    }
+                }
+                let views: Vec<&[f32]> = self.frame.iter().map(Vec::as_slice).collect();
+                self.estimator.add_frame(&views);
+            }
+            start += self.hop;
+        }
+        let result = self.estimator.estimate()?;
+        let (heading, _) = self.heading_at(0.5 * (r.t0 + r.t1));
+        Some(DoaEstimate {
+            t: r.t1,
+            window_start: r.t0,
+            robot_azimuth_deg: result.azimuth_deg,
+            room_azimuth_deg: wrap_360(result.azimuth_deg + heading),
+            heading_deg: heading,
+            confidence: result.confidence,
+            segment_id: r.segment_id,
+            segment_start: r.segment_start,
+            speech_activity: r.speech_activity,
+            while_turning: self.max_rate_between(r.t0, r.t1) > self.cfg.max_listen_rate_dps,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::audio::doa::DoaMethod;
+    use crate::audio::testing::{far_field_noise, wrap_error};
+    use crate::messages::{SegmentEdge, VoicedSegment};
+    use ndarray::Array2;
+    use std::sync::Arc;
+
+    const FS: f64 = 16000.0;
+
+    fn core() -> TdoaCore {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        TdoaCore::new(&g, TdoaConfig::new(DoaConfig::new(DoaMethod::Srp, 16000))).unwrap()
+    }
+
+    /// 3 s of a source at 60° (robot frame), in 20 ms blocks.
+    fn blocks() -> Vec<AudioFrame> {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let s = far_field_noise(&g, 60.0, 0.0, 16000, 48000, 11);
+        (0..150)
+            .map(|b| AudioFrame {
+                t: b as f64 * 0.02,
+                sample_rate: 16000,
+                samples: Arc::new(Array2::from_shape_fn((4, 320), |(m, i)| s[m][b * 320 + i])),
+            })
+            .collect()
+    }
+
+    /// VAD frames of 16 ms: voiced from 0.5 s to 2.5 s, one segment.
+    fn verdicts() -> Vec<VoiceActivity> {
+        (0..187)
+            .map(|i| {
+                let t = i as f64 * 0.016;
+                let voiced = (0.5..2.5).contains(&t);
+                VoiceActivity {
+                    t,
+                    t_end: t + 0.016,
+                    voiced,
+                    segment: voiced.then(|| VoicedSegment {
+                        id: 7,
+                        start: 0.496,
+                        length_s: t + 0.016 - 0.496,
+                        speech_activity: t + 0.016 - 0.496 > 1.0,
+                    }),
+                    edge: SegmentEdge::None,
+                }
+            })
+            .collect()
+    }
+
+    fn heading(t: f64, heading_deg: f64, rate_dps: f64) -> Heading {
+        Heading { t, heading_deg, rate_dps }
+    }
+
+    #[test]
+    fn estimates_come_after_min_voiced_then_every_update_whatever_the_input_order() {
+        for audio_first in [true, false] {
+            let mut c = core();
+            c.on_heading(&heading(0.0, 100.0, 0.0));
+            c.on_heading(&heading(3.0, 100.0, 0.0));
+            let mut out = Vec::new();
+            if audio_first {
+                for b in blocks() {
+                    out.extend(c.on_audio(&b).unwrap());
+                }
+                for v in verdicts() {
+                    out.extend(c.on_voice(&v));
+                }
+            } else {
+                for v in verdicts() {
+                    out.extend(c.on_voice(&v));
+                }
+                for b in blocks() {
+                    out.extend(c.on_audio(&b).unwrap());
+                }
+            }
+            let times: Vec<f64> = out.iter().map(|d| (d.t * 1000.0).round() / 1000.0).collect();
+            // First once 0.3 s of the segment has passed, then every 1.0 s of it.
+            assert_eq!(times, vec![0.8, 1.808], "audio first: {audio_first}");
+            for d in &out {
+                assert!(wrap_error(d.robot_azimuth_deg, 60.0) < 1.5, "{d:?}");
+                assert!(wrap_error(d.room_azimuth_deg, 160.0) < 1.5, "{d:?}");
+                assert!(!d.while_turning);
+            }
+            assert!(!out[0].speech_activity && out[1].speech_activity);
+        }
+    }
+
+    #[test]
+    fn windows_captured_while_turning_fast_are_marked() {
+        let mut c = core();
+        for i in 0..=150 {
+            let t = i as f64 * 0.02;
+            c.on_heading(&heading(t, wrap_360(40.0 * t), 40.0));
+        }
+        let mut out = Vec::new();
+        for b in blocks() {
+            out.extend(c.on_audio(&b).unwrap());
+        }
+        for v in verdicts() {
+            out.extend(c.on_voice(&v));
+        }
+        assert!(!out.is_empty());
+        assert!(out.iter().all(|d| d.while_turning));
+        // The room azimuth uses the heading at the window's middle.
+        let d = &out[0];
+        let mid = 0.5 * (d.window_start + d.t);
+        assert!((d.heading_deg - wrap_360(40.0 * mid)).abs() < 0.5, "{d:?}");
+    }
+
+    #[test]
+    fn heading_is_interpolated_the_short_way_across_zero() {
+        let mut c = core();
+        c.on_heading(&heading(1.0, 350.0, 0.0));
+        c.on_heading(&heading(2.0, 10.0, 0.0));
+        assert!((c.heading_at(1.5).0 - 0.0).abs() < 1e-9 || (c.heading_at(1.5).0 - 360.0).abs() < 1e-9);
+        assert_eq!(c.heading_at(5.0).0, 10.0);
+        let _ = FS;
+    }
+}
