@@ -11,5 +11,7 @@ pub mod messages;
 pub mod pipeline;
 pub mod runtime;
 pub mod audio;
+pub mod fixtures;
 pub mod base;
+pub mod bench;
 pub mod sim;

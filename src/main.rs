@@ -44,6 +44,29 @@ enum Command {
     Check {
         file: PathBuf,
     },
+    /// Direction of arrival on a multichannel WAV recording, window by window.
+    Doa {
+        file: PathBuf,
+        /// Array preset (channel k = mic k).
+        #[arg(long, default_value = "respeaker4", conflicts_with = "mics")]
+        array: String,
+        /// Mic positions instead of a preset: "x,y,z;x,y,z;..." in metres, robot frame.
+        #[arg(long)]
+        mics: Option<String>,
+        /// Window length; windows are consecutive and start at t = 0.
+        #[arg(long, default_value_t = 200)]
+        window_ms: u32,
+        #[arg(long, value_enum, default_value_t = MethodArg::Srp)]
+        method: MethodArg,
+        /// One JSON object per window: t0, t1, voice, azimuth_deg (robot frame), confidence.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure: DOA accuracy, VAD rates, CPU and latency (see README for the figures).
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
     /// Check a Kobuki base by hand: status, turn, spin, stop.
     Base {
         /// Serial device of the base (for example /dev/kobuki), or "sim" for the simulated base.
@@ -52,6 +75,26 @@ enum Command {
         #[command(subcommand)]
         action: BaseAction,
     },
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// The audio chain on simulated rooms: DOA error by RT60 and SNR, VAD, CPU, latency.
+    Audio {
+        /// Talker placements per condition.
+        #[arg(long, default_value_t = 12)]
+        placements: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum MethodArg {
+    /// SRP-PHAT over all mic pairs, sub-sample, azimuth × elevation search (ours).
+    Srp,
+    /// The paper's integer-lag GCC-PHAT on the two diagonals (baseline).
+    Gcc2pair,
 }
 
 #[derive(Subcommand)]
@@ -91,6 +134,15 @@ fn main() -> ExitCode {
         } => run(&file, duration, events.as_deref(), stats, faults, !no_reload),
         Command::Check { file } => check(&file),
         Command::Base { port, action } => base(&port, action),
+        Command::Bench { what } => bench(what),
+        Command::Doa {
+            file,
+            array,
+            mics,
+            window_ms,
+            method,
+            json,
+        } => doa(&file, &array, mics.as_deref(), window_ms, method, json),
     };
     result.unwrap_or_else(|Failure(message)| {
         eprintln!("avatar: {message}");
@@ -182,5 +234,56 @@ fn base(port: &str, action: BaseAction) -> Result<ExitCode, Failure> {
     .map_err(|e| Failure(format!("cannot handle Ctrl-C: {e}")))?;
     let report = manual::run(port, command, Default::default(), interrupt).map_err(Failure)?;
     println!("{report}");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn doa(file: &Path, array: &str, mics: Option<&str>, window_ms: u32, method: MethodArg, json: bool) -> Result<ExitCode, Failure> {
+    use avatar::audio::{doa::DoaMethod, geometry::ArrayGeometry, offline::OfflineDoa, vad, wav};
+    let geometry = match mics {
+        Some(m) => ArrayGeometry::parse_mics(m).map_err(|e| Failure(format!("--mics: {e}")))?,
+        None => ArrayGeometry::preset(array)
+            .ok_or_else(|| Failure(format!("--array: unknown array \"{array}\" (known: {})", ArrayGeometry::PRESETS.join(", "))))?,
+    };
+    if window_ms < 32 {
+        return Err(Failure(format!("--window-ms {window_ms}: a window must hold at least one 32 ms frame")));
+    }
+    let (channels, rate) = wav::read_planar(file).map_err(Failure)?;
+    if channels.len() != geometry.mics.len() {
+        return Err(Failure(format!(
+            "{}: {} channels, but the array has {} mics (channel k must be mic k)",
+            file.display(),
+            channels.len(),
+            geometry.mics.len()
+        )));
+    }
+    if rate != 16_000 {
+        return Err(Failure(format!("{}: {rate} Hz; the VAD and DOA expect 16000 Hz audio", file.display())));
+    }
+    let method = match method {
+        MethodArg::Srp => DoaMethod::Srp,
+        MethodArg::Gcc2pair => DoaMethod::Gcc2pair,
+    };
+    let mut offline = OfflineDoa::new(&geometry, method, rate, vad::VadConfig::new(vad::VadEngine::Earshot)).map_err(Failure)?;
+    let windows = offline.analyse(&channels, window_ms as f64 / 1000.0).map_err(Failure)?;
+    if json {
+        for w in &windows {
+            println!("{}", serde_json::to_string(w).expect("plain numbers serialise"));
+        }
+    } else {
+        println!("{:>8} {:>8} {:>6} {:>9} {:>6}", "t0_s", "t1_s", "voice", "azimuth", "conf");
+        for w in &windows {
+            let az = w.azimuth_deg.map_or("-".to_string(), |a| format!("{a:.1}"));
+            println!("{:>8.3} {:>8.3} {:>6} {:>9} {:>6.2}", w.t0, w.t1, if w.voice { "yes" } else { "no" }, az, w.confidence);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench(what: BenchWhat) -> Result<ExitCode, Failure> {
+    let report = match what {
+        BenchWhat::Audio { placements, seed } => avatar::bench::audio::run(&avatar::bench::audio::Options { placements, seed }),
+    }
+    .map_err(Failure)?;
+    print!("{report}");
     Ok(ExitCode::SUCCESS)
 }

@@ -38,13 +38,13 @@ pub const KIND: KindSpec = KindSpec {
             required: false,
         },
     ],
-    rate: RateSpec {
+    rate: Some(RateSpec {
         default_hz: 50.0,
         min_hz: 50.0,
         max_hz: 50.0,
         meaning: "feedback packets per second (the Kobuki streams at 50 Hz)",
         bounded_by_input: None,
-    },
+    }),
     parse,
     build,
 };

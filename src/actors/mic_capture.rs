@@ -35,13 +35,13 @@ pub const KIND: KindSpec = KindSpec {
         kind: MessageKind::Audio,
         required: false,
     }],
-    rate: RateSpec {
+    rate: Some(RateSpec {
         default_hz: 50.0,
         min_hz: 31.25,
         max_hz: 62.5,
         meaning: "audio blocks per second (16 to 32 ms blocks)",
         bounded_by_input: None,
-    },
+    }),
     parse,
     build,
 };

@@ -2,4 +2,5 @@
 //! decisions out; no clock, no I/O, no actix.
 
 pub mod cluster;
+pub mod fsm;
 pub mod rules;

@@ -34,6 +34,11 @@ pub struct DoaConfig {
     pub band_hz: (f64, f64),
     pub az_step_deg: f64,
     pub elevations_deg: Vec<f64>,
+    /// Weight each time-frequency bin by how much its power rose over the previous frames
+    /// (0 when it fell): onsets carry the direct sound, the decay carries the room.
+    pub onset_weighting: bool,
+    /// PHAT-β: cross-spectra are divided by their magnitude to this power (1 = full PHAT).
+    pub phat_beta: f32,
 }
 
 impl DoaConfig {
@@ -49,6 +54,8 @@ impl DoaConfig {
             band_hz,
             az_step_deg: 1.0,
             elevations_deg: vec![0.0, 10.0, 20.0, 30.0, 40.0, 50.0],
+            onset_weighting: method == DoaMethod::Srp,
+            phat_beta: 1.0,
         }
     }
 }
@@ -80,7 +87,12 @@ pub struct DoaEstimator {
     bins: usize,
     /// Sum over frames of the PHAT cross-spectrum, `pairs × bins`.
     acc: Vec<Complex<f64>>,
+    /// Sum of the magnitudes that went into `acc`, per pair: its GCC's scale.
+    acc_weight: Vec<f64>,
     frames: usize,
+    /// Smoothed mic-averaged power per bin of the previous frames, and this frame's weights.
+    background: Vec<f32>,
+    weights: Vec<f32>,
     /// Lag grid: lag `l` is `lag0 + l·lag_step` seconds.
     lag0: f64,
     lag_step: f64,
@@ -156,6 +168,9 @@ impl DoaEstimator {
             fft,
             window,
             acc: vec![Complex::new(0.0, 0.0); pairs.len() * bins],
+            acc_weight: vec![0.0; pairs.len()],
+            background: vec![0.0; bins],
+            weights: vec![1.0; bins],
             gcc: vec![0.0; pairs.len() * lags],
             pairs,
             baselines,
@@ -183,6 +198,8 @@ impl DoaEstimator {
 
     pub fn clear(&mut self) {
         self.acc.iter_mut().for_each(|c| *c = Complex::new(0.0, 0.0));
+        self.acc_weight.iter_mut().for_each(|w| *w = 0.0);
+        self.background.iter_mut().for_each(|b| *b = 0.0);
         self.frames = 0;
     }
 
@@ -195,25 +212,40 @@ impl DoaEstimator {
             // Lengths come from the plan, so this cannot fail.
             let _ = self.fft.process_with_scratch(&mut self.input, &mut self.spectra[m], &mut self.scratch);
         }
+        if self.cfg.onset_weighting {
+            let mics = self.spectra.len() as f32;
+            for b in 0..self.bins {
+                let k = self.first_bin + b;
+                let p = self.spectra.iter().map(|s| s[k].norm_sqr()).sum::<f32>() / mics;
+                let bg = self.background[b];
+                self.weights[b] = if self.frames == 0 || p <= 0.0 { 1.0 } else { ((p - bg) / p).clamp(0.0, 1.0) };
+                // The room's decay: about 20 dB over ten frames (160 ms) forgets the past.
+                self.background[b] = (0.63 * bg).max(p);
+            }
+        }
         for (p, &(i, j)) in self.pairs.iter().enumerate() {
             let (xi, xj) = (&self.spectra[i], &self.spectra[j]);
             let acc = &mut self.acc[p * self.bins..(p + 1) * self.bins];
+            let mut total = 0.0f64;
             for (b, a) in acc.iter_mut().enumerate() {
                 let k = self.first_bin + b;
                 let c = xi[k] * xj[k].conj();
                 let m = c.norm();
                 if m > 1e-20 {
-                    *a += Complex::new((c.re / m) as f64, (c.im / m) as f64);
+                    let w = self.weights[b] / if self.cfg.phat_beta == 1.0 { m } else { m.powf(self.cfg.phat_beta) };
+                    *a += Complex::new((c.re * w) as f64, (c.im * w) as f64);
+                    total += (m * w) as f64;
                 }
             }
+            self.acc_weight[p] += total;
         }
         self.frames += 1;
     }
 
     /// Each pair's GCC on the lag grid, normalised to [-1, 1].
     fn compute_gcc(&mut self) {
-        let norm = 1.0 / (self.frames as f64 * self.bins as f64);
         for p in 0..self.pairs.len() {
+            let norm = 1.0 / self.acc_weight[p].max(1e-30);
             let acc = &self.acc[p * self.bins..(p + 1) * self.bins];
             for l in 0..self.lags {
                 let (cs, sn) = (&self.cos[l * self.bins..(l + 1) * self.bins], &self.sin[l * self.bins..(l + 1) * self.bins]);

@@ -3,6 +3,7 @@
 
 pub mod doa;
 pub mod geometry;
+pub mod offline;
 pub mod tdoa;
 #[cfg(test)]
 pub mod testing;

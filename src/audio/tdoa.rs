@@ -4,7 +4,9 @@
 //! headings, all by capture time, so it gives the same estimates whatever order its three inputs
 //! arrive in. A voiced segment gets its first estimate once it has lasted `min_voiced_s` (over
 //! the whole segment so far), then one every `update_s` while it continues (over the audio since
-//! the last). Only STFT frames the VAD called voiced enter an estimate. The robot-frame azimuth
+//! the last). Every STFT frame from the segment's start to its last voiced frame enters an
+//! estimate (the hangover after it does not): consonants are broadband onsets, the best frames
+//! for direction, and onset weighting discounts the room's decay. The robot-frame azimuth
 //! is turned into the room frame with the heading at the window's middle; a window during which
 //! the robot turned faster than `max_listen_rate_dps` is marked `while_turning`.
 
@@ -183,8 +185,9 @@ impl TdoaCore {
         out
     }
 
-    fn voiced_at(&self, t: f64) -> bool {
-        self.voice.iter().any(|v| v.t <= t && t < v.t_end && v.voiced)
+    /// End of the last voiced frame at or before `t`.
+    fn last_voiced_before(&self, t: f64) -> Option<f64> {
+        self.voice.iter().rev().find(|v| v.voiced && v.t_end <= t + 1e-9).map(|v| v.t_end)
     }
 
     /// Heading (room frame) and turn rate at capture time `t`; 0 without a base.
@@ -211,20 +214,18 @@ impl TdoaCore {
         let frame_s = n as f64 / self.fs;
         self.estimator.clear();
         // STFT frames on the audio history's sample grid, inside [t0, t1].
+        let end = self.last_voiced_before(r.t1).unwrap_or(r.t1).max(r.t0 + frame_s);
         let first = ((r.t0 - self.audio_t0) * self.fs).ceil().max(0.0) as usize;
-        let last = ((r.t1 - self.audio_t0) * self.fs).floor() as usize;
+        let last = ((end - self.audio_t0) * self.fs).floor() as usize;
         let mut start = first;
         while start + n <= last.min(self.audio[0].len()) {
-            let t = self.audio_t0 + start as f64 / self.fs;
-            if self.voiced_at(t + frame_s / 2.0) {
-                for (dst, ring) in self.frame.iter_mut().zip(&self.audio) {
-                    for (d, s) in dst.iter_mut().zip(ring.range(start..start + n)) {
-                        *d = *s;
-                    }
+            for (dst, ring) in self.frame.iter_mut().zip(&self.audio) {
+                for (d, s) in dst.iter_mut().zip(ring.range(start..start + n)) {
+                    *d = *s;
                 }
-                let views: Vec<&[f32]> = self.frame.iter().map(Vec::as_slice).collect();
-                self.estimator.add_frame(&views);
             }
+            let views: Vec<&[f32]> = self.frame.iter().map(Vec::as_slice).collect();
+            self.estimator.add_frame(&views);
             start += self.hop;
         }
         let result = self.estimator.estimate()?;

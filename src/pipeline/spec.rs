@@ -40,6 +40,7 @@ pub struct RateSpec {
 pub struct ParseContext<'a> {
     /// Directory of the pipeline file: relative paths in parameters are relative to it.
     pub base_dir: &'a Path,
+    /// The actor's rate (0 for event-driven kinds).
     pub rate_hz: f64,
 }
 
@@ -59,7 +60,8 @@ pub struct KindSpec {
     pub summary: &'static str,
     pub inputs: &'static [PortSpec],
     pub outputs: &'static [PortSpec],
-    pub rate: RateSpec,
+    /// `None` for actors that handle each message as it comes (no `rate_hz`).
+    pub rate: Option<RateSpec>,
     /// Reads the `params` table; `None` when an error was reported through `Params`.
     pub parse: fn(&mut Params<'_>, &ParseContext<'_>) -> Option<ActorConfig>,
     /// Builds a fresh behavior, for the first start and for every restart.

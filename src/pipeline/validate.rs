@@ -39,7 +39,7 @@ pub fn parse(source: &SourceText, kinds: &'static [KindSpec]) -> Result<Pipeline
     let edges = v.edges(&file, &actors);
     v.required_inputs(&file, &actors, &edges);
     v.rates_against_inputs(&file, &actors, &edges);
-    v.blocking_cycles(&file, &edges);
+    v.blocking_cycles(&edges);
     let groups = v.groups(&file, &actors);
     let faults = v.faults(&file, &actors);
     if !v.errors.is_empty() {
@@ -120,19 +120,23 @@ impl Validator<'_> {
                 .hint = Some(hint);
             return None;
         };
-        let rate_hz = match &s.rate_hz {
-            None => kind.rate.default_hz,
-            Some(r) => {
+        let rate_hz = match (&kind.rate, &s.rate_hz) {
+            (None, None) => 0.0,
+            (None, Some(r)) => {
+                self.error(r.span(), format!("actor \"{}\" ({}) handles each message as it comes and takes no rate_hz", name.get_ref(), kind.name))
+                    .hint = Some("remove rate_hz".into());
+                0.0
+            }
+            (Some(spec), None) => spec.default_hz,
+            (Some(spec), Some(r)) => {
                 let hz = *r.get_ref();
-                let r_ = &kind.rate;
-                if !(hz.is_finite() && hz >= r_.min_hz && hz <= r_.max_hz) {
-                    let limit = if hz > r_.max_hz {
-                        format!("more than actor \"{}\" can honour: at most {} Hz", name.get_ref(), r_.max_hz)
+                if !(hz.is_finite() && hz >= spec.min_hz && hz <= spec.max_hz) {
+                    let limit = if hz > spec.max_hz {
+                        format!("more than actor \"{}\" can honour: at most {} Hz", name.get_ref(), spec.max_hz)
                     } else {
-                        format!("less than actor \"{}\" can honour: at least {} Hz", name.get_ref(), r_.min_hz)
+                        format!("less than actor \"{}\" can honour: at least {} Hz", name.get_ref(), spec.min_hz)
                     };
-                    self.error(r.span(), format!("rate_hz = {hz} is {limit}")).hint =
-                        Some(format!("{} rate_hz counts {}", kind.name, r_.meaning));
+                    self.error(r.span(), format!("rate_hz = {hz} is {limit}")).hint = Some(format!("{} rate_hz counts {}", kind.name, spec.meaning));
                 }
                 hz
             }
@@ -286,11 +290,11 @@ impl Validator<'_> {
     }
 
     fn rates_against_inputs(&mut self, file: &PipelineFile, actors: &[(Range<usize>, ActorSpec)], edges: &[(Range<usize>, EdgeSpec)]) {
-        let rate_of: HashMap<&str, f64> = actors.iter().map(|(_, a)| (a.name.as_str(), a.rate_hz)).collect();
+        let rate_of: HashMap<&str, f64> = actors.iter().filter(|(_, a)| a.kind.rate.is_some()).map(|(_, a)| (a.name.as_str(), a.rate_hz)).collect();
         for (_, a) in actors {
-            let Some(port) = a.kind.rate.bounded_by_input else { continue };
+            let Some(port) = a.kind.rate.as_ref().and_then(|r| r.bounded_by_input) else { continue };
             for (_, e) in edges.iter().filter(|(_, e)| e.to.actor == a.name && e.to.port == port) {
-                let upstream = rate_of[e.from.actor.as_str()];
+                let Some(&upstream) = rate_of.get(e.from.actor.as_str()) else { continue };
                 if a.rate_hz > upstream + 1e-9 {
                     let span = file
                         .actor
@@ -311,7 +315,7 @@ impl Validator<'_> {
         }
     }
 
-    fn blocking_cycles(&mut self, file: &PipelineFile, edges: &[(Range<usize>, EdgeSpec)]) {
+    fn blocking_cycles(&mut self, edges: &[(Range<usize>, EdgeSpec)]) {
         let blocking: Vec<&(Range<usize>, EdgeSpec)> = edges.iter().filter(|(_, e)| e.policy == OverflowPolicy::Block).collect();
         let mut reported: HashSet<Vec<String>> = HashSet::new();
         for start in &blocking {
@@ -324,7 +328,6 @@ impl Validator<'_> {
                     key.pop();
                     key.sort();
                     if reported.insert(key) {
-                        let _ = file;
                         self.error(
                             start.0.clone(),
                             format!("edges with policy \"block\" form a cycle ({}): full mailboxes would deadlock it", path.join(" -> ")),

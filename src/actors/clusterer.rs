@@ -1,0 +1,51 @@
+//! Clusterer: groups DOAs by direction in the room frame, and says who is in each group.
+
+use crate::attention::cluster::{ClusterConfig, Clusterer as Core};
+use crate::messages::{ClusteredDoa, Message, MessageKind};
+use crate::pipeline::params::Params;
+use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
+use crate::runtime::behavior::{Behavior, Outbox};
+use std::sync::Arc;
+
+pub const KIND: KindSpec = KindSpec {
+    name: "clusterer",
+    summary: "online clustering of DOAs in the room frame",
+    inputs: &[PortSpec {
+        name: "doa",
+        kind: MessageKind::Doa,
+        required: true,
+    }],
+    outputs: &[PortSpec {
+        name: "clustered",
+        kind: MessageKind::ClusteredDoa,
+        required: false,
+    }],
+    rate: None,
+    parse,
+    build,
+};
+
+fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
+    let d = ClusterConfig::default();
+    Some(Arc::new(ClusterConfig {
+        radius_deg: p.or("radius_deg", d.radius_deg),
+        forget_s: p.or("forget_s", d.forget_s),
+        person_gap_deg: p.or("person_gap_deg", d.person_gap_deg),
+    }))
+}
+
+fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
+    Ok(Box::new(Clusterer(Core::new(*spec.config::<ClusterConfig>()))))
+}
+
+pub struct Clusterer(Core);
+
+impl Behavior for Clusterer {
+    fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
+        if let Message::Doa(doa) = msg {
+            let cluster = self.0.add(&doa);
+            out.send(Message::ClusteredDoa(ClusteredDoa { doa, cluster }));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,136 @@
+//! Tdoa: direction of arrival of each voiced segment, in the robot and the room frame.
+//!
+//! The shell around [`TdoaCore`]: audio, VAD verdicts and headings go in by capture time, and
+//! every estimate the core completes is sent on `doa` and logged as a `doa` event.
+
+use crate::audio::doa::{DoaConfig, DoaMethod};
+use crate::audio::geometry::ArrayGeometry;
+use crate::audio::tdoa::{TdoaConfig, TdoaCore};
+use crate::fields;
+use crate::messages::{Message, MessageKind};
+use crate::pipeline::params::Params;
+use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::behavior::{Behavior, Outbox};
+use std::sync::Arc;
+
+pub const KIND: KindSpec = KindSpec {
+    name: "tdoa",
+    summary: "direction of arrival of voiced segments (SRP-PHAT over all pairs, or the paper's gcc2pair)",
+    inputs: &[
+        PortSpec {
+            name: "audio",
+            kind: MessageKind::Audio,
+            required: true,
+        },
+        PortSpec {
+            name: "voice",
+            kind: MessageKind::Voice,
+            required: true,
+        },
+        PortSpec {
+            name: "heading",
+            kind: MessageKind::Heading,
+            required: false,
+        },
+    ],
+    outputs: &[PortSpec {
+        name: "doa",
+        kind: MessageKind::Doa,
+        required: false,
+    }],
+    rate: Some(RateSpec {
+        default_hz: 1.0,
+        min_hz: 0.2,
+        max_hz: 5.0,
+        meaning: "estimates per second while a segment continues (windows of 200 ms or more)",
+        bounded_by_input: None,
+    }),
+    parse,
+    build,
+};
+
+#[derive(Clone, Debug)]
+pub struct TdoaActorConfig {
+    pub geometry: ArrayGeometry,
+    pub tdoa: TdoaConfig,
+}
+
+/// Reads `array = "respeaker4"` or `mics = [[x, y, z], ...]`.
+pub fn parse_geometry(p: &mut Params<'_>) -> Option<ArrayGeometry> {
+    let mics: Option<Vec<[f64; 3]>> = p.optional("mics");
+    let array: Option<String> = p.optional("array");
+    match (mics, array) {
+        (Some(_), Some(_)) => {
+            p.reject("mics", "give either array or mics, not both");
+            None
+        }
+        (Some(m), None) => ArrayGeometry::new(m).map_err(|e| p.reject("mics", e)).ok(),
+        (None, name) => {
+            let name = name.unwrap_or_else(|| "respeaker4".into());
+            let g = ArrayGeometry::preset(&name);
+            if g.is_none() {
+                p.reject("array", format!("unknown array \"{name}\"; known: {}", ArrayGeometry::PRESETS.join(", ")));
+            }
+            g
+        }
+    }
+}
+
+fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
+    let geometry = parse_geometry(p);
+    let method = p.or("method", DoaMethod::Srp);
+    let mut doa = DoaConfig::new(method, p.or("sample_rate", 16_000));
+    doa.band_hz = p.or("band_hz", doa.band_hz);
+    doa.az_step_deg = p.or("az_step_deg", doa.az_step_deg);
+    doa.elevations_deg = p.or("elevations_deg", doa.elevations_deg.clone());
+    let mut tdoa = TdoaConfig::new(doa);
+    tdoa.update_s = 1.0 / ctx.rate_hz;
+    tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);
+    tdoa.max_window_s = p.or("max_window_s", tdoa.max_window_s);
+    tdoa.max_listen_rate_dps = p.or("max_listen_rate_dps", tdoa.max_listen_rate_dps);
+    if !(tdoa.doa.band_hz.0 < tdoa.doa.band_hz.1) {
+        p.reject("band_hz", "expected [low, high] with low < high");
+    }
+    if !(tdoa.doa.az_step_deg > 0.0 && tdoa.doa.az_step_deg <= 10.0) {
+        p.reject("az_step_deg", "expected more than 0 and at most 10 degrees");
+    }
+    Some(Arc::new(TdoaActorConfig { geometry: geometry?, tdoa }))
+}
+
+fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
+    let cfg = spec.config::<TdoaActorConfig>();
+    Ok(Box::new(Tdoa {
+        core: TdoaCore::new(&cfg.geometry, cfg.tdoa.clone())?,
+    }))
+}
+
+pub struct Tdoa {
+    core: TdoaCore,
+}
+
+impl Behavior for Tdoa {
+    fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
+        let estimates = match msg {
+            Message::Audio(a) => self.core.on_audio(&a)?,
+            Message::Voice(v) => self.core.on_voice(&v),
+            Message::Heading(h) => {
+                self.core.on_heading(&h);
+                Vec::new()
+            }
+            _ => Vec::new(),
+        };
+        for d in estimates {
+            out.event(
+                d.t,
+                "doa",
+                fields! {
+                    "robot_deg" => d.robot_azimuth_deg, "room_deg" => d.room_azimuth_deg, "confidence" => d.confidence,
+                    "segment" => d.segment_id, "window_start" => d.window_start, "speech_activity" => d.speech_activity,
+                    "while_turning" => d.while_turning, "heading_deg" => d.heading_deg
+                },
+            );
+            out.send(Message::Doa(d));
+        }
+        Ok(())
+    }
+}

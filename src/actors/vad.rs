@@ -1,0 +1,93 @@
+//! Vad: voice activity per frame, and voiced segments, from the array's audio.
+//!
+//! The shell around [`VadCore`]: each audio block yields the verdicts of the frames it
+//! completes, sent on `voice`; segment starts and ends are `voice_segment` events.
+
+use crate::audio::vad::{VadConfig, VadCore, VadEngine};
+use crate::fields;
+use crate::messages::{Message, MessageKind, SegmentEdge};
+use crate::pipeline::params::Params;
+use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::behavior::{Behavior, Outbox};
+use std::sync::Arc;
+
+pub const KIND: KindSpec = KindSpec {
+    name: "vad",
+    summary: "voice activity and voiced segments (earshot or webrtc, with our voicing check)",
+    inputs: &[PortSpec {
+        name: "audio",
+        kind: MessageKind::Audio,
+        required: true,
+    }],
+    outputs: &[PortSpec {
+        name: "voice",
+        kind: MessageKind::Voice,
+        required: false,
+    }],
+    rate: Some(RateSpec {
+        default_hz: 62.5,
+        min_hz: 33.3,
+        max_hz: 100.0,
+        meaning: "VAD frames per second (earshot: 62.5, webrtc: 100, 50 or 33.3)",
+        bounded_by_input: None,
+    }),
+    parse,
+    build,
+};
+
+fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
+    let engine = p.or("engine", VadEngine::Earshot);
+    let d = VadConfig::new(engine);
+    let cfg = VadConfig {
+        engine,
+        sample_rate: p.or("sample_rate", d.sample_rate),
+        frame_s: 1.0 / ctx.rate_hz,
+        threshold: p.or("threshold", d.threshold),
+        webrtc_mode: p.or("webrtc_mode", d.webrtc_mode),
+        voicing_check: p.or("voicing_check", d.voicing_check),
+        min_periodicity: p.or("min_periodicity", d.min_periodicity),
+        min_harmonics: p.or("min_harmonics", d.min_harmonics),
+        hangover_s: p.or("hangover_s", d.hangover_s),
+        min_segment_s: p.or("min_segment_s", d.min_segment_s),
+        speech_activity_s: p.or("speech_activity_s", d.speech_activity_s),
+    };
+    if let Err(e) = cfg.validate() {
+        p.reject("engine", e);
+        return None;
+    }
+    Some(Arc::new(cfg))
+}
+
+fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
+    Ok(Box::new(Vad {
+        core: VadCore::new(spec.config::<VadConfig>().clone())?,
+        verdicts: Vec::new(),
+    }))
+}
+
+pub struct Vad {
+    core: VadCore,
+    verdicts: Vec<crate::messages::VoiceActivity>,
+}
+
+impl Behavior for Vad {
+    fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
+        let Message::Audio(a) = msg else { return Ok(()) };
+        let rows: Vec<&[f32]> = a.samples.rows().into_iter().map(|r| r.to_slice().unwrap_or(&[])).collect();
+        self.verdicts.clear();
+        self.core.push(a.t, &rows, &mut self.verdicts);
+        for v in self.verdicts.drain(..) {
+            if v.edge != SegmentEdge::None {
+                if let Some(seg) = v.segment {
+                    out.event(
+                        v.t_end,
+                        "voice_segment",
+                        fields! {"edge" => v.edge, "segment" => seg.id, "start" => seg.start, "length_s" => seg.length_s, "speech_activity" => seg.speech_activity},
+                    );
+                }
+            }
+            out.send(Message::Voice(v));
+        }
+        Ok(())
+    }
+}

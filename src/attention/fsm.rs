@@ -1,0 +1,461 @@
+//! The state model S(θ1, f1, θ2, f2, θ3, f3, θ4, f4) of the paper's Algorithm 1, as DESIGN.md
+//! section 5 reads it. Pure: inputs carry capture times; outputs are transitions.
+//!
+//! A qualified DOA always wins: a speaker validates θ1 (f1 = 1), a neutral direction or a group
+//! validates θ3 (f3 = 1, which resets f1 and f2), and the robot turns there. Once the base has
+//! settled and held still for `min_hold_s`, vision refines the aim among the faces near the
+//! audio target: one face in view validates θ2 (center it; f2 = 1 resets f1) until it is within
+//! `deadband_deg`; several faces validate θ4 toward the speaking one, or the middle of several
+//! speaking ones (f4 = 1 resets f1, f2, f3). A target reached holds until the next qualified
+//! DOA, except that in a group a change of who is speaking moves θ4 again. Faces must be stable
+//! (seen `stable_frames` frames in a row within `stable_spread_deg`) before they move anything:
+//! a robot that never stops twitching is a bug.
+
+use crate::angles::{circular_mean, lerp_angle, wrap_360, wrap_delta};
+use crate::messages::{AttentionState, Heading, QualifiedDoa, QualifiedKind, TurnCommand, TurnReason};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FsmConfig {
+    pub deadband_deg: f64,
+    pub min_hold_s: f64,
+    pub stable_frames: usize,
+    pub stable_spread_deg: f64,
+    /// The base counts as still below this turn rate.
+    pub settle_rate_dps: f64,
+    /// Vision only considers faces this close to the audio target.
+    pub max_visual_correction_deg: f64,
+}
+
+impl Default for FsmConfig {
+    fn default() -> Self {
+        FsmConfig {
+            deadband_deg: 3.0,
+            min_hold_s: 0.8,
+            stable_frames: 3,
+            stable_spread_deg: 2.0,
+            settle_rate_dps: 5.0,
+            max_visual_correction_deg: 30.0,
+        }
+    }
+}
+
+/// One face as the state model sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ViewFace {
+    pub id: u64,
+    /// From the optical axis, positive = left.
+    pub bearing_deg: f64,
+    /// `None` when no lip detector is wired.
+    pub speaking: Option<bool>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Mode {
+    Idle,
+    /// After θ1.
+    Speaker,
+    /// After θ3.
+    Group,
+}
+
+/// A state change, with the turn it asks for (if any).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transition {
+    pub state: AttentionState,
+    pub command: Option<TurnCommand>,
+}
+
+pub struct AttentionFsm {
+    cfg: FsmConfig,
+    theta: [f64; 4],
+    f: [bool; 4],
+    mode: Mode,
+    target: Option<f64>,
+    audio_target: Option<f64>,
+    /// Capture time of the last turn command, and of the last moment the base was still.
+    last_turn_t: f64,
+    headings: VecDeque<Heading>,
+    /// Room directions of each tracked face over the last frames.
+    tracks: BTreeMap<u64, VecDeque<f64>>,
+    /// Speaking sets of the last frames, for stability.
+    speaking_history: VecDeque<BTreeSet<u64>>,
+    /// The speaking set the current θ4 aims at.
+    aimed_speakers: BTreeSet<u64>,
+    reached: bool,
+}
+
+impl AttentionFsm {
+    pub fn new(cfg: FsmConfig) -> Self {
+        AttentionFsm {
+            cfg,
+            theta: [0.0; 4],
+            f: [false; 4],
+            mode: Mode::Idle,
+            target: None,
+            audio_target: None,
+            last_turn_t: f64::NEG_INFINITY,
+            headings: VecDeque::new(),
+            tracks: BTreeMap::new(),
+            speaking_history: VecDeque::new(),
+            aimed_speakers: BTreeSet::new(),
+            reached: false,
+        }
+    }
+
+    pub fn flags(&self) -> [bool; 4] {
+        self.f
+    }
+
+    pub fn target(&self) -> Option<f64> {
+        self.target
+    }
+
+    pub fn on_heading(&mut self, h: &Heading) {
+        self.headings.push_back(*h);
+        while self.headings.front().is_some_and(|f| h.t - f.t > 5.0) {
+            self.headings.pop_front();
+        }
+    }
+
+    fn heading_at(&self, t: f64) -> (f64, f64) {
+        let h = &self.headings;
+        match h.iter().position(|x| x.t >= t) {
+            None => h.back().map_or((0.0, 0.0), |x| (x.heading_deg, x.rate_dps)),
+            Some(0) => (h[0].heading_deg, h[0].rate_dps),
+            Some(i) => {
+                let (a, b) = (&h[i - 1], &h[i]);
+                let f = if b.t > a.t { (t - a.t) / (b.t - a.t) } else { 1.0 };
+                (lerp_angle(a.heading_deg, b.heading_deg, f), b.rate_dps)
+            }
+        }
+    }
+
+    fn now_heading(&self) -> (f64, f64) {
+        self.headings.back().map_or((0.0, 0.0), |h| (h.heading_deg, h.rate_dps))
+    }
+
+    fn transition(&mut self, t: f64, turn_to: Option<(f64, TurnReason)>, reason: String) -> Transition {
+        if let Some((target, _)) = turn_to {
+            self.target = Some(target);
+            self.last_turn_t = t;
+        }
+        Transition {
+            state: AttentionState {
+                t,
+                theta: self.theta,
+                f: self.f,
+                target_room_deg: self.target,
+                reason,
+            },
+            command: turn_to.map(|(target, reason)| TurnCommand {
+                t,
+                target_room_deg: target,
+                reason,
+            }),
+        }
+    }
+
+    /// A qualified DOA: preempts any visual adjustment.
+    pub fn on_qualified(&mut self, q: &QualifiedDoa) -> Transition {
+        let (heading, _) = self.now_heading();
+        let rotation = wrap_delta(q.target_room_deg, heading);
+        let (index, mode, reason, why) = match q.kind {
+            QualifiedKind::Speaker => (0, Mode::Speaker, TurnReason::Speaker, "speaker (rule 1)"),
+            QualifiedKind::Neutral => (2, Mode::Group, TurnReason::Neutral, "neutral direction (rule 2)"),
+            QualifiedKind::Group => (2, Mode::Group, TurnReason::Neutral, "group mean (rule 4)"),
+        };
+        self.theta = [0.0; 4];
+        self.theta[index] = rotation;
+        self.f = [false; 4];
+        self.f[index] = true;
+        self.mode = mode;
+        self.audio_target = Some(q.target_room_deg);
+        self.reached = false;
+        self.aimed_speakers.clear();
+        self.speaking_history.clear();
+        self.transition(q.t, Some((wrap_360(q.target_room_deg), reason)), format!("qualified DOA: {why}"))
+    }
+
+    /// A frame's faces (with speaking flags when a lip detector is wired) at capture time `t`.
+    pub fn on_faces(&mut self, t: f64, faces: &[ViewFace]) -> Option<Transition> {
+        let (heading_then, _) = self.heading_at(t);
+        let seen: BTreeSet<u64> = faces.iter().map(|f| f.id).collect();
+        self.tracks.retain(|id, _| seen.contains(id));
+        for f in faces {
+            let track = self.tracks.entry(f.id).or_default();
+            track.push_back(wrap_360(heading_then + f.bearing_deg));
+            while track.len() > self.cfg.stable_frames {
+                track.pop_front();
+            }
+        }
+        let speaking: BTreeSet<u64> = faces.iter().filter(|f| f.speaking == Some(true)).map(|f| f.id).collect();
+        self.speaking_history.push_back(speaking.clone());
+        while self.speaking_history.len() > self.cfg.stable_frames {
+            self.speaking_history.pop_front();
+        }
+        let audio_target = self.audio_target?;
+        let (heading, rate) = self.now_heading();
+        if self.mode == Mode::Idle || rate.abs() > self.cfg.settle_rate_dps || t - self.last_turn_t < self.cfg.min_hold_s {
+            return None;
+        }
+        // Stable faces near the audio target, with their room directions.
+        let candidates: Vec<(u64, f64)> = self
+            .tracks
+            .iter()
+            .filter(|(_, tr)| tr.len() >= self.cfg.stable_frames && spread(tr) <= self.cfg.stable_spread_deg)
+            .filter_map(|(&id, tr)| circular_mean(tr.iter().copied()).map(|d| (id, d)))
+            .filter(|&(_, d)| wrap_delta(d, audio_target).abs() <= self.cfg.max_visual_correction_deg)
+            .collect();
+        match candidates.len() {
+            0 => None,
+            1 => self.center_single(t, heading, candidates[0]),
+            _ => self.face_speakers(t, heading, &candidates, &speaking),
+        }
+    }
+
+    /// θ2: center the one face in view.
+    fn center_single(&mut self, t: f64, heading: f64, (id, dir): (u64, f64)) -> Option<Transition> {
+        if self.reached {
+            return None;
+        }
+        let rotation = wrap_delta(dir, heading);
+        if rotation.abs() > self.cfg.deadband_deg {
+            self.theta[1] = rotation;
+            self.f[1] = true;
+            self.f[0] = false;
+            Some(self.transition(t, Some((dir, TurnReason::CenterFace)), format!("center face {id}")))
+        } else {
+            self.f[1] = false;
+            self.reached = true;
+            Some(self.transition(t, None, format!("face {id} centered: target state reached")))
+        }
+    }
+
+    /// θ4: the speaking face among several, or the middle of several speaking faces.
+    fn face_speakers(&mut self, t: f64, heading: f64, candidates: &[(u64, f64)], speaking: &BTreeSet<u64>) -> Option<Transition> {
+        let stable = self.speaking_history.len() >= self.cfg.stable_frames && self.speaking_history.iter().all(|s| s == speaking);
+        let speakers: Vec<(u64, f64)> = candidates.iter().copied().filter(|(id, _)| speaking.contains(id)).collect();
+        if !stable || speakers.is_empty() {
+            return None;
+        }
+        let ids: BTreeSet<u64> = speakers.iter().map(|s| s.0).collect();
+        // Reached holds until the next qualified DOA, but in a group a new speaker moves θ4.
+        if self.reached && (self.mode != Mode::Group || ids == self.aimed_speakers) {
+            return None;
+        }
+        let dir = circular_mean(speakers.iter().map(|s| s.1))?;
+        let rotation = wrap_delta(dir, heading);
+        self.aimed_speakers = ids.clone();
+        let who = ids.iter().map(u64::to_string).collect::<Vec<_>>().join(", ");
+        if rotation.abs() > self.cfg.deadband_deg {
+            self.theta[3] = rotation;
+            self.f = [false, false, false, true];
+            self.reached = false;
+            let reason = if ids.len() == 1 { format!("speaking face {who}") } else { format!("middle of speaking faces {who}") };
+            Some(self.transition(t, Some((dir, TurnReason::SpeakingFace)), reason))
+        } else {
+            self.f[3] = false;
+            self.reached = true;
+            Some(self.transition(t, None, format!("speaking face {who} centered: target state reached")))
+        }
+    }
+}
+
+/// Largest angular distance between any direction in a track and their mean.
+fn spread(track: &VecDeque<f64>) -> f64 {
+    let Some(m) = circular_mean(track.iter().copied()) else { return f64::INFINITY };
+    track.iter().map(|&d| wrap_delta(d, m).abs()).fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::DoaEstimate;
+
+    fn q(t: f64, kind: QualifiedKind, target: f64) -> QualifiedDoa {
+        QualifiedDoa {
+            t,
+            kind,
+            target_room_deg: target,
+            doa: DoaEstimate {
+                t,
+                window_start: t - 0.3,
+                robot_azimuth_deg: target,
+                room_azimuth_deg: target,
+                heading_deg: 0.0,
+                confidence: 0.9,
+                segment_id: 1,
+                segment_start: t - 0.3,
+                speech_activity: false,
+                while_turning: false,
+            },
+        }
+    }
+
+    enum Step {
+        Turned(f64, f64),
+        Qualified(QualifiedDoa),
+        /// Frames at t, t+0.1, ... each with the same faces: (id, room direction, speaking).
+        Frames(f64, usize, Vec<(u64, f64, Option<bool>)>),
+    }
+
+    /// What a step must produce: the flags after it, and the last turn target (if any).
+    type Expect = ([u8; 4], Option<f64>);
+
+    fn run(name: &str, steps: Vec<(Step, Expect)>) {
+        let mut fsm = AttentionFsm::new(FsmConfig::default());
+        let mut heading = 0.0;
+        for (i, (step, (flags, turn))) in steps.into_iter().enumerate() {
+            let mut last_turn = None;
+            match step {
+                Step::Turned(t, h) => {
+                    heading = h;
+                    fsm.on_heading(&crate::messages::Heading { t, heading_deg: h, rate_dps: 0.0 });
+                }
+                Step::Qualified(qd) => last_turn = fsm.on_qualified(&qd).command.map(|c| c.target_room_deg),
+                Step::Frames(t0, n, faces) => {
+                    for k in 0..n {
+                        let t = t0 + 0.1 * k as f64;
+                        fsm.on_heading(&crate::messages::Heading { t, heading_deg: heading, rate_dps: 0.0 });
+                        let view: Vec<ViewFace> = faces
+                            .iter()
+                            .map(|&(id, dir, speaking)| ViewFace { id, bearing_deg: wrap_delta(dir, heading), speaking })
+                            .collect();
+                        if let Some(c) = fsm.on_faces(t, &view).and_then(|tr| tr.command) {
+                            last_turn = Some(c.target_room_deg);
+                        }
+                    }
+                }
+            }
+            let got = fsm.flags().map(u8::from);
+            assert_eq!(got, flags, "{name}: step {i} flags");
+            match (last_turn, turn) {
+                (None, None) => {}
+                (Some(a), Some(b)) => assert!(wrap_delta(a, b).abs() < 0.01, "{name}: step {i}: turned to {a}, expected {b}"),
+                (a, b) => panic!("{name}: step {i}: turned to {a:?}, expected {b:?}"),
+            }
+        }
+    }
+
+    use QualifiedKind::*;
+    use Step::*;
+
+    #[test]
+    fn one_speaker_after_silence_is_faced_then_centered() {
+        run(
+            "one speaker",
+            vec![
+                (Turned(0.0, 0.0), ([0, 0, 0, 0], None)),
+                (Qualified(q(1.0, Speaker, 90.0)), ([1, 0, 0, 0], Some(90.0))),
+                (Turned(2.0, 90.0), ([1, 0, 0, 0], None)),
+                // The face is 6° left of where the voice came from: center it (θ2 resets f1).
+                (Frames(2.0, 4, vec![(1, 96.0, None)]), ([0, 1, 0, 0], Some(96.0))),
+                (Turned(3.0, 96.0), ([0, 1, 0, 0], None)),
+                (Frames(3.0, 10, vec![(1, 96.5, None)]), ([0, 0, 0, 0], None)),
+            ],
+        );
+    }
+
+    #[test]
+    fn a_face_within_the_deadband_is_left_alone() {
+        run(
+            "centered already",
+            vec![
+                (Qualified(q(1.0, Speaker, 90.0)), ([1, 0, 0, 0], Some(90.0))),
+                (Turned(2.0, 90.0), ([1, 0, 0, 0], None)),
+                (Frames(2.0, 5, vec![(1, 92.0, None)]), ([1, 0, 0, 0], None)),
+            ],
+        );
+    }
+
+    #[test]
+    fn a_quick_exchange_turns_to_the_middle_and_waits_for_a_speaker() {
+        run(
+            "exchange",
+            vec![
+                (Qualified(q(1.0, Speaker, 60.0)), ([1, 0, 0, 0], Some(60.0))),
+                (Qualified(q(2.0, Neutral, 80.0)), ([0, 0, 1, 0], Some(80.0))),
+                (Turned(3.0, 80.0), ([0, 0, 1, 0], None)),
+                // Two faces, nobody visibly speaking: θ4 stays invalid.
+                (Frames(3.0, 5, vec![(1, 62.0, Some(false)), (2, 99.0, Some(false))]), ([0, 0, 1, 0], None)),
+                // The right one speaks: θ4 to it (resets f3).
+                (Frames(3.5, 5, vec![(1, 62.0, Some(false)), (2, 99.0, Some(true))]), ([0, 0, 0, 1], Some(99.0))),
+            ],
+        );
+    }
+
+    #[test]
+    fn two_speaking_faces_put_the_middle_in_view() {
+        run(
+            "two speaking",
+            vec![
+                (Qualified(q(1.0, Group, 90.0)), ([0, 0, 1, 0], Some(90.0))),
+                (Turned(2.0, 90.0), ([0, 0, 1, 0], None)),
+                (Frames(2.0, 5, vec![(1, 80.0, Some(true)), (2, 110.0, Some(true)), (3, 95.0, Some(false))]), ([0, 0, 0, 1], Some(95.0))),
+            ],
+        );
+    }
+
+    #[test]
+    fn in_a_group_a_new_speaker_moves_theta4_again() {
+        run(
+            "group turn-taking",
+            vec![
+                (Qualified(q(1.0, Group, 90.0)), ([0, 0, 1, 0], Some(90.0))),
+                (Turned(2.0, 90.0), ([0, 0, 1, 0], None)),
+                (Frames(2.0, 4, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]), ([0, 0, 0, 1], Some(78.0))),
+                (Turned(3.0, 78.0), ([0, 0, 0, 1], None)),
+                (Frames(3.0, 10, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]), ([0, 0, 0, 0], None)),
+                (Frames(4.0, 4, vec![(1, 78.0, Some(false)), (2, 102.0, Some(true))]), ([0, 0, 0, 1], Some(102.0))),
+            ],
+        );
+    }
+
+    #[test]
+    fn a_new_qualified_doa_preempts_a_visual_adjustment() {
+        run(
+            "preempt",
+            vec![
+                (Qualified(q(1.0, Speaker, 90.0)), ([1, 0, 0, 0], Some(90.0))),
+                (Turned(2.0, 90.0), ([1, 0, 0, 0], None)),
+                (Frames(2.0, 4, vec![(1, 97.0, None)]), ([0, 1, 0, 0], Some(97.0))),
+                (Qualified(q(2.5, Speaker, 250.0)), ([1, 0, 0, 0], Some(250.0))),
+                // Frames arriving while still looking the old way move nothing: the base is
+                // turning and the faces are far from the new audio target.
+                (Frames(2.6, 5, vec![(1, 97.0, None)]), ([1, 0, 0, 0], None)),
+            ],
+        );
+    }
+
+    #[test]
+    fn unstable_or_far_faces_move_nothing() {
+        let mut fsm = AttentionFsm::new(FsmConfig::default());
+        fsm.on_heading(&crate::messages::Heading { t: 0.0, heading_deg: 0.0, rate_dps: 0.0 });
+        fsm.on_qualified(&q(0.0, Speaker, 0.0));
+        // A jittering detection (±5°) never settles; a face 60° off is someone else.
+        for k in 0..20 {
+            let t = 1.0 + 0.1 * k as f64;
+            fsm.on_heading(&crate::messages::Heading { t, heading_deg: 0.0, rate_dps: 0.0 });
+            let jitter = if k % 2 == 0 { 10.0 } else { 0.0 };
+            let r = fsm.on_faces(t, &[ViewFace { id: 1, bearing_deg: jitter, speaking: None }, ViewFace { id: 2, bearing_deg: 60.0, speaking: None }]);
+            assert!(r.is_none(), "frame {k}: {r:?}");
+        }
+    }
+
+    #[test]
+    fn nothing_moves_while_the_base_turns_or_before_the_hold_time() {
+        let mut fsm = AttentionFsm::new(FsmConfig::default());
+        fsm.on_qualified(&q(1.0, Speaker, 0.0));
+        for k in 0..5 {
+            let t = 1.1 + 0.1 * k as f64;
+            fsm.on_heading(&crate::messages::Heading { t, heading_deg: 0.0, rate_dps: 0.0 });
+            assert!(fsm.on_faces(t, &[ViewFace { id: 1, bearing_deg: 8.0, speaking: None }]).is_none(), "hold: frame {k}");
+        }
+        for k in 0..5 {
+            let t = 3.0 + 0.1 * k as f64;
+            fsm.on_heading(&crate::messages::Heading { t, heading_deg: 0.0, rate_dps: 40.0 });
+            assert!(fsm.on_faces(t, &[ViewFace { id: 1, bearing_deg: 8.0, speaking: None }]).is_none(), "turning: frame {k}");
+        }
+    }
+}

@@ -1,0 +1,121 @@
+//! Offline direction finding on a whole recording, window by window: what `avatar doa` prints
+//! and what `avatar bench audio` scores.
+//!
+//! The VAD runs over the mono mix; each window of `window_s` (consecutive, from t = 0) is
+//! `voice` when it holds at least two voiced VAD frames, and a voice window's DOA is estimated
+//! from all its STFT frames: unvoiced consonants are broadband onsets, the best frames for
+//! direction, and onset weighting discounts the room's decay (figures in README).
+
+use super::doa::{DoaConfig, DoaEstimator, DoaMethod};
+use super::geometry::ArrayGeometry;
+use super::vad::{VadConfig, VadCore};
+use crate::messages::VoiceActivity;
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct WindowDoa {
+    pub t0: f64,
+    pub t1: f64,
+    pub voice: bool,
+    /// Robot frame, [0, 360); `None` when the window holds no voiced frame.
+    pub azimuth_deg: Option<f64>,
+    pub confidence: f64,
+}
+
+pub struct OfflineDoa {
+    estimator: DoaEstimator,
+    vad: VadConfig,
+    fs: u32,
+    channels: usize,
+}
+
+impl OfflineDoa {
+    pub fn new(geometry: &ArrayGeometry, method: DoaMethod, sample_rate: u32, vad: VadConfig) -> Result<Self, String> {
+        let band = DoaConfig::new(method, sample_rate).band_hz;
+        OfflineDoa::with_band(geometry, method, sample_rate, vad, band)
+    }
+
+    pub fn with_band(geometry: &ArrayGeometry, method: DoaMethod, sample_rate: u32, vad: VadConfig, band_hz: (f64, f64)) -> Result<Self, String> {
+        Ok(OfflineDoa {
+            estimator: DoaEstimator::new(geometry, DoaConfig {
+                band_hz,
+                ..DoaConfig::new(method, sample_rate)
+            })?,
+            vad,
+            fs: sample_rate,
+            channels: geometry.mics.len(),
+        })
+    }
+
+    /// The VAD's verdicts over the whole recording.
+    pub fn voice(&self, channels: &[Vec<f32>]) -> Result<Vec<VoiceActivity>, String> {
+        let mut vad = VadCore::new(VadConfig {
+            sample_rate: self.fs,
+            ..self.vad.clone()
+        })?;
+        let views: Vec<&[f32]> = channels.iter().map(Vec::as_slice).collect();
+        let mut out = Vec::new();
+        vad.push(0.0, &views, &mut out);
+        Ok(out)
+    }
+
+    /// One result per window.
+    pub fn analyse(&mut self, channels: &[Vec<f32>], window_s: f64) -> Result<Vec<WindowDoa>, String> {
+        if channels.len() != self.channels {
+            return Err(format!("the recording has {} channels but the array has {} mics", channels.len(), self.channels));
+        }
+        let voice = self.voice(channels)?;
+        self.analyse_with(channels, window_s, &voice)
+    }
+
+    /// As [`OfflineDoa::analyse`], with the VAD's verdicts given.
+    pub fn analyse_with(&mut self, channels: &[Vec<f32>], window_s: f64, voice: &[VoiceActivity]) -> Result<Vec<WindowDoa>, String> {
+        let fs = self.fs as f64;
+        let len = channels.iter().map(Vec::len).min().unwrap_or(0);
+        let win = ((window_s * fs).round() as usize).max(1);
+        let n = self.estimator.config().frame_len;
+        let hop = n / 2;
+        let mut out = Vec::new();
+        let mut start = 0;
+        while start + win <= len {
+            let (t0, t1) = (start as f64 / fs, (start + win) as f64 / fs);
+            let voiced_frames = voice.iter().filter(|v| v.voiced && v.t >= t0 && v.t_end <= t1 + 1e-9).count();
+            let voice = voiced_frames >= 2;
+            self.estimator.clear();
+            let mut f = start;
+            while voice && f + n <= start + win {
+                let frame: Vec<&[f32]> = channels.iter().map(|c| &c[f..f + n]).collect();
+                self.estimator.add_frame(&frame);
+                f += hop;
+            }
+            let est = self.estimator.estimate();
+            out.push(WindowDoa {
+                t0,
+                t1,
+                voice,
+                azimuth_deg: est.as_ref().map(|e| e.azimuth_deg),
+                confidence: est.map_or(0.0, |e| e.confidence),
+            });
+            start += win;
+        }
+        Ok(out)
+    }
+
+    /// DOA over an explicit set of frames: every STFT frame in `[t0, t1)` (no VAD gating).
+    pub fn estimate_span(&mut self, channels: &[Vec<f32>], t0: f64, t1: f64) -> Option<super::doa::DoaResult> {
+        let fs = self.fs as f64;
+        let n = self.estimator.config().frame_len;
+        let (a, b) = ((t0 * fs) as usize, ((t1 * fs) as usize).min(channels[0].len()));
+        self.estimator.clear();
+        let mut f = a;
+        while f + n <= b {
+            let frame: Vec<&[f32]> = channels.iter().map(|c| &c[f..f + n]).collect();
+            self.estimator.add_frame(&frame);
+            f += n / 2;
+        }
+        self.estimator.estimate()
+    }
+
+    pub fn estimator(&self) -> &DoaEstimator {
+        &self.estimator
+    }
+}

@@ -1,0 +1,436 @@
+//! `avatar bench audio`: DOA accuracy, VAD hit and false-alarm rates, CPU and latency of the
+//! audio chain, on simulated rooms (`sim::room`) with the fixture voices and sounds.
+//!
+//! Scenes: a 6 × 5 × 3 m room, the array 0.5 m above the floor near the middle at a random
+//! heading, talkers at 1-2 m with their mouths at 1.2 m (so 10-35° above the array plane),
+//! diffuse room noise at the stated SNR (speech power over noise power at the mics). Every
+//! 200 ms window in which the talker's clean signal is active is scored; the truth is the
+//! geometric azimuth in the robot frame, never something the estimator produced.
+
+use crate::angles::wrap_delta;
+use crate::audio::doa::DoaMethod;
+use crate::audio::geometry::ArrayGeometry;
+use crate::audio::offline::OfflineDoa;
+use crate::audio::tdoa::{TdoaConfig, TdoaCore};
+use crate::audio::vad::{VadConfig, VadCore, VadEngine};
+use crate::messages::{AudioFrame, VoiceActivity};
+use crate::runtime::stats::thread_cpu_time;
+use crate::sim::room::{Rng, Room};
+use ndarray::Array2;
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+const FS: u32 = 16_000;
+const WINDOW_S: f64 = 0.2;
+
+pub struct Options {
+    /// Talker placements per condition.
+    pub placements: usize,
+    pub seed: u64,
+}
+
+/// Where the robot's array sits in the room and which way it faces.
+#[derive(Clone, Copy, Debug)]
+pub struct ArrayPose {
+    pub center: [f64; 3],
+    pub heading_deg: f64,
+}
+
+impl ArrayPose {
+    /// Mic positions in room coordinates.
+    pub fn mics(&self, g: &ArrayGeometry) -> Vec<[f64; 3]> {
+        let (s, c) = self.heading_deg.to_radians().sin_cos();
+        g.mics
+            .iter()
+            .map(|m| [self.center[0] + c * m[0] - s * m[1], self.center[1] + s * m[0] + c * m[1], self.center[2] + m[2]])
+            .collect()
+    }
+
+    /// A point at `azimuth_deg` (robot frame), `distance` m away horizontally, at `height`.
+    pub fn point(&self, azimuth_deg: f64, distance: f64, height: f64) -> [f64; 3] {
+        let a = (azimuth_deg + self.heading_deg).to_radians();
+        [self.center[0] + distance * a.cos(), self.center[1] + distance * a.sin(), height]
+    }
+}
+
+/// Per-frame (16 ms) activity of a clean signal: within 30 dB of its loudest frame.
+fn active_frames(x: &[f32]) -> Vec<bool> {
+    let e: Vec<f32> = x.chunks(256).map(|f| f.iter().map(|v| v * v).sum::<f32>() / f.len() as f32).collect();
+    let max = e.iter().copied().fold(0.0, f32::max);
+    e.iter().map(|&v| v > max * 1e-3).collect()
+}
+
+/// Windows of `WINDOW_S` whose clean signal is active at least half the time.
+pub fn speech_windows(clean: &[f32], n_windows: usize) -> Vec<bool> {
+    let act = active_frames(clean);
+    let per = (WINDOW_S * FS as f64 / 256.0) as usize;
+    (0..n_windows)
+        .map(|w| {
+            let slice = &act[(w * per).min(act.len())..((w + 1) * per).min(act.len())];
+            !slice.is_empty() && slice.iter().filter(|&&a| a).count() * 2 >= per
+        })
+        .collect()
+}
+
+/// A talker's utterance: a few clips with short pauses.
+fn utterance(clips: &[(String, Vec<f32>)], rng: &mut Rng, n: usize) -> Vec<f32> {
+    let mut out = vec![0.0; (0.3 * FS as f64) as usize];
+    for _ in 0..n {
+        let c = &clips[(rng.next_u64() % clips.len() as u64) as usize].1;
+        out.extend_from_slice(c);
+        out.extend(std::iter::repeat_n(0.0, (0.25 * FS as f64) as usize));
+    }
+    out
+}
+
+fn power(x: &[f32], mask: Option<&[bool]>) -> f64 {
+    let mut s = 0.0;
+    let mut n = 0usize;
+    for (i, v) in x.iter().enumerate() {
+        if mask.is_none_or(|m| m.get(i / 256).copied().unwrap_or(false)) {
+            s += (*v as f64).powi(2);
+            n += 1;
+        }
+    }
+    s / n.max(1) as f64
+}
+
+/// Adds diffuse noise so that speech power / noise power = `snr_db`.
+fn add_noise(room: &Room, mix: &mut [Vec<f32>], mics: &[[f64; 3]], speech_power: f64, snr_db: f64, seed: u64) {
+    let n = mix[0].len();
+    let noise = room.diffuse_noise(n, mics, seed);
+    let gain = (speech_power / 10f64.powf(snr_db / 10.0)).sqrt() as f32;
+    for (m, ch) in mix.iter_mut().enumerate() {
+        for (x, v) in ch.iter_mut().zip(&noise[m]) {
+            *x += gain * v;
+        }
+    }
+}
+
+#[derive(Default, Clone)]
+struct Errors {
+    errors: Vec<f64>,
+    speech_windows: usize,
+}
+
+impl Errors {
+    fn summary(&self) -> (f64, f64, f64, f64) {
+        let mut e = self.errors.clone();
+        e.sort_by(f64::total_cmp);
+        let n = e.len().max(1) as f64;
+        let mean = e.iter().sum::<f64>() / n;
+        let median = e.get(e.len() / 2).copied().unwrap_or(f64::NAN);
+        let within = e.iter().filter(|&&x| x <= 10.0).count() as f64 / n;
+        let with_doa = e.len() as f64 / self.speech_windows.max(1) as f64;
+        (mean, median, within, with_doa)
+    }
+}
+
+pub struct Scene {
+    pub mics: Vec<Vec<f32>>,
+    /// Per talker: clean signal and true robot-frame azimuth.
+    pub truth: Vec<(Vec<f32>, f64)>,
+}
+
+pub fn scene(room: &Room, g: &ArrayGeometry, clips: &[(String, Vec<f32>)], talkers: usize, snr_db: f64, rng: &mut Rng) -> Scene {
+    let pose = ArrayPose {
+        center: [2.6 + 0.8 * rng.uniform(), 2.1 + 0.8 * rng.uniform(), 0.5],
+        heading_deg: 360.0 * rng.uniform(),
+    };
+    let mics = pose.mics(g);
+    let mut truth = Vec::new();
+    let first_az = 360.0 * rng.uniform();
+    for k in 0..talkers {
+        let az = (first_az + k as f64 * (60.0 + 120.0 * rng.uniform())).rem_euclid(360.0);
+        let dist = 1.0 + rng.uniform();
+        let mut clean = utterance(clips, rng, 2);
+        clean.truncate((4.0 * FS as f64) as usize);
+        truth.push((clean, az, pose.point(az, dist, 1.2)));
+    }
+    let len = truth.iter().map(|t| t.0.len()).max().unwrap_or(0);
+    let mut mix = vec![vec![0.0f32; len]; mics.len()];
+    let mut speech_power = 0.0;
+    for (clean, _, pos) in &truth {
+        let rendered = room.render(clean, *pos, &mics, rng.next_u64());
+        let mask = active_frames(clean);
+        speech_power += power(&rendered[0], Some(&mask));
+        for (ch, r) in mix.iter_mut().zip(&rendered) {
+            for (x, v) in ch.iter_mut().zip(r) {
+                *x += v;
+            }
+        }
+    }
+    add_noise(room, &mut mix, &mics, speech_power / talkers as f64, snr_db, rng.next_u64());
+    Scene {
+        mics: mix,
+        truth: truth.into_iter().map(|(c, az, _)| (c, az)).collect(),
+    }
+}
+
+fn vad_config(engine: VadEngine, check: bool) -> VadConfig {
+    VadConfig {
+        voicing_check: check,
+        ..VadConfig::new(engine)
+    }
+}
+
+pub fn run(opts: &Options) -> Result<String, String> {
+    let speech = crate::fixtures::clips("speech")?;
+    let noises = crate::fixtures::clips("noise")?;
+    let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
+    let mut report = String::new();
+    let mut rng = Rng::new(opts.seed);
+    let vad_engines = [(VadEngine::Earshot, true), (VadEngine::Earshot, false), (VadEngine::Webrtc, true), (VadEngine::Webrtc, false)];
+    let mut vad_hits: Vec<(usize, usize)> = vec![(0, 0); vad_engines.len()];
+
+    let _ = writeln!(report, "DOA, single talker at 1-2 m, 6x5x3 m room, {} placements per condition, 200 ms windows", opts.placements);
+    let _ = writeln!(report, "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz (pipelines/meeting.toml); gcc2pair: the paper's method");
+    let _ = writeln!(report, "{:>6} {:>5}  {:<9} {:>7} {:>7} {:>9} {:>9}", "RT60", "SNR", "method", "mean°", "median°", "≤10°", "with DOA");
+    let mut srp_offline = OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(VadEngine::Earshot, true))?;
+    let mut wide_offline = OfflineDoa::with_band(&g, DoaMethod::Srp, FS, vad_config(VadEngine::Earshot, true), (300.0, 6000.0))?;
+    let mut gcc_offline = OfflineDoa::new(&g, DoaMethod::Gcc2pair, FS, vad_config(VadEngine::Earshot, true))?;
+    for rt60 in [0.3, 0.6, 1.0] {
+        let room = Room::new([6.0, 5.0, 3.0], rt60, FS);
+        for snr in [20.0, 10.0, 5.0] {
+            let mut srp = Errors::default();
+            let mut wide = Errors::default();
+            let mut gcc = Errors::default();
+            for _ in 0..opts.placements {
+                let sc = scene(&room, &g, &speech, 1, snr, &mut rng);
+                let voice = srp_offline.voice(&sc.mics)?;
+                let srp_w = srp_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
+                let wide_w = wide_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
+                let gcc_w = gcc_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
+                let truth = speech_windows(&sc.truth[0].0, srp_w.len());
+                for (acc, windows) in [(&mut srp, &srp_w), (&mut wide, &wide_w), (&mut gcc, &gcc_w)] {
+                    for (w, &is_speech) in windows.iter().zip(&truth) {
+                        if !is_speech {
+                            continue;
+                        }
+                        acc.speech_windows += 1;
+                        if let Some(az) = w.azimuth_deg {
+                            acc.errors.push(wrap_delta(az, sc.truth[0].1).abs());
+                        }
+                    }
+                }
+                // VAD hit rate per engine on the same scene's speech windows.
+                for (k, &(engine, check)) in vad_engines.iter().enumerate() {
+                    let v = OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(engine, check))?.voice(&sc.mics)?;
+                    for (w, &is_speech) in truth.iter().enumerate() {
+                        if !is_speech {
+                            continue;
+                        }
+                        let (t0, t1) = (w as f64 * WINDOW_S, (w + 1) as f64 * WINDOW_S);
+                        vad_hits[k].1 += 1;
+                        if v.iter().filter(|a| a.voiced && a.t >= t0 && a.t_end <= t1 + 1e-9).count() >= 2 {
+                            vad_hits[k].0 += 1;
+                        }
+                    }
+                }
+            }
+            for (name, e) in [("srp", &srp), ("srp-6k", &wide), ("gcc2pair", &gcc)] {
+                let (mean, median, within, with) = e.summary();
+                let _ = writeln!(report, "{rt60:>6.1} {snr:>5.0}  {name:<9} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%", 100.0 * within, 100.0 * with);
+            }
+        }
+    }
+
+    let _ = writeln!(report, "\nDOA, two simultaneous talkers (RT60 0.6 s, SNR 20 dB): error of the strongest peak to the nearer talker");
+    let room = Room::new([6.0, 5.0, 3.0], 0.6, FS);
+    let mut two = [Errors::default(), Errors::default()];
+    let mut both_found = (0usize, 0usize);
+    for _ in 0..opts.placements {
+        let sc = scene(&room, &g, &speech, 2, 20.0, &mut rng);
+        let voice = srp_offline.voice(&sc.mics)?;
+        let a = speech_windows(&sc.truth[0].0, sc.mics[0].len() / (WINDOW_S * FS as f64) as usize);
+        let b = speech_windows(&sc.truth[1].0, a.len());
+        for (k, offline) in [&mut srp_offline, &mut gcc_offline].into_iter().enumerate() {
+            let windows = offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
+            for (i, w) in windows.iter().enumerate() {
+                if !(a[i] && b[i]) {
+                    continue;
+                }
+                two[k].speech_windows += 1;
+                let Some(az) = w.azimuth_deg else { continue };
+                let e = sc.truth.iter().map(|t| wrap_delta(az, t.1).abs()).fold(f64::MAX, f64::min);
+                two[k].errors.push(e);
+                if k == 0 {
+                    // The second talker: the best peak of the profile away from the first.
+                    let profile = offline.estimator().azimuth_profile();
+                    let second = (0..profile.len())
+                        .filter(|&i| wrap_delta(i as f64, az).abs() > 25.0)
+                        .max_by(|&x, &y| profile[x].total_cmp(&profile[y]))
+                        .map(|i| i as f64);
+                    both_found.1 += 1;
+                    if let Some(s) = second {
+                        let ok = |p: f64, q: f64| wrap_delta(az, p).abs() <= 10.0 && wrap_delta(s, q).abs() <= 10.0;
+                        if ok(sc.truth[0].1, sc.truth[1].1) || ok(sc.truth[1].1, sc.truth[0].1) {
+                            both_found.0 += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    for (name, e) in [("srp", &two[0]), ("gcc2pair", &two[1])] {
+        let (mean, median, within, with) = e.summary();
+        let _ = writeln!(report, "{:>6} {:>5}  {name:<9} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%", 0.6, 20, 100.0 * within, 100.0 * with);
+    }
+    let _ = writeln!(
+        report,
+        "srp: both talkers within 10° (second-best peak 25°+ away) in {:.1}% of overlapped windows",
+        100.0 * both_found.0 as f64 / both_found.1.max(1) as f64
+    );
+
+    let _ = writeln!(report, "\nVAD: hit rate on speech windows (all conditions above) and DOA estimates on non-speech sounds");
+    let noise_eval = noise_false_alarms(&g, &noises, &vad_engines, &mut rng)?;
+    let _ = writeln!(report, "{:<22} {:>10} {:>14} {:>16}", "engine", "hit rate", "FA windows", "DOAs per minute");
+    for (k, &(engine, check)) in vad_engines.iter().enumerate() {
+        let name = format!("{engine:?}{}", if check { " + voicing check" } else { "" }).to_lowercase();
+        let (fa, windows, doas, minutes) = noise_eval[k];
+        let _ = writeln!(
+            report,
+            "{name:<22} {:>9.1}% {:>13.1}% {:>16.2}",
+            100.0 * vad_hits[k].0 as f64 / vad_hits[k].1.max(1) as f64,
+            100.0 * fa as f64 / windows.max(1) as f64,
+            doas as f64 / minutes
+        );
+    }
+
+    let (cpu, latency) = cpu_and_latency(&g, &speech, &mut rng)?;
+    let _ = writeln!(report, "\nCPU, VAD (earshot + check) + DOA + clustering + rules, one core: {cpu:.5} s per second of 4-channel 16 kHz audio");
+    let _ = writeln!(
+        report,
+        "latency from speech onset to the first DOA (capture time, RT60 0.6 s, SNR 20 dB): median {:.3} s, max {:.3} s (min_voiced_s = 0.3)",
+        latency.0, latency.1
+    );
+    Ok(report)
+}
+
+/// Each non-speech sound at a random place in a room with faint diffuse noise: the share of its
+/// sounding windows the VAD calls voice, and how many DOA estimates the Tdoa tracker makes.
+fn noise_false_alarms(
+    g: &ArrayGeometry,
+    noises: &[(String, Vec<f32>)],
+    engines: &[(VadEngine, bool)],
+    rng: &mut Rng,
+) -> Result<Vec<(usize, usize, usize, f64)>, String> {
+    let mut out = vec![(0usize, 0usize, 0usize, 0.0f64); engines.len()];
+    for rt60 in [0.3, 0.6] {
+        let room = Room::new([6.0, 5.0, 3.0], rt60, FS);
+        for (_, clip) in noises {
+            let pose = ArrayPose {
+                center: [3.0, 2.5, 0.5],
+                heading_deg: 360.0 * rng.uniform(),
+            };
+            let mics = pose.mics(g);
+            let mut padded = vec![0.0; (0.5 * FS as f64) as usize];
+            padded.extend_from_slice(clip);
+            padded.extend(std::iter::repeat_n(0.0, FS as usize));
+            let pos = pose.point(360.0 * rng.uniform(), 1.0 + 2.0 * rng.uniform(), 0.3 + 1.5 * rng.uniform());
+            let mut mix = room.render(&padded, pos, &mics, rng.next_u64());
+            let p = power(&mix[0], Some(&active_frames(&padded)));
+            add_noise(&room, &mut mix, &mics, p, 30.0, rng.next_u64());
+            let windows = (mix[0].len() as f64 / (WINDOW_S * FS as f64)) as usize;
+            let sounding = speech_windows(&padded, windows);
+            for (k, &(engine, check)) in engines.iter().enumerate() {
+                let offline = OfflineDoa::new(g, DoaMethod::Srp, FS, vad_config(engine, check))?;
+                let voice = offline.voice(&mix)?;
+                for (w, &s) in sounding.iter().enumerate() {
+                    if !s {
+                        continue;
+                    }
+                    out[k].1 += 1;
+                    let (t0, t1) = (w as f64 * WINDOW_S, (w + 1) as f64 * WINDOW_S);
+                    if voice.iter().any(|a| a.voiced && a.segment.is_some() && a.t >= t0 && a.t_end <= t1 + 1e-9) {
+                        out[k].0 += 1;
+                    }
+                }
+                out[k].2 += count_estimates(g, &mix, &voice)?;
+                out[k].3 += mix[0].len() as f64 / FS as f64 / 60.0;
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn blocks(mix: &[Vec<f32>]) -> impl Iterator<Item = AudioFrame> + '_ {
+    let block = 320;
+    (0..mix[0].len() / block).map(move |b| AudioFrame {
+        t: (b * block) as f64 / FS as f64,
+        sample_rate: FS,
+        samples: Arc::new(Array2::from_shape_fn((mix.len(), block), |(m, i)| mix[m][b * block + i])),
+    })
+}
+
+/// DOA estimates the pipeline's tracker would make on this audio with these VAD verdicts.
+fn count_estimates(g: &ArrayGeometry, mix: &[Vec<f32>], voice: &[VoiceActivity]) -> Result<usize, String> {
+    let mut tdoa = TdoaCore::new(g, TdoaConfig::new(crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)))?;
+    let mut n = 0;
+    for b in blocks(mix) {
+        n += tdoa.on_audio(&b)?.len();
+    }
+    for v in voice {
+        n += tdoa.on_voice(v).len();
+    }
+    Ok(n)
+}
+
+/// CPU of the audio cores on a minute of alternating talkers, and onset-to-DOA latency.
+fn cpu_and_latency(g: &ArrayGeometry, speech: &[(String, Vec<f32>)], rng: &mut Rng) -> Result<(f64, (f64, f64)), String> {
+    use crate::attention::cluster::{ClusterConfig, Clusterer};
+    use crate::attention::rules::{RuleConfig, RuleGate};
+    use crate::messages::ClusteredDoa;
+    let room = Room::new([6.0, 5.0, 3.0], 0.6, FS);
+    let pose = ArrayPose {
+        center: [3.0, 2.5, 0.5],
+        heading_deg: 0.0,
+    };
+    let mics = pose.mics(g);
+    let mut mix = vec![Vec::new(); mics.len()];
+    let mut onsets = Vec::new();
+    while mix[0].len() < 60 * FS as usize {
+        let clean = utterance(speech, rng, 2);
+        let act = active_frames(&clean);
+        let first = act.iter().position(|&a| a).unwrap_or(0) as f64 * 256.0 / FS as f64;
+        onsets.push(mix[0].len() as f64 / FS as f64 + first);
+        let r = room.render(&clean, pose.point(360.0 * rng.uniform(), 1.5, 1.2), &mics, rng.next_u64());
+        for (ch, x) in mix.iter_mut().zip(r) {
+            ch.extend(x);
+            ch.extend(std::iter::repeat_n(0.0, FS as usize));
+        }
+    }
+    let p = power(&mix[0], None);
+    add_noise(&room, &mut mix, &mics, p, 20.0, rng.next_u64());
+    let frames: Vec<AudioFrame> = blocks(&mix).collect();
+    let cpu0 = thread_cpu_time();
+    let mut vad = VadCore::new(VadConfig::new(VadEngine::Earshot))?;
+    let mut tdoa = TdoaCore::new(g, TdoaConfig::new(crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)))?;
+    let mut clusterer = Clusterer::new(ClusterConfig::default());
+    let mut rules = RuleGate::new(RuleConfig::default());
+    let mut verdicts = Vec::new();
+    let mut estimates = Vec::new();
+    for f in &frames {
+        estimates.extend(tdoa.on_audio(f)?);
+        let rows: Vec<&[f32]> = f.samples.rows().into_iter().map(|r| r.to_slice().unwrap_or(&[])).collect();
+        verdicts.clear();
+        vad.push(f.t, &rows, &mut verdicts);
+        for v in &verdicts {
+            estimates.extend(tdoa.on_voice(v));
+        }
+    }
+    for d in &estimates {
+        let cluster = clusterer.add(d);
+        rules.handle_doa(&ClusteredDoa { doa: *d, cluster });
+    }
+    let cpu = (thread_cpu_time() - cpu0).as_secs_f64() / (mix[0].len() as f64 / FS as f64);
+    let mut latencies: Vec<f64> = onsets
+        .iter()
+        .filter_map(|&on| estimates.iter().find(|d| d.t >= on && d.segment_start >= on - 0.1).map(|d| d.t - on))
+        .filter(|&l| l < 2.0)
+        .collect();
+    latencies.sort_by(f64::total_cmp);
+    let median = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
+    let max = latencies.last().copied().unwrap_or(f64::NAN);
+    Ok((cpu, (median, max)))
+}

@@ -1,0 +1,367 @@
+//! A shoebox room's acoustics: room impulse responses by the image-source method, with a
+//! diffuse late tail, and rendering of sources and noise at the array's microphones.
+//!
+//! Early reflections are exact images (Allen & Berkley) up to `ism_order` reflections, each a
+//! windowed-sinc fractional delay with amplitude β^reflections / (4π·distance); the walls'
+//! reflection coefficient β comes from the RT60 by Sabine's formula. Beyond the images the tail
+//! is a diffuse field: many plane waves from random directions, each an exponentially decaying
+//! noise with the RT60's decay, reaching every mic with its own exact delay, so the tail keeps
+//! the inter-mic coherence of a real diffuse field (independent noise per mic would make DOA
+//! look easier than it is). The tail's level continues the images' energy at the hand-over.
+//! `tests` check the direct path against analytic delays and the decay against the RT60.
+
+use crate::audio::geometry::SPEED_OF_SOUND;
+use rustfft::num_complex::Complex;
+use rustfft::FftPlanner;
+
+/// A deterministic random source (xorshift64*), so a seed gives the same room every time.
+#[derive(Clone, Debug)]
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box-Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u = self.uniform().max(1e-300);
+        let v = self.uniform();
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Room {
+    /// Length (x), width (y), height (z), metres.
+    pub size: [f64; 3],
+    pub rt60_s: f64,
+    pub sample_rate: u32,
+    /// Reflections rendered as exact images; the rest is the diffuse tail.
+    pub ism_order: usize,
+}
+
+/// Half-length of the fractional-delay filters, in samples.
+const SINC_HALF: i64 = 8;
+/// Plane waves making up the diffuse tail.
+const TAIL_WAVES: usize = 48;
+
+impl Room {
+    pub fn new(size: [f64; 3], rt60_s: f64, sample_rate: u32) -> Self {
+        Room {
+            size,
+            rt60_s,
+            sample_rate,
+            ism_order: 8,
+        }
+    }
+
+    /// Wall reflection coefficient (pressure) from the RT60, by Sabine: α = 0.161·V / (S·RT60).
+    pub fn beta(&self) -> f64 {
+        let [x, y, z] = self.size;
+        let volume = x * y * z;
+        let surface = 2.0 * (x * y + x * z + y * z);
+        let alpha = (0.161 * volume / (surface * self.rt60_s)).clamp(0.0, 1.0);
+        (1.0 - alpha).sqrt()
+    }
+
+    fn rir_len(&self) -> usize {
+        ((self.rt60_s * 1.1 + 0.05) * self.sample_rate as f64) as usize
+    }
+
+    /// Impulse responses from a source to each mic (positions in room coordinates, metres).
+    pub fn rirs(&self, source: [f64; 3], mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
+        let fs = self.sample_rate as f64;
+        let len = self.rir_len();
+        let beta = self.beta();
+        let order = self.ism_order as i64;
+        let mut out: Vec<Vec<f64>> = vec![vec![0.0; len]; mics.len()];
+        // Image sources: position and number of reflections.
+        let mut images = Vec::new();
+        for nx in -order..=order {
+            for ny in -order..=order {
+                for nz in -order..=order {
+                    for q in 0..8u8 {
+                        let (qx, qy, qz) = ((q & 1) as i64, ((q >> 1) & 1) as i64, ((q >> 2) & 1) as i64);
+                        let refl = (nx - qx).abs() + nx.abs() + (ny - qy).abs() + ny.abs() + (nz - qz).abs() + nz.abs();
+                        if refl > order {
+                            continue;
+                        }
+                        let pos = [
+                            (1 - 2 * qx) as f64 * source[0] + 2.0 * nx as f64 * self.size[0],
+                            (1 - 2 * qy) as f64 * source[1] + 2.0 * ny as f64 * self.size[1],
+                            (1 - 2 * qz) as f64 * source[2] + 2.0 * nz as f64 * self.size[2],
+                        ];
+                        images.push((pos, refl as i32));
+                    }
+                }
+            }
+        }
+        let mut last_image_time = 0.0f64;
+        for (m, mic) in mics.iter().enumerate() {
+            for &(pos, refl) in &images {
+                let d = crate::audio::geometry::distance(&pos, mic);
+                let delay = d / SPEED_OF_SOUND * fs;
+                let gain = beta.powi(refl) / (4.0 * std::f64::consts::PI * d.max(0.05));
+                add_fractional(&mut out[m], delay, gain);
+                last_image_time = last_image_time.max(delay);
+            }
+        }
+        // Images reach up to order·(smallest dimension) of path difference; past the shortest
+        // complete shell, the image density thins out and the tail takes over.
+        let shell = order as f64 * self.size.iter().copied().fold(f64::MAX, f64::min);
+        let direct = crate::audio::geometry::distance(&source, &mics[0]);
+        let handover = ((direct + shell) / SPEED_OF_SOUND * fs).min(last_image_time) as usize;
+        self.add_tail(&mut out, mics, handover.min(len), seed);
+        out.into_iter().map(|r| r.into_iter().map(|x| x as f32).collect()).collect()
+    }
+
+    /// A diffuse tail from `start`: its level continues the images' energy there and decays by
+    /// 60 dB per RT60.
+    fn add_tail(&self, rirs: &mut [Vec<f64>], mics: &[[f64; 3]], start: usize, seed: u64) {
+        let fs = self.sample_rate as f64;
+        let len = rirs[0].len();
+        if start + 64 >= len {
+            return;
+        }
+        // Energy of the images per sample just before the hand-over.
+        let win = (0.02 * fs) as usize;
+        let from = start.saturating_sub(win);
+        let level = (rirs[0][from..start].iter().map(|x| x * x).sum::<f64>() / (start - from).max(1) as f64).sqrt();
+        let decay = (-3.0 * std::f64::consts::LN_10 / (self.rt60_s * fs)).exp();
+        let mut rng = Rng::new(seed ^ 0xD1FF_05E0);
+        let center = mean_position(mics);
+        for _ in 0..TAIL_WAVES {
+            let z = rng.uniform() * 2.0 - 1.0;
+            let phi = rng.uniform() * 2.0 * std::f64::consts::PI;
+            let r = (1.0 - z * z).sqrt();
+            let u = [r * phi.cos(), r * phi.sin(), z];
+            let noise: Vec<f64> = (0..len - start).map(|i| rng.normal() * level * decay.powi(i as i32) / (TAIL_WAVES as f64).sqrt()).collect();
+            for (m, mic) in mics.iter().enumerate() {
+                // A plane wave from direction u reaches mic m earlier by (r_m - center) · u / c.
+                let lead = ((mic[0] - center[0]) * u[0] + (mic[1] - center[1]) * u[1] + (mic[2] - center[2]) * u[2]) / SPEED_OF_SOUND * fs;
+                let shifted = delay_signal(&noise, -lead);
+                for (x, s) in rirs[m][start..].iter_mut().zip(&shifted) {
+                    *x += s;
+                }
+            }
+        }
+    }
+
+    /// What each mic hears of a source signal at `source` (FFT convolution with its RIR).
+    pub fn render(&self, signal: &[f32], source: [f64; 3], mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
+        let rirs = self.rirs(source, mics, seed);
+        rirs.iter().map(|h| convolve(signal, h)).collect()
+    }
+
+    /// A stationary diffuse noise field (pink-ish, from plane waves in every direction) of unit
+    /// power at each mic, `n` samples long.
+    pub fn diffuse_noise(&self, n: usize, mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
+        let fs = self.sample_rate as f64;
+        let mut rng = Rng::new(seed ^ 0x0015_E000);
+        let center = mean_position(mics);
+        let mut out = vec![vec![0.0f64; n]; mics.len()];
+        let waves = 32;
+        for _ in 0..waves {
+            let z = rng.uniform() * 2.0 - 1.0;
+            let phi = rng.uniform() * 2.0 * std::f64::consts::PI;
+            let r = (1.0 - z * z).sqrt();
+            let u = [r * phi.cos(), r * phi.sin(), z];
+            // Pink-ish: white noise through a one-pole low-pass.
+            let mut y = 0.0;
+            let wave: Vec<f64> = (0..n + 64)
+                .map(|_| {
+                    y = 0.95 * y + rng.normal();
+                    y
+                })
+                .collect();
+            for (m, mic) in mics.iter().enumerate() {
+                let lead = ((mic[0] - center[0]) * u[0] + (mic[1] - center[1]) * u[1] + (mic[2] - center[2]) * u[2]) / SPEED_OF_SOUND * fs;
+                let shifted = delay_signal(&wave, 16.0 - lead);
+                for (o, s) in out[m].iter_mut().zip(&shifted[16..]) {
+                    *o += s;
+                }
+            }
+        }
+        out.into_iter()
+            .map(|c| {
+                let rms = (c.iter().map(|x| x * x).sum::<f64>() / c.len().max(1) as f64).sqrt().max(1e-12);
+                c.into_iter().map(|x| (x / rms) as f32).collect()
+            })
+            .collect()
+    }
+}
+
+fn mean_position(points: &[[f64; 3]]) -> [f64; 3] {
+    let n = points.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for p in points {
+        for k in 0..3 {
+            c[k] += p[k] / n;
+        }
+    }
+    c
+}
+
+/// Adds `gain` times a Hann-windowed sinc centred at `delay` samples.
+fn add_fractional(out: &mut [f64], delay: f64, gain: f64) {
+    let center = delay.floor() as i64;
+    let frac = delay - center as f64;
+    for k in -SINC_HALF + 1..=SINC_HALF {
+        let i = center + k;
+        if i < 0 || i as usize >= out.len() {
+            continue;
+        }
+        let x = k as f64 - frac;
+        let sinc = if x.abs() < 1e-12 { 1.0 } else { (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x) };
+        let w = 0.5 + 0.5 * (std::f64::consts::PI * x / SINC_HALF as f64).cos();
+        out[i as usize] += gain * sinc * w;
+    }
+}
+
+/// `x` delayed by `delay` samples (fractional, may be negative: the start is cut), same length:
+/// one windowed-sinc filter, designed once, run over the signal.
+fn delay_signal(x: &[f64], delay: f64) -> Vec<f64> {
+    let whole = delay.floor();
+    let mut taps = vec![0.0; 2 * SINC_HALF as usize];
+    add_fractional(&mut taps, SINC_HALF as f64 - 1.0 + (delay - whole), 1.0);
+    let shift = whole as i64 - (SINC_HALF - 1);
+    (0..x.len() as i64)
+        .map(|i| {
+            taps.iter()
+                .enumerate()
+                .map(|(k, &h)| {
+                    let j = i - shift - k as i64;
+                    if j >= 0 && (j as usize) < x.len() {
+                        h * x[j as usize]
+                    } else {
+                        0.0
+                    }
+                })
+                .sum()
+        })
+        .collect()
+}
+
+/// Linear convolution by FFT; the output has the signal's length.
+pub fn convolve(signal: &[f32], h: &[f32]) -> Vec<f32> {
+    let n = (signal.len() + h.len()).next_power_of_two();
+    let mut planner = FftPlanner::<f32>::new();
+    let fwd = planner.plan_fft_forward(n);
+    let inv = planner.plan_fft_inverse(n);
+    let mut a: Vec<Complex<f32>> = signal.iter().map(|&x| Complex::new(x, 0.0)).chain(std::iter::repeat(Complex::new(0.0, 0.0))).take(n).collect();
+    let mut b: Vec<Complex<f32>> = h.iter().map(|&x| Complex::new(x, 0.0)).chain(std::iter::repeat(Complex::new(0.0, 0.0))).take(n).collect();
+    fwd.process(&mut a);
+    fwd.process(&mut b);
+    for (x, y) in a.iter_mut().zip(&b) {
+        *x *= *y;
+    }
+    inv.process(&mut a);
+    a.iter().take(signal.len()).map(|c| c.re / n as f32).collect()
+}
+
+/// RT60 of an impulse response from its Schroeder decay curve (T20: -5 to -25 dB, times 3).
+pub fn measured_rt60(h: &[f32], sample_rate: u32) -> Option<f64> {
+    let total: f64 = h.iter().map(|&x| (x as f64).powi(2)).sum();
+    if total <= 0.0 {
+        return None;
+    }
+    let mut remaining = total;
+    let mut t5 = None;
+    let mut t25 = None;
+    for (i, &x) in h.iter().enumerate() {
+        let db = 10.0 * (remaining / total).log10();
+        if t5.is_none() && db <= -5.0 {
+            t5 = Some(i);
+        }
+        if db <= -25.0 {
+            t25 = Some(i);
+            break;
+        }
+        remaining -= (x as f64).powi(2);
+    }
+    let (a, b) = (t5?, t25?);
+    Some(3.0 * (b - a) as f64 / sample_rate as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn room(rt60: f64) -> Room {
+        Room::new([6.0, 5.0, 3.0], rt60, 16000)
+    }
+
+    #[test]
+    fn the_direct_path_arrives_when_and_as_loud_as_geometry_says() {
+        let r = room(0.3);
+        let src = [4.0, 3.0, 1.2];
+        let mics = [[2.0, 2.5, 0.5], [2.0406, 2.5, 0.5]];
+        let h = r.rirs(src, &mics, 1);
+        for (m, mic) in mics.iter().enumerate() {
+            let d = crate::audio::geometry::distance(&src, mic);
+            let expected = d / SPEED_OF_SOUND * 16000.0;
+            // The first strong peak: the direct sound.
+            let first = h[m].iter().position(|x| x.abs() > 0.5 * (1.0 / (4.0 * std::f64::consts::PI * d)) as f32).unwrap();
+            assert!((first as f64 - expected).abs() <= 1.0, "mic {m}: peak at {first}, expected {expected:.2}");
+        }
+        // Sub-sample: the delay whose band-limited pulse (a plain sinc) best matches the first
+        // peak of each response; their difference is the analytic inter-mic delay.
+        let fine_delay = |h: &[f32], near: f64| -> f64 {
+            let score = |tau: f64| -> f64 {
+                let c = near.round() as i64;
+                (c - 6..=c + 6)
+                    .map(|k| {
+                        let x = k as f64 - tau;
+                        let sinc = if x.abs() < 1e-12 { 1.0 } else { (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x) };
+                        h[k as usize] as f64 * sinc
+                    })
+                    .sum()
+            };
+            (-100..=100).map(|k| near + k as f64 * 0.01).max_by(|a, b| score(*a).total_cmp(&score(*b))).unwrap()
+        };
+        let d0 = crate::audio::geometry::distance(&src, &mics[0]) / SPEED_OF_SOUND * 16000.0;
+        let d1 = crate::audio::geometry::distance(&src, &mics[1]) / SPEED_OF_SOUND * 16000.0;
+        let got = fine_delay(&h[1], d1) - fine_delay(&h[0], d0);
+        assert!((got - (d1 - d0)).abs() < 0.05, "inter-mic delay {got:.3} vs analytic {:.3}", d1 - d0);
+    }
+
+    #[test]
+    fn the_decay_matches_the_requested_rt60() {
+        for rt60 in [0.3, 0.6, 1.0] {
+            let h = room(rt60).rirs([4.0, 3.0, 1.2], &[[2.0, 2.5, 0.5]], 2);
+            let got = measured_rt60(&h[0], 16000).unwrap();
+            assert!((got - rt60).abs() / rt60 < 0.2, "RT60 {rt60}: measured {got:.3}");
+        }
+    }
+
+    #[test]
+    fn diffuse_noise_is_coherent_at_low_frequency_and_not_at_high() {
+        let r = room(0.5);
+        let n = 1 << 15;
+        let mics = [[2.0, 2.5, 0.5], [2.0812, 2.5, 0.5]];
+        let x = r.diffuse_noise(n, &mics, 3);
+        let corr = |a: &[f32], b: &[f32]| {
+            let ab: f64 = a.iter().zip(b).map(|(x, y)| (*x as f64) * (*y as f64)).sum();
+            let aa: f64 = a.iter().map(|x| (*x as f64).powi(2)).sum();
+            let bb: f64 = b.iter().map(|x| (*x as f64).powi(2)).sum();
+            ab / (aa * bb).sqrt()
+        };
+        // The pink-ish field is dominated by low frequencies, where 8 cm is a small fraction
+        // of a wavelength: strongly, but not perfectly, correlated.
+        let c = corr(&x[0], &x[1]);
+        assert!(c > 0.5 && c < 0.999, "correlation {c}");
+    }
+}
