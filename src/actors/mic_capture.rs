@@ -186,7 +186,13 @@ impl Behavior for MicCapture {
         let thread = match &self.config.source {
             MicSource::Alsa(cfg) => spawn_alsa(cfg.clone(), self.config.block_s, sender.clone(), ctx.env().clone(), self.overruns.clone())?,
             MicSource::Wav { path, pace, mic_channels } => {
-                spawn_wav(path.clone(), *pace, mic_channels.clone(), self.config.block_s, sender.clone())?
+                let progress = ctx.env().shared(&format!("wav-progress:{}", ctx.actor()), || {
+                    Ok(WavProgress {
+                        started: Instant::now(),
+                        frames_sent: AtomicU64::new(0),
+                    })
+                })?;
+                spawn_wav(path.clone(), *pace, mic_channels.clone(), self.config.block_s, sender.clone(), progress)?
             }
             MicSource::Sim => return Err("the simulated room is not available yet".into()),
         };
@@ -221,8 +227,23 @@ fn planar(interleaved: &[f32], channels: usize, mics: &[usize]) -> Array2<f32> {
     Array2::from_shape_fn((mics.len(), frames), |(m, i)| interleaved[i * channels + mics[m]])
 }
 
-fn spawn_wav(path: PathBuf, pace: Pace, mics: Option<Vec<usize>>, block_s: f64, sender: SourceSender) -> Result<JoinHandle<()>, String> {
-    let reader = hound::WavReader::open(&path).map_err(|e| format!("cannot read WAV file {}: {e}", path.display()))?;
+/// How far a file has been played, kept across restarts of the actor: a restarted file source
+/// goes on where the last one stopped (or, paced in real time, where the clock is now), as a live
+/// microphone would, instead of replaying the recording from its start.
+struct WavProgress {
+    started: Instant,
+    frames_sent: AtomicU64,
+}
+
+fn spawn_wav(
+    path: PathBuf,
+    pace: Pace,
+    mics: Option<Vec<usize>>,
+    block_s: f64,
+    sender: SourceSender,
+    progress: Arc<WavProgress>,
+) -> Result<JoinHandle<()>, String> {
+    let mut reader = hound::WavReader::open(&path).map_err(|e| format!("cannot read WAV file {}: {e}", path.display()))?;
     let spec = reader.spec();
     let channels = spec.channels as usize;
     let mics = mics.unwrap_or_else(|| (0..channels).collect());
@@ -231,12 +252,21 @@ fn spawn_wav(path: PathBuf, pace: Pace, mics: Option<Vec<usize>>, block_s: f64, 
     }
     let rate = spec.sample_rate;
     let block = ((rate as f64 * block_s).round() as usize).max(1);
+    let sent = progress.frames_sent.load(Ordering::Acquire) as usize;
+    let resume = match pace {
+        Pace::Fast => sent,
+        Pace::Realtime => sent.max((progress.started.elapsed().as_secs_f64() * rate as f64) as usize),
+    }
+    .min(reader.duration() as usize);
+    reader
+        .seek(resume as u32)
+        .map_err(|e| format!("WAV file {}: cannot resume at frame {resume}: {e}", path.display()))?;
     let samples = crate::audio::wav::samples_f32(reader).map_err(|e| format!("WAV file {}: {e}", path.display()))?;
     std::thread::Builder::new()
         .name("mic-wav".into())
         .spawn(move || {
-            let started = Instant::now();
-            let mut frame_index = 0usize;
+            let started = progress.started;
+            let mut frame_index = resume;
             let mut buf = Vec::with_capacity(block * channels);
             let mut samples = samples;
             let mut cpu_mark = thread_cpu_time();
@@ -260,6 +290,7 @@ fn spawn_wav(path: PathBuf, pace: Pace, mics: Option<Vec<usize>>, block_s: f64, 
                 }
                 let block = planar(&buf[..frames * channels], channels, &mics);
                 frame_index += frames;
+                progress.frames_sent.store(frame_index as u64, Ordering::Release);
                 let now = thread_cpu_time();
                 sender.add_cpu(now.saturating_sub(cpu_mark));
                 cpu_mark = now;

@@ -98,6 +98,11 @@ impl EventLog {
         rx
     }
 
+    /// The instant `wall` counts from.
+    pub fn started(&self) -> Instant {
+        self.started
+    }
+
     pub fn wall(&self) -> f64 {
         self.started.elapsed().as_secs_f64()
     }

@@ -15,6 +15,7 @@ pub mod stats;
 pub mod supervisor;
 
 use crate::fields;
+use crate::messages::Message;
 use crate::pipeline::spec::{ActorSpec, EdgeSpec, FaultKind, FaultSpec, PipelineSpec, PortRef};
 use actix::prelude::*;
 use edge::Edge;
@@ -128,9 +129,10 @@ impl Env {
 
     /// Stops every registered base at once.
     pub fn stop_motors(&self, why: &str) {
-        let stops: Vec<MotorStop> = self.motor_stops.lock().unwrap_or_else(|e| e.into_inner()).iter().map(|(_, s)| s.clone()).collect();
-        for stop in stops {
+        let stops: Vec<(String, MotorStop)> = self.motor_stops.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        for (actor, stop) in stops {
             stop(why);
+            self.events.lifecycle(&actor, "motors_stopped", crate::fields! {"why" => why});
         }
     }
 
@@ -138,21 +140,23 @@ impl Env {
         let stop = self.motor_stops.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|(a, _)| a == actor).map(|(_, s)| s.clone());
         if let Some(stop) = stop {
             stop(why);
+            self.events.lifecycle(actor, "motors_stopped", crate::fields! {"why" => why});
         }
     }
 
     /// The resource under `key`, made by `make` the first time.
     pub fn shared<T: Any + Send + Sync>(&self, key: &str, make: impl FnOnce() -> Result<T, String>) -> Result<Arc<T>, String> {
-        let mut shared = self.shared.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(existing) = shared.get(key) {
-            return existing
-                .clone()
-                .downcast::<T>()
-                .map_err(|_| format!("shared resource \"{key}\" holds another type"));
-        }
-        let made = Arc::new(make()?);
-        shared.insert(key.to_string(), made.clone());
-        Ok(made)
+        let existing = self.shared.lock().unwrap_or_else(|e| e.into_inner()).get(key).cloned();
+        let found = match existing {
+            Some(e) => e,
+            None => {
+                // Made without the lock held: making may itself look up other resources.
+                let made: Arc<dyn Any + Send + Sync> = Arc::new(make()?);
+                let mut shared = self.shared.lock().unwrap_or_else(|e| e.into_inner());
+                shared.entry(key.to_string()).or_insert(made).clone()
+            }
+        };
+        found.downcast::<T>().map_err(|_| format!("shared resource \"{key}\" holds another type"))
     }
 
     /// Puts a resource in place before the pipeline starts (the simulated world, for one).
@@ -397,32 +401,34 @@ impl Runtime {
         }
     }
 
-    /// Asks actor `i` to stop and waits until it has (or the stop timeout passes).
-    fn stop_and_wait(&mut self, i: usize) {
+    /// Asks actor `i` to stop and waits until it has; false if the stop timeout passed first
+    /// (its thread is stuck in a handler).
+    fn stop_and_wait(&mut self, i: usize) -> bool {
         let r = &mut self.actors[i];
         if !matches!(r.state, State::Up | State::Starting) {
-            return;
+            return true;
         }
         r.state = State::Stopping;
-        let Some(addr) = r.addr.take() else { return };
+        let Some(addr) = r.addr.take() else { return true };
         if addr.try_send(Control::Stop).is_err() {
             // The actor is already gone; its exit report is on its way.
         }
         let (name, instance) = (r.spec.name.clone(), r.instance);
         let deadline = Instant::now() + STOP_TIMEOUT;
-        loop {
+        let stopped = loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.lifecycle_rx.recv_timeout(left) {
-                Ok(Lifecycle::Exited { actor, instance: n, .. }) if actor == name && n == instance => break,
+                Ok(Lifecycle::Exited { actor, instance: n, .. }) if actor == name && n == instance => break true,
                 Ok(Lifecycle::Started { actor, instance: n, .. }) if actor == name && n == instance => {}
                 Ok(other) => self.pending.push_back(other),
                 Err(_) => {
                     tracing::warn!(actor = %name, "did not stop within {} s", STOP_TIMEOUT.as_secs());
-                    break;
+                    break false;
                 }
             }
-        }
+        };
         self.actors[i].state = State::Down;
+        stopped
     }
 
     /// One step of the controller: handles lifecycle reports (waiting up to `wait` for one),
@@ -720,6 +726,26 @@ impl Runtime {
         self.index(actor).map_or(0, |i| self.actors[i].slot.stats.restarts.load(Ordering::Relaxed))
     }
 
+    /// Hands a message to an actor as if an edge had brought it (for tests and tools: a turn
+    /// command to a base driver, say). Goes through a bounded `"<actor>.api"` queue.
+    pub fn deliver(&mut self, actor: &str, msg: Message) -> bool {
+        let Some(i) = self.index(actor) else { return false };
+        let slot = &self.actors[i].slot;
+        let name = format!("{actor}.api");
+        let edge = {
+            let mut sources = slot.sources.lock().unwrap_or_else(|e| e.into_inner());
+            match sources.iter().find(|e| e.name == name) {
+                Some(e) => e.clone(),
+                None => {
+                    let e = Arc::new(Edge::new(name, 64, crate::pipeline::schema::OverflowPolicy::DropNewest, slot.mailbox.clone(), self.env.shutdown.clone()));
+                    sources.push(e.clone());
+                    e
+                }
+            }
+        };
+        edge.push(msg)
+    }
+
     /// Whether the actor currently has a live instance.
     pub fn is_up(&self, actor: &str) -> bool {
         self.index(actor).is_some_and(|i| self.actors[i].state == State::Up)
@@ -753,13 +779,14 @@ impl Runtime {
     pub fn shutdown(&mut self) {
         self.env.shutdown.store(true, Ordering::Release);
         self.env.stop_motors("shutdown");
-        for i in (0..self.actors.len()).rev() {
-            self.stop_and_wait(i);
-        }
+        let stopped: Vec<bool> = (0..self.actors.len()).rev().map(|i| self.stop_and_wait(i)).collect();
         self.report_drops(true);
-        for r in self.actors.drain(..) {
+        for (r, stopped) in self.actors.drain(..).zip(stopped.into_iter().rev()) {
             r.arbiter.stop();
-            let _ = r.arbiter.join();
+            // A thread stuck in a handler is left behind rather than waited for forever.
+            if stopped {
+                let _ = r.arbiter.join();
+            }
         }
         self.env.events.lifecycle("runtime", "stopped", fields! {});
         self.env.events.flush();

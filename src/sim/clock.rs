@@ -20,6 +20,14 @@ impl SimClock {
         }
     }
 
+    /// A clock whose time 0 is `origin` (the run's start, so simulated time and wall agree).
+    pub fn starting_at(origin: Instant, speed: f64) -> Self {
+        SimClock {
+            origin,
+            speed: speed.max(1e-3),
+        }
+    }
+
     pub fn realtime() -> Self {
         SimClock::new(1.0)
     }

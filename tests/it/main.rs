@@ -1,0 +1,5 @@
+//! Integration tests, one binary: supervision, mailboxes, reload, pipeline files, the CLI, the
+//! base over a pseudo-terminal.
+
+mod support;
+mod supervision;

@@ -1,0 +1,198 @@
+//! Shared helpers: a rendered meeting recording, pipeline files, runs with their events.
+
+use avatar::audio::geometry::ArrayGeometry;
+use avatar::bench::audio::ArrayPose;
+use avatar::pipeline::{self, PipelineSpec, SourceText};
+use avatar::runtime::events::Event;
+use avatar::runtime::{Env, Outcome, Runtime};
+use avatar::sim::room::Room;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+use std::time::{Duration, Instant};
+
+/// A 4-channel recording of two people taking turns for `seconds`, rendered once per test run:
+/// A at 60° and B at 200° (robot frame), RT60 0.3 s, with the fixture voices.
+pub fn meeting_wav() -> PathBuf {
+    static PATH: OnceLock<PathBuf> = OnceLock::new();
+    PATH.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        let path = dir.join("meeting_4ch.wav");
+        if path.is_file() {
+            return path;
+        }
+        let speech = avatar::fixtures::clips("speech").expect("fixtures (run scripts/fetch-fixtures.sh)");
+        let espeak: Vec<&Vec<f32>> = speech.iter().filter(|(n, _)| n.starts_with("espeak")).map(|(_, c)| c).collect();
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let room = Room::new([6.0, 5.0, 3.0], 0.3, 16000);
+        let pose = ArrayPose { center: [3.0, 2.5, 0.5], heading_deg: 0.0 };
+        let mics = pose.mics(&g);
+        let fs = 16000usize;
+        let total = 12 * fs;
+        let mut mix = vec![vec![0.0f32; total]; 4];
+        let mut t = fs / 2;
+        let mut k = 0;
+        while t < total {
+            let az = if k % 2 == 0 { 60.0 } else { 200.0 };
+            let clip = espeak[k % espeak.len()];
+            let r = room.render(clip, pose.point(az, 1.5, 1.2), &mics, k as u64);
+            for (ch, x) in mix.iter_mut().zip(&r) {
+                for (i, v) in x.iter().enumerate() {
+                    if t + i < total {
+                        ch[t + i] += v;
+                    }
+                }
+            }
+            t += clip.len() + fs / 2;
+            k += 1;
+        }
+        let tmp = dir.join("meeting_4ch.wav.tmp");
+        avatar::audio::wav::write_planar(&tmp, &mix, 16000).unwrap();
+        std::fs::rename(&tmp, &path).unwrap();
+        path
+    })
+    .clone()
+}
+
+/// The audio chain, the state model and a simulated base, reading `wav` in real time.
+pub fn chain(wav: &Path, supervision: &str) -> String {
+    format!(
+        r#"{supervision}
+[actor.mic]
+kind = "mic_capture"
+[actor.mic.params]
+source = "wav"
+path = "{wav}"
+pace = "realtime"
+
+[actor.vad]
+kind = "vad"
+
+[actor.tdoa]
+kind = "tdoa"
+
+[actor.clusterer]
+kind = "clusterer"
+
+[actor.rules]
+kind = "rule_gate"
+
+[actor.fsm]
+kind = "attention_fsm"
+
+[actor.base]
+kind = "base_driver"
+[actor.base.params]
+port = "sim"
+
+[[edge]]
+from = "mic.audio"
+to = "vad.audio"
+capacity = 16
+
+[[edge]]
+from = "mic.audio"
+to = "tdoa.audio"
+capacity = 64
+
+[[edge]]
+from = "vad.voice"
+to = "tdoa.voice"
+capacity = 128
+
+[[edge]]
+from = "base.heading"
+to = "tdoa.heading"
+capacity = 64
+
+[[edge]]
+from = "tdoa.doa"
+to = "clusterer.doa"
+
+[[edge]]
+from = "clusterer.clustered"
+to = "rules.clustered"
+
+[[edge]]
+from = "rules.qualified"
+to = "fsm.qualified"
+
+[[edge]]
+from = "base.heading"
+to = "fsm.heading"
+capacity = 64
+
+[[edge]]
+from = "fsm.turn"
+to = "base.turn"
+"#,
+        wav = wav.display()
+    )
+}
+
+pub const ACTORS: [&str; 7] = ["mic", "vad", "tdoa", "clusterer", "rules", "fsm", "base"];
+
+pub fn parse(text: &str) -> PipelineSpec {
+    pipeline::parse(&SourceText::new("test.toml", text), avatar::actors::KINDS).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A running pipeline and every event it has produced so far.
+pub struct Run {
+    pub rt: Runtime,
+    pub env: Arc<Env>,
+    rx: crossbeam_channel::Receiver<Event>,
+    pub events: Vec<Event>,
+}
+
+impl Run {
+    pub fn start(spec: PipelineSpec, faults: Vec<avatar::pipeline::FaultSpec>) -> Run {
+        Run::start_in(spec, faults, Arc::new(Env::new()))
+    }
+
+    pub fn start_in(spec: PipelineSpec, faults: Vec<avatar::pipeline::FaultSpec>, env: Arc<Env>) -> Run {
+        let rx = env.events.subscribe(100_000);
+        let rt = Runtime::start(spec, env.clone(), faults).unwrap_or_else(|e| panic!("{e}"));
+        Run { rt, env, rx, events: Vec::new() }
+    }
+
+    /// Polls the controller until `until` holds for the events so far, the run ends, or `limit`
+    /// of wall time passes; calls `each` on every new event with the runtime at hand.
+    pub fn drive(&mut self, limit: Duration, mut each: impl FnMut(&Event, &mut Runtime), until: impl Fn(&[Event]) -> bool) -> Option<Outcome> {
+        let deadline = Instant::now() + limit;
+        while Instant::now() < deadline {
+            let outcome = self.rt.poll(Duration::from_millis(5));
+            while let Ok(e) = self.rx.try_recv() {
+                each(&e, &mut self.rt);
+                self.events.push(e);
+            }
+            if outcome.is_some() {
+                return outcome;
+            }
+            if until(&self.events) {
+                return None;
+            }
+        }
+        None
+    }
+
+    pub fn finish(mut self) -> Vec<Event> {
+        self.rt.shutdown();
+        while let Ok(e) = self.rx.try_recv() {
+            self.events.push(e);
+        }
+        self.events
+    }
+}
+
+pub fn of<'a>(events: &'a [Event], actor: &str, kind: &str) -> Vec<&'a Event> {
+    events.iter().filter(|e| e.actor == actor && e.event == kind).collect()
+}
+
+/// An environment whose simulated base the test can watch: its clock is the run's wall clock.
+pub fn env_with_sim_base() -> (Arc<Env>, Arc<avatar::sim::kobuki::SimKobuki>) {
+    use avatar::sim::{clock::SimClock, kobuki::SimKobuki};
+    let env = Arc::new(Env::new());
+    let clock = SimClock::starting_at(env.events.started(), 1.0);
+    let sim = Arc::new(SimKobuki::start(Default::default(), clock).unwrap());
+    env.provide(avatar::base::link::SIM_KOBUKI, sim.clone());
+    (env, sim)
+}
