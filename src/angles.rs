@@ -4,21 +4,13 @@
 /// An angle in [0, 360).
 pub fn wrap_360(a: f64) -> f64 {
     let w = a.rem_euclid(360.0);
-    if w >= 360.0 {
-        0.0
-    } else {
-        w
-    }
+    if w >= 360.0 { 0.0 } else { w }
 }
 
 /// Signed shortest rotation from `from` to `to`, in (-180, 180].
 pub fn wrap_delta(to: f64, from: f64) -> f64 {
     let d = (to - from).rem_euclid(360.0);
-    if d > 180.0 {
-        d - 360.0
-    } else {
-        d
-    }
+    if d > 180.0 { d - 360.0 } else { d }
 }
 
 /// Circular mean of angles in degrees, or `None` if they cancel out (or there are none).
@@ -58,6 +50,9 @@ mod tests {
         assert!((m - 90.0).abs() < 1e-9);
         assert_eq!(circular_mean([0.0, 180.0]), None);
         assert_eq!(circular_mean([]), None);
-        assert!((lerp_angle(350.0, 10.0, 0.5) - 0.0).abs() < 1e-9 || (lerp_angle(350.0, 10.0, 0.5) - 360.0).abs() < 1e-9);
+        assert!(
+            (lerp_angle(350.0, 10.0, 0.5) - 0.0).abs() < 1e-9
+                || (lerp_angle(350.0, 10.0, 0.5) - 360.0).abs() < 1e-9
+        );
     }
 }

@@ -7,11 +7,12 @@
 pub mod actors;
 pub mod angles;
 pub mod attention;
+pub mod audio;
+pub mod base;
+pub mod bench;
+pub mod eval;
+pub mod fixtures;
 pub mod messages;
 pub mod pipeline;
 pub mod runtime;
-pub mod audio;
-pub mod fixtures;
-pub mod base;
-pub mod bench;
 pub mod sim;

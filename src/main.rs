@@ -4,14 +4,18 @@
 //! a run that escalates exits 3; a run that ends normally exits 0.
 
 use avatar::pipeline::{self, FaultSpec};
-use avatar::runtime::{stats, Env, Outcome, RunLimits, Runtime};
+use avatar::runtime::{Env, Outcome, RunLimits, Runtime, stats};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 
 #[derive(Parser)]
-#[command(name = "avatar", version, about = "Onboard runtime of a telepresence robot that attends meetings for you")]
+#[command(
+    name = "avatar",
+    version,
+    about = "Onboard runtime of a telepresence robot that attends meetings for you"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -39,11 +43,15 @@ enum Command {
         /// Do not watch the file for changes.
         #[arg(long)]
         no_reload: bool,
+        /// Run in this simulated meeting (sources "sim" and port "sim" need one).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Simulated time per wall second, with --scenario.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
     },
     /// Validate a pipeline file without opening any device: exit 0, or print every error and exit 2.
-    Check {
-        file: PathBuf,
-    },
+    Check { file: PathBuf },
     /// Direction of arrival on a multichannel WAV recording, window by window.
     Doa {
         file: PathBuf,
@@ -61,6 +69,36 @@ enum Command {
         /// One JSON object per window: t0, t1, voice, azimuth_deg (robot frame), confidence.
         #[arg(long)]
         json: bool,
+    },
+    /// The main job: the whole robot in a simulated meeting, with a live timeline, then the
+    /// scores and a report folder (event log, metrics, a plot).
+    Demo {
+        #[arg(long, default_value = "fixtures/scenarios/demo.toml")]
+        scenario: PathBuf,
+        #[arg(long, default_value = "pipelines/meeting.toml")]
+        pipeline: PathBuf,
+        /// Simulated seconds per wall second.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Where the report goes.
+        #[arg(long, default_value = "reports/demo")]
+        report: PathBuf,
+    },
+    /// Run scenarios and score p1-p5 and UEI for each and overall.
+    Eval {
+        #[arg(required = true)]
+        scenarios: Vec<PathBuf>,
+        #[arg(long, default_value = "pipelines/meeting.toml")]
+        pipeline: PathBuf,
+        /// Simulated seconds per wall second.
+        #[arg(long, default_value_t = 2.0)]
+        speed: f64,
+        /// One JSON object per scenario instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Inject faults in every scenario (as for `run`).
+        #[arg(long = "fault", value_parser = pipeline::spec::parse_fault_arg)]
+        faults: Vec<FaultSpec>,
     },
     /// Measure: DOA accuracy, VAD rates, CPU and latency (see README for the figures).
     Bench {
@@ -131,10 +169,34 @@ fn main() -> ExitCode {
             stats,
             faults,
             no_reload,
-        } => run(&file, duration, events.as_deref(), stats, faults, !no_reload),
+            scenario,
+            speed,
+        } => run(
+            &file,
+            duration,
+            events.as_deref(),
+            stats,
+            faults,
+            !no_reload,
+            scenario.as_deref(),
+            speed,
+        ),
         Command::Check { file } => check(&file),
         Command::Base { port, action } => base(&port, action),
         Command::Bench { what } => bench(what),
+        Command::Demo {
+            scenario,
+            pipeline,
+            speed,
+            report,
+        } => demo(&scenario, &pipeline, speed, &report),
+        Command::Eval {
+            scenarios,
+            pipeline,
+            speed,
+            json,
+            faults,
+        } => eval(&scenarios, &pipeline, speed, json, faults),
         Command::Doa {
             file,
             array,
@@ -151,8 +213,13 @@ fn main() -> ExitCode {
 }
 
 fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "avatar=info".into());
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).init();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| "avatar=info".into());
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
     // A panic inside an actor is a crash the supervisor handles; log it as one line.
     std::panic::set_hook(Box::new(|info| {
         let thread = std::thread::current().name().unwrap_or("?").to_string();
@@ -161,7 +228,8 @@ fn init_logging() {
 }
 
 fn load(file: &Path) -> Result<pipeline::PipelineSpec, Failure> {
-    pipeline::load(file, avatar::actors::KINDS).map_err(|errors| Failure(errors.to_string().replace('\n', "\navatar: ")))
+    pipeline::load(file, avatar::actors::KINDS)
+        .map_err(|errors| Failure(errors.to_string().replace('\n', "\navatar: ")))
 }
 
 fn check(file: &Path) -> Result<ExitCode, Failure> {
@@ -177,25 +245,49 @@ fn check(file: &Path) -> Result<ExitCode, Failure> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn run(file: &Path, duration: Option<f64>, events: Option<&Path>, show_stats: bool, faults: Vec<FaultSpec>, watch: bool) -> Result<ExitCode, Failure> {
+#[allow(clippy::too_many_arguments)]
+fn run(
+    file: &Path,
+    duration: Option<f64>,
+    events: Option<&Path>,
+    show_stats: bool,
+    faults: Vec<FaultSpec>,
+    watch: bool,
+    scenario: Option<&Path>,
+    speed: f64,
+) -> Result<ExitCode, Failure> {
     let spec = load(file)?;
     for f in &faults {
         if spec.actor(&f.actor).is_none() {
-            return Err(Failure(format!("--fault {f}: the pipeline has no actor \"{}\"", f.actor)));
+            return Err(Failure(format!(
+                "--fault {f}: the pipeline has no actor \"{}\"",
+                f.actor
+            )));
         }
     }
     let env = Arc::new(Env::new());
+    let world = scenario.map(|path| build_world(path, speed)).transpose()?;
+    if let Some(w) = &world {
+        w.install(&env);
+    }
     if let Some(path) = events {
-        env.events
-            .write_to(path)
-            .map_err(|e| Failure(format!("cannot write the event log {}: {e}", path.display())))?;
+        env.events.write_to(path).map_err(|e| {
+            Failure(format!(
+                "cannot write the event log {}: {e}",
+                path.display()
+            ))
+        })?;
     }
     let (interrupt_tx, interrupt) = crossbeam_channel::bounded(1);
     ctrlc::set_handler(move || {
         let _ = interrupt_tx.try_send(());
     })
     .map_err(|e| Failure(format!("cannot handle Ctrl-C: {e}")))?;
-    let mut runtime = Runtime::start(spec, env.clone(), faults).map_err(|e| Failure(e.to_string()))?;
+    let mut runtime =
+        Runtime::start(spec, env.clone(), faults).map_err(|e| Failure(e.to_string()))?;
+    if let Some(w) = &world {
+        w.start();
+    }
     let outcome = runtime.run(&RunLimits {
         duration_s: duration,
         interrupt: Some(interrupt),
@@ -224,7 +316,10 @@ fn base(port: &str, action: BaseAction) -> Result<ExitCode, Failure> {
     let command = match action {
         BaseAction::Status => BaseCommand::Status,
         BaseAction::Turn { degrees } => BaseCommand::Turn { degrees },
-        BaseAction::Spin { deg_per_s, seconds } => BaseCommand::Spin { dps: deg_per_s, seconds },
+        BaseAction::Spin { deg_per_s, seconds } => BaseCommand::Spin {
+            dps: deg_per_s,
+            seconds,
+        },
         BaseAction::Stop => BaseCommand::Stop,
     };
     let (interrupt_tx, interrupt) = crossbeam_channel::bounded(1);
@@ -237,15 +332,28 @@ fn base(port: &str, action: BaseAction) -> Result<ExitCode, Failure> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn doa(file: &Path, array: &str, mics: Option<&str>, window_ms: u32, method: MethodArg, json: bool) -> Result<ExitCode, Failure> {
+fn doa(
+    file: &Path,
+    array: &str,
+    mics: Option<&str>,
+    window_ms: u32,
+    method: MethodArg,
+    json: bool,
+) -> Result<ExitCode, Failure> {
     use avatar::audio::{doa::DoaMethod, geometry::ArrayGeometry, offline::OfflineDoa, vad, wav};
     let geometry = match mics {
         Some(m) => ArrayGeometry::parse_mics(m).map_err(|e| Failure(format!("--mics: {e}")))?,
-        None => ArrayGeometry::preset(array)
-            .ok_or_else(|| Failure(format!("--array: unknown array \"{array}\" (known: {})", ArrayGeometry::PRESETS.join(", "))))?,
+        None => ArrayGeometry::preset(array).ok_or_else(|| {
+            Failure(format!(
+                "--array: unknown array \"{array}\" (known: {})",
+                ArrayGeometry::PRESETS.join(", ")
+            ))
+        })?,
     };
     if window_ms < 32 {
-        return Err(Failure(format!("--window-ms {window_ms}: a window must hold at least one 32 ms frame")));
+        return Err(Failure(format!(
+            "--window-ms {window_ms}: a window must hold at least one 32 ms frame"
+        )));
     }
     let (channels, rate) = wav::read_planar(file).map_err(Failure)?;
     if channels.len() != geometry.mics.len() {
@@ -257,23 +365,47 @@ fn doa(file: &Path, array: &str, mics: Option<&str>, window_ms: u32, method: Met
         )));
     }
     if rate != 16_000 {
-        return Err(Failure(format!("{}: {rate} Hz; the VAD and DOA expect 16000 Hz audio", file.display())));
+        return Err(Failure(format!(
+            "{}: {rate} Hz; the VAD and DOA expect 16000 Hz audio",
+            file.display()
+        )));
     }
     let method = match method {
         MethodArg::Srp => DoaMethod::Srp,
         MethodArg::Gcc2pair => DoaMethod::Gcc2pair,
     };
-    let mut offline = OfflineDoa::new(&geometry, method, rate, vad::VadConfig::new(vad::VadEngine::Earshot)).map_err(Failure)?;
-    let windows = offline.analyse(&channels, window_ms as f64 / 1000.0).map_err(Failure)?;
+    let mut offline = OfflineDoa::new(
+        &geometry,
+        method,
+        rate,
+        vad::VadConfig::new(vad::VadEngine::Earshot),
+    )
+    .map_err(Failure)?;
+    let windows = offline
+        .analyse(&channels, window_ms as f64 / 1000.0)
+        .map_err(Failure)?;
     if json {
         for w in &windows {
-            println!("{}", serde_json::to_string(w).expect("plain numbers serialise"));
+            println!(
+                "{}",
+                serde_json::to_string(w).expect("plain numbers serialise")
+            );
         }
     } else {
-        println!("{:>8} {:>8} {:>6} {:>9} {:>6}", "t0_s", "t1_s", "voice", "azimuth", "conf");
+        println!(
+            "{:>8} {:>8} {:>6} {:>9} {:>6}",
+            "t0_s", "t1_s", "voice", "azimuth", "conf"
+        );
         for w in &windows {
             let az = w.azimuth_deg.map_or("-".to_string(), |a| format!("{a:.1}"));
-            println!("{:>8.3} {:>8.3} {:>6} {:>9} {:>6.2}", w.t0, w.t1, if w.voice { "yes" } else { "no" }, az, w.confidence);
+            println!(
+                "{:>8.3} {:>8.3} {:>6} {:>9} {:>6.2}",
+                w.t0,
+                w.t1,
+                if w.voice { "yes" } else { "no" },
+                az,
+                w.confidence
+            );
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -281,9 +413,141 @@ fn doa(file: &Path, array: &str, mics: Option<&str>, window_ms: u32, method: Met
 
 fn bench(what: BenchWhat) -> Result<ExitCode, Failure> {
     let report = match what {
-        BenchWhat::Audio { placements, seed } => avatar::bench::audio::run(&avatar::bench::audio::Options { placements, seed }),
+        BenchWhat::Audio { placements, seed } => {
+            avatar::bench::audio::run(&avatar::bench::audio::Options { placements, seed })
+        }
     }
     .map_err(Failure)?;
     print!("{report}");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn build_world(path: &Path, speed: f64) -> Result<Arc<avatar::sim::world::World>, Failure> {
+    use avatar::sim::{scenario::Scenario, world::World};
+    if !(speed > 0.0 && speed <= 20.0) {
+        return Err(Failure(format!(
+            "--speed {speed}: expected more than 0 and at most 20"
+        )));
+    }
+    let scenario =
+        Scenario::load(path).map_err(|e| Failure(e.to_string().replace('\n', "\navatar: ")))?;
+    let geometry =
+        avatar::audio::geometry::ArrayGeometry::preset("respeaker4").expect("preset exists");
+    let world = World::build(scenario, &geometry, speed).map_err(Failure)?;
+    Ok(Arc::new(world))
+}
+
+fn load_scenario(path: &Path) -> Result<avatar::sim::scenario::Scenario, Failure> {
+    avatar::sim::scenario::Scenario::load(path)
+        .map_err(|e| Failure(e.to_string().replace('\n', "\navatar: ")))
+}
+
+fn check_speed(speed: f64) -> Result<(), Failure> {
+    if speed > 0.0 && speed <= 8.0 {
+        Ok(())
+    } else {
+        Err(Failure(format!(
+            "--speed {speed}: expected more than 0 and at most 8"
+        )))
+    }
+}
+
+fn demo(
+    scenario_path: &Path,
+    pipeline: &Path,
+    speed: f64,
+    report: &Path,
+) -> Result<ExitCode, Failure> {
+    use avatar::eval::{metrics, plot, run, timeline::Timeline};
+    check_speed(speed)?;
+    let scenario = load_scenario(scenario_path)?;
+    println!(
+        "avatar demo: {} ({:.0} s, {} people) with {}, at {speed}x; building the room...",
+        scenario.name,
+        scenario.duration_s,
+        scenario.people.len(),
+        pipeline.display()
+    );
+    let mut timeline = Timeline::new(&scenario);
+    let cfg = run::RunConfig {
+        pipeline: pipeline.to_path_buf(),
+        speed,
+        faults: Vec::new(),
+    };
+    let result = run::run_scenario(scenario.clone(), &cfg, &mut |e| {
+        for line in timeline.lines(e) {
+            println!("{line}");
+        }
+    })
+    .map_err(Failure)?;
+    std::fs::create_dir_all(report).map_err(|e| Failure(format!("{}: {e}", report.display())))?;
+    let events_path = report.join("events.jsonl");
+    let mut log = String::new();
+    for e in &result.events {
+        log.push_str(&e.to_json().to_string());
+        log.push('\n');
+    }
+    std::fs::write(&events_path, log)
+        .map_err(|e| Failure(format!("{}: {e}", events_path.display())))?;
+    let metrics_json =
+        serde_json::to_string_pretty(&result.metrics).expect("plain numbers serialise");
+    std::fs::write(report.join("metrics.json"), metrics_json)
+        .map_err(|e| Failure(format!("{}: {e}", report.display())))?;
+    plot::timeline_svg(&report.join("timeline.svg"), &scenario, &result.events).map_err(Failure)?;
+    println!(
+        "\n{}",
+        metrics::table(std::slice::from_ref(&result.metrics))
+    );
+    print!("{}", stats::format_table(&result.report, result.wall_s));
+    println!(
+        "report: {} (events.jsonl, metrics.json, timeline.svg)",
+        report.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn eval(
+    paths: &[PathBuf],
+    pipeline: &Path,
+    speed: f64,
+    json: bool,
+    faults: Vec<FaultSpec>,
+) -> Result<ExitCode, Failure> {
+    use avatar::eval::{metrics, run};
+    check_speed(speed)?;
+    let scenarios = paths
+        .iter()
+        .map(|p| load_scenario(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let cfg = run::RunConfig {
+        pipeline: pipeline.to_path_buf(),
+        speed,
+        faults,
+    };
+    let mut results = Vec::new();
+    for s in scenarios {
+        let bar = indicatif::ProgressBar::new(s.duration_s.ceil() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{msg:<24} [{bar:40}] {pos}/{len} s")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_message(s.name.clone());
+        let r = run::run_scenario(s, &cfg, &mut |e| bar.set_position(e.t.max(0.0) as u64))
+            .map_err(Failure)?;
+        bar.finish_and_clear();
+        if json {
+            println!(
+                "{}",
+                serde_json::to_string(&r.metrics).expect("plain numbers serialise")
+            );
+        }
+        results.push(r.metrics);
+    }
+    if !json {
+        let mut rows = results.clone();
+        rows.push(metrics::overall(&results));
+        print!("{}", metrics::table(&rows));
+    }
     Ok(ExitCode::SUCCESS)
 }

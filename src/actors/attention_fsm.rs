@@ -90,7 +90,11 @@ fn publish(tr: Transition, out: &mut Outbox<'_>) {
         fields! {"theta" => s.theta, "f" => s.f.map(u8::from), "target_deg" => s.target_room_deg, "reason" => s.reason.clone()},
     );
     if let Some(c) = tr.command {
-        out.event(c.t, "turn_command", fields! {"target_deg" => c.target_room_deg, "reason" => c.reason});
+        out.event(
+            c.t,
+            "turn_command",
+            fields! {"target_deg" => c.target_room_deg, "reason" => c.reason},
+        );
         out.send(Message::Turn(c));
     }
     out.send(Message::State(tr.state));

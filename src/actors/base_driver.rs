@@ -8,7 +8,7 @@
 
 use crate::base::drive::{DriveAction, DriveConfig, DriveCore, SensorReading};
 use crate::base::kobuki;
-use crate::base::link::{link_key, SerialLink};
+use crate::base::link::{SerialLink, link_key};
 use crate::fields;
 use crate::messages::{BaseFeedback, BaseStatus, Heading, Message, MessageKind, StopReason};
 use crate::pipeline::params::Params;
@@ -62,14 +62,20 @@ pub struct BaseConfig {
 
 fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     let d = DriveConfig::default();
-    let port = p.required::<String>("port", "a serial device such as \"/dev/kobuki\", or \"sim\"")?;
+    let port = p.required::<String>(
+        "port",
+        "a serial device such as \"/dev/kobuki\", or \"sim\"",
+    );
     let max_rate_dps = p.or("max_rate_dps", d.max_rate_dps);
     if !(max_rate_dps > 0.0 && max_rate_dps <= GYRO_LIMIT_DPS) {
         p.reject("max_rate_dps", format!("{max_rate_dps} is out of range: expected more than 0 and at most {GYRO_LIMIT_DPS} (gyro accuracy)"));
     }
     let max_accel = p.or("max_accel_rad_s2", 3.5_f64);
     if !(max_accel > 0.0 && max_accel <= 3.5) {
-        p.reject("max_accel_rad_s2", format!("{max_accel} is out of range: expected more than 0 and at most 3.5"));
+        p.reject(
+            "max_accel_rad_s2",
+            format!("{max_accel} is out of range: expected more than 0 and at most 3.5"),
+        );
     }
     let drive = DriveConfig {
         max_rate_dps,
@@ -80,7 +86,7 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         dead_link_s: p.or::<f64>("dead_link_ms", d.dead_link_s * 1000.0) / 1000.0,
     };
     Some(Arc::new(BaseConfig {
-        port,
+        port: port?,
         drive,
         heading_events_hz: p.or("heading_events_hz", 10.0),
     }))
@@ -115,7 +121,11 @@ impl BaseDriver {
             DriveAction::Stop(reason) => {
                 let sent = link.send(&kobuki::spin(0.0));
                 let heading = self.core.last_feedback().map(|r| r.heading_deg);
-                out.event(t, "base_stop", fields! {"reason" => reason, "heading_deg" => heading});
+                out.event(
+                    t,
+                    "base_stop",
+                    fields! {"reason" => reason, "heading_deg" => heading},
+                );
                 self.publish_status(t, Some(reason), out);
                 match (sent, reason) {
                     // A dead link cannot carry the stop; saying so is all that is left.
@@ -153,7 +163,10 @@ impl Behavior for BaseDriver {
         // Whatever an earlier instance left running stops first.
         link.stop_motors("driver start");
         let stopper = link.clone();
-        env.register_motor_stop(ctx.actor(), Arc::new(move |why: &str| stopper.stop_motors(why)));
+        env.register_motor_stop(
+            ctx.actor(),
+            Arc::new(move |why: &str| stopper.stop_motors(why)),
+        );
         let sender = ctx.source("serial", 16, OverflowPolicy::DropOldest);
         let thread = link.spawn_reader(env, sender.clone())?;
         self.reader = Some((sender, thread));
@@ -164,7 +177,11 @@ impl Behavior for BaseDriver {
     fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
         match msg {
             Message::Turn(cmd) => {
-                out.event(cmd.t, "base_turn", fields! {"target_deg" => cmd.target_room_deg, "reason" => cmd.reason});
+                out.event(
+                    cmd.t,
+                    "base_turn",
+                    fields! {"target_deg" => cmd.target_room_deg, "reason" => cmd.reason},
+                );
                 if let Some(action) = self.core.turn_to(cmd.target_room_deg) {
                     self.apply(cmd.t, action, out)?;
                 }
@@ -188,10 +205,18 @@ impl Behavior for BaseDriver {
                     wheel_drop,
                     cliff,
                 });
-                out.send(Message::Heading(Heading { t, heading_deg, rate_dps }));
+                out.send(Message::Heading(Heading {
+                    t,
+                    heading_deg,
+                    rate_dps,
+                }));
                 if t - self.last_heading_event >= 1.0 / self.cfg.heading_events_hz {
                     self.last_heading_event = t;
-                    out.event(t, "heading", fields! {"heading_deg" => heading_deg, "rate_dps" => rate_dps});
+                    out.event(
+                        t,
+                        "heading",
+                        fields! {"heading_deg" => heading_deg, "rate_dps" => rate_dps},
+                    );
                 }
                 if let Some(s) = self.last_status.as_mut() {
                     s.battery_v = battery_v;

@@ -35,7 +35,9 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
 }
 
 fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
-    Ok(Box::new(Clusterer(Core::new(*spec.config::<ClusterConfig>()))))
+    Ok(Box::new(Clusterer(Core::new(
+        *spec.config::<ClusterConfig>(),
+    ))))
 }
 
 pub struct Clusterer(Core);

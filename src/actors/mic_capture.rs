@@ -11,14 +11,14 @@ use crate::messages::{AudioFrame, Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::schema::OverflowPolicy;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::Env;
 use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
 use crate::runtime::stats::thread_cpu_time;
-use crate::runtime::Env;
 use ndarray::Array2;
 use serde::Deserialize;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -126,8 +126,18 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
                 format: p.or("format", format),
                 mic_channels: p.or("mic_channels", mics),
             };
-            if let Some(&c) = cfg.mic_channels.iter().find(|&&c| c >= cfg.channels as usize) {
-                p.reject("mic_channels", format!("channel {c} does not exist in a {}-channel stream", cfg.channels));
+            if let Some(&c) = cfg
+                .mic_channels
+                .iter()
+                .find(|&&c| c >= cfg.channels as usize)
+            {
+                p.reject(
+                    "mic_channels",
+                    format!(
+                        "channel {c} does not exist in a {}-channel stream",
+                        cfg.channels
+                    ),
+                );
             }
             MicSource::Alsa(cfg)
         }
@@ -142,10 +152,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
                 mic_channels: p.optional("mic_channels"),
             }
         }
-        SourceKind::Sim => {
-            p.reject("source", "the simulated room is not available yet: use \"wav\" or \"alsa\"");
-            MicSource::Sim
-        }
+        SourceKind::Sim => MicSource::Sim,
     };
     Some(Arc::new(MicConfig {
         source,
@@ -179,22 +186,45 @@ impl Behavior for MicCapture {
     fn start(&mut self, ctx: &mut StartContext<'_>) -> Result<(), String> {
         let policy = match &self.config.source {
             // A file read as fast as the pipeline takes it must wait, not lose blocks.
-            MicSource::Wav { pace: Pace::Fast, .. } => OverflowPolicy::Block,
+            MicSource::Wav {
+                pace: Pace::Fast, ..
+            } => OverflowPolicy::Block,
             _ => OverflowPolicy::DropOldest,
         };
         let sender = ctx.source("capture", self.config.queue, policy);
         let thread = match &self.config.source {
-            MicSource::Alsa(cfg) => spawn_alsa(cfg.clone(), self.config.block_s, sender.clone(), ctx.env().clone(), self.overruns.clone())?,
-            MicSource::Wav { path, pace, mic_channels } => {
-                let progress = ctx.env().shared(&format!("wav-progress:{}", ctx.actor()), || {
-                    Ok(WavProgress {
-                        started: Instant::now(),
-                        frames_sent: AtomicU64::new(0),
-                    })
-                })?;
-                spawn_wav(path.clone(), *pace, mic_channels.clone(), self.config.block_s, sender.clone(), progress)?
+            MicSource::Alsa(cfg) => spawn_alsa(
+                cfg.clone(),
+                self.config.block_s,
+                sender.clone(),
+                ctx.env().clone(),
+                self.overruns.clone(),
+            )?,
+            MicSource::Wav {
+                path,
+                pace,
+                mic_channels,
+            } => {
+                let progress =
+                    ctx.env()
+                        .shared(&format!("wav-progress:{}", ctx.actor()), || {
+                            Ok(WavProgress {
+                                started: Instant::now(),
+                                frames_sent: AtomicU64::new(0),
+                            })
+                        })?;
+                spawn_wav(
+                    path.clone(),
+                    *pace,
+                    mic_channels.clone(),
+                    self.config.block_s,
+                    sender.clone(),
+                    progress,
+                )?
             }
-            MicSource::Sim => return Err("the simulated room is not available yet".into()),
+            MicSource::Sim => {
+                crate::sim::world::spawn_mic(ctx.env(), self.config.block_s, sender.clone())?
+            }
         };
         self.capture = Some(Capture { sender, thread });
         Ok(())
@@ -207,7 +237,11 @@ impl Behavior for MicCapture {
         }
         let overruns = self.overruns.load(Ordering::Relaxed);
         if overruns > self.overruns_reported {
-            out.event(t, "overrun", fields! {"count" => overruns - self.overruns_reported, "total" => overruns});
+            out.event(
+                t,
+                "overrun",
+                fields! {"count" => overruns - self.overruns_reported, "total" => overruns},
+            );
             self.overruns_reported = overruns;
         }
         Ok(())
@@ -224,7 +258,9 @@ impl Behavior for MicCapture {
 /// Turns interleaved frames into a planar block of the chosen channels.
 fn planar(interleaved: &[f32], channels: usize, mics: &[usize]) -> Array2<f32> {
     let frames = interleaved.len() / channels;
-    Array2::from_shape_fn((mics.len(), frames), |(m, i)| interleaved[i * channels + mics[m]])
+    Array2::from_shape_fn((mics.len(), frames), |(m, i)| {
+        interleaved[i * channels + mics[m]]
+    })
 }
 
 /// How far a file has been played, kept across restarts of the actor: a restarted file source
@@ -243,25 +279,35 @@ fn spawn_wav(
     sender: SourceSender,
     progress: Arc<WavProgress>,
 ) -> Result<JoinHandle<()>, String> {
-    let mut reader = hound::WavReader::open(&path).map_err(|e| format!("cannot read WAV file {}: {e}", path.display()))?;
+    let mut reader = hound::WavReader::open(&path)
+        .map_err(|e| format!("cannot read WAV file {}: {e}", path.display()))?;
     let spec = reader.spec();
     let channels = spec.channels as usize;
     let mics = mics.unwrap_or_else(|| (0..channels).collect());
     if let Some(&c) = mics.iter().find(|&&c| c >= channels) {
-        return Err(format!("WAV file {} has {channels} channels; mic channel {c} does not exist", path.display()));
+        return Err(format!(
+            "WAV file {} has {channels} channels; mic channel {c} does not exist",
+            path.display()
+        ));
     }
     let rate = spec.sample_rate;
     let block = ((rate as f64 * block_s).round() as usize).max(1);
     let sent = progress.frames_sent.load(Ordering::Acquire) as usize;
     let resume = match pace {
         Pace::Fast => sent,
-        Pace::Realtime => sent.max((progress.started.elapsed().as_secs_f64() * rate as f64) as usize),
+        Pace::Realtime => {
+            sent.max((progress.started.elapsed().as_secs_f64() * rate as f64) as usize)
+        }
     }
     .min(reader.duration() as usize);
-    reader
-        .seek(resume as u32)
-        .map_err(|e| format!("WAV file {}: cannot resume at frame {resume}: {e}", path.display()))?;
-    let samples = crate::audio::wav::samples_f32(reader).map_err(|e| format!("WAV file {}: {e}", path.display()))?;
+    reader.seek(resume as u32).map_err(|e| {
+        format!(
+            "WAV file {}: cannot resume at frame {resume}: {e}",
+            path.display()
+        )
+    })?;
+    let samples = crate::audio::wav::samples_f32(reader)
+        .map_err(|e| format!("WAV file {}: {e}", path.display()))?;
     std::thread::Builder::new()
         .name("mic-wav".into())
         .spawn(move || {
@@ -275,7 +321,12 @@ fn spawn_wav(
                     return;
                 }
                 buf.clear();
-                buf.extend(samples.by_ref().take(block * channels).map_while(Result::ok));
+                buf.extend(
+                    samples
+                        .by_ref()
+                        .take(block * channels)
+                        .map_while(Result::ok),
+                );
                 let frames = buf.len() / channels;
                 if frames == 0 {
                     sender.finish();
@@ -290,7 +341,9 @@ fn spawn_wav(
                 }
                 let block = planar(&buf[..frames * channels], channels, &mics);
                 frame_index += frames;
-                progress.frames_sent.store(frame_index as u64, Ordering::Release);
+                progress
+                    .frames_sent
+                    .store(frame_index as u64, Ordering::Release);
                 let now = thread_cpu_time();
                 sender.add_cpu(now.saturating_sub(cpu_mark));
                 cpu_mark = now;
@@ -304,30 +357,47 @@ fn spawn_wav(
         .map_err(|e| format!("cannot start the capture thread: {e}"))
 }
 
-fn spawn_alsa(cfg: AlsaConfig, block_s: f64, sender: SourceSender, env: Arc<Env>, overruns: Arc<AtomicU64>) -> Result<JoinHandle<()>, String> {
+fn spawn_alsa(
+    cfg: AlsaConfig,
+    block_s: f64,
+    sender: SourceSender,
+    env: Arc<Env>,
+    overruns: Arc<AtomicU64>,
+) -> Result<JoinHandle<()>, String> {
     use alsa::pcm::{Access, Format, HwParams, PCM};
     use alsa::{Direction, ValueOr};
     let device = cfg.device.clone();
     let err = |what: &str, e: alsa::Error| format!("ALSA device \"{device}\": {what}: {e}");
-    let pcm = PCM::new(&cfg.device, Direction::Capture, false).map_err(|e| err("cannot open it for capture", e))?;
+    let pcm = PCM::new(&cfg.device, Direction::Capture, false)
+        .map_err(|e| err("cannot open it for capture", e))?;
     let block = ((cfg.sample_rate as f64 * block_s).round() as usize).max(1);
     {
         let hw = HwParams::any(&pcm).map_err(|e| err("no hardware parameters", e))?;
-        hw.set_access(Access::RWInterleaved).map_err(|e| err("interleaved access refused", e))?;
+        hw.set_access(Access::RWInterleaved)
+            .map_err(|e| err("interleaved access refused", e))?;
         let format = match cfg.format {
             SampleFormat::S16Le => Format::S16LE,
             SampleFormat::S32Le => Format::S32LE,
         };
-        hw.set_format(format).map_err(|e| err(&format!("format {format} refused"), e))?;
-        hw.set_channels(cfg.channels)
-            .map_err(|e| err(&format!("{} channels refused (pipeline file says channels = {})", cfg.channels, cfg.channels), e))?;
+        hw.set_format(format)
+            .map_err(|e| err(&format!("format {format} refused"), e))?;
+        hw.set_channels(cfg.channels).map_err(|e| {
+            err(
+                &format!(
+                    "{} channels refused (pipeline file says channels = {})",
+                    cfg.channels, cfg.channels
+                ),
+                e,
+            )
+        })?;
         hw.set_rate(cfg.sample_rate, ValueOr::Nearest)
             .map_err(|e| err(&format!("rate {} Hz refused", cfg.sample_rate), e))?;
         hw.set_period_size_near(block as alsa::pcm::Frames, ValueOr::Nearest)
             .map_err(|e| err("period size refused", e))?;
         hw.set_buffer_size_near((block * 8) as alsa::pcm::Frames)
             .map_err(|e| err("buffer size refused", e))?;
-        pcm.hw_params(&hw).map_err(|e| err("cannot apply the hardware parameters", e))?;
+        pcm.hw_params(&hw)
+            .map_err(|e| err("cannot apply the hardware parameters", e))?;
     }
     pcm.prepare().map_err(|e| err("cannot prepare", e))?;
     let channels = cfg.channels as usize;
@@ -341,16 +411,22 @@ fn spawn_alsa(cfg: AlsaConfig, block_s: f64, sender: SourceSender, env: Arc<Env>
             let mut cpu_mark = thread_cpu_time();
             while !sender.is_closed() {
                 let read = match cfg.format {
-                    SampleFormat::S16Le => pcm.io_i16().and_then(|io| io.readi(&mut raw16)).inspect(|&n| {
-                        for (f, s) in floats.iter_mut().zip(&raw16[..n * channels]) {
-                            *f = *s as f32 / 32768.0;
-                        }
-                    }),
-                    SampleFormat::S32Le => pcm.io_i32().and_then(|io| io.readi(&mut raw32)).inspect(|&n| {
-                        for (f, s) in floats.iter_mut().zip(&raw32[..n * channels]) {
-                            *f = *s as f32 / 2_147_483_648.0;
-                        }
-                    }),
+                    SampleFormat::S16Le => pcm
+                        .io_i16()
+                        .and_then(|io| io.readi(&mut raw16))
+                        .inspect(|&n| {
+                            for (f, s) in floats.iter_mut().zip(&raw16[..n * channels]) {
+                                *f = *s as f32 / 32768.0;
+                            }
+                        }),
+                    SampleFormat::S32Le => pcm
+                        .io_i32()
+                        .and_then(|io| io.readi(&mut raw32))
+                        .inspect(|&n| {
+                            for (f, s) in floats.iter_mut().zip(&raw32[..n * channels]) {
+                                *f = *s as f32 / 2_147_483_648.0;
+                            }
+                        }),
                 };
                 match read {
                     Ok(n) if n > 0 => {
@@ -362,7 +438,11 @@ fn spawn_alsa(cfg: AlsaConfig, block_s: f64, sender: SourceSender, env: Arc<Env>
                         sender.send(Message::Audio(AudioFrame {
                             t,
                             sample_rate: cfg.sample_rate,
-                            samples: Arc::new(planar(&floats[..n * channels], channels, &cfg.mic_channels)),
+                            samples: Arc::new(planar(
+                                &floats[..n * channels],
+                                channels,
+                                &cfg.mic_channels,
+                            )),
                         }));
                     }
                     Ok(_) => {}
@@ -389,7 +469,9 @@ mod tests {
     #[test]
     fn planar_picks_the_mic_channels_in_array_order() {
         // 2 frames of a 6-channel stream, value = 10 * frame + channel.
-        let interleaved: Vec<f32> = (0..2).flat_map(|f| (0..6).map(move |c| (10 * f + c) as f32)).collect();
+        let interleaved: Vec<f32> = (0..2)
+            .flat_map(|f| (0..6).map(move |c| (10 * f + c) as f32))
+            .collect();
         let p = planar(&interleaved, 6, &[1, 2, 3, 4]);
         assert_eq!(p.shape(), &[4, 2]);
         assert_eq!(p.row(0).to_vec(), vec![1.0, 11.0]);

@@ -12,4 +12,12 @@ pub mod vad;
 use crate::pipeline::spec::KindSpec;
 
 /// Every actor kind a pipeline file may name.
-pub static KINDS: &[KindSpec] = &[mic_capture::KIND, vad::KIND, tdoa::KIND, clusterer::KIND, rule_gate::KIND, attention_fsm::KIND, base_driver::KIND];
+pub static KINDS: &[KindSpec] = &[
+    mic_capture::KIND,
+    vad::KIND,
+    tdoa::KIND,
+    clusterer::KIND,
+    rule_gate::KIND,
+    attention_fsm::KIND,
+    base_driver::KIND,
+];

@@ -44,7 +44,9 @@ pub struct RuleGate(Core);
 
 impl Behavior for RuleGate {
     fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
-        let Message::ClusteredDoa(c) = msg else { return Ok(()) };
+        let Message::ClusteredDoa(c) = msg else {
+            return Ok(());
+        };
         let r = self.0.handle_doa(&c);
         out.event(
             c.doa.t,

@@ -69,7 +69,13 @@ pub fn parse_geometry(p: &mut Params<'_>) -> Option<ArrayGeometry> {
             let name = name.unwrap_or_else(|| "respeaker4".into());
             let g = ArrayGeometry::preset(&name);
             if g.is_none() {
-                p.reject("array", format!("unknown array \"{name}\"; known: {}", ArrayGeometry::PRESETS.join(", ")));
+                p.reject(
+                    "array",
+                    format!(
+                        "unknown array \"{name}\"; known: {}",
+                        ArrayGeometry::PRESETS.join(", ")
+                    ),
+                );
             }
             g
         }
@@ -88,13 +94,17 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);
     tdoa.max_window_s = p.or("max_window_s", tdoa.max_window_s);
     tdoa.max_listen_rate_dps = p.or("max_listen_rate_dps", tdoa.max_listen_rate_dps);
+    tdoa.min_voiced_fraction = p.or("min_voiced_fraction", tdoa.min_voiced_fraction);
     if !(tdoa.doa.band_hz.0 < tdoa.doa.band_hz.1) {
         p.reject("band_hz", "expected [low, high] with low < high");
     }
     if !(tdoa.doa.az_step_deg > 0.0 && tdoa.doa.az_step_deg <= 10.0) {
         p.reject("az_step_deg", "expected more than 0 and at most 10 degrees");
     }
-    Some(Arc::new(TdoaActorConfig { geometry: geometry?, tdoa }))
+    Some(Arc::new(TdoaActorConfig {
+        geometry: geometry?,
+        tdoa,
+    }))
 }
 
 fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {

@@ -52,7 +52,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         speech_activity_s: p.or("speech_activity_s", d.speech_activity_s),
     };
     if let Err(e) = cfg.validate() {
-        p.reject("engine", e);
+        p.reject_rate(e);
         return None;
     }
     Some(Arc::new(cfg))
@@ -72,8 +72,15 @@ pub struct Vad {
 
 impl Behavior for Vad {
     fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
-        let Message::Audio(a) = msg else { return Ok(()) };
-        let rows: Vec<&[f32]> = a.samples.rows().into_iter().map(|r| r.to_slice().unwrap_or(&[])).collect();
+        let Message::Audio(a) = msg else {
+            return Ok(());
+        };
+        let rows: Vec<&[f32]> = a
+            .samples
+            .rows()
+            .into_iter()
+            .map(|r| r.to_slice().unwrap_or(&[]))
+            .collect();
         self.verdicts.clear();
         self.core.push(a.t, &rows, &mut self.verdicts);
         for v in self.verdicts.drain(..) {

@@ -38,7 +38,11 @@ struct Cluster {
 impl Cluster {
     fn people(&self, gap_deg: f64) -> usize {
         // Members lie within ±radius of the mean, so their signed offsets sort without wrapping.
-        let mut az: Vec<f64> = self.members.iter().map(|&(_, a)| wrap_delta(a, self.mean_deg)).collect();
+        let mut az: Vec<f64> = self
+            .members
+            .iter()
+            .map(|&(_, a)| wrap_delta(a, self.mean_deg))
+            .collect();
         az.sort_by(f64::total_cmp);
         1 + az.windows(2).filter(|w| w[1] - w[0] > gap_deg).count()
     }
@@ -93,7 +97,9 @@ impl Clusterer {
         cluster.mean_deg = circular_mean(cluster.members.iter().map(|&(_, a)| a)).unwrap_or(az);
         // A moved mean may leave old members outside the radius: they start over on their own.
         let (mean, radius) = (cluster.mean_deg, self.cfg.radius_deg);
-        cluster.members.retain(|&(_, a)| wrap_delta(a, mean).abs() <= radius);
+        cluster
+            .members
+            .retain(|&(_, a)| wrap_delta(a, mean).abs() <= radius);
         ClusterInfo {
             id: cluster.id,
             mean_deg: cluster.mean_deg,
@@ -134,8 +140,16 @@ mod tests {
         let mut c = Clusterer::new(ClusterConfig::default());
         for (i, (&(t, az), &(id, mean, members, people))) in doas.iter().zip(expected).enumerate() {
             let info = c.add(&doa(t, az));
-            assert_eq!((info.id, info.members, info.people), (id, members, people), "doa {i} ({az}°)");
-            assert!(wrap_delta(info.mean_deg, mean).abs() < 0.01, "doa {i}: mean {} vs {mean}", info.mean_deg);
+            assert_eq!(
+                (info.id, info.members, info.people),
+                (id, members, people),
+                "doa {i} ({az}°)"
+            );
+            assert!(
+                wrap_delta(info.mean_deg, mean).abs() < 0.01,
+                "doa {i}: mean {} vs {mean}",
+                info.mean_deg
+            );
         }
     }
 
@@ -143,20 +157,33 @@ mod tests {
     fn nearby_doas_share_a_cluster_and_far_ones_start_their_own() {
         check(
             &[(0.0, 30.0), (1.0, 34.0), (2.0, 120.0), (3.0, 26.0)],
-            &[(1, 30.0, 1, 1), (1, 32.0, 2, 1), (2, 120.0, 1, 1), (1, 30.0, 3, 1)],
+            &[
+                (1, 30.0, 1, 1),
+                (1, 32.0, 2, 1),
+                (2, 120.0, 1, 1),
+                (1, 30.0, 3, 1),
+            ],
         );
     }
 
     #[test]
     fn clusters_wrap_across_zero() {
-        check(&[(0.0, 358.0), (1.0, 2.0), (2.0, 14.0)], &[(1, 358.0, 1, 1), (1, 0.0, 2, 1), (1, 4.658, 3, 2)]);
+        check(
+            &[(0.0, 358.0), (1.0, 2.0), (2.0, 14.0)],
+            &[(1, 358.0, 1, 1), (1, 0.0, 2, 1), (1, 4.658, 3, 2)],
+        );
     }
 
     #[test]
     fn two_people_side_by_side_are_one_cluster_of_two() {
         check(
             &[(0.0, 80.0), (1.0, 81.0), (2.0, 96.0), (3.0, 95.0)],
-            &[(1, 80.0, 1, 1), (1, 80.5, 2, 1), (1, 85.653, 3, 2), (1, 88.0, 4, 2)],
+            &[
+                (1, 80.0, 1, 1),
+                (1, 80.5, 2, 1),
+                (1, 85.653, 3, 2),
+                (1, 88.0, 4, 2),
+            ],
         );
     }
 

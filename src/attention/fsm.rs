@@ -12,7 +12,9 @@
 //! a robot that never stops twitching is a bug.
 
 use crate::angles::{circular_mean, lerp_angle, wrap_360, wrap_delta};
-use crate::messages::{AttentionState, Heading, QualifiedDoa, QualifiedKind, TurnCommand, TurnReason};
+use crate::messages::{
+    AttentionState, Heading, QualifiedDoa, QualifiedKind, TurnCommand, TurnReason,
+};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -125,17 +127,28 @@ impl AttentionFsm {
             Some(0) => (h[0].heading_deg, h[0].rate_dps),
             Some(i) => {
                 let (a, b) = (&h[i - 1], &h[i]);
-                let f = if b.t > a.t { (t - a.t) / (b.t - a.t) } else { 1.0 };
+                let f = if b.t > a.t {
+                    (t - a.t) / (b.t - a.t)
+                } else {
+                    1.0
+                };
                 (lerp_angle(a.heading_deg, b.heading_deg, f), b.rate_dps)
             }
         }
     }
 
     fn now_heading(&self) -> (f64, f64) {
-        self.headings.back().map_or((0.0, 0.0), |h| (h.heading_deg, h.rate_dps))
+        self.headings
+            .back()
+            .map_or((0.0, 0.0), |h| (h.heading_deg, h.rate_dps))
     }
 
-    fn transition(&mut self, t: f64, turn_to: Option<(f64, TurnReason)>, reason: String) -> Transition {
+    fn transition(
+        &mut self,
+        t: f64,
+        turn_to: Option<(f64, TurnReason)>,
+        reason: String,
+    ) -> Transition {
         if let Some((target, _)) = turn_to {
             self.target = Some(target);
             self.last_turn_t = t;
@@ -162,7 +175,12 @@ impl AttentionFsm {
         let rotation = wrap_delta(q.target_room_deg, heading);
         let (index, mode, reason, why) = match q.kind {
             QualifiedKind::Speaker => (0, Mode::Speaker, TurnReason::Speaker, "speaker (rule 1)"),
-            QualifiedKind::Neutral => (2, Mode::Group, TurnReason::Neutral, "neutral direction (rule 2)"),
+            QualifiedKind::Neutral => (
+                2,
+                Mode::Group,
+                TurnReason::Neutral,
+                "neutral direction (rule 2)",
+            ),
             QualifiedKind::Group => (2, Mode::Group, TurnReason::Neutral, "group mean (rule 4)"),
         };
         self.theta = [0.0; 4];
@@ -174,7 +192,11 @@ impl AttentionFsm {
         self.reached = false;
         self.aimed_speakers.clear();
         self.speaking_history.clear();
-        self.transition(q.t, Some((wrap_360(q.target_room_deg), reason)), format!("qualified DOA: {why}"))
+        self.transition(
+            q.t,
+            Some((wrap_360(q.target_room_deg), reason)),
+            format!("qualified DOA: {why}"),
+        )
     }
 
     /// A frame's faces (with speaking flags when a lip detector is wired) at capture time `t`.
@@ -189,23 +211,34 @@ impl AttentionFsm {
                 track.pop_front();
             }
         }
-        let speaking: BTreeSet<u64> = faces.iter().filter(|f| f.speaking == Some(true)).map(|f| f.id).collect();
+        let speaking: BTreeSet<u64> = faces
+            .iter()
+            .filter(|f| f.speaking == Some(true))
+            .map(|f| f.id)
+            .collect();
         self.speaking_history.push_back(speaking.clone());
         while self.speaking_history.len() > self.cfg.stable_frames {
             self.speaking_history.pop_front();
         }
         let audio_target = self.audio_target?;
         let (heading, rate) = self.now_heading();
-        if self.mode == Mode::Idle || rate.abs() > self.cfg.settle_rate_dps || t - self.last_turn_t < self.cfg.min_hold_s {
+        if self.mode == Mode::Idle
+            || rate.abs() > self.cfg.settle_rate_dps
+            || t - self.last_turn_t < self.cfg.min_hold_s
+        {
             return None;
         }
         // Stable faces near the audio target, with their room directions.
         let candidates: Vec<(u64, f64)> = self
             .tracks
             .iter()
-            .filter(|(_, tr)| tr.len() >= self.cfg.stable_frames && spread(tr) <= self.cfg.stable_spread_deg)
+            .filter(|(_, tr)| {
+                tr.len() >= self.cfg.stable_frames && spread(tr) <= self.cfg.stable_spread_deg
+            })
             .filter_map(|(&id, tr)| circular_mean(tr.iter().copied()).map(|d| (id, d)))
-            .filter(|&(_, d)| wrap_delta(d, audio_target).abs() <= self.cfg.max_visual_correction_deg)
+            .filter(|&(_, d)| {
+                wrap_delta(d, audio_target).abs() <= self.cfg.max_visual_correction_deg
+            })
             .collect();
         match candidates.len() {
             0 => None,
@@ -224,7 +257,11 @@ impl AttentionFsm {
             self.theta[1] = rotation;
             self.f[1] = true;
             self.f[0] = false;
-            Some(self.transition(t, Some((dir, TurnReason::CenterFace)), format!("center face {id}")))
+            Some(self.transition(
+                t,
+                Some((dir, TurnReason::CenterFace)),
+                format!("center face {id}"),
+            ))
         } else {
             self.f[1] = false;
             self.reached = true;
@@ -233,9 +270,20 @@ impl AttentionFsm {
     }
 
     /// θ4: the speaking face among several, or the middle of several speaking faces.
-    fn face_speakers(&mut self, t: f64, heading: f64, candidates: &[(u64, f64)], speaking: &BTreeSet<u64>) -> Option<Transition> {
-        let stable = self.speaking_history.len() >= self.cfg.stable_frames && self.speaking_history.iter().all(|s| s == speaking);
-        let speakers: Vec<(u64, f64)> = candidates.iter().copied().filter(|(id, _)| speaking.contains(id)).collect();
+    fn face_speakers(
+        &mut self,
+        t: f64,
+        heading: f64,
+        candidates: &[(u64, f64)],
+        speaking: &BTreeSet<u64>,
+    ) -> Option<Transition> {
+        let stable = self.speaking_history.len() >= self.cfg.stable_frames
+            && self.speaking_history.iter().all(|s| s == speaking);
+        let speakers: Vec<(u64, f64)> = candidates
+            .iter()
+            .copied()
+            .filter(|(id, _)| speaking.contains(id))
+            .collect();
         if !stable || speakers.is_empty() {
             return None;
         }
@@ -247,25 +295,42 @@ impl AttentionFsm {
         let dir = circular_mean(speakers.iter().map(|s| s.1))?;
         let rotation = wrap_delta(dir, heading);
         self.aimed_speakers = ids.clone();
-        let who = ids.iter().map(u64::to_string).collect::<Vec<_>>().join(", ");
+        let who = ids
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", ");
         if rotation.abs() > self.cfg.deadband_deg {
             self.theta[3] = rotation;
             self.f = [false, false, false, true];
             self.reached = false;
-            let reason = if ids.len() == 1 { format!("speaking face {who}") } else { format!("middle of speaking faces {who}") };
+            let reason = if ids.len() == 1 {
+                format!("speaking face {who}")
+            } else {
+                format!("middle of speaking faces {who}")
+            };
             Some(self.transition(t, Some((dir, TurnReason::SpeakingFace)), reason))
         } else {
             self.f[3] = false;
             self.reached = true;
-            Some(self.transition(t, None, format!("speaking face {who} centered: target state reached")))
+            Some(self.transition(
+                t,
+                None,
+                format!("speaking face {who} centered: target state reached"),
+            ))
         }
     }
 }
 
 /// Largest angular distance between any direction in a track and their mean.
 fn spread(track: &VecDeque<f64>) -> f64 {
-    let Some(m) = circular_mean(track.iter().copied()) else { return f64::INFINITY };
-    track.iter().map(|&d| wrap_delta(d, m).abs()).fold(0.0, f64::max)
+    let Some(m) = circular_mean(track.iter().copied()) else {
+        return f64::INFINITY;
+    };
+    track
+        .iter()
+        .map(|&d| wrap_delta(d, m).abs())
+        .fold(0.0, f64::max)
 }
 
 #[cfg(test)]
@@ -311,16 +376,30 @@ mod tests {
             match step {
                 Step::Turned(t, h) => {
                     heading = h;
-                    fsm.on_heading(&crate::messages::Heading { t, heading_deg: h, rate_dps: 0.0 });
+                    fsm.on_heading(&crate::messages::Heading {
+                        t,
+                        heading_deg: h,
+                        rate_dps: 0.0,
+                    });
                 }
-                Step::Qualified(qd) => last_turn = fsm.on_qualified(&qd).command.map(|c| c.target_room_deg),
+                Step::Qualified(qd) => {
+                    last_turn = fsm.on_qualified(&qd).command.map(|c| c.target_room_deg)
+                }
                 Step::Frames(t0, n, faces) => {
                     for k in 0..n {
                         let t = t0 + 0.1 * k as f64;
-                        fsm.on_heading(&crate::messages::Heading { t, heading_deg: heading, rate_dps: 0.0 });
+                        fsm.on_heading(&crate::messages::Heading {
+                            t,
+                            heading_deg: heading,
+                            rate_dps: 0.0,
+                        });
                         let view: Vec<ViewFace> = faces
                             .iter()
-                            .map(|&(id, dir, speaking)| ViewFace { id, bearing_deg: wrap_delta(dir, heading), speaking })
+                            .map(|&(id, dir, speaking)| ViewFace {
+                                id,
+                                bearing_deg: wrap_delta(dir, heading),
+                                speaking,
+                            })
                             .collect();
                         if let Some(c) = fsm.on_faces(t, &view).and_then(|tr| tr.command) {
                             last_turn = Some(c.target_room_deg);
@@ -332,7 +411,10 @@ mod tests {
             assert_eq!(got, flags, "{name}: step {i} flags");
             match (last_turn, turn) {
                 (None, None) => {}
-                (Some(a), Some(b)) => assert!(wrap_delta(a, b).abs() < 0.01, "{name}: step {i}: turned to {a}, expected {b}"),
+                (Some(a), Some(b)) => assert!(
+                    wrap_delta(a, b).abs() < 0.01,
+                    "{name}: step {i}: turned to {a}, expected {b}"
+                ),
                 (a, b) => panic!("{name}: step {i}: turned to {a:?}, expected {b:?}"),
             }
         }
@@ -350,7 +432,10 @@ mod tests {
                 (Qualified(q(1.0, Speaker, 90.0)), ([1, 0, 0, 0], Some(90.0))),
                 (Turned(2.0, 90.0), ([1, 0, 0, 0], None)),
                 // The face is 6° left of where the voice came from: center it (θ2 resets f1).
-                (Frames(2.0, 4, vec![(1, 96.0, None)]), ([0, 1, 0, 0], Some(96.0))),
+                (
+                    Frames(2.0, 4, vec![(1, 96.0, None)]),
+                    ([0, 1, 0, 0], Some(96.0)),
+                ),
                 (Turned(3.0, 96.0), ([0, 1, 0, 0], None)),
                 (Frames(3.0, 10, vec![(1, 96.5, None)]), ([0, 0, 0, 0], None)),
             ],
@@ -378,9 +463,15 @@ mod tests {
                 (Qualified(q(2.0, Neutral, 80.0)), ([0, 0, 1, 0], Some(80.0))),
                 (Turned(3.0, 80.0), ([0, 0, 1, 0], None)),
                 // Two faces, nobody visibly speaking: θ4 stays invalid.
-                (Frames(3.0, 5, vec![(1, 62.0, Some(false)), (2, 99.0, Some(false))]), ([0, 0, 1, 0], None)),
+                (
+                    Frames(3.0, 5, vec![(1, 62.0, Some(false)), (2, 99.0, Some(false))]),
+                    ([0, 0, 1, 0], None),
+                ),
                 // The right one speaks: θ4 to it (resets f3).
-                (Frames(3.5, 5, vec![(1, 62.0, Some(false)), (2, 99.0, Some(true))]), ([0, 0, 0, 1], Some(99.0))),
+                (
+                    Frames(3.5, 5, vec![(1, 62.0, Some(false)), (2, 99.0, Some(true))]),
+                    ([0, 0, 0, 1], Some(99.0)),
+                ),
             ],
         );
     }
@@ -392,7 +483,18 @@ mod tests {
             vec![
                 (Qualified(q(1.0, Group, 90.0)), ([0, 0, 1, 0], Some(90.0))),
                 (Turned(2.0, 90.0), ([0, 0, 1, 0], None)),
-                (Frames(2.0, 5, vec![(1, 80.0, Some(true)), (2, 110.0, Some(true)), (3, 95.0, Some(false))]), ([0, 0, 0, 1], Some(95.0))),
+                (
+                    Frames(
+                        2.0,
+                        5,
+                        vec![
+                            (1, 80.0, Some(true)),
+                            (2, 110.0, Some(true)),
+                            (3, 95.0, Some(false)),
+                        ],
+                    ),
+                    ([0, 0, 0, 1], Some(95.0)),
+                ),
             ],
         );
     }
@@ -404,10 +506,23 @@ mod tests {
             vec![
                 (Qualified(q(1.0, Group, 90.0)), ([0, 0, 1, 0], Some(90.0))),
                 (Turned(2.0, 90.0), ([0, 0, 1, 0], None)),
-                (Frames(2.0, 4, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]), ([0, 0, 0, 1], Some(78.0))),
+                (
+                    Frames(2.0, 4, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]),
+                    ([0, 0, 0, 1], Some(78.0)),
+                ),
                 (Turned(3.0, 78.0), ([0, 0, 0, 1], None)),
-                (Frames(3.0, 10, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]), ([0, 0, 0, 0], None)),
-                (Frames(4.0, 4, vec![(1, 78.0, Some(false)), (2, 102.0, Some(true))]), ([0, 0, 0, 1], Some(102.0))),
+                (
+                    Frames(
+                        3.0,
+                        10,
+                        vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))],
+                    ),
+                    ([0, 0, 0, 0], None),
+                ),
+                (
+                    Frames(4.0, 4, vec![(1, 78.0, Some(false)), (2, 102.0, Some(true))]),
+                    ([0, 0, 0, 1], Some(102.0)),
+                ),
             ],
         );
     }
@@ -419,8 +534,14 @@ mod tests {
             vec![
                 (Qualified(q(1.0, Speaker, 90.0)), ([1, 0, 0, 0], Some(90.0))),
                 (Turned(2.0, 90.0), ([1, 0, 0, 0], None)),
-                (Frames(2.0, 4, vec![(1, 97.0, None)]), ([0, 1, 0, 0], Some(97.0))),
-                (Qualified(q(2.5, Speaker, 250.0)), ([1, 0, 0, 0], Some(250.0))),
+                (
+                    Frames(2.0, 4, vec![(1, 97.0, None)]),
+                    ([0, 1, 0, 0], Some(97.0)),
+                ),
+                (
+                    Qualified(q(2.5, Speaker, 250.0)),
+                    ([1, 0, 0, 0], Some(250.0)),
+                ),
                 // Frames arriving while still looking the old way move nothing: the base is
                 // turning and the faces are far from the new audio target.
                 (Frames(2.6, 5, vec![(1, 97.0, None)]), ([1, 0, 0, 0], None)),
@@ -431,14 +552,36 @@ mod tests {
     #[test]
     fn unstable_or_far_faces_move_nothing() {
         let mut fsm = AttentionFsm::new(FsmConfig::default());
-        fsm.on_heading(&crate::messages::Heading { t: 0.0, heading_deg: 0.0, rate_dps: 0.0 });
+        fsm.on_heading(&crate::messages::Heading {
+            t: 0.0,
+            heading_deg: 0.0,
+            rate_dps: 0.0,
+        });
         fsm.on_qualified(&q(0.0, Speaker, 0.0));
         // A jittering detection (±5°) never settles; a face 60° off is someone else.
         for k in 0..20 {
             let t = 1.0 + 0.1 * k as f64;
-            fsm.on_heading(&crate::messages::Heading { t, heading_deg: 0.0, rate_dps: 0.0 });
+            fsm.on_heading(&crate::messages::Heading {
+                t,
+                heading_deg: 0.0,
+                rate_dps: 0.0,
+            });
             let jitter = if k % 2 == 0 { 10.0 } else { 0.0 };
-            let r = fsm.on_faces(t, &[ViewFace { id: 1, bearing_deg: jitter, speaking: None }, ViewFace { id: 2, bearing_deg: 60.0, speaking: None }]);
+            let r = fsm.on_faces(
+                t,
+                &[
+                    ViewFace {
+                        id: 1,
+                        bearing_deg: jitter,
+                        speaking: None,
+                    },
+                    ViewFace {
+                        id: 2,
+                        bearing_deg: 60.0,
+                        speaking: None,
+                    },
+                ],
+            );
             assert!(r.is_none(), "frame {k}: {r:?}");
         }
     }
@@ -449,13 +592,43 @@ mod tests {
         fsm.on_qualified(&q(1.0, Speaker, 0.0));
         for k in 0..5 {
             let t = 1.1 + 0.1 * k as f64;
-            fsm.on_heading(&crate::messages::Heading { t, heading_deg: 0.0, rate_dps: 0.0 });
-            assert!(fsm.on_faces(t, &[ViewFace { id: 1, bearing_deg: 8.0, speaking: None }]).is_none(), "hold: frame {k}");
+            fsm.on_heading(&crate::messages::Heading {
+                t,
+                heading_deg: 0.0,
+                rate_dps: 0.0,
+            });
+            assert!(
+                fsm.on_faces(
+                    t,
+                    &[ViewFace {
+                        id: 1,
+                        bearing_deg: 8.0,
+                        speaking: None
+                    }]
+                )
+                .is_none(),
+                "hold: frame {k}"
+            );
         }
         for k in 0..5 {
             let t = 3.0 + 0.1 * k as f64;
-            fsm.on_heading(&crate::messages::Heading { t, heading_deg: 0.0, rate_dps: 40.0 });
-            assert!(fsm.on_faces(t, &[ViewFace { id: 1, bearing_deg: 8.0, speaking: None }]).is_none(), "turning: frame {k}");
+            fsm.on_heading(&crate::messages::Heading {
+                t,
+                heading_deg: 0.0,
+                rate_dps: 40.0,
+            });
+            assert!(
+                fsm.on_faces(
+                    t,
+                    &[ViewFace {
+                        id: 1,
+                        bearing_deg: 8.0,
+                        speaking: None
+                    }]
+                )
+                .is_none(),
+                "turning: frame {k}"
+            );
         }
     }
 }

@@ -1,8 +1,11 @@
 //! The paper's four rules, as DESIGN.md section 4 reads them: which DOAs qualify for a turn, and
 //! to where. Pure: decisions depend only on the DOAs' capture times and directions.
 //!
-//! For each DOA `d` (room frame), against the last accepted one `p` and the current attention
-//! target: a DOA captured while turning, or below `min_confidence`, is rejected; Rule 4 (speech
+//! For each DOA `d` (room frame), against the last one heard `p` and the current attention
+//! target: a DOA captured while turning, or below `min_confidence`, never turns the robot, but
+//! it was still heard: it counts for the timing of the next one and for who took part in the
+//! last `gap_s` seconds (otherwise a turn's own smeared DOAs would make every reply look like a
+//! lone speaker after silence). Rule 4 (speech
 //! activity from a cluster of two or more people) aims at the cluster's mean; Rule 1 (more than
 //! `gap_s` since `p`, or the same segment continuing) aims at `d`; Rule 2 (a different segment
 //! within `gap_s`) aims at the neutral direction: the circular mean of the last `gap_s` seconds
@@ -39,6 +42,9 @@ pub enum Verdict {
     Rule2,
     Rule3,
     Rule4,
+    /// A segment that goes on while the robot looks at the middle of an exchange or a group
+    /// it belongs to: the robot holds.
+    Continuing,
     WhileTurning,
     LowConfidence,
 }
@@ -55,9 +61,11 @@ pub struct RuleDecision {
 pub struct RuleGate {
     cfg: RuleConfig,
     last: Option<DoaEstimate>,
-    /// Accepted DOAs of the last `gap_s` seconds: (capture time, cluster id, room azimuth).
+    /// DOAs heard in the last `gap_s` seconds: (capture time, cluster id, cluster mean).
     recent: VecDeque<(f64, u64, f64)>,
     target: Option<f64>,
+    /// What kind of aim the current target is.
+    target_kind: Option<QualifiedKind>,
 }
 
 impl RuleGate {
@@ -67,6 +75,7 @@ impl RuleGate {
             last: None,
             recent: VecDeque::new(),
             target: None,
+            target_kind: None,
         }
     }
 
@@ -74,15 +83,15 @@ impl RuleGate {
         self.target
     }
 
-    /// Circular mean over the clusters heard in the last `gap_s`, each counted once.
+    /// Circular mean over the clusters heard in the last `gap_s`, each counted once (at its
+    /// latest mean).
     fn neutral(&self) -> Option<f64> {
         let mut ids: Vec<u64> = self.recent.iter().map(|r| r.1).collect();
         ids.sort_unstable();
         ids.dedup();
         let per_cluster = ids
             .iter()
-            .filter_map(|&id| circular_mean(self.recent.iter().filter(|r| r.1 == id).map(|r| r.2)))
-            .collect::<Vec<f64>>();
+            .filter_map(|&id| self.recent.iter().rev().find(|r| r.1 == id).map(|r| r.2));
         circular_mean(per_cluster)
     }
 
@@ -93,27 +102,51 @@ impl RuleGate {
             qualified: None,
             aim_deg: None,
         };
+        let continuing = self.last.is_some_and(|p| p.segment_id == d.segment_id);
+        let lone = self.last.is_none_or(|p| d.t - p.t > self.cfg.gap_s);
+        self.last = Some(d);
+        while self
+            .recent
+            .front()
+            .is_some_and(|r| d.t - r.0 > self.cfg.gap_s)
+        {
+            self.recent.pop_front();
+        }
+        self.recent
+            .push_back((d.t, c.cluster.id, c.cluster.mean_deg));
         if d.while_turning {
             return reject(Verdict::WhileTurning);
         }
         if d.confidence < self.cfg.min_confidence {
             return reject(Verdict::LowConfidence);
         }
-        while self.recent.front().is_some_and(|r| d.t - r.0 > self.cfg.gap_s) {
-            self.recent.pop_front();
+        if continuing
+            && matches!(
+                self.target_kind,
+                Some(QualifiedKind::Neutral | QualifiedKind::Group)
+            )
+        {
+            return RuleDecision {
+                verdict: Verdict::Continuing,
+                qualified: None,
+                aim_deg: self.target,
+            };
         }
-        self.recent.push_back((d.t, c.cluster.id, d.room_azimuth_deg));
-        let continuing = self.last.is_some_and(|p| p.segment_id == d.segment_id);
-        let lone = self.last.is_none_or(|p| d.t - p.t > self.cfg.gap_s);
         let (verdict, kind, aim) = if d.speech_activity && c.cluster.people >= 2 {
             (Verdict::Rule4, QualifiedKind::Group, c.cluster.mean_deg)
         } else if lone || continuing {
             (Verdict::Rule1, QualifiedKind::Speaker, d.room_azimuth_deg)
         } else {
-            (Verdict::Rule2, QualifiedKind::Neutral, self.neutral().unwrap_or(d.room_azimuth_deg))
+            (
+                Verdict::Rule2,
+                QualifiedKind::Neutral,
+                self.neutral().unwrap_or(d.room_azimuth_deg),
+            )
         };
-        self.last = Some(d);
-        let near = |a: f64| self.target.is_some_and(|t| wrap_delta(a, t).abs() <= self.cfg.min_turn_deg);
+        let near = |a: f64| {
+            self.target
+                .is_some_and(|t| wrap_delta(a, t).abs() <= self.cfg.min_turn_deg)
+        };
         if near(d.room_azimuth_deg) || near(aim) {
             return RuleDecision {
                 verdict: Verdict::Rule3,
@@ -122,6 +155,7 @@ impl RuleGate {
             };
         }
         self.target = Some(aim);
+        self.target_kind = Some(kind);
         RuleDecision {
             verdict,
             qualified: Some(QualifiedDoa {
@@ -145,7 +179,15 @@ mod tests {
         person(t, az, seg, speech, people, mean, 1)
     }
 
-    fn person(t: f64, az: f64, seg: u64, speech: bool, people: usize, mean: f64, cluster: u64) -> ClusteredDoa {
+    fn person(
+        t: f64,
+        az: f64,
+        seg: u64,
+        speech: bool,
+        people: usize,
+        mean: f64,
+        cluster: u64,
+    ) -> ClusteredDoa {
         ClusteredDoa {
             doa: DoaEstimate {
                 t,
@@ -181,7 +223,11 @@ mod tests {
             assert_eq!(r.verdict, verdict, "{name}: doa {i}");
             match (r.qualified, aim) {
                 (None, None) => {}
-                (Some(q), Some(a)) => assert!(wrap_delta(q.target_room_deg, a).abs() < 0.01, "{name}: doa {i}: aim {} vs {a}", q.target_room_deg),
+                (Some(q), Some(a)) => assert!(
+                    wrap_delta(q.target_room_deg, a).abs() < 0.01,
+                    "{name}: doa {i}: aim {} vs {a}",
+                    q.target_room_deg
+                ),
                 (q, a) => panic!("{name}: doa {i}: qualified {q:?}, expected {a:?}"),
             }
         }
@@ -189,7 +235,11 @@ mod tests {
 
     #[test]
     fn rule1_a_lone_speaker_after_silence_is_faced() {
-        check("first ever", &[lone(1.0, 90.0, 1)], &[(Verdict::Rule1, Some(90.0))]);
+        check(
+            "first ever",
+            &[lone(1.0, 90.0, 1)],
+            &[(Verdict::Rule1, Some(90.0))],
+        );
         check(
             "after a silence",
             &[lone(1.0, 90.0, 1), lone(5.0, 200.0, 2)],
@@ -207,8 +257,18 @@ mod tests {
         // Back and forth: the aim stays near the middle, so Rule 3 keeps the robot still.
         check(
             "back and forth",
-            &[lone(1.0, 60.0, 1), lone(2.0, 120.0, 2), lone(3.0, 62.0, 3), lone(3.9, 118.0, 4)],
-            &[(Verdict::Rule1, Some(60.0)), (Verdict::Rule2, Some(90.0)), (Verdict::Rule3, None), (Verdict::Rule3, None)],
+            &[
+                lone(1.0, 60.0, 1),
+                lone(2.0, 120.0, 2),
+                lone(3.0, 62.0, 3),
+                lone(3.9, 118.0, 4),
+            ],
+            &[
+                (Verdict::Rule1, Some(60.0)),
+                (Verdict::Rule2, Some(90.0)),
+                (Verdict::Rule3, None),
+                (Verdict::Rule3, None),
+            ],
         );
     }
 
@@ -217,7 +277,11 @@ mod tests {
         check(
             "same direction again",
             &[lone(1.0, 90.0, 1), lone(5.0, 93.0, 2), lone(9.0, 86.0, 3)],
-            &[(Verdict::Rule1, Some(90.0)), (Verdict::Rule3, None), (Verdict::Rule3, None)],
+            &[
+                (Verdict::Rule1, Some(90.0)),
+                (Verdict::Rule3, None),
+                (Verdict::Rule3, None),
+            ],
         );
     }
 
@@ -226,7 +290,11 @@ mod tests {
         check(
             "across 0°",
             &[lone(1.0, 358.0, 1), lone(5.0, 2.0, 2), lone(9.0, 10.0, 3)],
-            &[(Verdict::Rule1, Some(358.0)), (Verdict::Rule3, None), (Verdict::Rule1, Some(10.0))],
+            &[
+                (Verdict::Rule1, Some(358.0)),
+                (Verdict::Rule3, None),
+                (Verdict::Rule1, Some(10.0)),
+            ],
         );
     }
 
@@ -235,7 +303,30 @@ mod tests {
         check(
             "monologue drifting",
             &[lone(1.0, 90.0, 1), lone(2.0, 97.0, 1), lone(3.0, 104.0, 1)],
-            &[(Verdict::Rule1, Some(90.0)), (Verdict::Rule1, Some(97.0)), (Verdict::Rule1, Some(104.0))],
+            &[
+                (Verdict::Rule1, Some(90.0)),
+                (Verdict::Rule1, Some(97.0)),
+                (Verdict::Rule1, Some(104.0)),
+            ],
+        );
+    }
+
+    #[test]
+    fn a_talker_carrying_on_does_not_pull_the_robot_out_of_an_exchange() {
+        check(
+            "exchange, then B goes on",
+            &[
+                lone(1.0, 60.0, 1),
+                lone(2.0, 120.0, 2),
+                lone(3.0, 121.0, 2),
+                lone(4.0, 119.0, 2),
+            ],
+            &[
+                (Verdict::Rule1, Some(60.0)),
+                (Verdict::Rule2, Some(90.0)),
+                (Verdict::Continuing, None),
+                (Verdict::Continuing, None),
+            ],
         );
     }
 
@@ -243,23 +334,53 @@ mod tests {
     fn rule4_speech_from_a_group_aims_at_its_mean() {
         check(
             "group",
-            &[lone(1.0, 80.0, 1), doa(6.0, 100.0, 2, true, 3, 92.0), doa(7.0, 84.0, 3, true, 3, 91.0)],
-            &[(Verdict::Rule1, Some(80.0)), (Verdict::Rule4, Some(92.0)), (Verdict::Rule3, None)],
+            &[
+                lone(1.0, 80.0, 1),
+                doa(6.0, 100.0, 2, true, 3, 92.0),
+                doa(7.0, 84.0, 3, true, 3, 91.0),
+            ],
+            &[
+                (Verdict::Rule1, Some(80.0)),
+                (Verdict::Rule4, Some(92.0)),
+                (Verdict::Rule3, None),
+            ],
         );
         // Speech activity from a single person is Rule 1, not a group.
-        check("one person talking long", &[doa(1.0, 80.0, 1, true, 1, 80.0)], &[(Verdict::Rule1, Some(80.0))]);
+        check(
+            "one person talking long",
+            &[doa(1.0, 80.0, 1, true, 1, 80.0)],
+            &[(Verdict::Rule1, Some(80.0))],
+        );
     }
 
     #[test]
     fn doas_heard_while_turning_or_unsure_never_qualify() {
         let mut turning = lone(1.0, 90.0, 1);
         turning.doa.while_turning = true;
-        let mut g = RuleGate::new(RuleConfig { min_confidence: 0.5, ..Default::default() });
+        let mut g = RuleGate::new(RuleConfig {
+            min_confidence: 0.5,
+            ..Default::default()
+        });
         assert_eq!(g.handle_doa(&turning).verdict, Verdict::WhileTurning);
         let mut unsure = lone(2.0, 90.0, 2);
         unsure.doa.confidence = 0.2;
         assert_eq!(g.handle_doa(&unsure).verdict, Verdict::LowConfidence);
-        // Neither became the reference: the next DOA is a lone speaker.
-        assert_eq!(g.handle_doa(&lone(2.5, 200.0, 3)).verdict, Verdict::Rule1);
+        // Both were heard, though: a different talker right after them is an exchange.
+        let r = g.handle_doa(&lone(2.5, 200.0, 3));
+        assert_eq!(r.verdict, Verdict::Rule2);
+        assert!(wrap_delta(r.aim_deg.unwrap(), 145.0).abs() < 0.01, "{r:?}");
+    }
+
+    #[test]
+    fn a_reply_heard_while_the_robot_still_turns_toward_the_first_speaker_is_an_exchange() {
+        let mut g = RuleGate::new(RuleConfig::default());
+        assert_eq!(g.handle_doa(&lone(1.0, 60.0, 1)).verdict, Verdict::Rule1);
+        let mut turning = lone(2.0, 61.0, 1);
+        turning.doa.while_turning = true;
+        assert_eq!(g.handle_doa(&turning).verdict, Verdict::WhileTurning);
+        // 2.6 s after the first accepted DOA, but 0.6 s after the last one heard.
+        let r = g.handle_doa(&lone(2.6, 120.0, 2));
+        assert_eq!(r.verdict, Verdict::Rule2);
+        assert!(wrap_delta(r.aim_deg.unwrap(), 90.0).abs() < 0.6, "{r:?}");
     }
 }

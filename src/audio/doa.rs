@@ -111,7 +111,9 @@ impl DoaEstimator {
     pub fn new(geometry: &ArrayGeometry, cfg: DoaConfig) -> Result<Self, String> {
         let n = cfg.frame_len;
         if n < 64 || !n.is_power_of_two() {
-            return Err(format!("frame length {n} must be a power of two of at least 64"));
+            return Err(format!(
+                "frame length {n} must be a power of two of at least 64"
+            ));
         }
         let fs = cfg.sample_rate as f64;
         let first_bin = ((cfg.band_hz.0 * n as f64 / fs).ceil() as usize).max(1);
@@ -164,7 +166,9 @@ impl DoaEstimator {
         Ok(DoaEstimator {
             input: fft.make_input_vec(),
             scratch: fft.make_scratch_vec(),
-            spectra: (0..geometry.mics.len()).map(|_| fft.make_output_vec()).collect(),
+            spectra: (0..geometry.mics.len())
+                .map(|_| fft.make_output_vec())
+                .collect(),
             fft,
             window,
             acc: vec![Complex::new(0.0, 0.0); pairs.len() * bins],
@@ -197,7 +201,9 @@ impl DoaEstimator {
     }
 
     pub fn clear(&mut self) {
-        self.acc.iter_mut().for_each(|c| *c = Complex::new(0.0, 0.0));
+        self.acc
+            .iter_mut()
+            .for_each(|c| *c = Complex::new(0.0, 0.0));
         self.acc_weight.iter_mut().for_each(|w| *w = 0.0);
         self.background.iter_mut().for_each(|b| *b = 0.0);
         self.frames = 0;
@@ -210,7 +216,11 @@ impl DoaEstimator {
                 *dst = s * w;
             }
             // Lengths come from the plan, so this cannot fail.
-            let _ = self.fft.process_with_scratch(&mut self.input, &mut self.spectra[m], &mut self.scratch);
+            let _ = self.fft.process_with_scratch(
+                &mut self.input,
+                &mut self.spectra[m],
+                &mut self.scratch,
+            );
         }
         if self.cfg.onset_weighting {
             let mics = self.spectra.len() as f32;
@@ -218,7 +228,11 @@ impl DoaEstimator {
                 let k = self.first_bin + b;
                 let p = self.spectra.iter().map(|s| s[k].norm_sqr()).sum::<f32>() / mics;
                 let bg = self.background[b];
-                self.weights[b] = if self.frames == 0 || p <= 0.0 { 1.0 } else { ((p - bg) / p).clamp(0.0, 1.0) };
+                self.weights[b] = if self.frames == 0 || p <= 0.0 {
+                    1.0
+                } else {
+                    ((p - bg) / p).clamp(0.0, 1.0)
+                };
                 // The room's decay: about 20 dB over ten frames (160 ms) forgets the past.
                 self.background[b] = (0.63 * bg).max(p);
             }
@@ -232,7 +246,12 @@ impl DoaEstimator {
                 let c = xi[k] * xj[k].conj();
                 let m = c.norm();
                 if m > 1e-20 {
-                    let w = self.weights[b] / if self.cfg.phat_beta == 1.0 { m } else { m.powf(self.cfg.phat_beta) };
+                    let w = self.weights[b]
+                        / if self.cfg.phat_beta == 1.0 {
+                            m
+                        } else {
+                            m.powf(self.cfg.phat_beta)
+                        };
                     *a += Complex::new((c.re * w) as f64, (c.im * w) as f64);
                     total += (m * w) as f64;
                 }
@@ -248,7 +267,10 @@ impl DoaEstimator {
             let norm = 1.0 / self.acc_weight[p].max(1e-30);
             let acc = &self.acc[p * self.bins..(p + 1) * self.bins];
             for l in 0..self.lags {
-                let (cs, sn) = (&self.cos[l * self.bins..(l + 1) * self.bins], &self.sin[l * self.bins..(l + 1) * self.bins]);
+                let (cs, sn) = (
+                    &self.cos[l * self.bins..(l + 1) * self.bins],
+                    &self.sin[l * self.bins..(l + 1) * self.bins],
+                );
                 let mut s = 0.0f64;
                 for b in 0..self.bins {
                     s += acc[b].re * cs[b] as f64 - acc[b].im * sn[b] as f64;
@@ -269,7 +291,10 @@ impl DoaEstimator {
     fn response(&self, row: usize, col: usize) -> f64 {
         let n = self.pairs.len();
         let base = (row * self.azimuths + col) * n;
-        (0..n).map(|p| self.gcc_at(p, self.grid[base + p])).sum::<f64>() / n as f64
+        (0..n)
+            .map(|p| self.gcc_at(p, self.grid[base + p]))
+            .sum::<f64>()
+            / n as f64
     }
 
     /// The direction the accumulated frames point to, or `None` before any frame.
@@ -288,7 +313,11 @@ impl DoaEstimator {
     /// several talkers.
     pub fn azimuth_profile(&self) -> Vec<f64> {
         (0..self.azimuths)
-            .map(|c| (0..self.cfg.elevations_deg.len()).map(|r| self.response(r, c)).fold(f64::MIN, f64::max))
+            .map(|c| {
+                (0..self.cfg.elevations_deg.len())
+                    .map(|r| self.response(r, c))
+                    .fold(f64::MIN, f64::max)
+            })
             .collect()
     }
 
@@ -305,7 +334,11 @@ impl DoaEstimator {
         let left = self.response(row, (col + self.azimuths - 1) % self.azimuths);
         let right = self.response(row, (col + 1) % self.azimuths);
         let curvature = left - 2.0 * best + right;
-        let offset = if curvature < 0.0 { (0.5 * (left - right) / curvature).clamp(-0.5, 0.5) } else { 0.0 };
+        let offset = if curvature < 0.0 {
+            (0.5 * (left - right) / curvature).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
         DoaResult {
             azimuth_deg: ((col as f64 + offset) * self.cfg.az_step_deg).rem_euclid(360.0),
             elevation_deg: self.cfg.elevations_deg[row],
@@ -356,7 +389,8 @@ impl DoaEstimator {
 /// The two longest pairs that are not parallel (the diagonals of a square array).
 fn two_longest_pairs(geometry: &ArrayGeometry) -> Result<Vec<(usize, usize)>, String> {
     let mut pairs = geometry.pairs();
-    let len = |&(i, j): &(usize, usize)| super::geometry::distance(&geometry.mics[i], &geometry.mics[j]);
+    let len =
+        |&(i, j): &(usize, usize)| super::geometry::distance(&geometry.mics[i], &geometry.mics[j]);
     pairs.sort_by(|a, b| len(b).total_cmp(&len(a)));
     let first = pairs[0];
     let d = |(i, j): (usize, usize)| {
@@ -395,7 +429,11 @@ mod tests {
     fn srp_finds_a_far_source_at_every_azimuth_within_a_degree() {
         for az in (0..360).step_by(15) {
             let r = run(DoaMethod::Srp, az as f64 + 0.4, 0.0);
-            assert!(wrap_error(r.azimuth_deg, az as f64 + 0.4) < 1.0, "az {az}: got {}", r.azimuth_deg);
+            assert!(
+                wrap_error(r.azimuth_deg, az as f64 + 0.4) < 1.0,
+                "az {az}: got {}",
+                r.azimuth_deg
+            );
             assert!(r.confidence > 0.8, "az {az}: confidence {}", r.confidence);
         }
     }
@@ -405,7 +443,11 @@ mod tests {
         for el in [15.0, 30.0, 40.0] {
             for az in [10.0, 100.0, 222.0] {
                 let r = run(DoaMethod::Srp, az, el);
-                assert!(wrap_error(r.azimuth_deg, az) < 1.5, "az {az} el {el}: got {}", r.azimuth_deg);
+                assert!(
+                    wrap_error(r.azimuth_deg, az) < 1.5,
+                    "az {az} el {el}: got {}",
+                    r.azimuth_deg
+                );
             }
         }
     }
@@ -414,7 +456,11 @@ mod tests {
     fn gcc2pair_is_coarse_but_in_the_right_quadrant() {
         for az in [0.0, 45.0, 90.0, 200.0, 300.0] {
             let r = run(DoaMethod::Gcc2pair, az, 0.0);
-            assert!(wrap_error(r.azimuth_deg, az) < 25.0, "az {az}: got {}", r.azimuth_deg);
+            assert!(
+                wrap_error(r.azimuth_deg, az) < 25.0,
+                "az {az}: got {}",
+                r.azimuth_deg
+            );
         }
     }
 

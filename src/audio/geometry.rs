@@ -45,7 +45,10 @@ impl ArrayGeometry {
 
     pub fn new(mics: Vec<[f64; 3]>) -> Result<Self, String> {
         if mics.len() < 2 {
-            return Err(format!("an array needs at least 2 mics, got {}", mics.len()));
+            return Err(format!(
+                "an array needs at least 2 mics, got {}",
+                mics.len()
+            ));
         }
         for (i, a) in mics.iter().enumerate() {
             for (j, b) in mics.iter().enumerate().skip(i + 1) {
@@ -60,12 +63,17 @@ impl ArrayGeometry {
     /// Every pair (i < j).
     pub fn pairs(&self) -> Vec<(usize, usize)> {
         let n = self.mics.len();
-        (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect()
+        (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .collect()
     }
 
     /// Largest distance between two mics.
     pub fn aperture(&self) -> f64 {
-        self.pairs().iter().map(|&(i, j)| distance(&self.mics[i], &self.mics[j])).fold(0.0, f64::max)
+        self.pairs()
+            .iter()
+            .map(|&(i, j)| distance(&self.mics[i], &self.mics[j]))
+            .fold(0.0, f64::max)
     }
 
     /// Arrival time difference t_i - t_j (seconds) for a far source in direction (azimuth,
@@ -109,8 +117,20 @@ mod tests {
     fn mic_lists_parse_or_say_what_is_wrong() {
         let g = ArrayGeometry::parse_mics("0,0,0; 0.1,0,0").unwrap();
         assert_eq!(g.mics, vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]);
-        assert!(ArrayGeometry::parse_mics("0,0,0").unwrap_err().contains("at least 2 mics"));
-        assert!(ArrayGeometry::parse_mics("0,0;1,1,1").unwrap_err().contains("mic 0"));
-        assert!(ArrayGeometry::parse_mics("0,0,0;0,0,0").unwrap_err().contains("same place"));
+        assert!(
+            ArrayGeometry::parse_mics("0,0,0")
+                .unwrap_err()
+                .contains("at least 2 mics")
+        );
+        assert!(
+            ArrayGeometry::parse_mics("0,0;1,1,1")
+                .unwrap_err()
+                .contains("mic 0")
+        );
+        assert!(
+            ArrayGeometry::parse_mics("0,0,0;0,0,0")
+                .unwrap_err()
+                .contains("same place")
+        );
     }
 }

@@ -29,17 +29,31 @@ pub struct OfflineDoa {
 }
 
 impl OfflineDoa {
-    pub fn new(geometry: &ArrayGeometry, method: DoaMethod, sample_rate: u32, vad: VadConfig) -> Result<Self, String> {
+    pub fn new(
+        geometry: &ArrayGeometry,
+        method: DoaMethod,
+        sample_rate: u32,
+        vad: VadConfig,
+    ) -> Result<Self, String> {
         let band = DoaConfig::new(method, sample_rate).band_hz;
         OfflineDoa::with_band(geometry, method, sample_rate, vad, band)
     }
 
-    pub fn with_band(geometry: &ArrayGeometry, method: DoaMethod, sample_rate: u32, vad: VadConfig, band_hz: (f64, f64)) -> Result<Self, String> {
+    pub fn with_band(
+        geometry: &ArrayGeometry,
+        method: DoaMethod,
+        sample_rate: u32,
+        vad: VadConfig,
+        band_hz: (f64, f64),
+    ) -> Result<Self, String> {
         Ok(OfflineDoa {
-            estimator: DoaEstimator::new(geometry, DoaConfig {
-                band_hz,
-                ..DoaConfig::new(method, sample_rate)
-            })?,
+            estimator: DoaEstimator::new(
+                geometry,
+                DoaConfig {
+                    band_hz,
+                    ..DoaConfig::new(method, sample_rate)
+                },
+            )?,
             vad,
             fs: sample_rate,
             channels: geometry.mics.len(),
@@ -59,16 +73,29 @@ impl OfflineDoa {
     }
 
     /// One result per window.
-    pub fn analyse(&mut self, channels: &[Vec<f32>], window_s: f64) -> Result<Vec<WindowDoa>, String> {
+    pub fn analyse(
+        &mut self,
+        channels: &[Vec<f32>],
+        window_s: f64,
+    ) -> Result<Vec<WindowDoa>, String> {
         if channels.len() != self.channels {
-            return Err(format!("the recording has {} channels but the array has {} mics", channels.len(), self.channels));
+            return Err(format!(
+                "the recording has {} channels but the array has {} mics",
+                channels.len(),
+                self.channels
+            ));
         }
         let voice = self.voice(channels)?;
         self.analyse_with(channels, window_s, &voice)
     }
 
     /// As [`OfflineDoa::analyse`], with the VAD's verdicts given.
-    pub fn analyse_with(&mut self, channels: &[Vec<f32>], window_s: f64, voice: &[VoiceActivity]) -> Result<Vec<WindowDoa>, String> {
+    pub fn analyse_with(
+        &mut self,
+        channels: &[Vec<f32>],
+        window_s: f64,
+        voice: &[VoiceActivity],
+    ) -> Result<Vec<WindowDoa>, String> {
         let fs = self.fs as f64;
         let len = channels.iter().map(Vec::len).min().unwrap_or(0);
         let win = ((window_s * fs).round() as usize).max(1);
@@ -78,7 +105,10 @@ impl OfflineDoa {
         let mut start = 0;
         while start + win <= len {
             let (t0, t1) = (start as f64 / fs, (start + win) as f64 / fs);
-            let voiced_frames = voice.iter().filter(|v| v.voiced && v.t >= t0 && v.t_end <= t1 + 1e-9).count();
+            let voiced_frames = voice
+                .iter()
+                .filter(|v| v.voiced && v.t >= t0 && v.t_end <= t1 + 1e-9)
+                .count();
             let voice = voiced_frames >= 2;
             self.estimator.clear();
             let mut f = start;
@@ -101,10 +131,18 @@ impl OfflineDoa {
     }
 
     /// DOA over an explicit set of frames: every STFT frame in `[t0, t1)` (no VAD gating).
-    pub fn estimate_span(&mut self, channels: &[Vec<f32>], t0: f64, t1: f64) -> Option<super::doa::DoaResult> {
+    pub fn estimate_span(
+        &mut self,
+        channels: &[Vec<f32>],
+        t0: f64,
+        t1: f64,
+    ) -> Option<super::doa::DoaResult> {
         let fs = self.fs as f64;
         let n = self.estimator.config().frame_len;
-        let (a, b) = ((t0 * fs) as usize, ((t1 * fs) as usize).min(channels[0].len()));
+        let (a, b) = (
+            (t0 * fs) as usize,
+            ((t1 * fs) as usize).min(channels[0].len()),
+        );
         self.estimator.clear();
         let mut f = a;
         while f + n <= b {

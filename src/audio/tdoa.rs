@@ -26,6 +26,10 @@ pub struct TdoaConfig {
     pub max_listen_rate_dps: f64,
     /// How much audio, VAD and heading history is kept.
     pub history_s: f64,
+    /// Least share of voiced VAD frames in a window for it to get an estimate. A ringing phone
+    /// keeps a segment alive on a few voice-like frames bridged by the hangover (about 0.2 of
+    /// them voiced); speech is 0.5-0.8 voiced.
+    pub min_voiced_fraction: f64,
 }
 
 impl TdoaConfig {
@@ -37,6 +41,7 @@ impl TdoaConfig {
             max_window_s: 1.0,
             max_listen_rate_dps: 20.0,
             history_s: 4.0,
+            min_voiced_fraction: 0.35,
         }
     }
 }
@@ -99,10 +104,17 @@ impl TdoaCore {
     /// A block of array audio; returns the estimates it completed.
     pub fn on_audio(&mut self, a: &AudioFrame) -> Result<Vec<DoaEstimate>, String> {
         if a.samples.nrows() != self.audio.len() {
-            return Err(format!("audio has {} channels but the array has {} mics", a.samples.nrows(), self.audio.len()));
+            return Err(format!(
+                "audio has {} channels but the array has {} mics",
+                a.samples.nrows(),
+                self.audio.len()
+            ));
         }
         if a.sample_rate as f64 != self.fs {
-            return Err(format!("audio at {} Hz, but DOA is set up for {} Hz", a.sample_rate, self.fs));
+            return Err(format!(
+                "audio at {} Hz, but DOA is set up for {} Hz",
+                a.sample_rate, self.fs
+            ));
         }
         let empty = self.audio[0].is_empty();
         if empty || (a.t - self.audio_end()).abs() > 0.5 / self.fs {
@@ -126,7 +138,11 @@ impl TdoaCore {
 
     pub fn on_heading(&mut self, h: &Heading) {
         self.headings.push_back(*h);
-        while self.headings.front().is_some_and(|f| h.t - f.t > self.cfg.history_s) {
+        while self
+            .headings
+            .front()
+            .is_some_and(|f| h.t - f.t > self.cfg.history_s)
+        {
             self.headings.pop_front();
         }
     }
@@ -134,7 +150,11 @@ impl TdoaCore {
     /// A VAD verdict; returns the estimates it completed (if the audio is already here).
     pub fn on_voice(&mut self, v: &VoiceActivity) -> Vec<DoaEstimate> {
         self.voice.push_back(*v);
-        while self.voice.front().is_some_and(|f| v.t_end - f.t_end > self.cfg.history_s) {
+        while self
+            .voice
+            .front()
+            .is_some_and(|f| v.t_end - f.t_end > self.cfg.history_s)
+        {
             self.voice.pop_front();
         }
         match v.segment {
@@ -152,7 +172,10 @@ impl TdoaCore {
                     Some(until) => v.t_end - until >= self.cfg.update_s - 1e-9,
                 };
                 if due {
-                    let from = track.covered_until.unwrap_or(seg.start).max(v.t_end - self.cfg.max_window_s);
+                    let from = track
+                        .covered_until
+                        .unwrap_or(seg.start)
+                        .max(v.t_end - self.cfg.max_window_s);
                     track.covered_until = Some(v.t_end);
                     self.pending.push_back(Request {
                         t0: from,
@@ -187,7 +210,11 @@ impl TdoaCore {
 
     /// End of the last voiced frame at or before `t`.
     fn last_voiced_before(&self, t: f64) -> Option<f64> {
-        self.voice.iter().rev().find(|v| v.voiced && v.t_end <= t + 1e-9).map(|v| v.t_end)
+        self.voice
+            .iter()
+            .rev()
+            .find(|v| v.voiced && v.t_end <= t + 1e-9)
+            .map(|v| v.t_end)
     }
 
     /// Heading (room frame) and turn rate at capture time `t`; 0 without a base.
@@ -198,23 +225,52 @@ impl TdoaCore {
             Some(0) => (h[0].heading_deg, h[0].rate_dps),
             Some(i) => {
                 let (a, b) = (&h[i - 1], &h[i]);
-                let f = if b.t > a.t { (t - a.t) / (b.t - a.t) } else { 1.0 };
-                (lerp_angle(a.heading_deg, b.heading_deg, f), a.rate_dps + (b.rate_dps - a.rate_dps) * f)
+                let f = if b.t > a.t {
+                    (t - a.t) / (b.t - a.t)
+                } else {
+                    1.0
+                };
+                (
+                    lerp_angle(a.heading_deg, b.heading_deg, f),
+                    a.rate_dps + (b.rate_dps - a.rate_dps) * f,
+                )
             }
         }
     }
 
     fn max_rate_between(&self, t0: f64, t1: f64) -> f64 {
-        let inside = self.headings.iter().filter(|h| h.t >= t0 && h.t <= t1).map(|h| h.rate_dps.abs());
-        inside.fold(self.heading_at(t0).1.abs().max(self.heading_at(t1).1.abs()), f64::max)
+        let inside = self
+            .headings
+            .iter()
+            .filter(|h| h.t >= t0 && h.t <= t1)
+            .map(|h| h.rate_dps.abs());
+        inside.fold(
+            self.heading_at(t0).1.abs().max(self.heading_at(t1).1.abs()),
+            f64::max,
+        )
+    }
+
+    fn voiced_fraction(&self, t0: f64, t1: f64) -> f64 {
+        let inside: Vec<&VoiceActivity> = self
+            .voice
+            .iter()
+            .filter(|v| v.t >= t0 - 1e-9 && v.t_end <= t1 + 1e-9)
+            .collect();
+        inside.iter().filter(|v| v.voiced).count() as f64 / inside.len().max(1) as f64
     }
 
     fn estimate(&mut self, r: Request) -> Option<DoaEstimate> {
+        if self.voiced_fraction(r.t0, r.t1) < self.cfg.min_voiced_fraction {
+            return None;
+        }
         let n = self.cfg.doa.frame_len;
         let frame_s = n as f64 / self.fs;
         self.estimator.clear();
         // STFT frames on the audio history's sample grid, inside [t0, t1].
-        let end = self.last_voiced_before(r.t1).unwrap_or(r.t1).max(r.t0 + frame_s);
+        let end = self
+            .last_voiced_before(r.t1)
+            .unwrap_or(r.t1)
+            .max(r.t0 + frame_s);
         let first = ((r.t0 - self.audio_t0) * self.fs).ceil().max(0.0) as usize;
         let last = ((end - self.audio_t0) * self.fs).floor() as usize;
         let mut start = first;
@@ -297,7 +353,11 @@ mod tests {
     }
 
     fn heading(t: f64, heading_deg: f64, rate_dps: f64) -> Heading {
-        Heading { t, heading_deg, rate_dps }
+        Heading {
+            t,
+            heading_deg,
+            rate_dps,
+        }
     }
 
     #[test]
@@ -322,7 +382,10 @@ mod tests {
                     out.extend(c.on_audio(&b).unwrap());
                 }
             }
-            let times: Vec<f64> = out.iter().map(|d| (d.t * 1000.0).round() / 1000.0).collect();
+            let times: Vec<f64> = out
+                .iter()
+                .map(|d| (d.t * 1000.0).round() / 1000.0)
+                .collect();
             // First once 0.3 s of the segment has passed, then every 1.0 s of it.
             assert_eq!(times, vec![0.8, 1.808], "audio first: {audio_first}");
             for d in &out {
@@ -357,11 +420,30 @@ mod tests {
     }
 
     #[test]
+    fn a_segment_that_is_mostly_hangover_gets_no_estimate() {
+        let mut c = core();
+        for b in blocks() {
+            c.on_audio(&b).unwrap();
+        }
+        // One voiced frame in five, bridged into one long segment by the hangover.
+        let mut out = Vec::new();
+        for (i, mut v) in verdicts().into_iter().enumerate() {
+            if v.segment.is_some() {
+                v.voiced = i % 5 == 0;
+            }
+            out.extend(c.on_voice(&v));
+        }
+        assert!(out.is_empty(), "{out:?}");
+    }
+
+    #[test]
     fn heading_is_interpolated_the_short_way_across_zero() {
         let mut c = core();
         c.on_heading(&heading(1.0, 350.0, 0.0));
         c.on_heading(&heading(2.0, 10.0, 0.0));
-        assert!((c.heading_at(1.5).0 - 0.0).abs() < 1e-9 || (c.heading_at(1.5).0 - 360.0).abs() < 1e-9);
+        assert!(
+            (c.heading_at(1.5).0 - 0.0).abs() < 1e-9 || (c.heading_at(1.5).0 - 360.0).abs() < 1e-9
+        );
         assert_eq!(c.heading_at(5.0).0, 10.0);
         let _ = FS;
     }

@@ -1,8 +1,8 @@
 //! Test signals with known ground truth, built independently of the code under test.
 
 use super::geometry::{ArrayGeometry, SPEED_OF_SOUND};
-use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
+use rustfft::num_complex::Complex;
 
 /// Deterministic white noise in [-1, 1] (xorshift64*).
 pub fn white_noise(n: usize, seed: u64) -> Vec<f32> {
@@ -21,7 +21,14 @@ pub fn white_noise(n: usize, seed: u64) -> Vec<f32> {
 /// One plane wave of white noise from (azimuth, elevation) as each mic hears it: mic k gets
 /// the signal delayed by its arrival time t_k = -(r_k · u) / c, applied exactly in the
 /// frequency domain (a circular delay of the whole buffer).
-pub fn far_field_noise(g: &ArrayGeometry, az_deg: f64, el_deg: f64, fs: u32, n: usize, seed: u64) -> Vec<Vec<f32>> {
+pub fn far_field_noise(
+    g: &ArrayGeometry,
+    az_deg: f64,
+    el_deg: f64,
+    fs: u32,
+    n: usize,
+    seed: u64,
+) -> Vec<Vec<f32>> {
     let (az, el) = (az_deg.to_radians(), el_deg.to_radians());
     let u = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
     let src = white_noise(n, seed);
@@ -39,7 +46,11 @@ pub fn far_field_noise(g: &ArrayGeometry, az_deg: f64, el_deg: f64, fs: u32, n: 
                 .enumerate()
                 .map(|(k, x)| {
                     // Signed frequency of bin k, so the delayed signal stays real.
-                    let kk = if k <= n / 2 { k as f64 } else { k as f64 - n as f64 };
+                    let kk = if k <= n / 2 {
+                        k as f64
+                    } else {
+                        k as f64 - n as f64
+                    };
                     let w = 2.0 * std::f64::consts::PI * kk * fs as f64 / n as f64;
                     x * Complex::from_polar(1.0, -w * t)
                 })

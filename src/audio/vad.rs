@@ -67,15 +67,22 @@ impl VadConfig {
     /// Checks the engine's constraints on rate and frame length.
     pub fn validate(&self) -> Result<(), String> {
         if self.sample_rate != 16_000 {
-            return Err(format!("the VAD runs on 16 kHz audio, not {} Hz", self.sample_rate));
+            return Err(format!(
+                "the VAD runs on 16 kHz audio, not {} Hz",
+                self.sample_rate
+            ));
         }
         let ms = (self.frame_s * 1000.0).round() as u32;
         match self.engine {
-            VadEngine::Earshot if ms != 16 => Err(format!("earshot takes 16 ms frames (rate_hz = 62.5), not {ms} ms")),
-            VadEngine::Webrtc if ![10, 20, 30].contains(&ms) => {
-                Err(format!("webrtc takes 10, 20 or 30 ms frames (rate_hz = 100, 50 or 33.3), not {ms} ms"))
+            VadEngine::Earshot if ms != 16 => Err(format!(
+                "earshot takes 16 ms frames (rate_hz = 62.5), not {ms} ms"
+            )),
+            VadEngine::Webrtc if ![10, 20, 30].contains(&ms) => Err(format!(
+                "webrtc takes 10, 20 or 30 ms frames (rate_hz = 100, 50 or 33.3), not {ms} ms"
+            )),
+            _ if self.webrtc_mode > 3 => {
+                Err(format!("webrtc_mode {} is not 0 to 3", self.webrtc_mode))
             }
-            _ if self.webrtc_mode > 3 => Err(format!("webrtc_mode {} is not 0 to 3", self.webrtc_mode)),
             _ => Ok(()),
         }
     }
@@ -138,10 +145,18 @@ impl VoicingCheck {
         let fft = planner.plan_fft_forward(n);
         let ifft = planner.plan_fft_inverse(n);
         let window: Vec<f32> = (0..VOICING_WINDOW)
-            .map(|i| 0.5 - 0.5 * (2.0 * std::f32::consts::PI * i as f32 / VOICING_WINDOW as f32).cos())
+            .map(|i| {
+                0.5 - 0.5 * (2.0 * std::f32::consts::PI * i as f32 / VOICING_WINDOW as f32).cos()
+            })
             .collect();
         let window_ac = (0..VOICING_WINDOW)
-            .map(|lag| window.iter().zip(&window[lag..]).map(|(a, b)| a * b).sum::<f32>())
+            .map(|lag| {
+                window
+                    .iter()
+                    .zip(&window[lag..])
+                    .map(|(a, b)| a * b)
+                    .sum::<f32>()
+            })
             .collect();
         VoicingCheck {
             input: fft.make_input_vec(),
@@ -170,15 +185,26 @@ impl VoicingCheck {
         };
         self.input.iter_mut().for_each(|x| *x = 0.0);
         let start = window.len().saturating_sub(VOICING_WINDOW);
-        for ((dst, &s), &w) in self.input.iter_mut().zip(&window[start..]).zip(&self.window) {
+        for ((dst, &s), &w) in self
+            .input
+            .iter_mut()
+            .zip(&window[start..])
+            .zip(&self.window)
+        {
             *dst = s * w;
         }
-        let _ = self.fft.process_with_scratch(&mut self.input, &mut self.spectrum, &mut self.scratch);
+        let _ =
+            self.fft
+                .process_with_scratch(&mut self.input, &mut self.spectrum, &mut self.scratch);
         for (p, c) in self.power.iter_mut().zip(self.spectrum.iter_mut()) {
             *p = c.norm_sqr();
             *c = Complex::new(*p, 0.0);
         }
-        let _ = self.ifft.process_with_scratch(&mut self.spectrum, &mut self.autocorr, &mut self.scratch_inv);
+        let _ = self.ifft.process_with_scratch(
+            &mut self.spectrum,
+            &mut self.autocorr,
+            &mut self.scratch_inv,
+        );
         let r0 = self.autocorr[0];
         if r0 <= 1e-12 {
             return none;
@@ -194,16 +220,26 @@ impl VoicingCheck {
             }
         }
         // A repeat at a shorter lag means the fundamental is above the voice range.
-        let higher = ((fs / 1000.0) as usize..lo).any(|lag| norm(lag, &self.autocorr, &self.window_ac) >= 0.9 * best);
+        let higher = ((fs / 1000.0) as usize..lo)
+            .any(|lag| norm(lag, &self.autocorr, &self.window_ac) >= 0.9 * best);
         if best < self.min_periodicity || higher {
-            return Voicing { periodicity: best.max(0.0), ..none };
+            return Voicing {
+                periodicity: best.max(0.0),
+                ..none
+            };
         }
         // Prefer the shortest lag that repeats about as well: the true period, not a multiple
         // (a multiple halves the pitch and doubles the harmonics counted).
         let period = (lo..best_lag)
             .find(|&lag| {
                 let v = norm(lag, &self.autocorr, &self.window_ac);
-                v >= 0.85 * best && v >= norm(lag.saturating_sub(1).max(lo), &self.autocorr, &self.window_ac) && v >= norm(lag + 1, &self.autocorr, &self.window_ac)
+                v >= 0.85 * best
+                    && v >= norm(
+                        lag.saturating_sub(1).max(lo),
+                        &self.autocorr,
+                        &self.window_ac,
+                    )
+                    && v >= norm(lag + 1, &self.autocorr, &self.window_ac)
             })
             .unwrap_or(best_lag);
         let f0 = fs / period as f32;
@@ -241,8 +277,16 @@ pub struct Segmenter {
 #[derive(Clone, Copy, Debug)]
 enum SegState {
     Idle,
-    Candidate { start: f64, voiced_s: f64, last_voiced: f64 },
-    Active { id: u64, start: f64, last_voiced: f64 },
+    Candidate {
+        start: f64,
+        voiced_s: f64,
+        last_voiced: f64,
+    },
+    Active {
+        id: u64,
+        start: f64,
+        last_voiced: f64,
+    },
 }
 
 impl Segmenter {
@@ -273,20 +317,50 @@ impl Segmenter {
         self.state = match (self.state, voiced) {
             (SegState::Idle, false) => SegState::Idle,
             (SegState::Idle, true) => self.confirm(t, t_end - t, t_end, &mut edge, &mut segment),
-            (SegState::Candidate { start, voiced_s, .. }, true) => self.confirm(start, voiced_s + (t_end - t), t_end, &mut edge, &mut segment),
-            (SegState::Candidate { last_voiced, .. }, false) if t_end - last_voiced > self.hangover_s => SegState::Idle,
+            (
+                SegState::Candidate {
+                    start, voiced_s, ..
+                },
+                true,
+            ) => self.confirm(
+                start,
+                voiced_s + (t_end - t),
+                t_end,
+                &mut edge,
+                &mut segment,
+            ),
+            (SegState::Candidate { last_voiced, .. }, false)
+                if t_end - last_voiced > self.hangover_s =>
+            {
+                SegState::Idle
+            }
             (s @ SegState::Candidate { .. }, false) => s,
             (SegState::Active { id, start, .. }, true) => {
                 segment = Some(self.segment(id, start, t_end));
-                SegState::Active { id, start, last_voiced: t_end }
+                SegState::Active {
+                    id,
+                    start,
+                    last_voiced: t_end,
+                }
             }
-            (SegState::Active { id, start, last_voiced }, false) => {
+            (
+                SegState::Active {
+                    id,
+                    start,
+                    last_voiced,
+                },
+                false,
+            ) => {
                 segment = Some(self.segment(id, start, last_voiced));
                 if t_end - last_voiced > self.hangover_s {
                     edge = SegmentEdge::Ended;
                     SegState::Idle
                 } else {
-                    SegState::Active { id, start, last_voiced }
+                    SegState::Active {
+                        id,
+                        start,
+                        last_voiced,
+                    }
                 }
             }
         };
@@ -299,7 +373,14 @@ impl Segmenter {
         }
     }
 
-    fn confirm(&mut self, start: f64, voiced_s: f64, t_end: f64, edge: &mut SegmentEdge, segment: &mut Option<VoicedSegment>) -> SegState {
+    fn confirm(
+        &mut self,
+        start: f64,
+        voiced_s: f64,
+        t_end: f64,
+        edge: &mut SegmentEdge,
+        segment: &mut Option<VoicedSegment>,
+    ) -> SegState {
         if voiced_s + 1e-9 < self.min_segment_s {
             return SegState::Candidate {
                 start,
@@ -349,7 +430,10 @@ impl VadCore {
                     2 => webrtc_vad::VadMode::Aggressive,
                     _ => webrtc_vad::VadMode::VeryAggressive,
                 };
-                let vad = webrtc_vad::Vad::new_with_rate_and_mode(webrtc_vad::SampleRate::Rate16kHz, mode);
+                let vad = webrtc_vad::Vad::new_with_rate_and_mode(
+                    webrtc_vad::SampleRate::Rate16kHz,
+                    mode,
+                );
                 Engine::Webrtc(WebrtcVad(vad), vec![0; frame_len])
             }
         };
@@ -372,7 +456,6 @@ impl VadCore {
         self.frame_len
     }
 
-
     /// One frame's verdict, before segmenting.
     pub fn classify(&mut self, frame: &[f32]) -> bool {
         let score = match &mut self.engine {
@@ -389,7 +472,8 @@ impl VadCore {
         };
         self.last_score = score;
         self.recent.drain(..frame.len().min(VOICING_WINDOW));
-        self.recent.extend_from_slice(&frame[frame.len().saturating_sub(VOICING_WINDOW)..]);
+        self.recent
+            .extend_from_slice(&frame[frame.len().saturating_sub(VOICING_WINDOW)..]);
         let voiced = score >= self.cfg.threshold;
         self.last_voicing = None;
         if voiced && self.cfg.voicing_check {
@@ -413,7 +497,8 @@ impl VadCore {
         }
         let n = channels.first().map_or(0, |c| c.len());
         let scale = 1.0 / channels.len().max(1) as f32;
-        self.mono.extend((0..n).map(|i| channels.iter().map(|c| c[i]).sum::<f32>() * scale));
+        self.mono
+            .extend((0..n).map(|i| channels.iter().map(|c| c[i]).sum::<f32>() * scale));
         let mut consumed = 0;
         while self.mono.len() - consumed >= self.frame_len {
             let frame_t = self.mono_t + consumed as f64 / fs;
@@ -422,7 +507,10 @@ impl VadCore {
             frame.extend_from_slice(&self.mono[consumed..consumed + self.frame_len]);
             let voiced = self.classify(&frame);
             self.frame = frame;
-            out.push(self.segmenter.push(frame_t, frame_t + self.frame_len as f64 / fs, voiced));
+            out.push(
+                self.segmenter
+                    .push(frame_t, frame_t + self.frame_len as f64 / fs, voiced),
+            );
             consumed += self.frame_len;
         }
         self.mono.drain(..consumed);
@@ -445,7 +533,11 @@ mod tests {
     }
 
     fn edges(v: &[VoiceActivity]) -> Vec<(usize, SegmentEdge)> {
-        v.iter().enumerate().filter(|(_, a)| a.edge != SegmentEdge::None).map(|(i, a)| (i, a.edge)).collect()
+        v.iter()
+            .enumerate()
+            .filter(|(_, a)| a.edge != SegmentEdge::None)
+            .map(|(i, a)| (i, a.edge))
+            .collect()
     }
 
     #[test]
@@ -459,7 +551,10 @@ mod tests {
     fn a_segment_starts_once_confirmed_and_ends_after_the_hangover() {
         let v = run("..######.......");
         // Confirmed at the third voiced frame (30 ms); ends 6 frames after the last voiced one.
-        assert_eq!(edges(&v), vec![(4, SegmentEdge::Started), (13, SegmentEdge::Ended)]);
+        assert_eq!(
+            edges(&v),
+            vec![(4, SegmentEdge::Started), (13, SegmentEdge::Ended)]
+        );
         let seg = v[4].segment.unwrap();
         assert!((seg.start - 0.02).abs() < 1e-9);
         let end = v[13].segment.unwrap();
@@ -471,7 +566,8 @@ mod tests {
         let v = run("####...####..####........");
         let e = edges(&v);
         assert_eq!(e.len(), 2);
-        let ids: std::collections::BTreeSet<u64> = v.iter().filter_map(|a| a.segment.map(|s| s.id)).collect();
+        let ids: std::collections::BTreeSet<u64> =
+            v.iter().filter_map(|a| a.segment.map(|s| s.id)).collect();
         assert_eq!(ids.len(), 1);
     }
 
@@ -484,7 +580,12 @@ mod tests {
 
     fn tone(partials: &[(f32, f32)]) -> Vec<f32> {
         (0..512)
-            .map(|i| partials.iter().map(|&(f, a)| a * (2.0 * std::f32::consts::PI * f * i as f32 / 16000.0).sin()).sum())
+            .map(|i| {
+                partials
+                    .iter()
+                    .map(|&(f, a)| a * (2.0 * std::f32::consts::PI * f * i as f32 / 16000.0).sin())
+                    .sum()
+            })
             .collect()
     }
 
@@ -492,10 +593,15 @@ mod tests {
     fn the_voicing_check_passes_a_harmonic_series_in_the_voice_range() {
         let mut c = VoicingCheck::new(16000, 0.3, 5);
         // 150 Hz with 12 harmonics falling off like a vowel.
-        let vowel: Vec<(f32, f32)> = (1..=12).map(|k| (150.0 * k as f32, 1.0 / k as f32)).collect();
+        let vowel: Vec<(f32, f32)> = (1..=12)
+            .map(|k| (150.0 * k as f32, 1.0 / k as f32))
+            .collect();
         let v = c.check(&tone(&vowel));
         assert!(v.voice, "{v:?}");
-        assert!((v.f0_hz.unwrap() - 150.0).abs() < 5.0 || (v.f0_hz.unwrap() - 75.0).abs() < 3.0, "{v:?}");
+        assert!(
+            (v.f0_hz.unwrap() - 150.0).abs() < 5.0 || (v.f0_hz.unwrap() - 75.0).abs() < 3.0,
+            "{v:?}"
+        );
     }
 
     #[test]

@@ -134,7 +134,8 @@ impl DriveCore {
         }
         let Some(target) = self.target else {
             // Idle, but a restarted or confused base may still turn: hold it.
-            return (r.rate_dps.abs() > self.cfg.settle_rate_dps * 2.0 || self.is_moving()).then(|| self.halt(StopReason::Commanded));
+            return (r.rate_dps.abs() > self.cfg.settle_rate_dps * 2.0 || self.is_moving())
+                .then(|| self.halt(StopReason::Commanded));
         };
         let error = wrap_delta(target, r.heading_deg);
         if error.abs() <= self.cfg.tolerance_deg && r.rate_dps.abs() <= self.cfg.settle_rate_dps {
@@ -143,7 +144,10 @@ impl DriveCore {
         // Where the heading will be when this command takes effect.
         let predicted = error - r.rate_dps * dt;
         let a = self.cfg.max_accel_dps2;
-        let mut wanted = predicted.signum() * (2.0 * a * predicted.abs()).sqrt().min(self.cfg.max_rate_dps);
+        let mut wanted = predicted.signum()
+            * (2.0 * a * predicted.abs())
+                .sqrt()
+                .min(self.cfg.max_rate_dps);
         if error.abs() > self.cfg.tolerance_deg && wanted.abs() < self.cfg.min_rate_dps {
             wanted = error.signum() * self.cfg.min_rate_dps;
         }
@@ -204,14 +208,30 @@ mod tests {
     #[test]
     fn turns_end_within_tolerance_under_the_limits() {
         let cfg = DriveConfig::default();
-        for (from, to) in [(0.0, 5.0), (0.0, 45.0), (10.0, 100.0), (0.0, 180.0), (350.0, 215.0)] {
+        for (from, to) in [
+            (0.0, 5.0),
+            (0.0, 45.0),
+            (10.0, 100.0),
+            (0.0, 180.0),
+            (350.0, 215.0),
+        ] {
             let (trace, reason) = turn(from, to);
             assert_eq!(reason, Some(StopReason::TargetReached), "{from} -> {to}");
             let last = trace.last().unwrap().1;
-            assert!(wrap_delta(to, last).abs() <= cfg.tolerance_deg, "{from} -> {to}: ended at {last}");
+            assert!(
+                wrap_delta(to, last).abs() <= cfg.tolerance_deg,
+                "{from} -> {to}: ended at {last}"
+            );
             let total = wrap_delta(to, from);
-            let max_progress = trace.iter().map(|&(_, h)| wrap_delta(h, from) * total.signum()).fold(f64::MIN, f64::max);
-            assert!(max_progress - total.abs() <= 3.0, "{from} -> {to}: overshoot {}", max_progress - total.abs());
+            let max_progress = trace
+                .iter()
+                .map(|&(_, h)| wrap_delta(h, from) * total.signum())
+                .fold(f64::MIN, f64::max);
+            assert!(
+                max_progress - total.abs() <= 3.0,
+                "{from} -> {to}: overshoot {}",
+                max_progress - total.abs()
+            );
         }
     }
 
@@ -222,7 +242,8 @@ mod tests {
         core.turn_to(180.0);
         let mut last = 0.0;
         for i in 0..200 {
-            if let Some(DriveAction::Spin(v)) = core.on_sensors(reading(i as f64 * 0.02, 0.0, last)) {
+            if let Some(DriveAction::Spin(v)) = core.on_sensors(reading(i as f64 * 0.02, 0.0, last))
+            {
                 assert!(v.abs() <= cfg.max_rate_dps + 1e-9);
                 assert!((v - last).abs() <= cfg.max_accel_dps2 * 0.02 + 1e-9);
                 last = v;
@@ -238,22 +259,36 @@ mod tests {
         core.turn_to(90.0);
         let mut v = 0.0;
         for i in 0..20 {
-            if let Some(DriveAction::Spin(x)) = core.on_sensors(reading(i as f64 * 0.02, i as f64, v)) {
+            if let Some(DriveAction::Spin(x)) =
+                core.on_sensors(reading(i as f64 * 0.02, i as f64, v))
+            {
                 v = x;
             }
         }
         assert!(v > 50.0);
         core.turn_to(300.0);
-        let Some(DriveAction::Spin(next)) = core.on_sensors(reading(0.40, 20.0, v)) else { panic!("still moving") };
-        assert!(next < v && v - next <= cfg.max_accel_dps2 * 0.02 + 1e-9, "{v} -> {next}");
+        let Some(DriveAction::Spin(next)) = core.on_sensors(reading(0.40, 20.0, v)) else {
+            panic!("still moving")
+        };
+        assert!(
+            next < v && v - next <= cfg.max_accel_dps2 * 0.02 + 1e-9,
+            "{v} -> {next}"
+        );
     }
 
     #[test]
     fn bumper_cliff_and_wheel_drop_stop_and_clear_the_target() {
-        for (field, reason) in [(0, StopReason::Bumper), (1, StopReason::Cliff), (2, StopReason::WheelDrop)] {
+        for (field, reason) in [
+            (0, StopReason::Bumper),
+            (1, StopReason::Cliff),
+            (2, StopReason::WheelDrop),
+        ] {
             let mut core = DriveCore::new(DriveConfig::default());
             core.turn_to(90.0);
-            assert!(matches!(core.on_sensors(reading(0.0, 0.0, 0.0)), Some(DriveAction::Spin(_))));
+            assert!(matches!(
+                core.on_sensors(reading(0.0, 0.0, 0.0)),
+                Some(DriveAction::Spin(_))
+            ));
             let mut r = reading(0.02, 1.0, 4.0);
             match field {
                 0 => r.bumper = 2,
@@ -273,7 +308,10 @@ mod tests {
         core.turn_to(90.0);
         core.on_sensors(reading(1.0, 0.0, 0.0));
         assert_eq!(core.on_silence(1.05), None);
-        assert_eq!(core.on_silence(1.11), Some(DriveAction::Stop(StopReason::DeadLink)));
+        assert_eq!(
+            core.on_silence(1.11),
+            Some(DriveAction::Stop(StopReason::DeadLink))
+        );
         assert_eq!(core.on_silence(1.2), None);
         assert_eq!(core.target(), None);
     }
@@ -282,6 +320,9 @@ mod tests {
     fn an_idle_base_that_turns_is_told_to_stop() {
         let mut core = DriveCore::new(DriveConfig::default());
         assert_eq!(core.on_sensors(reading(0.0, 0.0, 0.0)), None);
-        assert_eq!(core.on_sensors(reading(0.02, 1.0, 30.0)), Some(DriveAction::Stop(StopReason::Commanded)));
+        assert_eq!(
+            core.on_sensors(reading(0.02, 1.0, 30.0)),
+            Some(DriveAction::Stop(StopReason::Commanded))
+        );
     }
 }

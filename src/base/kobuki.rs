@@ -41,7 +41,9 @@ pub fn base_control(speed_mm_s: i16, radius_mm: i16) -> Vec<u8> {
 
 /// Spin in place at `omega` rad/s, counter-clockwise positive; 0 sends a full stop.
 pub fn spin(omega_rad_s: f64) -> Vec<u8> {
-    let speed = (MM_PER_S_PER_RAD_S * omega_rad_s).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
+    let speed = (MM_PER_S_PER_RAD_S * omega_rad_s)
+        .round()
+        .clamp(i16::MIN as f64, i16::MAX as f64) as i16;
     if speed == 0 {
         base_control(0, 0)
     } else {
@@ -112,13 +114,21 @@ fn sub_payloads(payload: &[u8]) -> impl Iterator<Item = Result<(u8, &[u8]), Payl
         if rest.len() < 2 {
             let id = rest[0];
             rest = &[];
-            return Some(Err(PayloadError::Truncated { id, claimed: 1, left: 0 }));
+            return Some(Err(PayloadError::Truncated {
+                id,
+                claimed: 1,
+                left: 0,
+            }));
         }
         let (id, len) = (rest[0], rest[1] as usize);
         if rest.len() - 2 < len {
             let left = rest.len() - 2;
             rest = &[];
-            return Some(Err(PayloadError::Truncated { id, claimed: len, left }));
+            return Some(Err(PayloadError::Truncated {
+                id,
+                claimed: len,
+                left,
+            }));
         }
         let data = &rest[2..2 + len];
         rest = &rest[2 + len..];
@@ -184,7 +194,11 @@ pub fn parse_commands(payload: &[u8]) -> Result<Vec<BaseControl>, PayloadError> 
         let (id, d) = sub?;
         if id == CMD_BASE_CONTROL {
             if d.len() < 4 {
-                return Err(PayloadError::TooShort { id, len: d.len(), expected: 4 });
+                return Err(PayloadError::TooShort {
+                    id,
+                    len: d.len(),
+                    expected: 4,
+                });
             }
             out.push(BaseControl {
                 speed_mm_s: u16_at(d, 0) as i16,
@@ -293,13 +307,47 @@ mod tests {
     #[test]
     fn base_control_bytes_match_the_protocol_spec() {
         // DESIGN.md: a 1 rad/s spin.
-        assert_eq!(spin(1.0), vec![0xAA, 0x55, 0x06, 0x01, 0x04, 0x73, 0x00, 0x01, 0x00, 0x71]);
+        assert_eq!(
+            spin(1.0),
+            vec![0xAA, 0x55, 0x06, 0x01, 0x04, 0x73, 0x00, 0x01, 0x00, 0x71]
+        );
         // Stop: speed 0, radius 0.
-        assert_eq!(spin(0.0), vec![0xAA, 0x55, 0x06, 0x01, 0x04, 0x00, 0x00, 0x00, 0x00, 0x03]);
+        assert_eq!(
+            spin(0.0),
+            vec![0xAA, 0x55, 0x06, 0x01, 0x04, 0x00, 0x00, 0x00, 0x00, 0x03]
+        );
         // Clockwise 1 rad/s: speed -115 = 0xFF8D.
-        assert_eq!(spin(-1.0), vec![0xAA, 0x55, 0x06, 0x01, 0x04, 0x8D, 0xFF, 0x01, 0x00, 0x06 ^ 0x01 ^ 0x04 ^ 0x8D ^ 0xFF ^ 0x01]);
+        assert_eq!(
+            spin(-1.0),
+            vec![
+                0xAA,
+                0x55,
+                0x06,
+                0x01,
+                0x04,
+                0x8D,
+                0xFF,
+                0x01,
+                0x00,
+                0x06 ^ 0x01 ^ 0x04 ^ 0x8D ^ 0xFF ^ 0x01
+            ]
+        );
         // Straight at 200 mm/s.
-        assert_eq!(base_control(200, 0), vec![0xAA, 0x55, 0x06, 0x01, 0x04, 0xC8, 0x00, 0x00, 0x00, 0x06 ^ 0x01 ^ 0x04 ^ 0xC8]);
+        assert_eq!(
+            base_control(200, 0),
+            vec![
+                0xAA,
+                0x55,
+                0x06,
+                0x01,
+                0x04,
+                0xC8,
+                0x00,
+                0x00,
+                0x00,
+                0x06 ^ 0x01 ^ 0x04 ^ 0xC8
+            ]
+        );
     }
 
     fn basic() -> BasicSensorData {
@@ -329,8 +377,23 @@ mod tests {
         let fb = parse_feedback(&payload).unwrap();
         assert_eq!(fb.basic, Some(basic()));
         // 0x2328 = 9000 = 90.00°, 0xFC18 = -1000 = -10.00°/s.
-        assert_eq!(fb.inertial, Some(InertialSensor { angle: 9000, angle_rate: -1000 }));
-        assert_eq!(encode_feedback(&basic(), &InertialSensor { angle: 9000, angle_rate: -1000 }), encode_frame(&payload));
+        assert_eq!(
+            fb.inertial,
+            Some(InertialSensor {
+                angle: 9000,
+                angle_rate: -1000
+            })
+        );
+        assert_eq!(
+            encode_feedback(
+                &basic(),
+                &InertialSensor {
+                    angle: 9000,
+                    angle_rate: -1000
+                }
+            ),
+            encode_frame(&payload)
+        );
     }
 
     #[test]
@@ -346,13 +409,28 @@ mod tests {
     fn malformed_payloads_are_errors() {
         assert_eq!(
             parse_feedback(&[0x04, 7, 1, 2]),
-            Err(PayloadError::Truncated { id: 4, claimed: 7, left: 2 })
+            Err(PayloadError::Truncated {
+                id: 4,
+                claimed: 7,
+                left: 2
+            })
         );
         assert_eq!(
             parse_feedback(&[0x01, 3, 1, 2, 3]),
-            Err(PayloadError::TooShort { id: 1, len: 3, expected: 15 })
+            Err(PayloadError::TooShort {
+                id: 1,
+                len: 3,
+                expected: 15
+            })
         );
-        assert_eq!(parse_commands(&[0x01]), Err(PayloadError::Truncated { id: 1, claimed: 1, left: 0 }));
+        assert_eq!(
+            parse_commands(&[0x01]),
+            Err(PayloadError::Truncated {
+                id: 1,
+                claimed: 1,
+                left: 0
+            })
+        );
     }
 
     fn decode_all(bytes: &[u8], chunk: usize) -> (Vec<Vec<u8>>, DecodeStats) {
@@ -380,7 +458,11 @@ mod tests {
             let (payloads, stats) = decode_all(&stream, chunk);
             // The false header (AA 55 05 ...) claims 5 bytes of the good frame and fails its
             // checksum; the corrupt frame fails too; both good frames still come through.
-            assert_eq!(payloads, vec![vec![1, 2, 3], vec![1, 2, 3]], "chunk {chunk}");
+            assert_eq!(
+                payloads,
+                vec![vec![1, 2, 3], vec![1, 2, 3]],
+                "chunk {chunk}"
+            );
             assert_eq!(stats.frames, 2);
             assert!(stats.bad_checksums >= 1);
         }
@@ -393,7 +475,13 @@ mod tests {
         d.feed(&frame[..5]);
         assert_eq!(d.next_payload(), None);
         d.feed(&frame[5..]);
-        assert_eq!(parse_commands(&d.next_payload().unwrap()).unwrap(), vec![BaseControl { speed_mm_s: 100, radius_mm: 1 }]);
+        assert_eq!(
+            parse_commands(&d.next_payload().unwrap()).unwrap(),
+            vec![BaseControl {
+                speed_mm_s: 100,
+                radius_mm: 1
+            }]
+        );
     }
 
     /// xorshift64*: deterministic bytes for the robustness test.
@@ -407,7 +495,13 @@ mod tests {
     #[test]
     fn arbitrary_bytes_never_panic_and_good_frames_survive_them() {
         let mut seed = 0x9E37_79B9_7F4A_7C15u64;
-        let good = encode_feedback(&basic(), &InertialSensor { angle: -4500, angle_rate: 30 });
+        let good = encode_feedback(
+            &basic(),
+            &InertialSensor {
+                angle: -4500,
+                angle_rate: 30,
+            },
+        );
         for round in 0..2000 {
             let n = (noise(&mut seed) as usize) * 4;
             let mut stream: Vec<u8> = (0..n)

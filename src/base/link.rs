@@ -8,8 +8,8 @@
 
 use super::kobuki::{self, FrameDecoder};
 use crate::messages::{BaseFeedback, Message};
-use crate::runtime::behavior::SourceSender;
 use crate::runtime::Env;
+use crate::runtime::behavior::SourceSender;
 use crate::sim::kobuki::SimKobuki;
 use serialport::SerialPort;
 use std::io::{Read, Write};
@@ -38,7 +38,10 @@ impl SerialLink {
         if port == "sim" {
             let sim = match env.get::<SimKobuki>(SIM_KOBUKI) {
                 Some(sim) => sim,
-                None => Arc::new(SimKobuki::start(Default::default(), crate::sim::clock::SimClock::realtime())?),
+                None => Arc::new(SimKobuki::start(
+                    Default::default(),
+                    crate::sim::clock::SimClock::realtime(),
+                )?),
             };
             let mut link = SerialLink::open_device(sim.path())?;
             link.sim = Some(sim);
@@ -106,7 +109,11 @@ impl SerialLink {
     }
 
     /// Starts the thread that decodes feedback into `sender`, stamped with `env.now()`.
-    pub fn spawn_reader(self: &Arc<Self>, env: Arc<Env>, sender: SourceSender) -> Result<JoinHandle<()>, String> {
+    pub fn spawn_reader(
+        self: &Arc<Self>,
+        env: Arc<Env>,
+        sender: SourceSender,
+    ) -> Result<JoinHandle<()>, String> {
         let mut reader = self.reader()?;
         std::thread::Builder::new()
             .name("kobuki-reader".into())
@@ -148,8 +155,12 @@ impl FeedbackReader {
         }
         let now = env.now();
         while let Some(payload) = self.decoder.next_payload() {
-            let Ok(fb) = kobuki::parse_feedback(&payload) else { continue };
-            let (Some(basic), Some(inertial)) = (fb.basic, fb.inertial) else { continue };
+            let Ok(fb) = kobuki::parse_feedback(&payload) else {
+                continue;
+            };
+            let (Some(basic), Some(inertial)) = (fb.basic, fb.inertial) else {
+                continue;
+            };
             self.last_packet = Some(now);
             let gyro_deg = inertial.angle as f64 / 100.0;
             self.ready.push_back(BaseFeedback::Sensors {
@@ -164,7 +175,10 @@ impl FeedbackReader {
             });
         }
         let since = now - *self.last_packet.get_or_insert(now);
-        if self.ready.is_empty() && since >= SILENCE_EVERY_S && now - self.last_silence >= SILENCE_EVERY_S {
+        if self.ready.is_empty()
+            && since >= SILENCE_EVERY_S
+            && now - self.last_silence >= SILENCE_EVERY_S
+        {
             self.last_silence = now;
             return Some(BaseFeedback::Silence { t: now });
         }

@@ -3,9 +3,9 @@
 //! and `stop`. Every way out stops the motors.
 
 use super::drive::{DriveAction, DriveConfig, DriveCore, SensorReading};
-use crate::angles::wrap_delta;
 use super::kobuki;
 use super::link::{FeedbackReader, SerialLink};
+use crate::angles::wrap_delta;
 use crate::messages::{BaseFeedback, StopReason};
 use crate::runtime::Env;
 use std::fmt::Write as _;
@@ -15,8 +15,13 @@ use std::sync::Arc;
 pub enum BaseCommand {
     Status,
     /// Rotate by this many degrees from the heading at start, counter-clockwise positive.
-    Turn { degrees: f64 },
-    Spin { dps: f64, seconds: f64 },
+    Turn {
+        degrees: f64,
+    },
+    Spin {
+        dps: f64,
+        seconds: f64,
+    },
     Stop,
 }
 
@@ -46,7 +51,10 @@ impl Session {
                 return Err("interrupted".into());
             }
             if self.env.now() > deadline {
-                return Err(format!("no feedback from {} for {FIRST_PACKET_S} s: is the Kobuki switched on and is this its port?", self.link.path));
+                return Err(format!(
+                    "no feedback from {} for {FIRST_PACKET_S} s: is the Kobuki switched on and is this its port?",
+                    self.link.path
+                ));
             }
             if let Some(BaseFeedback::Sensors {
                 t,
@@ -89,15 +97,37 @@ impl Drop for Session {
 
 fn describe(r: &Reading) -> String {
     let mut s = String::new();
-    let _ = write!(s, "battery {:.1} V, bumper {}", r.battery_v, flags(r.sensors.bumper, &["right", "centre", "left"]));
-    let _ = write!(s, ", wheel drop {}", flags(r.sensors.wheel_drop, &["right", "left"]));
-    let _ = write!(s, ", cliff {}", flags(r.sensors.cliff, &["right", "centre", "left"]));
-    let _ = write!(s, ", gyro heading {:.2}°, turning {:.1}°/s", r.gyro_deg, r.sensors.rate_dps);
+    let _ = write!(
+        s,
+        "battery {:.1} V, bumper {}",
+        r.battery_v,
+        flags(r.sensors.bumper, &["right", "centre", "left"])
+    );
+    let _ = write!(
+        s,
+        ", wheel drop {}",
+        flags(r.sensors.wheel_drop, &["right", "left"])
+    );
+    let _ = write!(
+        s,
+        ", cliff {}",
+        flags(r.sensors.cliff, &["right", "centre", "left"])
+    );
+    let _ = write!(
+        s,
+        ", gyro heading {:.2}°, turning {:.1}°/s",
+        r.gyro_deg, r.sensors.rate_dps
+    );
     s
 }
 
 fn flags(bits: u8, names: &[&str]) -> String {
-    let on: Vec<&str> = names.iter().enumerate().filter(|(i, _)| bits & (1 << i) != 0).map(|(_, n)| *n).collect();
+    let on: Vec<&str> = names
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| bits & (1 << i) != 0)
+        .map(|(_, n)| *n)
+        .collect();
     if on.is_empty() {
         "clear".into()
     } else {
@@ -106,11 +136,21 @@ fn flags(bits: u8, names: &[&str]) -> String {
 }
 
 /// Runs one command against the base on `port` (a device path, or "sim"); returns what to print.
-pub fn run(port: &str, command: BaseCommand, cfg: DriveConfig, interrupt: crossbeam_channel::Receiver<()>) -> Result<String, String> {
+pub fn run(
+    port: &str,
+    command: BaseCommand,
+    cfg: DriveConfig,
+    interrupt: crossbeam_channel::Receiver<()>,
+) -> Result<String, String> {
     let env = Env::new();
     let link = Arc::new(SerialLink::open(port, &env)?);
     let reader = link.reader()?;
-    let mut s = Session { env, link, reader, interrupt };
+    let mut s = Session {
+        env,
+        link,
+        reader,
+        interrupt,
+    };
     let first = s.reading_soon()?;
     match command {
         BaseCommand::Status => Ok(describe(&first)),
@@ -123,7 +163,10 @@ pub fn run(port: &str, command: BaseCommand, cfg: DriveConfig, interrupt: crossb
                     return Ok(format!("stopped: {}", describe(&r)));
                 }
             }
-            Err(format!("the base still turns at {:.1}°/s one second after the stop", r.sensors.rate_dps))
+            Err(format!(
+                "the base still turns at {:.1}°/s one second after the stop",
+                r.sensors.rate_dps
+            ))
         }
         BaseCommand::Spin { dps, seconds } => {
             let limit = cfg.max_rate_dps;
@@ -164,7 +207,10 @@ pub fn run(port: &str, command: BaseCommand, cfg: DriveConfig, interrupt: crossb
                         s.link.send(&kobuki::spin(0.0))?;
                         let took = r.sensors.t - first.sensors.t;
                         let err = wrap_delta(target, r.sensors.heading_deg);
-                        return Ok(format!("turned {degrees}° in {took:.2} s: error {err:+.2}°, overshoot {:.2}°", overshoot.max(0.0)));
+                        return Ok(format!(
+                            "turned {degrees}° in {took:.2} s: error {err:+.2}°, overshoot {:.2}°",
+                            overshoot.max(0.0)
+                        ));
                     }
                     Some(DriveAction::Stop(reason)) => {
                         s.link.send(&kobuki::spin(0.0))?;

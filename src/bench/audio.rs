@@ -42,20 +42,33 @@ impl ArrayPose {
         let (s, c) = self.heading_deg.to_radians().sin_cos();
         g.mics
             .iter()
-            .map(|m| [self.center[0] + c * m[0] - s * m[1], self.center[1] + s * m[0] + c * m[1], self.center[2] + m[2]])
+            .map(|m| {
+                [
+                    self.center[0] + c * m[0] - s * m[1],
+                    self.center[1] + s * m[0] + c * m[1],
+                    self.center[2] + m[2],
+                ]
+            })
             .collect()
     }
 
     /// A point at `azimuth_deg` (robot frame), `distance` m away horizontally, at `height`.
     pub fn point(&self, azimuth_deg: f64, distance: f64, height: f64) -> [f64; 3] {
         let a = (azimuth_deg + self.heading_deg).to_radians();
-        [self.center[0] + distance * a.cos(), self.center[1] + distance * a.sin(), height]
+        [
+            self.center[0] + distance * a.cos(),
+            self.center[1] + distance * a.sin(),
+            height,
+        ]
     }
 }
 
 /// Per-frame (16 ms) activity of a clean signal: within 30 dB of its loudest frame.
 fn active_frames(x: &[f32]) -> Vec<bool> {
-    let e: Vec<f32> = x.chunks(256).map(|f| f.iter().map(|v| v * v).sum::<f32>() / f.len() as f32).collect();
+    let e: Vec<f32> = x
+        .chunks(256)
+        .map(|f| f.iter().map(|v| v * v).sum::<f32>() / f.len() as f32)
+        .collect();
     let max = e.iter().copied().fold(0.0, f32::max);
     e.iter().map(|&v| v > max * 1e-3).collect()
 }
@@ -96,7 +109,14 @@ fn power(x: &[f32], mask: Option<&[bool]>) -> f64 {
 }
 
 /// Adds diffuse noise so that speech power / noise power = `snr_db`.
-fn add_noise(room: &Room, mix: &mut [Vec<f32>], mics: &[[f64; 3]], speech_power: f64, snr_db: f64, seed: u64) {
+fn add_noise(
+    room: &Room,
+    mix: &mut [Vec<f32>],
+    mics: &[[f64; 3]],
+    speech_power: f64,
+    snr_db: f64,
+    seed: u64,
+) {
     let n = mix[0].len();
     let noise = room.diffuse_noise(n, mics, seed);
     let gain = (speech_power / 10f64.powf(snr_db / 10.0)).sqrt() as f32;
@@ -132,7 +152,14 @@ pub struct Scene {
     pub truth: Vec<(Vec<f32>, f64)>,
 }
 
-pub fn scene(room: &Room, g: &ArrayGeometry, clips: &[(String, Vec<f32>)], talkers: usize, snr_db: f64, rng: &mut Rng) -> Scene {
+pub fn scene(
+    room: &Room,
+    g: &ArrayGeometry,
+    clips: &[(String, Vec<f32>)],
+    talkers: usize,
+    snr_db: f64,
+    rng: &mut Rng,
+) -> Scene {
     let pose = ArrayPose {
         center: [2.6 + 0.8 * rng.uniform(), 2.1 + 0.8 * rng.uniform(), 0.5],
         heading_deg: 360.0 * rng.uniform(),
@@ -160,7 +187,14 @@ pub fn scene(room: &Room, g: &ArrayGeometry, clips: &[(String, Vec<f32>)], talke
             }
         }
     }
-    add_noise(room, &mut mix, &mics, speech_power / talkers as f64, snr_db, rng.next_u64());
+    add_noise(
+        room,
+        &mut mix,
+        &mics,
+        speech_power / talkers as f64,
+        snr_db,
+        rng.next_u64(),
+    );
     Scene {
         mics: mix,
         truth: truth.into_iter().map(|(c, az, _)| (c, az)).collect(),
@@ -180,15 +214,43 @@ pub fn run(opts: &Options) -> Result<String, String> {
     let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
     let mut report = String::new();
     let mut rng = Rng::new(opts.seed);
-    let vad_engines = [(VadEngine::Earshot, true), (VadEngine::Earshot, false), (VadEngine::Webrtc, true), (VadEngine::Webrtc, false)];
+    let vad_engines = [
+        (VadEngine::Earshot, true),
+        (VadEngine::Earshot, false),
+        (VadEngine::Webrtc, true),
+        (VadEngine::Webrtc, false),
+    ];
     let mut vad_hits: Vec<(usize, usize)> = vec![(0, 0); vad_engines.len()];
 
-    let _ = writeln!(report, "DOA, single talker at 1-2 m, 6x5x3 m room, {} placements per condition, 200 ms windows", opts.placements);
-    let _ = writeln!(report, "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz (pipelines/meeting.toml); gcc2pair: the paper's method");
-    let _ = writeln!(report, "{:>6} {:>5}  {:<9} {:>7} {:>7} {:>9} {:>9}", "RT60", "SNR", "method", "mean°", "median°", "≤10°", "with DOA");
-    let mut srp_offline = OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(VadEngine::Earshot, true))?;
-    let mut wide_offline = OfflineDoa::with_band(&g, DoaMethod::Srp, FS, vad_config(VadEngine::Earshot, true), (300.0, 6000.0))?;
-    let mut gcc_offline = OfflineDoa::new(&g, DoaMethod::Gcc2pair, FS, vad_config(VadEngine::Earshot, true))?;
+    let _ = writeln!(
+        report,
+        "DOA, single talker at 1-2 m, 6x5x3 m room, {} placements per condition, 200 ms windows",
+        opts.placements
+    );
+    let _ = writeln!(
+        report,
+        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz (pipelines/meeting.toml); gcc2pair: the paper's method"
+    );
+    let _ = writeln!(
+        report,
+        "{:>6} {:>5}  {:<9} {:>7} {:>7} {:>9} {:>9}",
+        "RT60", "SNR", "method", "mean°", "median°", "≤10°", "with DOA"
+    );
+    let mut srp_offline =
+        OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(VadEngine::Earshot, true))?;
+    let mut wide_offline = OfflineDoa::with_band(
+        &g,
+        DoaMethod::Srp,
+        FS,
+        vad_config(VadEngine::Earshot, true),
+        (300.0, 6000.0),
+    )?;
+    let mut gcc_offline = OfflineDoa::new(
+        &g,
+        DoaMethod::Gcc2pair,
+        FS,
+        vad_config(VadEngine::Earshot, true),
+    )?;
     for rt60 in [0.3, 0.6, 1.0] {
         let room = Room::new([6.0, 5.0, 3.0], rt60, FS);
         for snr in [20.0, 10.0, 5.0] {
@@ -202,7 +264,8 @@ pub fn run(opts: &Options) -> Result<String, String> {
                 let wide_w = wide_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let gcc_w = gcc_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let truth = speech_windows(&sc.truth[0].0, srp_w.len());
-                for (acc, windows) in [(&mut srp, &srp_w), (&mut wide, &wide_w), (&mut gcc, &gcc_w)] {
+                for (acc, windows) in [(&mut srp, &srp_w), (&mut wide, &wide_w), (&mut gcc, &gcc_w)]
+                {
                     for (w, &is_speech) in windows.iter().zip(&truth) {
                         if !is_speech {
                             continue;
@@ -215,14 +278,19 @@ pub fn run(opts: &Options) -> Result<String, String> {
                 }
                 // VAD hit rate per engine on the same scene's speech windows.
                 for (k, &(engine, check)) in vad_engines.iter().enumerate() {
-                    let v = OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(engine, check))?.voice(&sc.mics)?;
+                    let v = OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(engine, check))?
+                        .voice(&sc.mics)?;
                     for (w, &is_speech) in truth.iter().enumerate() {
                         if !is_speech {
                             continue;
                         }
                         let (t0, t1) = (w as f64 * WINDOW_S, (w + 1) as f64 * WINDOW_S);
                         vad_hits[k].1 += 1;
-                        if v.iter().filter(|a| a.voiced && a.t >= t0 && a.t_end <= t1 + 1e-9).count() >= 2 {
+                        if v.iter()
+                            .filter(|a| a.voiced && a.t >= t0 && a.t_end <= t1 + 1e-9)
+                            .count()
+                            >= 2
+                        {
                             vad_hits[k].0 += 1;
                         }
                     }
@@ -230,19 +298,30 @@ pub fn run(opts: &Options) -> Result<String, String> {
             }
             for (name, e) in [("srp", &srp), ("srp-6k", &wide), ("gcc2pair", &gcc)] {
                 let (mean, median, within, with) = e.summary();
-                let _ = writeln!(report, "{rt60:>6.1} {snr:>5.0}  {name:<9} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%", 100.0 * within, 100.0 * with);
+                let _ = writeln!(
+                    report,
+                    "{rt60:>6.1} {snr:>5.0}  {name:<9} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%",
+                    100.0 * within,
+                    100.0 * with
+                );
             }
         }
     }
 
-    let _ = writeln!(report, "\nDOA, two simultaneous talkers (RT60 0.6 s, SNR 20 dB): error of the strongest peak to the nearer talker");
+    let _ = writeln!(
+        report,
+        "\nDOA, two simultaneous talkers (RT60 0.6 s, SNR 20 dB): error of the strongest peak to the nearer talker"
+    );
     let room = Room::new([6.0, 5.0, 3.0], 0.6, FS);
     let mut two = [Errors::default(), Errors::default()];
     let mut both_found = (0usize, 0usize);
     for _ in 0..opts.placements {
         let sc = scene(&room, &g, &speech, 2, 20.0, &mut rng);
         let voice = srp_offline.voice(&sc.mics)?;
-        let a = speech_windows(&sc.truth[0].0, sc.mics[0].len() / (WINDOW_S * FS as f64) as usize);
+        let a = speech_windows(
+            &sc.truth[0].0,
+            sc.mics[0].len() / (WINDOW_S * FS as f64) as usize,
+        );
         let b = speech_windows(&sc.truth[1].0, a.len());
         for (k, offline) in [&mut srp_offline, &mut gcc_offline].into_iter().enumerate() {
             let windows = offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
@@ -252,7 +331,11 @@ pub fn run(opts: &Options) -> Result<String, String> {
                 }
                 two[k].speech_windows += 1;
                 let Some(az) = w.azimuth_deg else { continue };
-                let e = sc.truth.iter().map(|t| wrap_delta(az, t.1).abs()).fold(f64::MAX, f64::min);
+                let e = sc
+                    .truth
+                    .iter()
+                    .map(|t| wrap_delta(az, t.1).abs())
+                    .fold(f64::MAX, f64::min);
                 two[k].errors.push(e);
                 if k == 0 {
                     // The second talker: the best peak of the profile away from the first.
@@ -263,7 +346,9 @@ pub fn run(opts: &Options) -> Result<String, String> {
                         .map(|i| i as f64);
                     both_found.1 += 1;
                     if let Some(s) = second {
-                        let ok = |p: f64, q: f64| wrap_delta(az, p).abs() <= 10.0 && wrap_delta(s, q).abs() <= 10.0;
+                        let ok = |p: f64, q: f64| {
+                            wrap_delta(az, p).abs() <= 10.0 && wrap_delta(s, q).abs() <= 10.0
+                        };
                         if ok(sc.truth[0].1, sc.truth[1].1) || ok(sc.truth[1].1, sc.truth[0].1) {
                             both_found.0 += 1;
                         }
@@ -274,7 +359,14 @@ pub fn run(opts: &Options) -> Result<String, String> {
     }
     for (name, e) in [("srp", &two[0]), ("gcc2pair", &two[1])] {
         let (mean, median, within, with) = e.summary();
-        let _ = writeln!(report, "{:>6} {:>5}  {name:<9} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%", 0.6, 20, 100.0 * within, 100.0 * with);
+        let _ = writeln!(
+            report,
+            "{:>6} {:>5}  {name:<9} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%",
+            0.6,
+            20,
+            100.0 * within,
+            100.0 * with
+        );
     }
     let _ = writeln!(
         report,
@@ -282,11 +374,19 @@ pub fn run(opts: &Options) -> Result<String, String> {
         100.0 * both_found.0 as f64 / both_found.1.max(1) as f64
     );
 
-    let _ = writeln!(report, "\nVAD: hit rate on speech windows (all conditions above) and DOA estimates on non-speech sounds");
+    let _ = writeln!(
+        report,
+        "\nVAD: hit rate on speech windows (all conditions above) and DOA estimates on non-speech sounds"
+    );
     let noise_eval = noise_false_alarms(&g, &noises, &vad_engines, &mut rng)?;
-    let _ = writeln!(report, "{:<22} {:>10} {:>14} {:>16}", "engine", "hit rate", "FA windows", "DOAs per minute");
+    let _ = writeln!(
+        report,
+        "{:<22} {:>10} {:>14} {:>16}",
+        "engine", "hit rate", "FA windows", "DOAs per minute"
+    );
     for (k, &(engine, check)) in vad_engines.iter().enumerate() {
-        let name = format!("{engine:?}{}", if check { " + voicing check" } else { "" }).to_lowercase();
+        let name =
+            format!("{engine:?}{}", if check { " + voicing check" } else { "" }).to_lowercase();
         let (fa, windows, doas, minutes) = noise_eval[k];
         let _ = writeln!(
             report,
@@ -298,7 +398,10 @@ pub fn run(opts: &Options) -> Result<String, String> {
     }
 
     let (cpu, latency) = cpu_and_latency(&g, &speech, &mut rng)?;
-    let _ = writeln!(report, "\nCPU, VAD (earshot + check) + DOA + clustering + rules, one core: {cpu:.5} s per second of 4-channel 16 kHz audio");
+    let _ = writeln!(
+        report,
+        "\nCPU, VAD (earshot + check) + DOA + clustering + rules, one core: {cpu:.5} s per second of 4-channel 16 kHz audio"
+    );
     let _ = writeln!(
         report,
         "latency from speech onset to the first DOA (capture time, RT60 0.6 s, SNR 20 dB): median {:.3} s, max {:.3} s (min_voiced_s = 0.3)",
@@ -327,7 +430,11 @@ fn noise_false_alarms(
             let mut padded = vec![0.0; (0.5 * FS as f64) as usize];
             padded.extend_from_slice(clip);
             padded.extend(std::iter::repeat_n(0.0, FS as usize));
-            let pos = pose.point(360.0 * rng.uniform(), 1.0 + 2.0 * rng.uniform(), 0.3 + 1.5 * rng.uniform());
+            let pos = pose.point(
+                360.0 * rng.uniform(),
+                1.0 + 2.0 * rng.uniform(),
+                0.3 + 1.5 * rng.uniform(),
+            );
             let mut mix = room.render(&padded, pos, &mics, rng.next_u64());
             let p = power(&mix[0], Some(&active_frames(&padded)));
             add_noise(&room, &mut mix, &mics, p, 30.0, rng.next_u64());
@@ -342,7 +449,9 @@ fn noise_false_alarms(
                     }
                     out[k].1 += 1;
                     let (t0, t1) = (w as f64 * WINDOW_S, (w + 1) as f64 * WINDOW_S);
-                    if voice.iter().any(|a| a.voiced && a.segment.is_some() && a.t >= t0 && a.t_end <= t1 + 1e-9) {
+                    if voice.iter().any(|a| {
+                        a.voiced && a.segment.is_some() && a.t >= t0 && a.t_end <= t1 + 1e-9
+                    }) {
                         out[k].0 += 1;
                     }
                 }
@@ -359,13 +468,22 @@ fn blocks(mix: &[Vec<f32>]) -> impl Iterator<Item = AudioFrame> + '_ {
     (0..mix[0].len() / block).map(move |b| AudioFrame {
         t: (b * block) as f64 / FS as f64,
         sample_rate: FS,
-        samples: Arc::new(Array2::from_shape_fn((mix.len(), block), |(m, i)| mix[m][b * block + i])),
+        samples: Arc::new(Array2::from_shape_fn((mix.len(), block), |(m, i)| {
+            mix[m][b * block + i]
+        })),
     })
 }
 
 /// DOA estimates the pipeline's tracker would make on this audio with these VAD verdicts.
-fn count_estimates(g: &ArrayGeometry, mix: &[Vec<f32>], voice: &[VoiceActivity]) -> Result<usize, String> {
-    let mut tdoa = TdoaCore::new(g, TdoaConfig::new(crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)))?;
+fn count_estimates(
+    g: &ArrayGeometry,
+    mix: &[Vec<f32>],
+    voice: &[VoiceActivity],
+) -> Result<usize, String> {
+    let mut tdoa = TdoaCore::new(
+        g,
+        TdoaConfig::new(crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)),
+    )?;
     let mut n = 0;
     for b in blocks(mix) {
         n += tdoa.on_audio(&b)?.len();
@@ -377,7 +495,11 @@ fn count_estimates(g: &ArrayGeometry, mix: &[Vec<f32>], voice: &[VoiceActivity])
 }
 
 /// CPU of the audio cores on a minute of alternating talkers, and onset-to-DOA latency.
-fn cpu_and_latency(g: &ArrayGeometry, speech: &[(String, Vec<f32>)], rng: &mut Rng) -> Result<(f64, (f64, f64)), String> {
+fn cpu_and_latency(
+    g: &ArrayGeometry,
+    speech: &[(String, Vec<f32>)],
+    rng: &mut Rng,
+) -> Result<(f64, (f64, f64)), String> {
     use crate::attention::cluster::{ClusterConfig, Clusterer};
     use crate::attention::rules::{RuleConfig, RuleGate};
     use crate::messages::ClusteredDoa;
@@ -394,7 +516,12 @@ fn cpu_and_latency(g: &ArrayGeometry, speech: &[(String, Vec<f32>)], rng: &mut R
         let act = active_frames(&clean);
         let first = act.iter().position(|&a| a).unwrap_or(0) as f64 * 256.0 / FS as f64;
         onsets.push(mix[0].len() as f64 / FS as f64 + first);
-        let r = room.render(&clean, pose.point(360.0 * rng.uniform(), 1.5, 1.2), &mics, rng.next_u64());
+        let r = room.render(
+            &clean,
+            pose.point(360.0 * rng.uniform(), 1.5, 1.2),
+            &mics,
+            rng.next_u64(),
+        );
         for (ch, x) in mix.iter_mut().zip(r) {
             ch.extend(x);
             ch.extend(std::iter::repeat_n(0.0, FS as usize));
@@ -405,14 +532,22 @@ fn cpu_and_latency(g: &ArrayGeometry, speech: &[(String, Vec<f32>)], rng: &mut R
     let frames: Vec<AudioFrame> = blocks(&mix).collect();
     let cpu0 = thread_cpu_time();
     let mut vad = VadCore::new(VadConfig::new(VadEngine::Earshot))?;
-    let mut tdoa = TdoaCore::new(g, TdoaConfig::new(crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)))?;
+    let mut tdoa = TdoaCore::new(
+        g,
+        TdoaConfig::new(crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)),
+    )?;
     let mut clusterer = Clusterer::new(ClusterConfig::default());
     let mut rules = RuleGate::new(RuleConfig::default());
     let mut verdicts = Vec::new();
     let mut estimates = Vec::new();
     for f in &frames {
         estimates.extend(tdoa.on_audio(f)?);
-        let rows: Vec<&[f32]> = f.samples.rows().into_iter().map(|r| r.to_slice().unwrap_or(&[])).collect();
+        let rows: Vec<&[f32]> = f
+            .samples
+            .rows()
+            .into_iter()
+            .map(|r| r.to_slice().unwrap_or(&[]))
+            .collect();
         verdicts.clear();
         vad.push(f.t, &rows, &mut verdicts);
         for v in &verdicts {
@@ -426,11 +561,19 @@ fn cpu_and_latency(g: &ArrayGeometry, speech: &[(String, Vec<f32>)], rng: &mut R
     let cpu = (thread_cpu_time() - cpu0).as_secs_f64() / (mix[0].len() as f64 / FS as f64);
     let mut latencies: Vec<f64> = onsets
         .iter()
-        .filter_map(|&on| estimates.iter().find(|d| d.t >= on && d.segment_start >= on - 0.1).map(|d| d.t - on))
+        .filter_map(|&on| {
+            estimates
+                .iter()
+                .find(|d| d.t >= on && d.segment_start >= on - 0.1)
+                .map(|d| d.t - on)
+        })
         .filter(|&l| l < 2.0)
         .collect();
     latencies.sort_by(f64::total_cmp);
-    let median = latencies.get(latencies.len() / 2).copied().unwrap_or(f64::NAN);
+    let median = latencies
+        .get(latencies.len() / 2)
+        .copied()
+        .unwrap_or(f64::NAN);
     let max = latencies.last().copied().unwrap_or(f64::NAN);
     Ok((cpu, (median, max)))
 }

@@ -314,7 +314,9 @@ impl Message {
             Message::Turn(m) => m.t,
             Message::State(m) => m.t,
             Message::BaseStatus(m) => m.t,
-            Message::BaseFeedback(BaseFeedback::Sensors { t, .. } | BaseFeedback::Silence { t }) => *t,
+            Message::BaseFeedback(
+                BaseFeedback::Sensors { t, .. } | BaseFeedback::Silence { t },
+            ) => *t,
         }
     }
 }

@@ -124,7 +124,10 @@ impl From<Diagnostic> for Diagnostics {
 }
 
 /// "did you mean ...?" for a misspelt name: the closest candidate within a small edit distance.
-pub fn did_you_mean<'a>(wrong: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<String> {
+pub fn did_you_mean<'a>(
+    wrong: &str,
+    candidates: impl IntoIterator<Item = &'a str>,
+) -> Option<String> {
     let limit = (wrong.chars().count() / 3).max(1) + 1;
     candidates
         .into_iter()
@@ -149,7 +152,9 @@ fn edit_distance(a: &str, b: &str) -> usize {
     for i in 1..=a.len() {
         for j in 1..=b.len() {
             let cost = usize::from(a[i - 1] != b[j - 1]);
-            d[i][j] = (d[i - 1][j] + 1).min(d[i][j - 1] + 1).min(d[i - 1][j - 1] + cost);
+            d[i][j] = (d[i - 1][j] + 1)
+                .min(d[i][j - 1] + 1)
+                .min(d[i - 1][j - 1] + cost);
             if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
                 d[i][j] = d[i][j].min(d[i - 2][j - 2] + 1);
             }
@@ -173,8 +178,14 @@ mod tests {
 
     #[test]
     fn suggestions_catch_transpositions_and_typos_but_not_strangers() {
-        assert_eq!(did_you_mean("vda", ["vad", "tdoa"]).as_deref(), Some("did you mean \"vad\"?"));
-        assert_eq!(did_you_mean("clusterr", ["clusterer"]).as_deref(), Some("did you mean \"clusterer\"?"));
+        assert_eq!(
+            did_you_mean("vda", ["vad", "tdoa"]).as_deref(),
+            Some("did you mean \"vad\"?")
+        );
+        assert_eq!(
+            did_you_mean("clusterr", ["clusterer"]).as_deref(),
+            Some("did you mean \"clusterer\"?")
+        );
         assert_eq!(did_you_mean("camera", ["vad", "tdoa"]), None);
     }
 }

@@ -99,15 +99,22 @@ pub struct ActorSpec {
 impl ActorSpec {
     /// The typed configuration `kind.parse` made.
     pub fn config<T: 'static>(&self) -> &T {
-        self.config
-            .downcast_ref::<T>()
-            .unwrap_or_else(|| panic!("actor {}: configuration of the wrong type for kind {}", self.name, self.kind.name))
+        self.config.downcast_ref::<T>().unwrap_or_else(|| {
+            panic!(
+                "actor {}: configuration of the wrong type for kind {}",
+                self.name, self.kind.name
+            )
+        })
     }
 }
 
 impl fmt::Debug for ActorSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} ({}, {} Hz, {:?})", self.name, self.kind.name, self.rate_hz, self.restart)
+        write!(
+            f,
+            "{} ({}, {} Hz, {:?})",
+            self.name, self.kind.name, self.rate_hz, self.restart
+        )
     }
 }
 
@@ -158,16 +165,27 @@ impl fmt::Display for FaultSpec {
         match self.kind {
             FaultKind::Kill => write!(f, "kill:{}@{}s", self.actor, self.at_s),
             FaultKind::Panic => write!(f, "panic:{}@{}s", self.actor, self.at_s),
-            FaultKind::Stall(d) => write!(f, "stall:{}@{}s+{}s", self.actor, self.at_s, d.as_secs_f64()),
+            FaultKind::Stall(d) => write!(
+                f,
+                "stall:{}@{}s+{}s",
+                self.actor,
+                self.at_s,
+                d.as_secs_f64()
+            ),
         }
     }
 }
 
 /// Reads `kill:NAME@T`, `panic:NAME@T` or `stall:NAME@T+D` (seconds, an `s` suffix allowed).
 pub fn parse_fault_arg(arg: &str) -> Result<FaultSpec, String> {
-    let expected = "expected kill:ACTOR@SECONDS, panic:ACTOR@SECONDS or stall:ACTOR@SECONDS+SECONDS";
-    let (action, rest) = arg.split_once(':').ok_or_else(|| format!("fault \"{arg}\": {expected}"))?;
-    let (actor, when) = rest.split_once('@').ok_or_else(|| format!("fault \"{arg}\": {expected}"))?;
+    let expected =
+        "expected kill:ACTOR@SECONDS, panic:ACTOR@SECONDS or stall:ACTOR@SECONDS+SECONDS";
+    let (action, rest) = arg
+        .split_once(':')
+        .ok_or_else(|| format!("fault \"{arg}\": {expected}"))?;
+    let (actor, when) = rest
+        .split_once('@')
+        .ok_or_else(|| format!("fault \"{arg}\": {expected}"))?;
     let seconds = |s: &str| -> Result<f64, String> {
         let v: f64 = s
             .trim_end_matches('s')
@@ -176,7 +194,9 @@ pub fn parse_fault_arg(arg: &str) -> Result<FaultSpec, String> {
         if v.is_finite() && v >= 0.0 {
             Ok(v)
         } else {
-            Err(format!("fault \"{arg}\": \"{s}\" must be zero or more seconds"))
+            Err(format!(
+                "fault \"{arg}\": \"{s}\" must be zero or more seconds"
+            ))
         }
     };
     if actor.is_empty() {
@@ -186,12 +206,19 @@ pub fn parse_fault_arg(arg: &str) -> Result<FaultSpec, String> {
         "kill" => (seconds(when)?, FaultKind::Kill),
         "panic" => (seconds(when)?, FaultKind::Panic),
         "stall" => {
-            let (t, d) = when
-                .split_once('+')
-                .ok_or_else(|| format!("fault \"{arg}\": a stall needs a duration, as in stall:{actor}@{when}+2s"))?;
-            (seconds(t)?, FaultKind::Stall(Duration::from_secs_f64(seconds(d)?)))
+            let (t, d) = when.split_once('+').ok_or_else(|| {
+                format!("fault \"{arg}\": a stall needs a duration, as in stall:{actor}@{when}+2s")
+            })?;
+            (
+                seconds(t)?,
+                FaultKind::Stall(Duration::from_secs_f64(seconds(d)?)),
+            )
         }
-        other => return Err(format!("fault \"{arg}\": unknown action \"{other}\"; {expected}")),
+        other => {
+            return Err(format!(
+                "fault \"{arg}\": unknown action \"{other}\"; {expected}"
+            ));
+        }
     };
     Ok(FaultSpec {
         actor: actor.to_string(),
@@ -238,7 +265,12 @@ mod tests {
         check("kill:tdoa@5s", "tdoa", 5.0, FaultKind::Kill);
         check("panic:vad@7.5s", "vad", 7.5, FaultKind::Panic);
         check("panic:vad@7.5", "vad", 7.5, FaultKind::Panic);
-        check("stall:vad@3s+2.5s", "vad", 3.0, FaultKind::Stall(Duration::from_millis(2500)));
+        check(
+            "stall:vad@3s+2.5s",
+            "vad",
+            3.0,
+            FaultKind::Stall(Duration::from_millis(2500)),
+        );
     }
 
     #[test]

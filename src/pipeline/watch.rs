@@ -21,12 +21,27 @@ pub struct PipelineWatcher {
 impl PipelineWatcher {
     pub fn new(file: &Path) -> Result<Self, String> {
         let file = std::fs::canonicalize(file).map_err(|e| format!("{}: {e}", file.display()))?;
-        let dir = file.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+        let dir = file
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("."));
         let name = file.file_name().map(|n| n.to_os_string());
         let (tx, events) = crossbeam_channel::bounded(64);
         let mut watcher = notify::recommended_watcher(move |res: notify::Result<notify::Event>| {
             if let Ok(ev) = res {
-                if ev.paths.iter().any(|p| p.file_name().map(|n| n.to_os_string()) == name) {
+                // Reading the file for a reload is an access event too: only changes count.
+                let change = matches!(
+                    ev.kind,
+                    notify::EventKind::Create(_)
+                        | notify::EventKind::Modify(_)
+                        | notify::EventKind::Remove(_)
+                );
+                if change
+                    && ev
+                        .paths
+                        .iter()
+                        .any(|p| p.file_name().map(|n| n.to_os_string()) == name)
+                {
                     let _ = tx.try_send(());
                 }
             }

@@ -5,10 +5,10 @@
 //! wraps every call in panic protection, timing and fault injection, so behaviors stay free of
 //! supervision concerns. Capture threads get a [`SourceSender`] from the [`StartContext`].
 
+use super::Env;
 use super::edge::{Edge, Mailbox};
 use super::events::EventLog;
 use super::stats::ActorStats;
-use super::Env;
 use crate::messages::{Message, MessageKind};
 use crate::pipeline::schema::OverflowPolicy;
 use serde_json::{Map, Value};
@@ -46,7 +46,12 @@ pub struct Outbox<'a> {
 impl Outbox<'_> {
     /// Sends a message on every edge wired to the output port of its kind.
     pub fn send(&mut self, msg: Message) {
-        let edges = self.routes.read().unwrap_or_else(|e| e.into_inner()).get(&msg.kind()).cloned();
+        let edges = self
+            .routes
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&msg.kind())
+            .cloned();
         self.stats.emitted.fetch_add(1, Ordering::Relaxed);
         if let Some(edges) = edges {
             for edge in edges {
@@ -93,7 +98,13 @@ impl StartContext<'_> {
         let edge = match sources.iter().find(|e| e.name == full) {
             Some(e) if e.capacity == capacity && e.policy == policy => e.clone(),
             _ => {
-                let e = Arc::new(Edge::new(full.clone(), capacity, policy, self.mailbox.clone(), self.env.shutdown.clone()));
+                let e = Arc::new(Edge::new(
+                    full.clone(),
+                    capacity,
+                    policy,
+                    self.mailbox.clone(),
+                    self.env.shutdown.clone(),
+                ));
                 sources.retain(|old| old.name != full);
                 sources.push(e.clone());
                 e
@@ -142,7 +153,9 @@ impl SourceSender {
     /// A finite source reached its end: the run ends once the pipeline has drained.
     pub fn finish(&self) {
         if !self.finished.swap(true, Ordering::AcqRel) {
-            let _ = self.lifecycle.send(super::Lifecycle::SourceFinished { actor: self.actor.clone() });
+            let _ = self.lifecycle.send(super::Lifecycle::SourceFinished {
+                actor: self.actor.clone(),
+            });
         }
     }
 

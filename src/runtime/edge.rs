@@ -61,12 +61,18 @@ impl Mailbox {
     }
 
     pub fn fail_source(&self, reason: String) {
-        *self.source_failure.lock().unwrap_or_else(|e| e.into_inner()) = Some(reason);
+        *self
+            .source_failure
+            .lock()
+            .unwrap_or_else(|e| e.into_inner()) = Some(reason);
         self.wake();
     }
 
     pub fn take_source_failure(&self) -> Option<String> {
-        self.source_failure.lock().unwrap_or_else(|e| e.into_inner()).take()
+        self.source_failure
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()
     }
 }
 
@@ -131,7 +137,9 @@ impl Edge {
             OverflowPolicy::DropOldest => self.push_evicting(msg),
             OverflowPolicy::Block => self.push_blocking(msg, cancel),
         };
-        self.counters.peak_len.fetch_max(self.rx.len(), Ordering::Relaxed);
+        self.counters
+            .peak_len
+            .fetch_max(self.rx.len(), Ordering::Relaxed);
         self.consumer.wake();
         kept
     }
@@ -156,7 +164,11 @@ impl Edge {
         loop {
             match self.tx.send_timeout(msg, BLOCK_POLL) {
                 Ok(()) => return true,
-                Err(e) if e.is_timeout() && !self.shutdown.load(Ordering::Acquire) && !cancel.load(Ordering::Acquire) => {
+                Err(e)
+                    if e.is_timeout()
+                        && !self.shutdown.load(Ordering::Acquire)
+                        && !cancel.load(Ordering::Acquire) =>
+                {
                     // Wake again in case the consumer restarted while we waited.
                     self.consumer.wake();
                     msg = e.into_inner();
@@ -210,7 +222,13 @@ mod tests {
 
     fn edge(policy: OverflowPolicy) -> Edge {
         let shutdown = Arc::new(AtomicBool::new(false));
-        Edge::new("a.x -> b.y".into(), 3, policy, Arc::new(Mailbox::default()), shutdown)
+        Edge::new(
+            "a.x -> b.y".into(),
+            3,
+            policy,
+            Arc::new(Mailbox::default()),
+            shutdown,
+        )
     }
 
     fn drain_times(e: &Edge) -> Vec<f64> {
@@ -264,7 +282,13 @@ mod tests {
     #[test]
     fn a_blocked_sender_gives_up_at_shutdown_and_counts_the_drop() {
         let shutdown = Arc::new(AtomicBool::new(false));
-        let e = Edge::new("a.x -> b.y".into(), 1, OverflowPolicy::Block, Arc::new(Mailbox::default()), shutdown.clone());
+        let e = Edge::new(
+            "a.x -> b.y".into(),
+            1,
+            OverflowPolicy::Block,
+            Arc::new(Mailbox::default()),
+            shutdown.clone(),
+        );
         e.push(heading(0.0));
         shutdown.store(true, Ordering::Release);
         assert!(!e.push(heading(1.0)));

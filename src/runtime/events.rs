@@ -11,8 +11,8 @@ use serde_json::{Map, Value};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 /// One line of the event log.
@@ -59,7 +59,9 @@ impl MediaClock {
     pub fn advance(&self, t: f64) {
         let _ = self
             .0
-            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |bits| (t > f64::from_bits(bits)).then_some(t.to_bits()));
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |bits| {
+                (t > f64::from_bits(bits)).then_some(t.to_bits())
+            });
     }
 
     pub fn now(&self) -> f64 {
@@ -94,7 +96,10 @@ impl EventLog {
     /// can hold back (beyond it, events to that reader are dropped, never blocking the pipeline).
     pub fn subscribe(&self, capacity: usize) -> Receiver<Event> {
         let (tx, rx) = crossbeam_channel::bounded(capacity);
-        self.subscribers.lock().unwrap_or_else(|e| e.into_inner()).push(tx);
+        self.subscribers
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(tx);
         rx
     }
 
@@ -125,7 +130,12 @@ impl EventLog {
         self.subscribers
             .lock()
             .unwrap_or_else(|e| e.into_inner())
-            .retain(|s| !matches!(s.try_send(e.clone()), Err(crossbeam_channel::TrySendError::Disconnected(_))));
+            .retain(|s| {
+                !matches!(
+                    s.try_send(e.clone()),
+                    Err(crossbeam_channel::TrySendError::Disconnected(_))
+                )
+            });
     }
 
     /// A lifecycle event, stamped with the media clock.

@@ -9,11 +9,11 @@
 
 use super::behavior::{Behavior, Outbox, Routes, StartContext};
 use super::edge::{Edge, Mailbox, Waker};
-use super::stats::{thread_cpu_time, ActorStats};
+use super::stats::{ActorStats, thread_cpu_time};
 use super::{Env, ExitReason, Lifecycle};
 use crate::messages::Message;
 use actix::prelude::*;
-use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
@@ -42,8 +42,18 @@ impl Slot {
 
     /// Every edge whose queue this actor drains: its inputs and its capture sources.
     pub fn queues(&self) -> Vec<Arc<Edge>> {
-        let mut all = self.inputs.read().unwrap_or_else(|e| e.into_inner()).clone();
-        all.extend(self.sources.lock().unwrap_or_else(|e| e.into_inner()).iter().cloned());
+        let mut all = self
+            .inputs
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        all.extend(
+            self.sources
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .iter()
+                .cloned(),
+        );
         all
     }
 }
@@ -145,7 +155,9 @@ impl Host {
             }
             behavior.handle(msg, &mut out)
         }));
-        self.slot.stats.record_handler(wall0.elapsed(), thread_cpu_time().saturating_sub(cpu0));
+        self.slot
+            .stats
+            .record_handler(wall0.elapsed(), thread_cpu_time().saturating_sub(cpu0));
         match result {
             Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(ExitReason::Error(e)),
@@ -194,8 +206,12 @@ impl Actor for Host {
                 stats: &self.slot.stats,
                 lifecycle: &self.lifecycle,
             };
-            catch_unwind(AssertUnwindSafe(|| behavior.start(&mut start)))
-                .unwrap_or_else(|p| Err(format!("panic while starting: {}", panic_message(p.as_ref()))))
+            catch_unwind(AssertUnwindSafe(|| behavior.start(&mut start))).unwrap_or_else(|p| {
+                Err(format!(
+                    "panic while starting: {}",
+                    panic_message(p.as_ref())
+                ))
+            })
         };
         let _ = self.lifecycle.send(Lifecycle::Started {
             actor: self.name.to_string(),
@@ -204,7 +220,9 @@ impl Actor for Host {
         });
         match result {
             Ok(()) => {
-                self.slot.mailbox.install(Some(Box::new(AddrWaker(ctx.address().recipient()))));
+                self.slot
+                    .mailbox
+                    .install(Some(Box::new(AddrWaker(ctx.address().recipient()))));
                 // Whatever queued while the actor was down.
                 ctx.notify(Drain);
             }

@@ -76,9 +76,19 @@ impl fmt::Display for ExitReason {
 /// What hosts tell the controller.
 #[derive(Debug)]
 pub enum Lifecycle {
-    Started { actor: String, instance: u64, result: Result<(), String> },
-    Exited { actor: String, instance: u64, reason: ExitReason },
-    SourceFinished { actor: String },
+    Started {
+        actor: String,
+        instance: u64,
+        result: Result<(), String>,
+    },
+    Exited {
+        actor: String,
+        instance: u64,
+        reason: ExitReason,
+    },
+    SourceFinished {
+        actor: String,
+    },
 }
 
 type MotorStop = Arc<dyn Fn(&str) + Send + Sync>;
@@ -129,24 +139,45 @@ impl Env {
 
     /// Stops every registered base at once.
     pub fn stop_motors(&self, why: &str) {
-        let stops: Vec<(String, MotorStop)> = self.motor_stops.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let stops: Vec<(String, MotorStop)> = self
+            .motor_stops
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
         for (actor, stop) in stops {
             stop(why);
-            self.events.lifecycle(&actor, "motors_stopped", crate::fields! {"why" => why});
+            self.events
+                .lifecycle(&actor, "motors_stopped", crate::fields! {"why" => why});
         }
     }
 
     pub fn stop_motors_of(&self, actor: &str, why: &str) {
-        let stop = self.motor_stops.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|(a, _)| a == actor).map(|(_, s)| s.clone());
+        let stop = self
+            .motor_stops
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .find(|(a, _)| a == actor)
+            .map(|(_, s)| s.clone());
         if let Some(stop) = stop {
             stop(why);
-            self.events.lifecycle(actor, "motors_stopped", crate::fields! {"why" => why});
+            self.events
+                .lifecycle(actor, "motors_stopped", crate::fields! {"why" => why});
         }
     }
 
     /// The resource under `key`, made by `make` the first time.
-    pub fn shared<T: Any + Send + Sync>(&self, key: &str, make: impl FnOnce() -> Result<T, String>) -> Result<Arc<T>, String> {
-        let existing = self.shared.lock().unwrap_or_else(|e| e.into_inner()).get(key).cloned();
+    pub fn shared<T: Any + Send + Sync>(
+        &self,
+        key: &str,
+        make: impl FnOnce() -> Result<T, String>,
+    ) -> Result<Arc<T>, String> {
+        let existing = self
+            .shared
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(key)
+            .cloned();
         let found = match existing {
             Some(e) => e,
             None => {
@@ -156,16 +187,27 @@ impl Env {
                 shared.entry(key.to_string()).or_insert(made).clone()
             }
         };
-        found.downcast::<T>().map_err(|_| format!("shared resource \"{key}\" holds another type"))
+        found
+            .downcast::<T>()
+            .map_err(|_| format!("shared resource \"{key}\" holds another type"))
     }
 
     /// Puts a resource in place before the pipeline starts (the simulated world, for one).
     pub fn provide<T: Any + Send + Sync>(&self, key: &str, value: Arc<T>) {
-        self.shared.lock().unwrap_or_else(|e| e.into_inner()).insert(key.to_string(), value);
+        self.shared
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(key.to_string(), value);
     }
 
     pub fn get<T: Any + Send + Sync>(&self, key: &str) -> Option<Arc<T>> {
-        self.shared.lock().unwrap_or_else(|e| e.into_inner()).get(key).cloned()?.downcast::<T>().ok()
+        self.shared
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(key)
+            .cloned()?
+            .downcast::<T>()
+            .ok()
     }
 }
 
@@ -207,7 +249,11 @@ pub struct StartError {
 
 impl fmt::Display for StartError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "actor \"{}\" ({}) could not start: {}", self.actor, self.kind, self.message)
+        write!(
+            f,
+            "actor \"{}\" ({}) could not start: {}",
+            self.actor, self.kind, self.message
+        )
     }
 }
 
@@ -262,11 +308,16 @@ pub struct Runtime {
 impl Runtime {
     /// Starts every actor of `spec` in file order; an actor that cannot start stops the ones
     /// already started (base first) and is reported.
-    pub fn start(spec: PipelineSpec, env: Arc<Env>, extra_faults: Vec<FaultSpec>) -> Result<Runtime, StartError> {
+    pub fn start(
+        spec: PipelineSpec,
+        env: Arc<Env>,
+        extra_faults: Vec<FaultSpec>,
+    ) -> Result<Runtime, StartError> {
         let system = System::new();
         let (lifecycle_tx, lifecycle_rx) = crossbeam_channel::unbounded();
         let supervisor = SupervisorCore::new(spec.groups.clone(), policies(&spec));
-        let mut faults: Vec<(FaultSpec, bool)> = spec.faults.iter().cloned().map(|f| (f, false)).collect();
+        let mut faults: Vec<(FaultSpec, bool)> =
+            spec.faults.iter().cloned().map(|f| (f, false)).collect();
         faults.extend(extra_faults.into_iter().map(|f| (f, false)));
         let mut rt = Runtime {
             _system: system,
@@ -301,7 +352,11 @@ impl Runtime {
                 let actor = rt.actors[i].spec.name.clone();
                 let kind = rt.actors[i].spec.kind.name;
                 rt.shutdown();
-                return Err(StartError { actor, kind, message });
+                return Err(StartError {
+                    actor,
+                    kind,
+                    message,
+                });
             }
         }
         Ok(rt)
@@ -334,7 +389,13 @@ impl Runtime {
             let edge = match old.remove(&key) {
                 Some(e) if e.capacity == es.capacity && e.policy == es.policy => e,
                 previous => {
-                    let e = Arc::new(Edge::new(es.name(), es.capacity, es.policy, consumer, self.env.shutdown.clone()));
+                    let e = Arc::new(Edge::new(
+                        es.name(),
+                        es.capacity,
+                        es.policy,
+                        consumer,
+                        self.env.shutdown.clone(),
+                    ));
                     if let Some(p) = previous {
                         p.transfer_into(&e);
                         rewired.push(es.name());
@@ -390,13 +451,26 @@ impl Runtime {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.lifecycle_rx.recv_timeout(left) {
-                Ok(Lifecycle::Started { actor, instance: n, result }) if actor == name && n == instance => {
+                Ok(Lifecycle::Started {
+                    actor,
+                    instance: n,
+                    result,
+                }) if actor == name && n == instance => {
                     self.actors[i].state = State::Up;
-                    self.env.events.lifecycle(&name, "started", fields! {"kind" => self.actors[i].spec.kind.name});
+                    self.env.events.lifecycle(
+                        &name,
+                        "started",
+                        fields! {"kind" => self.actors[i].spec.kind.name},
+                    );
                     return result;
                 }
                 Ok(other) => self.pending.push_back(other),
-                Err(_) => return Err(format!("did not start within {} s", START_TIMEOUT.as_secs())),
+                Err(_) => {
+                    return Err(format!(
+                        "did not start within {} s",
+                        START_TIMEOUT.as_secs()
+                    ));
+                }
             }
         }
     }
@@ -409,7 +483,9 @@ impl Runtime {
             return true;
         }
         r.state = State::Stopping;
-        let Some(addr) = r.addr.take() else { return true };
+        let Some(addr) = r.addr.take() else {
+            return true;
+        };
         if addr.try_send(Control::Stop).is_err() {
             // The actor is already gone; its exit report is on its way.
         }
@@ -418,8 +494,12 @@ impl Runtime {
         let stopped = loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.lifecycle_rx.recv_timeout(left) {
-                Ok(Lifecycle::Exited { actor, instance: n, .. }) if actor == name && n == instance => break true,
-                Ok(Lifecycle::Started { actor, instance: n, .. }) if actor == name && n == instance => {}
+                Ok(Lifecycle::Exited {
+                    actor, instance: n, ..
+                }) if actor == name && n == instance => break true,
+                Ok(Lifecycle::Started {
+                    actor, instance: n, ..
+                }) if actor == name && n == instance => {}
                 Ok(other) => self.pending.push_back(other),
                 Err(_) => {
                     tracing::warn!(actor = %name, "did not stop within {} s", STOP_TIMEOUT.as_secs());
@@ -440,7 +520,11 @@ impl Runtime {
         };
         if let Some(ev) = first {
             self.on_lifecycle(ev);
-            while let Some(ev) = self.pending.pop_front().or_else(|| self.lifecycle_rx.try_recv().ok()) {
+            while let Some(ev) = self
+                .pending
+                .pop_front()
+                .or_else(|| self.lifecycle_rx.try_recv().ok())
+            {
                 self.on_lifecycle(ev);
                 if self.escalation.is_some() {
                     break;
@@ -453,7 +537,12 @@ impl Runtime {
         self.fire_due_faults();
         self.report_drops(false);
         if self.source_finished {
-            let queued: usize = self.actors.iter().flat_map(|r| r.slot.queues()).map(|e| e.len()).sum();
+            let queued: usize = self
+                .actors
+                .iter()
+                .flat_map(|r| r.slot.queues())
+                .map(|e| e.len())
+                .sum();
             self.quiet_polls = if queued == 0 { self.quiet_polls + 1 } else { 0 };
             if self.quiet_polls >= QUIET_POLLS {
                 return Some(Outcome::SourceFinished);
@@ -464,7 +553,11 @@ impl Runtime {
 
     fn on_lifecycle(&mut self, ev: Lifecycle) {
         match ev {
-            Lifecycle::Started { actor, instance, result } => {
+            Lifecycle::Started {
+                actor,
+                instance,
+                result,
+            } => {
                 let Some(i) = self.index(&actor) else { return };
                 let r = &mut self.actors[i];
                 if r.instance != instance || result.is_err() {
@@ -472,9 +565,17 @@ impl Runtime {
                 }
                 r.state = State::Up;
                 let restarts = r.slot.stats.restarts.load(Ordering::Relaxed);
-                self.env.events.lifecycle(&actor, "restarted", fields! {"count" => restarts, "instance" => instance});
+                self.env.events.lifecycle(
+                    &actor,
+                    "restarted",
+                    fields! {"count" => restarts, "instance" => instance},
+                );
             }
-            Lifecycle::Exited { actor, instance, reason } => {
+            Lifecycle::Exited {
+                actor,
+                instance,
+                reason,
+            } => {
                 let Some(i) = self.index(&actor) else { return };
                 if self.actors[i].instance != instance {
                     return;
@@ -488,14 +589,29 @@ impl Runtime {
                 // A base driver that dies leaves its motors running: stop them before deciding.
                 self.env.stop_motors_of(&actor, "driver crashed");
                 tracing::warn!(actor = %actor, "crashed: {reason}");
-                self.env.events.lifecycle(&actor, "crashed", fields! {"reason" => reason.to_string()});
+                self.env.events.lifecycle(
+                    &actor,
+                    "crashed",
+                    fields! {"reason" => reason.to_string()},
+                );
                 let now = self.env.events.wall();
                 match self.supervisor.on_exit(now, &actor, &reason) {
-                    Decision::Restart { actor, then_restart } => self.restart(&actor, &then_restart),
+                    Decision::Restart {
+                        actor,
+                        then_restart,
+                    } => self.restart(&actor, &then_restart),
                     Decision::LeaveDown => {
-                        self.env.events.lifecycle(&actor, "left_down", fields! {"policy" => self.actors[i].spec.restart});
+                        self.env.events.lifecycle(
+                            &actor,
+                            "left_down",
+                            fields! {"policy" => self.actors[i].spec.restart},
+                        );
                     }
-                    Decision::Escalate { group, restarts, intensity } => {
+                    Decision::Escalate {
+                        group,
+                        restarts,
+                        intensity,
+                    } => {
                         let message = format!(
                             "actor \"{actor}\" crashed ({reason}); group \"{group}\" needed {restarts} restarts within {} s, more than max_restarts = {}",
                             intensity.within_s, intensity.max_restarts
@@ -506,7 +622,9 @@ impl Runtime {
             }
             Lifecycle::SourceFinished { actor } => {
                 self.source_finished = true;
-                self.env.events.lifecycle(&actor, "source_finished", fields! {});
+                self.env
+                    .events
+                    .lifecycle(&actor, "source_finished", fields! {});
             }
         }
     }
@@ -517,10 +635,17 @@ impl Runtime {
             self.stop_and_wait(j);
         }
         let first = self.index(actor).into_iter();
-        let temporary = |r: &Running| r.spec.restart == crate::pipeline::schema::RestartPolicy::Temporary;
-        let order: Vec<usize> = first.chain(later.into_iter().filter(|&j| !temporary(&self.actors[j]))).collect();
+        let temporary =
+            |r: &Running| r.spec.restart == crate::pipeline::schema::RestartPolicy::Temporary;
+        let order: Vec<usize> = first
+            .chain(later.into_iter().filter(|&j| !temporary(&self.actors[j])))
+            .collect();
         for i in order {
-            self.actors[i].slot.stats.restarts.fetch_add(1, Ordering::Relaxed);
+            self.actors[i]
+                .slot
+                .stats
+                .restarts
+                .fetch_add(1, Ordering::Relaxed);
             if let Err(e) = self.spawn_instance(i) {
                 let r = &self.actors[i];
                 let _ = self.lifecycle_tx.send(Lifecycle::Exited {
@@ -536,7 +661,9 @@ impl Runtime {
         // The base first: nothing may be left turning while the rest shuts down.
         self.env.stop_motors("escalation");
         tracing::error!("escalating: {message}");
-        self.env.events.lifecycle(actor, "escalated", fields! {"reason" => message.clone()});
+        self.env
+            .events
+            .lifecycle(actor, "escalated", fields! {"reason" => message.clone()});
         self.escalation = Some(message);
     }
 
@@ -567,7 +694,9 @@ impl Runtime {
             FaultKind::Panic => ("panic", Control::Panic),
             FaultKind::Stall(d) => ("stall", Control::Stall(d)),
         };
-        self.env.events.lifecycle(actor, "fault", fields! {"action" => action});
+        self.env
+            .events
+            .lifecycle(actor, "fault", fields! {"action" => action});
         addr.try_send(control).is_ok()
     }
 
@@ -580,7 +709,10 @@ impl Runtime {
         for r in &self.actors {
             for e in r.slot.queues() {
                 let total = e.dropped();
-                let before = self.reported_drops.insert(e.name.clone(), total).unwrap_or(0);
+                let before = self
+                    .reported_drops
+                    .insert(e.name.clone(), total)
+                    .unwrap_or(0);
                 if total > before {
                     self.env.events.lifecycle(
                         &r.spec.name,
@@ -600,14 +732,24 @@ impl Runtime {
         for a in &new.actors {
             match self.actors.iter().find(|r| r.spec.name == a.name) {
                 None => report.added.push(a.name.clone()),
-                Some(r) if r.spec.fingerprint != a.fingerprint => report.changed.push(a.name.clone()),
+                Some(r) if r.spec.fingerprint != a.fingerprint => {
+                    report.changed.push(a.name.clone())
+                }
                 Some(_) => {}
             }
         }
-        report.removed = self.actors.iter().map(|r| r.spec.name.clone()).filter(|n| !new_names.contains(n)).collect();
+        report.removed = self
+            .actors
+            .iter()
+            .map(|r| r.spec.name.clone())
+            .filter(|n| !new_names.contains(n))
+            .collect();
         let to_stop: Vec<usize> = (0..self.actors.len())
             .rev()
-            .filter(|&i| report.changed.contains(&self.actors[i].spec.name) || report.removed.contains(&self.actors[i].spec.name))
+            .filter(|&i| {
+                report.changed.contains(&self.actors[i].spec.name)
+                    || report.removed.contains(&self.actors[i].spec.name)
+            })
             .collect();
         for i in to_stop {
             self.stop_and_wait(i);
@@ -643,10 +785,21 @@ impl Runtime {
         report.edges_rewired = rewired;
         report.edges_removed = removed_edges;
         let old_edges: HashSet<String> = self.spec.edges.iter().map(|e| e.name()).collect();
-        report.edges_rewired.extend(new.edges.iter().map(|e| e.name()).filter(|n| !old_edges.contains(n)));
-        self.supervisor.reconfigure(new.groups.clone(), policies(&new));
+        report.edges_rewired.extend(
+            new.edges
+                .iter()
+                .map(|e| e.name())
+                .filter(|n| !old_edges.contains(n)),
+        );
+        self.supervisor
+            .reconfigure(new.groups.clone(), policies(&new));
         let now = self.env.events.clock.now();
-        self.faults = new.faults.iter().cloned().map(|f| (f.clone(), f.at_s <= now)).collect();
+        self.faults = new
+            .faults
+            .iter()
+            .cloned()
+            .map(|f| (f.clone(), f.at_s <= now))
+            .collect();
         for i in 0..self.actors.len() {
             let name = self.actors[i].spec.name.clone();
             let changed = report.changed.contains(&name);
@@ -654,7 +807,11 @@ impl Runtime {
                 continue;
             }
             if changed {
-                self.actors[i].slot.stats.restarts.fetch_add(1, Ordering::Relaxed);
+                self.actors[i]
+                    .slot
+                    .stats
+                    .restarts
+                    .fetch_add(1, Ordering::Relaxed);
             }
             if let Err(e) = self.start_and_wait(i) {
                 let _ = self.lifecycle_tx.send(Lifecycle::Exited {
@@ -679,18 +836,25 @@ impl Runtime {
     /// Runs until the pipeline ends, a limit is reached, or an interrupt arrives; reloads the
     /// watched file on change (an invalid edit is reported and changes nothing).
     pub fn run(&mut self, limits: &RunLimits) -> Outcome {
-        let mut watcher = limits.watch.as_ref().and_then(|p| match crate::pipeline::watch::PipelineWatcher::new(p) {
-            Ok(w) => Some(w),
-            Err(e) => {
-                tracing::warn!("live reload is off: {e}");
-                None
-            }
-        });
+        let mut watcher =
+            limits.watch.as_ref().and_then(
+                |p| match crate::pipeline::watch::PipelineWatcher::new(p) {
+                    Ok(w) => Some(w),
+                    Err(e) => {
+                        tracing::warn!("live reload is off: {e}");
+                        None
+                    }
+                },
+            );
         loop {
             if let Some(outcome) = self.poll(Duration::from_millis(10)) {
                 return outcome;
             }
-            if limits.interrupt.as_ref().is_some_and(|rx| rx.try_recv().is_ok()) {
+            if limits
+                .interrupt
+                .as_ref()
+                .is_some_and(|rx| rx.try_recv().is_ok())
+            {
                 return Outcome::Interrupted;
             }
             if let Some(d) = limits.duration_s {
@@ -715,7 +879,9 @@ impl Runtime {
                     tracing::error!("reload refused: {e}");
                 }
                 let list: Vec<String> = errors.0.iter().map(ToString::to_string).collect();
-                self.env.events.lifecycle("runtime", "reload_failed", fields! {"errors" => list});
+                self.env
+                    .events
+                    .lifecycle("runtime", "reload_failed", fields! {"errors" => list});
                 None
             }
         }
@@ -723,13 +889,17 @@ impl Runtime {
 
     /// Restarts so far of an actor (crash restarts and reload restarts).
     pub fn restarts(&self, actor: &str) -> u64 {
-        self.index(actor).map_or(0, |i| self.actors[i].slot.stats.restarts.load(Ordering::Relaxed))
+        self.index(actor).map_or(0, |i| {
+            self.actors[i].slot.stats.restarts.load(Ordering::Relaxed)
+        })
     }
 
     /// Hands a message to an actor as if an edge had brought it (for tests and tools: a turn
     /// command to a base driver, say). Goes through a bounded `"<actor>.api"` queue.
     pub fn deliver(&mut self, actor: &str, msg: Message) -> bool {
-        let Some(i) = self.index(actor) else { return false };
+        let Some(i) = self.index(actor) else {
+            return false;
+        };
         let slot = &self.actors[i].slot;
         let name = format!("{actor}.api");
         let edge = {
@@ -737,7 +907,13 @@ impl Runtime {
             match sources.iter().find(|e| e.name == name) {
                 Some(e) => e.clone(),
                 None => {
-                    let e = Arc::new(Edge::new(name, 64, crate::pipeline::schema::OverflowPolicy::DropNewest, slot.mailbox.clone(), self.env.shutdown.clone()));
+                    let e = Arc::new(Edge::new(
+                        name,
+                        64,
+                        crate::pipeline::schema::OverflowPolicy::DropNewest,
+                        slot.mailbox.clone(),
+                        self.env.shutdown.clone(),
+                    ));
                     sources.push(e.clone());
                     e
                 }
@@ -748,11 +924,15 @@ impl Runtime {
 
     /// Whether the actor currently has a live instance.
     pub fn is_up(&self, actor: &str) -> bool {
-        self.index(actor).is_some_and(|i| self.actors[i].state == State::Up)
+        self.index(actor)
+            .is_some_and(|i| self.actors[i].state == State::Up)
     }
 
     pub fn edge(&self, from: &str, to: &str) -> Option<Arc<Edge>> {
-        self.edges.iter().find(|((f, t), _)| f.to_string() == from && t.to_string() == to).map(|(_, e)| e.clone())
+        self.edges
+            .iter()
+            .find(|((f, t), _)| f.to_string() == from && t.to_string() == to)
+            .map(|(_, e)| e.clone())
     }
 
     pub fn report(&self) -> Vec<ActorReport> {
@@ -779,7 +959,10 @@ impl Runtime {
     pub fn shutdown(&mut self) {
         self.env.shutdown.store(true, Ordering::Release);
         self.env.stop_motors("shutdown");
-        let stopped: Vec<bool> = (0..self.actors.len()).rev().map(|i| self.stop_and_wait(i)).collect();
+        let stopped: Vec<bool> = (0..self.actors.len())
+            .rev()
+            .map(|i| self.stop_and_wait(i))
+            .collect();
         self.report_drops(true);
         for (r, stopped) in self.actors.drain(..).zip(stopped.into_iter().rev()) {
             r.arbiter.stop();
@@ -794,10 +977,15 @@ impl Runtime {
 }
 
 fn policies(spec: &PipelineSpec) -> HashMap<String, crate::pipeline::schema::RestartPolicy> {
-    spec.actors.iter().map(|a| (a.name.clone(), a.restart)).collect()
+    spec.actors
+        .iter()
+        .map(|a| (a.name.clone(), a.restart))
+        .collect()
 }
 
 fn new_arbiter(actor: &str) -> Arbiter {
     let name = actor.to_string();
-    actix_rt::ArbiterBuilder::new().name(move |_, _| format!("avatar:{name}")).build()
+    actix_rt::ArbiterBuilder::new()
+        .name(move |_, _| format!("avatar:{name}"))
+        .build()
 }

@@ -6,8 +6,8 @@
 //! read around each handler, plus what capture threads report for themselves.
 
 use hdrhistogram::Histogram;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 #[derive(Debug)]
@@ -28,7 +28,9 @@ impl Default for ActorStats {
             restarts: AtomicU64::new(0),
             cpu_ns: AtomicU64::new(0),
             // 1 us .. 100 s at 3 significant digits.
-            latency_us: Mutex::new(Histogram::new_with_bounds(1, 100_000_000, 3).expect("valid histogram bounds")),
+            latency_us: Mutex::new(
+                Histogram::new_with_bounds(1, 100_000_000, 3).expect("valid histogram bounds"),
+            ),
         }
     }
 }
@@ -43,7 +45,8 @@ impl ActorStats {
     }
 
     pub fn add_cpu(&self, cpu: Duration) {
-        self.cpu_ns.fetch_add(cpu.as_nanos() as u64, Ordering::Relaxed);
+        self.cpu_ns
+            .fetch_add(cpu.as_nanos() as u64, Ordering::Relaxed);
     }
 
     pub fn cpu_seconds(&self) -> f64 {
@@ -63,7 +66,10 @@ impl ActorStats {
 
 /// CPU time the calling thread has used so far.
 pub fn thread_cpu_time() -> Duration {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: clock_gettime only writes into the timespec we pass.
     let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     if rc != 0 {
@@ -92,14 +98,33 @@ pub fn format_table(rows: &[ActorReport], wall_s: f64) -> String {
         "actor", "kind", "in", "out", "cpu_s", "cpu%", "p50_ms", "p99_ms", "drops", "restarts"
     );
     for r in rows {
-        let share = if wall_s > 0.0 { 100.0 * r.cpu_s / wall_s } else { 0.0 };
+        let share = if wall_s > 0.0 {
+            100.0 * r.cpu_s / wall_s
+        } else {
+            0.0
+        };
         s.push_str(&format!(
             "{:<12} {:<15} {:>9} {:>9} {:>8.3} {:>6.1} {:>9.3} {:>9.3} {:>7} {:>8}\n",
-            r.actor, r.kind, r.messages_in, r.messages_out, r.cpu_s, share, r.latency_p50_ms, r.latency_p99_ms, r.drops, r.restarts
+            r.actor,
+            r.kind,
+            r.messages_in,
+            r.messages_out,
+            r.cpu_s,
+            share,
+            r.latency_p50_ms,
+            r.latency_p99_ms,
+            r.drops,
+            r.restarts
         ));
     }
     let total: f64 = rows.iter().map(|r| r.cpu_s).sum();
-    let share = if wall_s > 0.0 { 100.0 * total / wall_s } else { 0.0 };
-    s.push_str(&format!("total cpu {total:.3} s over {wall_s:.2} s wall ({share:.1}% of one core)\n"));
+    let share = if wall_s > 0.0 {
+        100.0 * total / wall_s
+    } else {
+        0.0
+    };
+    s.push_str(&format!(
+        "total cpu {total:.3} s over {wall_s:.2} s wall ({share:.1}% of one core)\n"
+    ));
     s
 }

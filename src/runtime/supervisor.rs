@@ -25,11 +25,18 @@ pub struct GroupSpec {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Decision {
     /// Restart `actor`; first stop `then_restart` (in order) and restart them after it.
-    Restart { actor: String, then_restart: Vec<String> },
+    Restart {
+        actor: String,
+        then_restart: Vec<String>,
+    },
     /// The policy says the actor stays down.
     LeaveDown,
     /// Too many restarts: the run must end.
-    Escalate { group: String, restarts: usize, intensity: Intensity },
+    Escalate {
+        group: String,
+        restarts: usize,
+        intensity: Intensity,
+    },
 }
 
 pub struct SupervisorCore {
@@ -46,8 +53,13 @@ impl SupervisorCore {
     }
 
     /// Takes a new configuration; groups that keep their name keep their crash history.
-    pub fn reconfigure(&mut self, groups: Vec<GroupSpec>, policies: HashMap<String, RestartPolicy>) {
-        let mut old: HashMap<String, VecDeque<f64>> = self.groups.drain(..).map(|(g, h)| (g.name, h)).collect();
+    pub fn reconfigure(
+        &mut self,
+        groups: Vec<GroupSpec>,
+        policies: HashMap<String, RestartPolicy>,
+    ) {
+        let mut old: HashMap<String, VecDeque<f64>> =
+            self.groups.drain(..).map(|(g, h)| (g.name, h)).collect();
         self.groups = groups
             .into_iter()
             .map(|g| {
@@ -69,14 +81,21 @@ impl SupervisorCore {
         if !restart {
             return Decision::LeaveDown;
         }
-        let Some((group, history)) = self.groups.iter_mut().find(|(g, _)| g.members.iter().any(|m| m == actor)) else {
+        let Some((group, history)) = self
+            .groups
+            .iter_mut()
+            .find(|(g, _)| g.members.iter().any(|m| m == actor))
+        else {
             return Decision::Restart {
                 actor: actor.to_string(),
                 then_restart: Vec::new(),
             };
         };
         history.push_back(now);
-        while history.front().is_some_and(|&t| now - t > group.intensity.within_s) {
+        while history
+            .front()
+            .is_some_and(|&t| now - t > group.intensity.within_s)
+        {
             history.pop_front();
         }
         if history.len() > group.intensity.max_restarts as usize {
@@ -88,7 +107,13 @@ impl SupervisorCore {
         }
         let then_restart = match group.strategy {
             Strategy::OneForOne => Vec::new(),
-            Strategy::RestForOne => group.members.iter().skip_while(|m| *m != actor).skip(1).cloned().collect(),
+            Strategy::RestForOne => group
+                .members
+                .iter()
+                .skip_while(|m| *m != actor)
+                .skip(1)
+                .cloned()
+                .collect(),
         };
         Decision::Restart {
             actor: actor.to_string(),
@@ -128,15 +153,27 @@ mod tests {
     #[test]
     fn one_for_one_restarts_only_the_crashed_actor() {
         let mut s = core(Strategy::OneForOne, 3, RestartPolicy::Permanent);
-        assert_eq!(s.on_exit(0.0, "vad", &ExitReason::Killed), restart("vad", &[]));
+        assert_eq!(
+            s.on_exit(0.0, "vad", &ExitReason::Killed),
+            restart("vad", &[])
+        );
     }
 
     #[test]
     fn rest_for_one_restarts_the_members_after_the_crashed_one() {
         let mut s = core(Strategy::RestForOne, 3, RestartPolicy::Permanent);
-        assert_eq!(s.on_exit(0.0, "mic", &ExitReason::Killed), restart("mic", &["vad", "tdoa"]));
-        assert_eq!(s.on_exit(0.0, "vad", &ExitReason::Killed), restart("vad", &["tdoa"]));
-        assert_eq!(s.on_exit(0.0, "tdoa", &ExitReason::Killed), restart("tdoa", &[]));
+        assert_eq!(
+            s.on_exit(0.0, "mic", &ExitReason::Killed),
+            restart("mic", &["vad", "tdoa"])
+        );
+        assert_eq!(
+            s.on_exit(0.0, "vad", &ExitReason::Killed),
+            restart("vad", &["tdoa"])
+        );
+        assert_eq!(
+            s.on_exit(0.0, "tdoa", &ExitReason::Killed),
+            restart("tdoa", &[])
+        );
     }
 
     #[test]
@@ -145,7 +182,10 @@ mod tests {
         let panic = ExitReason::Panic("x".into());
         assert_eq!(s.on_exit(0.0, "vad", &panic), restart("vad", &[]));
         assert_eq!(s.on_exit(1.0, "tdoa", &panic), restart("tdoa", &[]));
-        assert!(matches!(s.on_exit(2.0, "vad", &panic), Decision::Escalate { restarts: 3, .. }));
+        assert!(matches!(
+            s.on_exit(2.0, "vad", &panic),
+            Decision::Escalate { restarts: 3, .. }
+        ));
     }
 
     #[test]
@@ -160,10 +200,19 @@ mod tests {
     #[test]
     fn policies_decide_who_comes_back() {
         let mut temporary = core(Strategy::OneForOne, 3, RestartPolicy::Temporary);
-        assert_eq!(temporary.on_exit(0.0, "vad", &ExitReason::Killed), Decision::LeaveDown);
+        assert_eq!(
+            temporary.on_exit(0.0, "vad", &ExitReason::Killed),
+            Decision::LeaveDown
+        );
         let mut transient = core(Strategy::OneForOne, 3, RestartPolicy::Transient);
-        assert_eq!(transient.on_exit(0.0, "vad", &ExitReason::Shutdown), Decision::LeaveDown);
-        assert_eq!(transient.on_exit(0.0, "vad", &ExitReason::Killed), restart("vad", &[]));
+        assert_eq!(
+            transient.on_exit(0.0, "vad", &ExitReason::Shutdown),
+            Decision::LeaveDown
+        );
+        assert_eq!(
+            transient.on_exit(0.0, "vad", &ExitReason::Killed),
+            restart("vad", &[])
+        );
     }
 
     #[test]
@@ -174,6 +223,9 @@ mod tests {
         let groups = s.groups.iter().map(|(g, _)| g.clone()).collect();
         let policies = s.policies.clone();
         s.reconfigure(groups, policies);
-        assert!(matches!(s.on_exit(1.0, "vad", &panic), Decision::Escalate { .. }));
+        assert!(matches!(
+            s.on_exit(1.0, "vad", &panic),
+            Decision::Escalate { .. }
+        ));
     }
 }

@@ -99,8 +99,13 @@ struct FaultState {
     unplugged: bool,
 }
 
+/// How much heading history the simulated base keeps for `heading_at`, seconds.
+const HISTORY_S: f64 = 3.0;
+
 struct Shared {
     model: Mutex<(f64, BaseModel)>,
+    /// (simulated time, heading, rate) after each step, oldest first.
+    history: Mutex<std::collections::VecDeque<(f64, f64, f64)>>,
     faults: Mutex<FaultState>,
     commands: Mutex<Vec<(f64, BaseControl)>>,
     stop: AtomicBool,
@@ -117,13 +122,18 @@ pub struct SimKobuki {
 
 impl SimKobuki {
     pub fn start(cfg: SimKobukiConfig, clock: SimClock) -> Result<Self, String> {
-        let (mut master, slave) = TTYPort::pair().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
+        let (mut master, slave) =
+            TTYPort::pair().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
         let path = slave.name().ok_or("the pseudo-terminal has no path")?;
         master
             .set_timeout(std::time::Duration::from_millis(1))
             .map_err(|e| format!("pseudo-terminal: {e}"))?;
         let shared = Arc::new(Shared {
-            model: Mutex::new((clock.now(), BaseModel::new(cfg.start_heading_deg, cfg.max_accel_dps2))),
+            model: Mutex::new((
+                clock.now(),
+                BaseModel::new(cfg.start_heading_deg, cfg.max_accel_dps2),
+            )),
+            history: Mutex::new(std::collections::VecDeque::new()),
             faults: Mutex::new(FaultState::default()),
             commands: Mutex::new(Vec::new()),
             stop: AtomicBool::new(false),
@@ -132,7 +142,10 @@ impl SimKobuki {
             let shared = shared.clone();
             std::thread::Builder::new()
                 .name("sim-kobuki".into())
-                .spawn(move || run(master, shared, clock, cfg.battery_v))
+                .spawn({
+                    let clock = clock.clone();
+                    move || run(master, shared, clock, cfg.battery_v)
+                })
                 .map_err(|e| format!("cannot start the simulated base: {e}"))?
         };
         Ok(SimKobuki {
@@ -150,14 +163,44 @@ impl SimKobuki {
     }
 
     pub fn clock(&self) -> SimClock {
-        self.clock
+        self.clock.clone()
     }
 
-    /// The true heading (room frame of the simulation) at simulated time `t`, extrapolated from
-    /// the last step.
-    pub fn heading_at(&self, t: f64) -> f64 {
-        let (t0, m) = *self.shared.model.lock().unwrap_or_else(|e| e.into_inner());
-        wrap_360(m.heading_deg + m.rate_dps * (t - t0).clamp(0.0, PERIOD_S * 2.0))
+    /// The true heading (the simulation's frame) and turn rate at simulated time `t`:
+    /// interpolated in the recent history, extrapolated a little past the last step.
+    pub fn heading_at(&self, t: f64) -> (f64, f64) {
+        let bracket = {
+            let history = self
+                .shared
+                .history
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            match history.iter().position(|&(ht, _, _)| ht >= t) {
+                Some(0) => Some((history[0], history[0])),
+                Some(i) => Some((history[i - 1], history[i])),
+                None => None,
+            }
+        };
+        match bracket {
+            Some((a, b)) => {
+                let f = if b.0 > a.0 {
+                    (t - a.0) / (b.0 - a.0)
+                } else {
+                    0.0
+                };
+                (
+                    crate::angles::lerp_angle(a.1, b.1, f),
+                    a.2 + (b.2 - a.2) * f,
+                )
+            }
+            None => {
+                let (t0, m) = *self.shared.model.lock().unwrap_or_else(|e| e.into_inner());
+                (
+                    wrap_360(m.heading_deg + m.rate_dps * (t - t0).clamp(0.0, PERIOD_S * 2.0)),
+                    m.rate_dps,
+                )
+            }
+        }
     }
 
     pub fn model(&self) -> (f64, BaseModel) {
@@ -177,7 +220,11 @@ impl SimKobuki {
 
     /// Every Base Control received so far, with the simulated time it arrived.
     pub fn commands(&self) -> Vec<(f64, BaseControl)> {
-        self.shared.commands.lock().unwrap_or_else(|e| e.into_inner()).clone()
+        self.shared
+            .commands
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 }
 
@@ -199,7 +246,12 @@ fn run(mut master: TTYPort, shared: Arc<Shared>, clock: SimClock, battery_v: f64
     while !shared.stop.load(Ordering::Acquire) {
         t += PERIOD_S;
         clock.sleep_until(t);
-        if shared.faults.lock().unwrap_or_else(|e| e.into_inner()).unplugged {
+        if shared
+            .faults
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .unplugged
+        {
             // Dropping the master hangs up the line: the driver's reads fail from now on.
             return;
         }
@@ -227,10 +279,19 @@ fn run(mut master: TTYPort, shared: Arc<Shared>, clock: SimClock, battery_v: f64
             let before = m.heading_deg;
             m.step(PERIOD_S);
             // Wheel encoders count opposite ways in a spin; ~11.7 ticks per degree of base turn.
-            encoder_ticks = encoder_ticks.wrapping_add((wrap_delta(m.heading_deg, before) * 11.7).round() as i16 as u16);
+            encoder_ticks = encoder_ticks
+                .wrapping_add((wrap_delta(m.heading_deg, before) * 11.7).round() as i16 as u16);
             *guard = (t, m);
             m
         };
+        {
+            // Taken after the model's lock is released: readers take them one at a time too.
+            let mut history = shared.history.lock().unwrap_or_else(|e| e.into_inner());
+            history.push_back((t, model.heading_deg, model.rate_dps));
+            while history.front().is_some_and(|h| t - h.0 > HISTORY_S) {
+                history.pop_front();
+            }
+        }
         if !received.is_empty() {
             let mut log = shared.commands.lock().unwrap_or_else(|e| e.into_inner());
             log.extend(received.into_iter().map(|c| (t, c)));
@@ -261,7 +322,9 @@ fn run(mut master: TTYPort, shared: Arc<Shared>, clock: SimClock, battery_v: f64
         let half = wrap_delta(model.heading_deg, 0.0);
         let inertial = InertialSensor {
             angle: (half * 100.0).round() as i16,
-            angle_rate: (model.rate_dps * 100.0).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16,
+            angle_rate: (model.rate_dps * 100.0)
+                .round()
+                .clamp(i16::MIN as f64, i16::MAX as f64) as i16,
         };
         out.extend(kobuki::encode_feedback(&basic, &inertial));
         if master.write_all(&out).is_err() {
@@ -277,7 +340,10 @@ mod tests {
     #[test]
     fn the_model_reaches_the_commanded_rate_under_its_acceleration_limit() {
         let mut m = BaseModel::new(0.0, 200.0);
-        m.command(BaseControl { speed_mm_s: 115, radius_mm: 1 });
+        m.command(BaseControl {
+            speed_mm_s: 115,
+            radius_mm: 1,
+        });
         assert!((m.command_dps - 57.2958).abs() < 1e-3, "1 rad/s");
         m.step(0.1);
         assert!((m.rate_dps - 20.0).abs() < 1e-9);
@@ -290,14 +356,24 @@ mod tests {
     #[test]
     fn the_model_keeps_its_last_velocity_without_new_commands() {
         let mut m = BaseModel::new(350.0, 1000.0);
-        m.command(BaseControl { speed_mm_s: -115, radius_mm: 1 });
+        m.command(BaseControl {
+            speed_mm_s: -115,
+            radius_mm: 1,
+        });
         for _ in 0..100 {
             m.step(0.02);
         }
         // 2 s at -57.3°/s from 350°, less what the 1000°/s² ramp-up lost: v² / 2a.
         let expected = wrap_360(350.0 - 57.2958 * 2.0 + 57.2958_f64.powi(2) / 2000.0);
-        assert!(wrap_delta(m.heading_deg, expected).abs() < 0.3, "{} vs {expected}", m.heading_deg);
-        m.command(BaseControl { speed_mm_s: 0, radius_mm: 0 });
+        assert!(
+            wrap_delta(m.heading_deg, expected).abs() < 0.3,
+            "{} vs {expected}",
+            m.heading_deg
+        );
+        m.command(BaseControl {
+            speed_mm_s: 0,
+            radius_mm: 0,
+        });
         m.step(0.1);
         assert_eq!(m.rate_dps, 0.0);
     }

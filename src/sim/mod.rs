@@ -1,5 +1,9 @@
-//! The simulated meeting room's devices: a clock, and a Kobuki base on a pseudo-terminal.
+//! The simulated meeting room: scenarios, room acoustics, and the devices the pipeline drives in
+//! it (microphones, a Kobuki base on a pseudo-terminal), all on one simulated clock.
 
+pub mod audio;
 pub mod clock;
 pub mod kobuki;
 pub mod room;
+pub mod scenario;
+pub mod world;

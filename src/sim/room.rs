@@ -11,8 +11,8 @@
 //! `tests` check the direct path against analytic delays and the decay against the RT60.
 
 use crate::audio::geometry::SPEED_OF_SOUND;
-use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
+use rustfft::num_complex::Complex;
 
 /// A deterministic random source (xorshift64*), so a seed gives the same room every time.
 #[derive(Clone, Debug)]
@@ -81,21 +81,22 @@ impl Room {
         ((self.rt60_s * 1.1 + 0.05) * self.sample_rate as f64) as usize
     }
 
-    /// Impulse responses from a source to each mic (positions in room coordinates, metres).
-    pub fn rirs(&self, source: [f64; 3], mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
-        let fs = self.sample_rate as f64;
-        let len = self.rir_len();
-        let beta = self.beta();
-        let order = self.ism_order as i64;
-        let mut out: Vec<Vec<f64>> = vec![vec![0.0; len]; mics.len()];
-        // Image sources: position and number of reflections.
+    /// Image sources of `source` up to `order` reflections: position and reflection count.
+    pub fn images(&self, source: [f64; 3], order: usize) -> Vec<([f64; 3], i32)> {
+        let order = order as i64;
         let mut images = Vec::new();
         for nx in -order..=order {
             for ny in -order..=order {
                 for nz in -order..=order {
                     for q in 0..8u8 {
-                        let (qx, qy, qz) = ((q & 1) as i64, ((q >> 1) & 1) as i64, ((q >> 2) & 1) as i64);
-                        let refl = (nx - qx).abs() + nx.abs() + (ny - qy).abs() + ny.abs() + (nz - qz).abs() + nz.abs();
+                        let (qx, qy, qz) =
+                            ((q & 1) as i64, ((q >> 1) & 1) as i64, ((q >> 2) & 1) as i64);
+                        let refl = (nx - qx).abs()
+                            + nx.abs()
+                            + (ny - qy).abs()
+                            + ny.abs()
+                            + (nz - qz).abs()
+                            + nz.abs();
                         if refl > order {
                             continue;
                         }
@@ -109,9 +110,36 @@ impl Room {
                 }
             }
         }
+        images
+    }
+
+    /// Impulse responses from a source to each mic (positions in room coordinates, metres).
+    pub fn rirs(&self, source: [f64; 3], mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
+        self.rirs_beyond(source, mics, seed, None)
+    }
+
+    /// As [`Room::rirs`], without the images of at most `skip_order` reflections (the part a
+    /// simulation renders itself, live, as the array turns).
+    pub fn rirs_beyond(
+        &self,
+        source: [f64; 3],
+        mics: &[[f64; 3]],
+        seed: u64,
+        skip_order: Option<usize>,
+    ) -> Vec<Vec<f32>> {
+        let fs = self.sample_rate as f64;
+        let len = self.rir_len();
+        let beta = self.beta();
+        let mut out: Vec<Vec<f64>> = vec![vec![0.0; len]; mics.len()];
+        let images = self.images(source, self.ism_order);
         let mut last_image_time = 0.0f64;
         for (m, mic) in mics.iter().enumerate() {
             for &(pos, refl) in &images {
+                if skip_order.is_some_and(|k| refl as usize <= k) {
+                    let d = crate::audio::geometry::distance(&pos, mic);
+                    last_image_time = last_image_time.max(d / SPEED_OF_SOUND * fs);
+                    continue;
+                }
                 let d = crate::audio::geometry::distance(&pos, mic);
                 let delay = d / SPEED_OF_SOUND * fs;
                 let gain = beta.powi(refl) / (4.0 * std::f64::consts::PI * d.max(0.05));
@@ -121,16 +149,37 @@ impl Room {
         }
         // Images reach up to order·(smallest dimension) of path difference; past the shortest
         // complete shell, the image density thins out and the tail takes over.
-        let shell = order as f64 * self.size.iter().copied().fold(f64::MAX, f64::min);
+        let shell = self.ism_order as f64 * self.size.iter().copied().fold(f64::MAX, f64::min);
         let direct = crate::audio::geometry::distance(&source, &mics[0]);
         let handover = ((direct + shell) / SPEED_OF_SOUND * fs).min(last_image_time) as usize;
-        self.add_tail(&mut out, mics, handover.min(len), seed);
-        out.into_iter().map(|r| r.into_iter().map(|x| x as f32).collect()).collect()
+        let level = skip_order.map(|_| {
+            // The skipped images are part of the level the tail continues from.
+            let full = self.rirs_beyond(source, &mics[..1], seed, None);
+            let win = (0.02 * fs) as usize;
+            let from = handover.saturating_sub(win);
+            (full[0][from..handover]
+                .iter()
+                .map(|&x| (x as f64).powi(2))
+                .sum::<f64>()
+                / (handover - from).max(1) as f64)
+                .sqrt()
+        });
+        self.add_tail(&mut out, mics, handover.min(len), seed, level);
+        out.into_iter()
+            .map(|r| r.into_iter().map(|x| x as f32).collect())
+            .collect()
     }
 
     /// A diffuse tail from `start`: its level continues the images' energy there and decays by
     /// 60 dB per RT60.
-    fn add_tail(&self, rirs: &mut [Vec<f64>], mics: &[[f64; 3]], start: usize, seed: u64) {
+    fn add_tail(
+        &self,
+        rirs: &mut [Vec<f64>],
+        mics: &[[f64; 3]],
+        start: usize,
+        seed: u64,
+        level: Option<f64>,
+    ) {
         let fs = self.sample_rate as f64;
         let len = rirs[0].len();
         if start + 64 >= len {
@@ -139,7 +188,10 @@ impl Room {
         // Energy of the images per sample just before the hand-over.
         let win = (0.02 * fs) as usize;
         let from = start.saturating_sub(win);
-        let level = (rirs[0][from..start].iter().map(|x| x * x).sum::<f64>() / (start - from).max(1) as f64).sqrt();
+        let level = level.unwrap_or_else(|| {
+            (rirs[0][from..start].iter().map(|x| x * x).sum::<f64>() / (start - from).max(1) as f64)
+                .sqrt()
+        });
         let decay = (-3.0 * std::f64::consts::LN_10 / (self.rt60_s * fs)).exp();
         let mut rng = Rng::new(seed ^ 0xD1FF_05E0);
         let center = mean_position(mics);
@@ -148,10 +200,16 @@ impl Room {
             let phi = rng.uniform() * 2.0 * std::f64::consts::PI;
             let r = (1.0 - z * z).sqrt();
             let u = [r * phi.cos(), r * phi.sin(), z];
-            let noise: Vec<f64> = (0..len - start).map(|i| rng.normal() * level * decay.powi(i as i32) / (TAIL_WAVES as f64).sqrt()).collect();
+            let noise: Vec<f64> = (0..len - start)
+                .map(|i| rng.normal() * level * decay.powi(i as i32) / (TAIL_WAVES as f64).sqrt())
+                .collect();
             for (m, mic) in mics.iter().enumerate() {
                 // A plane wave from direction u reaches mic m earlier by (r_m - center) · u / c.
-                let lead = ((mic[0] - center[0]) * u[0] + (mic[1] - center[1]) * u[1] + (mic[2] - center[2]) * u[2]) / SPEED_OF_SOUND * fs;
+                let lead = ((mic[0] - center[0]) * u[0]
+                    + (mic[1] - center[1]) * u[1]
+                    + (mic[2] - center[2]) * u[2])
+                    / SPEED_OF_SOUND
+                    * fs;
                 let shifted = delay_signal(&noise, -lead);
                 for (x, s) in rirs[m][start..].iter_mut().zip(&shifted) {
                     *x += s;
@@ -161,7 +219,13 @@ impl Room {
     }
 
     /// What each mic hears of a source signal at `source` (FFT convolution with its RIR).
-    pub fn render(&self, signal: &[f32], source: [f64; 3], mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
+    pub fn render(
+        &self,
+        signal: &[f32],
+        source: [f64; 3],
+        mics: &[[f64; 3]],
+        seed: u64,
+    ) -> Vec<Vec<f32>> {
         let rirs = self.rirs(source, mics, seed);
         rirs.iter().map(|h| convolve(signal, h)).collect()
     }
@@ -188,7 +252,11 @@ impl Room {
                 })
                 .collect();
             for (m, mic) in mics.iter().enumerate() {
-                let lead = ((mic[0] - center[0]) * u[0] + (mic[1] - center[1]) * u[1] + (mic[2] - center[2]) * u[2]) / SPEED_OF_SOUND * fs;
+                let lead = ((mic[0] - center[0]) * u[0]
+                    + (mic[1] - center[1]) * u[1]
+                    + (mic[2] - center[2]) * u[2])
+                    / SPEED_OF_SOUND
+                    * fs;
                 let shifted = delay_signal(&wave, 16.0 - lead);
                 for (o, s) in out[m].iter_mut().zip(&shifted[16..]) {
                     *o += s;
@@ -197,7 +265,9 @@ impl Room {
         }
         out.into_iter()
             .map(|c| {
-                let rms = (c.iter().map(|x| x * x).sum::<f64>() / c.len().max(1) as f64).sqrt().max(1e-12);
+                let rms = (c.iter().map(|x| x * x).sum::<f64>() / c.len().max(1) as f64)
+                    .sqrt()
+                    .max(1e-12);
                 c.into_iter().map(|x| (x / rms) as f32).collect()
             })
             .collect()
@@ -225,7 +295,11 @@ fn add_fractional(out: &mut [f64], delay: f64, gain: f64) {
             continue;
         }
         let x = k as f64 - frac;
-        let sinc = if x.abs() < 1e-12 { 1.0 } else { (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x) };
+        let sinc = if x.abs() < 1e-12 {
+            1.0
+        } else {
+            (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x)
+        };
         let w = 0.5 + 0.5 * (std::f64::consts::PI * x / SINC_HALF as f64).cos();
         out[i as usize] += gain * sinc * w;
     }
@@ -261,15 +335,28 @@ pub fn convolve(signal: &[f32], h: &[f32]) -> Vec<f32> {
     let mut planner = FftPlanner::<f32>::new();
     let fwd = planner.plan_fft_forward(n);
     let inv = planner.plan_fft_inverse(n);
-    let mut a: Vec<Complex<f32>> = signal.iter().map(|&x| Complex::new(x, 0.0)).chain(std::iter::repeat(Complex::new(0.0, 0.0))).take(n).collect();
-    let mut b: Vec<Complex<f32>> = h.iter().map(|&x| Complex::new(x, 0.0)).chain(std::iter::repeat(Complex::new(0.0, 0.0))).take(n).collect();
+    let mut a: Vec<Complex<f32>> = signal
+        .iter()
+        .map(|&x| Complex::new(x, 0.0))
+        .chain(std::iter::repeat(Complex::new(0.0, 0.0)))
+        .take(n)
+        .collect();
+    let mut b: Vec<Complex<f32>> = h
+        .iter()
+        .map(|&x| Complex::new(x, 0.0))
+        .chain(std::iter::repeat(Complex::new(0.0, 0.0)))
+        .take(n)
+        .collect();
     fwd.process(&mut a);
     fwd.process(&mut b);
     for (x, y) in a.iter_mut().zip(&b) {
         *x *= *y;
     }
     inv.process(&mut a);
-    a.iter().take(signal.len()).map(|c| c.re / n as f32).collect()
+    a.iter()
+        .take(signal.len())
+        .map(|c| c.re / n as f32)
+        .collect()
 }
 
 /// RT60 of an impulse response from its Schroeder decay curve (T20: -5 to -25 dB, times 3).
@@ -314,8 +401,14 @@ mod tests {
             let d = crate::audio::geometry::distance(&src, mic);
             let expected = d / SPEED_OF_SOUND * 16000.0;
             // The first strong peak: the direct sound.
-            let first = h[m].iter().position(|x| x.abs() > 0.5 * (1.0 / (4.0 * std::f64::consts::PI * d)) as f32).unwrap();
-            assert!((first as f64 - expected).abs() <= 1.0, "mic {m}: peak at {first}, expected {expected:.2}");
+            let first = h[m]
+                .iter()
+                .position(|x| x.abs() > 0.5 * (1.0 / (4.0 * std::f64::consts::PI * d)) as f32)
+                .unwrap();
+            assert!(
+                (first as f64 - expected).abs() <= 1.0,
+                "mic {m}: peak at {first}, expected {expected:.2}"
+            );
         }
         // Sub-sample: the delay whose band-limited pulse (a plain sinc) best matches the first
         // peak of each response; their difference is the analytic inter-mic delay.
@@ -325,17 +418,28 @@ mod tests {
                 (c - 6..=c + 6)
                     .map(|k| {
                         let x = k as f64 - tau;
-                        let sinc = if x.abs() < 1e-12 { 1.0 } else { (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x) };
+                        let sinc = if x.abs() < 1e-12 {
+                            1.0
+                        } else {
+                            (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x)
+                        };
                         h[k as usize] as f64 * sinc
                     })
                     .sum()
             };
-            (-100..=100).map(|k| near + k as f64 * 0.01).max_by(|a, b| score(*a).total_cmp(&score(*b))).unwrap()
+            (-100..=100)
+                .map(|k| near + k as f64 * 0.01)
+                .max_by(|a, b| score(*a).total_cmp(&score(*b)))
+                .unwrap()
         };
         let d0 = crate::audio::geometry::distance(&src, &mics[0]) / SPEED_OF_SOUND * 16000.0;
         let d1 = crate::audio::geometry::distance(&src, &mics[1]) / SPEED_OF_SOUND * 16000.0;
         let got = fine_delay(&h[1], d1) - fine_delay(&h[0], d0);
-        assert!((got - (d1 - d0)).abs() < 0.05, "inter-mic delay {got:.3} vs analytic {:.3}", d1 - d0);
+        assert!(
+            (got - (d1 - d0)).abs() < 0.05,
+            "inter-mic delay {got:.3} vs analytic {:.3}",
+            d1 - d0
+        );
     }
 
     #[test]
@@ -343,7 +447,10 @@ mod tests {
         for rt60 in [0.3, 0.6, 1.0] {
             let h = room(rt60).rirs([4.0, 3.0, 1.2], &[[2.0, 2.5, 0.5]], 2);
             let got = measured_rt60(&h[0], 16000).unwrap();
-            assert!((got - rt60).abs() / rt60 < 0.2, "RT60 {rt60}: measured {got:.3}");
+            assert!(
+                (got - rt60).abs() / rt60 < 0.2,
+                "RT60 {rt60}: measured {got:.3}"
+            );
         }
     }
 
@@ -354,7 +461,11 @@ mod tests {
         let mics = [[2.0, 2.5, 0.5], [2.0812, 2.5, 0.5]];
         let x = r.diffuse_noise(n, &mics, 3);
         let corr = |a: &[f32], b: &[f32]| {
-            let ab: f64 = a.iter().zip(b).map(|(x, y)| (*x as f64) * (*y as f64)).sum();
+            let ab: f64 = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (*x as f64) * (*y as f64))
+                .sum();
             let aa: f64 = a.iter().map(|x| (*x as f64).powi(2)).sum();
             let bb: f64 = b.iter().map(|x| (*x as f64).powi(2)).sum();
             ab / (aa * bb).sqrt()

@@ -1,5 +1,8 @@
 //! Integration tests, one binary: supervision, mailboxes, reload, pipeline files, the CLI, the
 //! base over a pseudo-terminal.
 
-mod support;
+mod cli;
+mod files;
+mod mailboxes;
 mod supervision;
+mod support;

@@ -1,7 +1,7 @@
 //! Supervision closes actix's gaps: crashes restart, restarts are limited, escalation stops the
 //! base first and ends the run.
 
-use crate::support::{chain, env_with_sim_base, meeting_wav, of, parse, Run, ACTORS};
+use crate::support::{ACTORS, Run, chain, env_with_sim_base, meeting_wav, of, parse};
 use avatar::messages::{Message, TurnCommand, TurnReason};
 use avatar::pipeline::{FaultKind, FaultSpec};
 use avatar::runtime::Outcome;
@@ -23,14 +23,21 @@ fn staggered(kind: FaultKind) -> Vec<FaultSpec> {
 /// Kills or panics every actor once, one after another, and checks each came back in time,
 /// went on working, and took nobody down with it.
 fn every_actor_recovers(kind: FaultKind, reason: &str) {
-    let spec = parse(&chain(&meeting_wav(), "[supervisor]\nstrategy = \"one_for_one\"\nmax_restarts = 10\nwithin_s = 10.0"));
+    let spec = parse(&chain(
+        &meeting_wav(),
+        "[supervisor]\nstrategy = \"one_for_one\"\nmax_restarts = 10\nwithin_s = 10.0",
+    ));
     let mut run = Run::start(spec, staggered(kind));
     let mut handled_at_restart: HashMap<String, u64> = HashMap::new();
     run.drive(
         Duration::from_secs(20),
         |e, rt| {
             if e.event == "restarted" {
-                let r = rt.report().into_iter().find(|r| r.actor == e.actor).unwrap();
+                let r = rt
+                    .report()
+                    .into_iter()
+                    .find(|r| r.actor == e.actor)
+                    .unwrap();
                 handled_at_restart.insert(e.actor.clone(), r.messages_in);
             }
         },
@@ -42,13 +49,26 @@ fn every_actor_recovers(kind: FaultKind, reason: &str) {
         let crashed = of(&events, actor, "crashed");
         let restarted = of(&events, actor, "restarted");
         assert_eq!(crashed.len(), 1, "{actor}: one crash");
-        assert!(crashed[0].get_str("reason").unwrap().contains(reason), "{actor}: {:?}", crashed[0].fields);
+        assert!(
+            crashed[0].get_str("reason").unwrap().contains(reason),
+            "{actor}: {:?}",
+            crashed[0].fields
+        );
         assert_eq!(restarted.len(), 1, "{actor}: one restart");
         let delay = restarted[0].wall - crashed[0].wall;
-        assert!(delay <= 0.2, "{actor}: restarted {delay:.3} s after the crash");
+        assert!(
+            delay <= 0.2,
+            "{actor}: restarted {delay:.3} s after the crash"
+        );
         let r = report.iter().find(|r| r.actor == actor).unwrap();
-        assert_eq!(r.restarts, 1, "{actor}: one_for_one restarts only the one that crashed");
-        assert!(r.messages_in > handled_at_restart[actor], "{actor}: handled nothing after its restart");
+        assert_eq!(
+            r.restarts, 1,
+            "{actor}: one_for_one restarts only the one that crashed"
+        );
+        assert!(
+            r.messages_in > handled_at_restart[actor],
+            "{actor}: handled nothing after its restart"
+        );
     }
 }
 
@@ -66,13 +86,33 @@ fn a_panic_in_a_handler_is_a_restart_not_a_dead_actor_or_process() {
 fn rest_for_one_restarts_the_crashed_actor_and_the_ones_after_it() {
     let group = "[[group]]\nname = \"audio\"\nstrategy = \"rest_for_one\"\nmembers = [\"mic\", \"vad\", \"tdoa\", \"clusterer\", \"rules\"]";
     let spec = parse(&chain(&meeting_wav(), group));
-    let fault = FaultSpec { actor: "vad".into(), at_s: 1.5, kind: FaultKind::Kill };
+    let fault = FaultSpec {
+        actor: "vad".into(),
+        at_s: 1.5,
+        kind: FaultKind::Kill,
+    };
     let mut run = Run::start(spec, vec![fault]);
-    run.drive(Duration::from_secs(10), |_, _| {}, |events| events.last().is_some_and(|e| e.t > 3.0));
+    run.drive(
+        Duration::from_secs(10),
+        |_, _| {},
+        |events| events.last().is_some_and(|e| e.t > 3.0),
+    );
     let report = run.rt.report();
     run.finish();
-    let restarts: HashMap<&str, u64> = report.iter().map(|r| (r.actor.as_str(), r.restarts)).collect();
-    let expected: HashMap<&str, u64> = [("mic", 0), ("vad", 1), ("tdoa", 1), ("clusterer", 1), ("rules", 1), ("fsm", 0), ("base", 0)].into();
+    let restarts: HashMap<&str, u64> = report
+        .iter()
+        .map(|r| (r.actor.as_str(), r.restarts))
+        .collect();
+    let expected: HashMap<&str, u64> = [
+        ("mic", 0),
+        ("vad", 1),
+        ("tdoa", 1),
+        ("clusterer", 1),
+        ("rules", 1),
+        ("fsm", 0),
+        ("base", 0),
+    ]
+    .into();
     assert_eq!(restarts, expected);
 }
 
@@ -80,25 +120,67 @@ fn rest_for_one_restarts_the_crashed_actor_and_the_ones_after_it() {
 fn too_many_crashes_escalate_stop_the_base_first_and_end_the_run() {
     let supervision = "[supervisor]\nmax_restarts = 2\nwithin_s = 10.0";
     let spec = parse(&chain(&meeting_wav(), supervision));
-    let faults = [1.5, 1.8, 2.1].map(|at_s| FaultSpec { actor: "vad".into(), at_s, kind: FaultKind::Kill }).to_vec();
+    let faults = [1.5, 1.8, 2.1]
+        .map(|at_s| FaultSpec {
+            actor: "vad".into(),
+            at_s,
+            kind: FaultKind::Kill,
+        })
+        .to_vec();
     let (env, sim) = env_with_sim_base();
     let mut run = Run::start_in(spec, faults, env);
     // Set the base turning so that escalation finds it moving.
-    run.drive(Duration::from_secs(5), |_, _| {}, |events| events.last().is_some_and(|e| e.t > 1.0));
-    assert!(run.rt.deliver("base", Message::Turn(TurnCommand { t: 1.0, target_room_deg: 180.0, reason: TurnReason::Speaker })));
+    run.drive(
+        Duration::from_secs(5),
+        |_, _| {},
+        |events| events.last().is_some_and(|e| e.t > 1.0),
+    );
+    assert!(run.rt.deliver(
+        "base",
+        Message::Turn(TurnCommand {
+            t: 1.0,
+            target_room_deg: 180.0,
+            reason: TurnReason::Speaker
+        })
+    ));
     let outcome = run.drive(Duration::from_secs(10), |_, _| {}, |_| false);
-    let Some(Outcome::Escalated(message)) = outcome else { panic!("expected escalation, got {outcome:?}") };
-    assert!(message.contains("vad") && message.contains("max_restarts = 2"), "{message}");
+    let Some(Outcome::Escalated(message)) = outcome else {
+        panic!("expected escalation, got {outcome:?}")
+    };
+    assert!(
+        message.contains("vad") && message.contains("max_restarts = 2"),
+        "{message}"
+    );
     let events = run.finish();
     let escalated = of(&events, "vad", "escalated")[0].wall;
-    let position = |pred: &dyn Fn(&avatar::runtime::events::Event) -> bool| events.iter().position(pred).unwrap();
-    let motors = position(&|e| e.event == "motors_stopped" && e.get_str("why") == Some("escalation"));
-    let first_stop = position(&|e| e.event == "crashed" && e.wall > escalated || e.event == "stopped");
-    assert!(motors < first_stop, "the base is stopped before anything else shuts down");
+    let position = |pred: &dyn Fn(&avatar::runtime::events::Event) -> bool| {
+        events.iter().position(pred).unwrap()
+    };
+    let motors =
+        position(&|e| e.event == "motors_stopped" && e.get_str("why") == Some("escalation"));
+    let first_stop =
+        position(&|e| e.event == "crashed" && e.wall > escalated || e.event == "stopped");
+    assert!(
+        motors < first_stop,
+        "the base is stopped before anything else shuts down"
+    );
     // The base was turning, and got a zero-speed command within 100 ms of the escalation.
-    let zero = sim.commands().into_iter().find(|(t, c)| *t >= escalated - 0.02 && c.speed_mm_s == 0).expect("a stop command");
-    assert!(zero.0 - escalated <= 0.1, "stop {:.3} s after escalation", zero.0 - escalated);
-    let moving_before = sim.commands().iter().any(|(t, c)| *t < escalated && c.speed_mm_s != 0);
+    // The simulated base reads its line every 20 ms: give it a few periods to log the stop.
+    std::thread::sleep(Duration::from_millis(100));
+    let zero = sim
+        .commands()
+        .into_iter()
+        .find(|(t, c)| *t >= escalated - 0.02 && c.speed_mm_s == 0)
+        .expect("a stop command");
+    assert!(
+        zero.0 - escalated <= 0.1,
+        "stop {:.3} s after escalation",
+        zero.0 - escalated
+    );
+    let moving_before = sim
+        .commands()
+        .iter()
+        .any(|(t, c)| *t < escalated && c.speed_mm_s != 0);
     assert!(moving_before, "the base was moving before the escalation");
 }
 
@@ -120,5 +202,7 @@ fn data_never_goes_through_do_send() {
     }
     assert!(offenders.is_empty(), "do_send in {offenders:?}");
     let clippy = std::fs::read_to_string("clippy.toml").unwrap();
-    assert!(clippy.contains("actix::Addr::do_send") && clippy.contains("actix::Recipient::do_send"));
+    assert!(
+        clippy.contains("actix::Addr::do_send") && clippy.contains("actix::Recipient::do_send")
+    );
 }

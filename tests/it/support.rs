@@ -20,11 +20,19 @@ pub fn meeting_wav() -> PathBuf {
         if path.is_file() {
             return path;
         }
-        let speech = avatar::fixtures::clips("speech").expect("fixtures (run scripts/fetch-fixtures.sh)");
-        let espeak: Vec<&Vec<f32>> = speech.iter().filter(|(n, _)| n.starts_with("espeak")).map(|(_, c)| c).collect();
+        let speech =
+            avatar::fixtures::clips("speech").expect("fixtures (run scripts/fetch-fixtures.sh)");
+        let espeak: Vec<&Vec<f32>> = speech
+            .iter()
+            .filter(|(n, _)| n.starts_with("espeak"))
+            .map(|(_, c)| c)
+            .collect();
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let room = Room::new([6.0, 5.0, 3.0], 0.3, 16000);
-        let pose = ArrayPose { center: [3.0, 2.5, 0.5], heading_deg: 0.0 };
+        let pose = ArrayPose {
+            center: [3.0, 2.5, 0.5],
+            heading_deg: 0.0,
+        };
         let mics = pose.mics(&g);
         let fs = 16000usize;
         let total = 12 * fs;
@@ -132,7 +140,8 @@ to = "base.turn"
 pub const ACTORS: [&str; 7] = ["mic", "vad", "tdoa", "clusterer", "rules", "fsm", "base"];
 
 pub fn parse(text: &str) -> PipelineSpec {
-    pipeline::parse(&SourceText::new("test.toml", text), avatar::actors::KINDS).unwrap_or_else(|e| panic!("{e}"))
+    pipeline::parse(&SourceText::new("test.toml", text), avatar::actors::KINDS)
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A running pipeline and every event it has produced so far.
@@ -148,15 +157,29 @@ impl Run {
         Run::start_in(spec, faults, Arc::new(Env::new()))
     }
 
-    pub fn start_in(spec: PipelineSpec, faults: Vec<avatar::pipeline::FaultSpec>, env: Arc<Env>) -> Run {
+    pub fn start_in(
+        spec: PipelineSpec,
+        faults: Vec<avatar::pipeline::FaultSpec>,
+        env: Arc<Env>,
+    ) -> Run {
         let rx = env.events.subscribe(100_000);
         let rt = Runtime::start(spec, env.clone(), faults).unwrap_or_else(|e| panic!("{e}"));
-        Run { rt, env, rx, events: Vec::new() }
+        Run {
+            rt,
+            env,
+            rx,
+            events: Vec::new(),
+        }
     }
 
     /// Polls the controller until `until` holds for the events so far, the run ends, or `limit`
     /// of wall time passes; calls `each` on every new event with the runtime at hand.
-    pub fn drive(&mut self, limit: Duration, mut each: impl FnMut(&Event, &mut Runtime), until: impl Fn(&[Event]) -> bool) -> Option<Outcome> {
+    pub fn drive(
+        &mut self,
+        limit: Duration,
+        mut each: impl FnMut(&Event, &mut Runtime),
+        until: impl Fn(&[Event]) -> bool,
+    ) -> Option<Outcome> {
         let deadline = Instant::now() + limit;
         while Instant::now() < deadline {
             let outcome = self.rt.poll(Duration::from_millis(5));
@@ -184,7 +207,10 @@ impl Run {
 }
 
 pub fn of<'a>(events: &'a [Event], actor: &str, kind: &str) -> Vec<&'a Event> {
-    events.iter().filter(|e| e.actor == actor && e.event == kind).collect()
+    events
+        .iter()
+        .filter(|e| e.actor == actor && e.event == kind)
+        .collect()
 }
 
 /// An environment whose simulated base the test can watch: its clock is the run's wall clock.

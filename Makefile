@@ -1,0 +1,20 @@
+# The two commands of the README: `make demo` and `make test`. Both set the machine up first
+# (Debian packages, fixtures), idempotently.
+.PHONY: setup demo test lint bench
+
+setup:
+	bash scripts/setup.sh
+
+demo: setup
+	cargo run --release --quiet -- demo
+
+lint:
+	cargo fmt --check
+	cargo clippy --all-targets --quiet -- -D warnings
+
+test: setup lint
+	cargo test --quiet
+
+bench: setup
+	cargo run --release --quiet -- bench audio
+	cargo run --release --quiet -- bench base

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Installs the Debian packages avatar builds and runs with (only the missing ones), then fetches
+# the fixtures. Idempotent: a second run installs and downloads nothing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+packages=(
+  pkg-config clang libclang-dev        # bindgen for the opencv crate
+  libopencv-dev opencv-data            # OpenCV 4.6 (dnn, objdetect, videoio) and its Haar cascades
+  libasound2-dev                       # ALSA capture
+  alsa-utils sound-theme-freedesktop   # real speech and non-speech sounds (fixtures)
+  espeak-ng                            # synthetic voices (fixtures)
+  facedetect                           # a face photo (fixtures)
+  ffmpeg                               # fixture conversion, and video files for CameraCapture
+)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  sudo=""
+  [ "$(id -u)" -ne 0 ] && sudo="sudo"
+  echo "setup: installing ${missing[*]}"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+bash scripts/fetch-fixtures.sh

@@ -1,0 +1,74 @@
+//! Running a pipeline in a simulated meeting, start to end, and scoring it.
+
+use super::metrics::{Metrics, score};
+use crate::pipeline::FaultSpec;
+use crate::runtime::events::Event;
+use crate::runtime::stats::ActorReport;
+use crate::runtime::{Env, Outcome, Runtime};
+use crate::sim::scenario::Scenario;
+use crate::sim::world::World;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+pub struct RunConfig {
+    pub pipeline: PathBuf,
+    /// Simulated seconds per wall second.
+    pub speed: f64,
+    pub faults: Vec<FaultSpec>,
+}
+
+pub struct ScenarioRun {
+    pub metrics: Metrics,
+    pub events: Vec<Event>,
+    pub report: Vec<ActorReport>,
+    pub wall_s: f64,
+    pub outcome: Outcome,
+}
+
+/// Runs `scenario` through the pipeline; `on_event` sees every event as it happens.
+pub fn run_scenario(
+    scenario: Scenario,
+    cfg: &RunConfig,
+    on_event: &mut dyn FnMut(&Event),
+) -> Result<ScenarioRun, String> {
+    let spec =
+        crate::pipeline::load(&cfg.pipeline, crate::actors::KINDS).map_err(|e| e.to_string())?;
+    let geometry =
+        crate::audio::geometry::ArrayGeometry::preset("respeaker4").expect("preset exists");
+    let world = Arc::new(World::build(scenario.clone(), &geometry, cfg.speed)?);
+    let env = Arc::new(Env::new());
+    let rx = env.events.subscribe(1 << 20);
+    world.install(&env);
+    let mut rt =
+        Runtime::start(spec, env.clone(), cfg.faults.clone()).map_err(|e| e.to_string())?;
+    world.start();
+    let limit = scenario.duration_s / cfg.speed + 30.0;
+    let mut events = Vec::new();
+    let outcome = loop {
+        if let Some(o) = rt.poll(Duration::from_millis(10)) {
+            break o;
+        }
+        while let Ok(e) = rx.try_recv() {
+            on_event(&e);
+            events.push(e);
+        }
+        if env.events.wall() > limit {
+            break Outcome::DurationElapsed;
+        }
+    };
+    let report = rt.report();
+    rt.shutdown();
+    while let Ok(e) = rx.try_recv() {
+        on_event(&e);
+        events.push(e);
+    }
+    let metrics = score(&scenario, &events);
+    Ok(ScenarioRun {
+        metrics,
+        events,
+        report,
+        wall_s: env.events.wall(),
+        outcome,
+    })
+}

@@ -1,0 +1,361 @@
+//! Scenario files: a scripted meeting with ground truth (`fixtures/scenarios/*.toml`).
+//!
+//! ```toml
+//! name = "lone speaker"
+//! duration_s = 20.0
+//! seed = 1
+//!
+//! [room]
+//! size_m = [6.0, 5.0, 3.0]
+//! rt60_s = 0.4
+//! snr_db = 25.0            # speech at the array over diffuse room noise
+//!
+//! [robot]
+//! position_m = [3.0, 2.5]  # where the robot stands (it only turns)
+//! heading_deg = 0.0        # its start heading, scenario frame
+//!
+//! [[person]]
+//! name = "ana"
+//! azimuth_deg = 60.0       # scenario frame, seen from the robot
+//! distance_m = 1.5
+//! voice = "espeak_v1"      # clips fixtures/cache/speech/<voice>*.wav
+//! face = "astronaut"       # fixtures/cache/faces/<face>.*
+//!
+//! [[utterance]]
+//! who = "ana"
+//! start_s = 2.0
+//! duration_s = 3.0
+//!
+//! [[noise]]
+//! sound = "phone_incoming_call"   # fixtures/cache/noise/<sound>.wav
+//! azimuth_deg = 200.0
+//! distance_m = 2.0
+//! start_s = 10.0
+//! ```
+//!
+//! The scenario frame is fixed to the room; the robot's room frame (DESIGN.md section 1) is it
+//! minus the start heading. Errors are reported like pipeline-file errors, file:line:column.
+
+use crate::pipeline::diag::{Diagnostic, Diagnostics, SourceText, did_you_mean};
+use serde::Deserialize;
+use std::path::Path;
+use toml::Spanned;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    name: Option<String>,
+    duration_s: Spanned<f64>,
+    #[serde(default)]
+    seed: u64,
+    room: RoomSection,
+    robot: RobotSection,
+    #[serde(default)]
+    person: Vec<Spanned<PersonSection>>,
+    #[serde(default)]
+    utterance: Vec<Spanned<UtteranceSection>>,
+    #[serde(default)]
+    noise: Vec<Spanned<NoiseSection>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RoomSection {
+    size_m: Spanned<[f64; 3]>,
+    rt60_s: Spanned<f64>,
+    #[serde(default = "default_snr")]
+    snr_db: f64,
+}
+
+fn default_snr() -> f64 {
+    25.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RobotSection {
+    position_m: Spanned<[f64; 2]>,
+    #[serde(default)]
+    heading_deg: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PersonSection {
+    name: Spanned<String>,
+    azimuth_deg: f64,
+    distance_m: Spanned<f64>,
+    voice: Spanned<String>,
+    face: Option<Spanned<String>>,
+    /// Head sway amplitude, degrees of bearing (optional head motion).
+    #[serde(default)]
+    sway_deg: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct UtteranceSection {
+    who: Spanned<String>,
+    start_s: Spanned<f64>,
+    duration_s: Spanned<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoiseSection {
+    sound: Spanned<String>,
+    azimuth_deg: f64,
+    distance_m: Spanned<f64>,
+    start_s: Spanned<f64>,
+    #[serde(default = "default_gain")]
+    gain_db: f64,
+}
+
+fn default_gain() -> f64 {
+    0.0
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Person {
+    pub name: String,
+    /// Scenario frame.
+    pub azimuth_deg: f64,
+    pub distance_m: f64,
+    pub voice: String,
+    pub face: Option<String>,
+    pub sway_deg: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Utterance {
+    /// Index into `people`.
+    pub who: usize,
+    pub start_s: f64,
+    pub duration_s: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Noise {
+    pub sound: String,
+    pub azimuth_deg: f64,
+    pub distance_m: f64,
+    pub start_s: f64,
+    pub gain_db: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub duration_s: f64,
+    pub seed: u64,
+    pub room_size_m: [f64; 3],
+    pub rt60_s: f64,
+    pub snr_db: f64,
+    pub robot_position_m: [f64; 2],
+    /// The robot's heading at the start, scenario frame: the room frame's 0°.
+    pub start_heading_deg: f64,
+    pub people: Vec<Person>,
+    pub utterances: Vec<Utterance>,
+    pub noises: Vec<Noise>,
+}
+
+impl Scenario {
+    pub fn load(path: &Path) -> Result<Scenario, Diagnostics> {
+        let source = SourceText::read(path)?;
+        Scenario::parse(&source)
+    }
+
+    pub fn parse(source: &SourceText) -> Result<Scenario, Diagnostics> {
+        let f: File = toml::from_str(&source.text).map_err(|e| {
+            let message = e.message().trim().to_string();
+            match e.span() {
+                Some(s) => Diagnostics::from(source.error(s, message)),
+                None => Diagnostics::from(Diagnostic::whole_file(&source.path, message)),
+            }
+        })?;
+        let mut errors = Vec::new();
+        let mut err = |span: std::ops::Range<usize>, m: String| errors.push(source.error(span, m));
+        let duration = *f.duration_s.get_ref();
+        if !(duration > 0.0 && duration <= 3600.0) {
+            err(
+                f.duration_s.span(),
+                format!("duration_s = {duration}: expected more than 0 and at most 3600 seconds"),
+            );
+        }
+        let size = *f.room.size_m.get_ref();
+        if size.iter().any(|&d| !(1.0..=50.0).contains(&d)) {
+            err(
+                f.room.size_m.span(),
+                "room size_m: each side must be 1 to 50 m".into(),
+            );
+        }
+        let rt60 = *f.room.rt60_s.get_ref();
+        if !(0.1..=2.0).contains(&rt60) {
+            err(
+                f.room.rt60_s.span(),
+                format!("rt60_s = {rt60}: expected 0.1 to 2.0 seconds"),
+            );
+        }
+        let pos = *f.robot.position_m.get_ref();
+        let inside = |x: f64, y: f64| x > 0.3 && y > 0.3 && x < size[0] - 0.3 && y < size[1] - 0.3;
+        if !inside(pos[0], pos[1]) {
+            err(
+                f.robot.position_m.span(),
+                format!("robot position_m {pos:?} is not inside the room (0.3 m from the walls)"),
+            );
+        }
+        let cache = crate::fixtures::cache_dir();
+        let mut people: Vec<Person> = Vec::new();
+        for p in &f.person {
+            let s = p.get_ref();
+            if people.iter().any(|q| &q.name == s.name.get_ref()) {
+                err(
+                    s.name.span(),
+                    format!("person \"{}\" is declared twice", s.name.get_ref()),
+                );
+            }
+            let d = *s.distance_m.get_ref();
+            let a = s.azimuth_deg.to_radians();
+            let (x, y) = (pos[0] + d * a.cos(), pos[1] + d * a.sin());
+            if !(0.3..=10.0).contains(&d) || !inside(x, y) {
+                err(
+                    s.distance_m.span(),
+                    format!(
+                        "person \"{}\" at {d} m, {}° is outside the room",
+                        s.name.get_ref(),
+                        s.azimuth_deg
+                    ),
+                );
+            }
+            if !voice_exists(&cache, s.voice.get_ref()) {
+                err(
+                    s.voice.span(),
+                    format!(
+                        "no speech clips fixtures/cache/speech/{}*.wav (run scripts/fetch-fixtures.sh)",
+                        s.voice.get_ref()
+                    ),
+                );
+            }
+            if let Some(face) = &s.face {
+                if crate::fixtures::face_image(face.get_ref()).is_err() {
+                    err(
+                        face.span(),
+                        format!(
+                            "no face image fixtures/cache/faces/{}.* (run scripts/fetch-fixtures.sh)",
+                            face.get_ref()
+                        ),
+                    );
+                }
+            }
+            people.push(Person {
+                name: s.name.get_ref().clone(),
+                azimuth_deg: s.azimuth_deg.rem_euclid(360.0),
+                distance_m: d,
+                voice: s.voice.get_ref().clone(),
+                face: s.face.as_ref().map(|x| x.get_ref().clone()),
+                sway_deg: s.sway_deg,
+            });
+        }
+        let mut utterances = Vec::new();
+        for u in &f.utterance {
+            let s = u.get_ref();
+            let Some(who) = people.iter().position(|p| &p.name == s.who.get_ref()) else {
+                let hint = did_you_mean(s.who.get_ref(), people.iter().map(|p| p.name.as_str()));
+                let d = source.error(
+                    s.who.span(),
+                    format!("utterance by unknown person \"{}\"", s.who.get_ref()),
+                );
+                errors.push(d.with_optional_hint(hint));
+                continue;
+            };
+            let (start, dur) = (*s.start_s.get_ref(), *s.duration_s.get_ref());
+            if !(start >= 0.0 && start < duration) {
+                errors.push(source.error(
+                    s.start_s.span(),
+                    format!("start_s = {start}: expected 0 to duration_s ({duration})"),
+                ));
+            }
+            if !(dur > 0.0 && start + dur <= duration) {
+                errors.push(source.error(
+                    s.duration_s.span(),
+                    format!(
+                        "duration_s = {dur}: the utterance must end by duration_s ({duration})"
+                    ),
+                ));
+            }
+            utterances.push(Utterance {
+                who,
+                start_s: start,
+                duration_s: dur,
+            });
+        }
+        let mut noises = Vec::new();
+        for n in &f.noise {
+            let s = n.get_ref();
+            if !cache
+                .join("noise")
+                .join(format!("{}.wav", s.sound.get_ref()))
+                .is_file()
+            {
+                errors.push(source.error(
+                    s.sound.span(),
+                    format!(
+                        "no sound fixtures/cache/noise/{}.wav (run scripts/fetch-fixtures.sh)",
+                        s.sound.get_ref()
+                    ),
+                ));
+            }
+            let start = *s.start_s.get_ref();
+            if !(start >= 0.0 && start < duration) {
+                errors.push(source.error(
+                    s.start_s.span(),
+                    format!("start_s = {start}: expected 0 to duration_s ({duration})"),
+                ));
+            }
+            noises.push(Noise {
+                sound: s.sound.get_ref().clone(),
+                azimuth_deg: s.azimuth_deg.rem_euclid(360.0),
+                distance_m: *s.distance_m.get_ref(),
+                start_s: start,
+                gain_db: s.gain_db,
+            });
+        }
+        if !errors.is_empty() {
+            errors.sort_by_key(|d| d.position);
+            return Err(Diagnostics(errors));
+        }
+        Ok(Scenario {
+            name: f.name.unwrap_or_else(|| {
+                source
+                    .path
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            }),
+            duration_s: duration,
+            seed: f.seed,
+            room_size_m: size,
+            rt60_s: rt60,
+            snr_db: f.room.snr_db,
+            robot_position_m: pos,
+            start_heading_deg: f.robot.heading_deg,
+            people,
+            utterances,
+            noises,
+        })
+    }
+
+    /// A person's direction in the robot's room frame.
+    pub fn room_azimuth(&self, azimuth_deg: f64) -> f64 {
+        crate::angles::wrap_360(azimuth_deg - self.start_heading_deg)
+    }
+}
+
+fn voice_exists(cache: &Path, voice: &str) -> bool {
+    std::fs::read_dir(cache.join("speech"))
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .any(|e| e.file_name().to_string_lossy().starts_with(voice))
+        })
+        .unwrap_or(false)
+}

@@ -1,0 +1,112 @@
+//! The simulated meeting: one scenario, one clock, and the devices that share them.
+//!
+//! A [`World`] holds the scenario, its [`SimClock`] (real time or faster), the simulated Kobuki
+//! on a pseudo-terminal, and the microphones' [`AudioScene`]; all are driven by the robot's
+//! current heading, read from the simulated base. [`World::install`] puts it in a run's `Env`,
+//! where `mic_capture` with `source = "sim"` and `base_driver` with `port = "sim"` find it, and
+//! points the run's capture clock at the simulation's.
+
+use super::audio::{AudioScene, SAMPLE_RATE};
+use super::clock::SimClock;
+use super::kobuki::{SimKobuki, SimKobukiConfig};
+use super::scenario::Scenario;
+use crate::audio::geometry::ArrayGeometry;
+use crate::messages::{AudioFrame, Message};
+use crate::runtime::Env;
+use crate::runtime::behavior::SourceSender;
+use ndarray::Array2;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// Key under which the world is in the `Env`.
+pub const WORLD: &str = "sim:world";
+
+pub struct World {
+    pub scenario: Scenario,
+    pub clock: SimClock,
+    pub kobuki: Arc<SimKobuki>,
+    pub audio: AudioScene,
+}
+
+impl World {
+    /// Renders the scenario's sounds and starts its base; simulated time waits at 0 until
+    /// [`World::start`].
+    pub fn build(
+        scenario: Scenario,
+        geometry: &ArrayGeometry,
+        speed: f64,
+    ) -> Result<World, String> {
+        let audio = AudioScene::build(&scenario, geometry)?;
+        let clock = SimClock::new(speed);
+        let kobuki = Arc::new(SimKobuki::start(
+            SimKobukiConfig {
+                start_heading_deg: scenario.start_heading_deg,
+                ..Default::default()
+            },
+            clock.clone(),
+        )?);
+        Ok(World {
+            scenario,
+            clock,
+            kobuki,
+            audio,
+        })
+    }
+
+    pub fn install(self: &Arc<Self>, env: &Env) {
+        env.provide(WORLD, self.clone());
+        env.provide(crate::base::link::SIM_KOBUKI, self.kobuki.clone());
+        let clock = self.clock.clone();
+        env.use_clock(Arc::new(move || clock.now()));
+    }
+
+    /// Simulated time begins: call once the pipeline is up.
+    pub fn start(&self) {
+        self.clock.start();
+    }
+
+    /// The robot's true heading in its room frame at simulated time `t`.
+    pub fn room_heading_at(&self, t: f64) -> f64 {
+        self.scenario.room_azimuth(self.kobuki.heading_at(t).0)
+    }
+}
+
+/// The capture thread of `mic_capture` with `source = "sim"`: blocks of the world's audio at the
+/// world's pace, from the simulated time it starts at (so a restart goes on where time is).
+pub fn spawn_mic(
+    env: &Arc<Env>,
+    block_s: f64,
+    sender: SourceSender,
+) -> Result<JoinHandle<()>, String> {
+    let world = env
+        .get::<World>(WORLD)
+        .ok_or("source = \"sim\" needs the simulated meeting: run the pipeline with `avatar demo` or `avatar eval`")?;
+    let block = ((block_s * SAMPLE_RATE as f64).round() as usize).max(1);
+    std::thread::Builder::new()
+        .name("mic-sim".into())
+        .spawn(move || {
+            let fs = SAMPLE_RATE as f64;
+            let mut k = (world.clock.now() * fs) as usize / block;
+            let end = (world.scenario.duration_s * fs) as usize;
+            while !sender.is_closed() {
+                let n0 = k * block;
+                if n0 >= end {
+                    sender.finish();
+                    return;
+                }
+                let (t0, t1) = (n0 as f64 / fs, (n0 + block) as f64 / fs);
+                world.clock.sleep_until(t1);
+                let (h0, rate) = world.kobuki.heading_at(t0);
+                let (h1, _) = world.kobuki.heading_at(t1);
+                let planar = world.audio.render(n0, block, h0, h1, rate);
+                let samples = Array2::from_shape_fn((planar.len(), block), |(m, i)| planar[m][i]);
+                sender.send(Message::Audio(AudioFrame {
+                    t: t0,
+                    sample_rate: SAMPLE_RATE,
+                    samples: Arc::new(samples),
+                }));
+                k += 1;
+            }
+        })
+        .map_err(|e| format!("cannot start the simulated microphones: {e}"))
+}

@@ -1,0 +1,177 @@
+//! The command line: exit codes, one-line errors, JSON output, live reload through `avatar run`.
+
+use crate::support::{chain, meeting_wav};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+fn avatar(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_avatar"))
+        .args(args)
+        .env("RUST_LOG", "off")
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn check_accepts_a_good_file_and_rejects_a_bad_one_with_exit_code_2() {
+    let ok = avatar(&["check", "pipelines/meeting.toml"]);
+    assert!(ok.status.success(), "{}", stderr(&ok));
+    let bad = avatar(&["check", "tests/pipelines/invalid/many_errors.toml"]);
+    assert_eq!(bad.status.code(), Some(2));
+    let err = stderr(&bad);
+    assert_eq!(
+        err.lines().count(),
+        std::fs::read_to_string("tests/pipelines/invalid/many_errors.err")
+            .unwrap()
+            .lines()
+            .count()
+    );
+    let missing = avatar(&["check", "no/such/pipeline.toml"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert_eq!(stderr(&missing).lines().count(), 1, "{}", stderr(&missing));
+}
+
+#[test]
+fn bad_arguments_are_one_line_and_exit_code_2() {
+    let o = avatar(&["run", "pipelines/meeting.toml", "--fault", "explode:vad@1s"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("unknown action \"explode\""),
+        "{}",
+        stderr(&o)
+    );
+    let o = avatar(&["run", "pipelines/meeting.toml", "--fault", "kill:nobody@1s"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("no actor \"nobody\""), "{}", stderr(&o));
+}
+
+#[test]
+fn doa_prints_one_json_object_per_window_and_rejects_wrong_files() {
+    let wav = meeting_wav();
+    let o = avatar(&["doa", wav.to_str().unwrap(), "--json", "--window-ms", "500"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 24, "12 s in 500 ms windows");
+    for (i, l) in lines.iter().enumerate() {
+        assert!((l["t0"].as_f64().unwrap() - 0.5 * i as f64).abs() < 1e-9);
+        assert!(l["voice"].is_boolean() && l["confidence"].is_number());
+        assert!(
+            l["azimuth_deg"].is_null()
+                || (0.0..360.0).contains(&l["azimuth_deg"].as_f64().unwrap())
+        );
+    }
+    // The talkers are at 60° and 200°: voiced windows point near one of them.
+    let near = lines
+        .iter()
+        .filter_map(|l| l["azimuth_deg"].as_f64())
+        .filter(|&a| {
+            avatar::angles::wrap_delta(a, 60.0).abs() < 10.0
+                || avatar::angles::wrap_delta(a, 200.0).abs() < 10.0
+        })
+        .count();
+    let with = lines
+        .iter()
+        .filter(|l| l["azimuth_deg"].is_number())
+        .count();
+    assert!(
+        with >= 10 && near * 10 >= with * 8,
+        "{near} of {with} windows near a talker"
+    );
+    let wrong_mics = avatar(&["doa", wav.to_str().unwrap(), "--mics", "0,0,0;0.05,0,0"]);
+    assert_eq!(wrong_mics.status.code(), Some(2));
+    assert!(
+        stderr(&wrong_mics).contains("4 channels, but the array has 2 mics"),
+        "{}",
+        stderr(&wrong_mics)
+    );
+    let not_wav = avatar(&["doa", "Cargo.toml"]);
+    assert_eq!(not_wav.status.code(), Some(2));
+    assert_eq!(stderr(&not_wav).lines().count(), 1);
+}
+
+#[test]
+fn run_reloads_an_edited_file_restarting_only_what_changed() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("p.toml");
+    let events = dir.path().join("events.jsonl");
+    let base = chain(&meeting_wav(), "");
+    let with_rate = |hz: u32| {
+        base.replace(
+            "port = \"sim\"",
+            &format!("port = \"sim\"\nheading_events_hz = {hz}"),
+        )
+    };
+    std::fs::write(&file, with_rate(10)).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_avatar"))
+        .args([
+            "run",
+            file.to_str().unwrap(),
+            "--events",
+            events.to_str().unwrap(),
+            "--duration",
+            "7",
+            "--stats",
+        ])
+        .env("RUST_LOG", "off")
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2500));
+    std::fs::write(&file, with_rate(2)).unwrap();
+    std::thread::sleep(Duration::from_millis(2000));
+    std::fs::write(&file, "this is = not [valid").unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let log: Vec<serde_json::Value> = std::fs::read_to_string(&events)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let reloaded: Vec<&serde_json::Value> =
+        log.iter().filter(|e| e["event"] == "reloaded").collect();
+    assert_eq!(reloaded.len(), 1);
+    assert_eq!(reloaded[0]["changed"], serde_json::json!(["base"]));
+    let failed: Vec<&serde_json::Value> = log
+        .iter()
+        .filter(|e| e["event"] == "reload_failed")
+        .collect();
+    assert_eq!(failed.len(), 1);
+    assert!(
+        failed[0]["errors"][0]
+            .as_str()
+            .unwrap()
+            .contains("p.toml:1:"),
+        "{}",
+        failed[0]
+    );
+    // Only the base restarted, once; every other actor kept running with no restart.
+    let stats = String::from_utf8_lossy(&out.stdout);
+    for line in stats.lines().skip(1).filter(|l| !l.starts_with("total")) {
+        let cols: Vec<&str> = line.split_whitespace().collect();
+        let restarts: u64 = cols.last().unwrap().parse().unwrap();
+        assert_eq!(restarts, u64::from(cols[0] == "base"), "{line}");
+    }
+    // The new value is in effect: heading events went from 10 per second to 2.
+    let t_reload = reloaded[0]["wall"].as_f64().unwrap();
+    let rate = |from: f64, to: f64| {
+        log.iter()
+            .filter(|e| {
+                e["event"] == "heading" && (from..to).contains(&e["wall"].as_f64().unwrap())
+            })
+            .count() as f64
+            / (to - from)
+    };
+    let (before, after) = (
+        rate(0.8, t_reload - 0.2),
+        rate(t_reload + 0.5, t_reload + 2.0),
+    );
+    assert!((8.0..=11.0).contains(&before), "before: {before}/s");
+    assert!((1.0..=3.0).contains(&after), "after: {after}/s");
+}

@@ -1,0 +1,87 @@
+//! Bounded mailboxes: a slow consumer behind drop_oldest stays bounded and reports its drops;
+//! behind block, nothing is lost.
+
+use crate::support::{Run, meeting_wav, of, parse};
+use avatar::pipeline::{FaultKind, FaultSpec};
+use avatar::runtime::Outcome;
+use std::time::Duration;
+
+fn mic_to_vad(pace: &str, policy: &str, capacity: usize) -> String {
+    format!(
+        r#"[actor.mic]
+kind = "mic_capture"
+[actor.mic.params]
+source = "wav"
+path = "{}"
+pace = "{pace}"
+
+[actor.vad]
+kind = "vad"
+
+[[edge]]
+from = "mic.audio"
+to = "vad.audio"
+capacity = {capacity}
+policy = "{policy}"
+"#,
+        meeting_wav().display()
+    )
+}
+
+fn stall_vad(at_s: f64, seconds: f64) -> Vec<FaultSpec> {
+    vec![FaultSpec {
+        actor: "vad".into(),
+        at_s,
+        kind: FaultKind::Stall(Duration::from_secs_f64(seconds)),
+    }]
+}
+
+#[test]
+fn a_slow_consumer_behind_drop_oldest_stays_bounded_and_counts_its_drops() {
+    let mut run = Run::start(
+        parse(&mic_to_vad("realtime", "drop_oldest", 4)),
+        stall_vad(1.0, 1.5),
+    );
+    run.drive(
+        Duration::from_secs(10),
+        |_, _| {},
+        |events| events.last().is_some_and(|e| e.t > 3.5),
+    );
+    let edge = run.rt.edge("mic.audio", "vad.audio").unwrap();
+    let (dropped, peak) = (
+        edge.dropped(),
+        edge.counters
+            .peak_len
+            .load(std::sync::atomic::Ordering::Relaxed),
+    );
+    let events = run.finish();
+    // 1.5 s of 20 ms blocks is 75 blocks; the queue holds 4 of them.
+    assert!((60..=80).contains(&dropped), "dropped {dropped}");
+    assert!(peak <= 4, "queue grew to {peak}");
+    let reported: u64 = of(&events, "vad", "dropped")
+        .iter()
+        .filter(|e| e.get_str("edge") == Some("mic.audio -> vad.audio"))
+        .map(|e| e.get_f64("count").unwrap() as u64)
+        .sum();
+    assert_eq!(reported, dropped, "every drop is in the event log");
+}
+
+#[test]
+fn a_slow_consumer_behind_block_loses_nothing() {
+    let mut run = Run::start(parse(&mic_to_vad("fast", "block", 4)), stall_vad(0.5, 1.0));
+    let outcome = run.drive(Duration::from_secs(30), |_, _| {}, |_| false);
+    assert_eq!(outcome, Some(Outcome::SourceFinished));
+    let report = run.rt.report();
+    let edge = run.rt.edge("mic.audio", "vad.audio").unwrap();
+    assert_eq!(edge.dropped(), 0);
+    run.finish();
+    let (channels, _) = avatar::audio::wav::read_planar(&meeting_wav()).unwrap();
+    let blocks = (channels[0].len() as f64 / 320.0).ceil() as u64;
+    let vad = report.iter().find(|r| r.actor == "vad").unwrap();
+    let mic = report.iter().find(|r| r.actor == "mic").unwrap();
+    assert_eq!(mic.drops, 0, "the capture channel dropped nothing");
+    assert_eq!(
+        vad.messages_in, blocks,
+        "every block of the file reached the VAD"
+    );
+}
