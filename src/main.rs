@@ -125,6 +125,8 @@ enum BenchWhat {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// The base: turns of 5°, 45°, 90°, 180°, -135° over the simulated Kobuki, real time.
+    Base,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -416,6 +418,7 @@ fn bench(what: BenchWhat) -> Result<ExitCode, Failure> {
         BenchWhat::Audio { placements, seed } => {
             avatar::bench::audio::run(&avatar::bench::audio::Options { placements, seed })
         }
+        BenchWhat::Base => avatar::bench::base::run(),
     }
     .map_err(Failure)?;
     print!("{report}");

@@ -101,6 +101,8 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
         reader: None,
         last_status: None,
         last_heading_event: f64::NEG_INFINITY,
+        resumed: None,
+        garbage_reported: 0,
     }))
 }
 
@@ -111,6 +113,9 @@ pub struct BaseDriver {
     reader: Option<(SourceSender, JoinHandle<()>)>,
     last_status: Option<BaseStatus>,
     last_heading_event: f64,
+    /// A turn taken up again after a restart, to be announced with the first feedback.
+    resumed: Option<f64>,
+    garbage_reported: u64,
 }
 
 impl BaseDriver {
@@ -119,6 +124,7 @@ impl BaseDriver {
         match action {
             DriveAction::Spin(dps) => link.send(&kobuki::spin(dps.to_radians())),
             DriveAction::Stop(reason) => {
+                link.set_pending_turn(None);
                 let sent = link.send(&kobuki::spin(0.0));
                 let heading = self.core.last_feedback().map(|r| r.heading_deg);
                 out.event(
@@ -165,8 +171,18 @@ impl Behavior for BaseDriver {
         let stopper = link.clone();
         env.register_motor_stop(
             ctx.actor(),
-            Arc::new(move |why: &str| stopper.stop_motors(why)),
+            Arc::new(move |why: &str| {
+                if why != crate::runtime::CRASH_STOP {
+                    stopper.set_pending_turn(None);
+                }
+                stopper.stop_motors(why)
+            }),
         );
+        if let Some(target) = link.pending_turn() {
+            // A crash interrupted this turn: finish it, from the next feedback on.
+            self.core.turn_to(target);
+            self.resumed = Some(target);
+        }
         let sender = ctx.source("serial", 16, OverflowPolicy::DropOldest);
         let thread = link.spawn_reader(env, sender.clone())?;
         self.reader = Some((sender, thread));
@@ -182,6 +198,9 @@ impl Behavior for BaseDriver {
                     "base_turn",
                     fields! {"target_deg" => cmd.target_room_deg, "reason" => cmd.reason},
                 );
+                if let Some(link) = &self.link {
+                    link.set_pending_turn(Some(cmd.target_room_deg));
+                }
                 if let Some(action) = self.core.turn_to(cmd.target_room_deg) {
                     self.apply(cmd.t, action, out)?;
                 }
@@ -194,8 +213,20 @@ impl Behavior for BaseDriver {
                 wheel_drop,
                 cliff,
                 battery_v,
+                line_garbage_bytes,
                 ..
             }) => {
+                if let Some(target) = self.resumed.take() {
+                    out.event(t, "base_resume", fields! {"target_deg" => target});
+                }
+                if line_garbage_bytes > self.garbage_reported {
+                    out.event(
+                        t,
+                        "line_garbage",
+                        fields! {"bytes" => line_garbage_bytes - self.garbage_reported, "total" => line_garbage_bytes},
+                    );
+                    self.garbage_reported = line_garbage_bytes;
+                }
                 let flags_before = self.last_status.map(|s| (s.bumper, s.wheel_drop, s.cliff));
                 let action = self.core.on_sensors(SensorReading {
                     t,

@@ -95,7 +95,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     tdoa.max_window_s = p.or("max_window_s", tdoa.max_window_s);
     tdoa.max_listen_rate_dps = p.or("max_listen_rate_dps", tdoa.max_listen_rate_dps);
     tdoa.min_voiced_fraction = p.or("min_voiced_fraction", tdoa.min_voiced_fraction);
-    if !(tdoa.doa.band_hz.0 < tdoa.doa.band_hz.1) {
+    if tdoa.doa.band_hz.0 >= tdoa.doa.band_hz.1 || tdoa.doa.band_hz.0.is_nan() {
         p.reject("band_hz", "expected [low, high] with low < high");
     }
     if !(tdoa.doa.az_step_deg > 0.0 && tdoa.doa.az_step_deg <= 10.0) {

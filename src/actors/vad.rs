@@ -84,14 +84,12 @@ impl Behavior for Vad {
         self.verdicts.clear();
         self.core.push(a.t, &rows, &mut self.verdicts);
         for v in self.verdicts.drain(..) {
-            if v.edge != SegmentEdge::None {
-                if let Some(seg) = v.segment {
-                    out.event(
-                        v.t_end,
-                        "voice_segment",
-                        fields! {"edge" => v.edge, "segment" => seg.id, "start" => seg.start, "length_s" => seg.length_s, "speech_activity" => seg.speech_activity},
-                    );
-                }
+            if let (true, Some(seg)) = (v.edge != SegmentEdge::None, v.segment) {
+                out.event(
+                    v.t_end,
+                    "voice_segment",
+                    fields! {"edge" => v.edge, "segment" => seg.id, "start" => seg.start, "length_s" => seg.length_s, "speech_activity" => seg.speech_activity},
+                );
             }
             out.send(Message::Voice(v));
         }

@@ -340,7 +340,7 @@ mod tests {
                     t,
                     t_end: t + 0.016,
                     voiced,
-                    segment: voiced.then(|| VoicedSegment {
+                    segment: voiced.then_some(VoicedSegment {
                         id: 7,
                         start: 0.496,
                         length_s: t + 0.016 - 0.496,

@@ -28,6 +28,8 @@ pub struct SerialLink {
     port: Mutex<Box<dyn SerialPort>>,
     /// Gyro angle that is 0° in the room frame: the first reading after the link opened.
     gyro_offset: Mutex<Option<f64>>,
+    /// The turn in progress, kept here so that a driver restarted after a crash finishes it.
+    pending_turn: Mutex<Option<f64>>,
     sim: Option<Arc<SimKobuki>>,
 }
 
@@ -59,6 +61,7 @@ impl SerialLink {
             path: path.to_string(),
             port: Mutex::new(port),
             gyro_offset: Mutex::new(None),
+            pending_turn: Mutex::new(None),
             sim: None,
         })
     }
@@ -80,6 +83,14 @@ impl SerialLink {
             Ok(()) => tracing::info!(port = %self.path, "base stopped ({why})"),
             Err(e) => tracing::error!("could not stop the base ({why}): {e}"),
         }
+    }
+
+    pub fn set_pending_turn(&self, target_deg: Option<f64>) {
+        *self.pending_turn.lock().unwrap_or_else(|e| e.into_inner()) = target_deg;
+    }
+
+    pub fn pending_turn(&self) -> Option<f64> {
+        *self.pending_turn.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// The room-frame heading for a gyro angle; the first call fixes the frame.
@@ -165,6 +176,7 @@ impl FeedbackReader {
             let gyro_deg = inertial.angle as f64 / 100.0;
             self.ready.push_back(BaseFeedback::Sensors {
                 t: now,
+                line_garbage_bytes: self.decoder.stats.garbage_bytes,
                 heading_deg: self.link.room_heading(gyro_deg),
                 gyro_deg,
                 rate_dps: inertial.angle_rate as f64 / 100.0,

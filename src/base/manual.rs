@@ -59,6 +59,7 @@ impl Session {
             if let Some(BaseFeedback::Sensors {
                 t,
                 heading_deg,
+                line_garbage_bytes: _,
                 gyro_deg,
                 rate_dps,
                 bumper,
@@ -189,39 +190,96 @@ pub fn run(
             Ok(format!("spun {seconds} s at {dps}°/s: {}", describe(&r)))
         }
         BaseCommand::Turn { degrees } => {
-            let start = first.sensors.heading_deg;
-            let target = start + degrees;
-            let mut core = DriveCore::new(cfg);
-            core.turn_to(target);
-            let mut r = first;
-            let mut overshoot = 0.0f64;
-            loop {
-                if r.sensors.t - first.sensors.t > TURN_LIMIT_S {
-                    return Err(format!("the turn did not settle within {TURN_LIMIT_S} s"));
-                }
-                let progress = wrap_delta(r.sensors.heading_deg, start) * degrees.signum();
-                overshoot = overshoot.max(progress - degrees.abs());
-                match core.on_sensors(r.sensors) {
-                    Some(DriveAction::Spin(v)) => s.link.send(&kobuki::spin(v.to_radians()))?,
-                    Some(DriveAction::Stop(StopReason::TargetReached)) => {
-                        s.link.send(&kobuki::spin(0.0))?;
-                        let took = r.sensors.t - first.sensors.t;
-                        let err = wrap_delta(target, r.sensors.heading_deg);
-                        return Ok(format!(
-                            "turned {degrees}° in {took:.2} s: error {err:+.2}°, overshoot {:.2}°",
-                            overshoot.max(0.0)
-                        ));
-                    }
-                    Some(DriveAction::Stop(reason)) => {
-                        s.link.send(&kobuki::spin(0.0))?;
-                        return Err(format!("stopped early: {reason:?} ({})", describe(&r)));
-                    }
-                    None => {}
-                }
-                r = s.reading_soon()?;
-            }
+            let o = turn(&mut s, first, degrees, cfg)?;
+            Ok(format!(
+                "turned {degrees}° in {:.2} s: error {:+.2}° once still, overshoot {:.2}°",
+                o.settle_s, o.final_error_deg, o.overshoot_deg
+            ))
         }
     }
+}
+
+/// How a turn went.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TurnOutcome {
+    /// From the command to the driver's "target reached".
+    pub settle_s: f64,
+    /// Target minus heading once the base is still again.
+    pub final_error_deg: f64,
+    /// Furthest beyond the target, degrees (0 if it never went past).
+    pub overshoot_deg: f64,
+}
+
+fn turn(
+    s: &mut Session,
+    first: Reading,
+    degrees: f64,
+    cfg: DriveConfig,
+) -> Result<TurnOutcome, String> {
+    let start = first.sensors.heading_deg;
+    let target = start + degrees;
+    let mut core = DriveCore::new(cfg);
+    core.turn_to(target);
+    let mut r = first;
+    let mut overshoot = 0.0f64;
+    let progress = |h: f64| wrap_delta(h, start) * degrees.signum() - degrees.abs();
+    let settle_s = loop {
+        if r.sensors.t - first.sensors.t > TURN_LIMIT_S {
+            return Err(format!("the turn did not settle within {TURN_LIMIT_S} s"));
+        }
+        overshoot = overshoot.max(progress(r.sensors.heading_deg));
+        match core.on_sensors(r.sensors) {
+            Some(DriveAction::Spin(v)) => s.link.send(&kobuki::spin(v.to_radians()))?,
+            Some(DriveAction::Stop(StopReason::TargetReached)) => {
+                s.link.send(&kobuki::spin(0.0))?;
+                break r.sensors.t - first.sensors.t;
+            }
+            Some(DriveAction::Stop(reason)) => {
+                s.link.send(&kobuki::spin(0.0))?;
+                return Err(format!("stopped early: {reason:?} ({})", describe(&r)));
+            }
+            None => {}
+        }
+        r = s.reading_soon()?;
+    };
+    // Until still: the wheels take a moment to stop.
+    for _ in 0..25 {
+        r = s.reading_soon()?;
+        overshoot = overshoot.max(progress(r.sensors.heading_deg));
+        if r.sensors.rate_dps.abs() < 0.2 {
+            break;
+        }
+    }
+    Ok(TurnOutcome {
+        settle_s,
+        final_error_deg: wrap_delta(target, r.sensors.heading_deg),
+        overshoot_deg: overshoot.max(0.0),
+    })
+}
+
+/// Turns by each of `degrees` in turn on the base at `port` (a device, or "sim").
+pub fn measure_turns(
+    port: &str,
+    degrees: &[f64],
+    cfg: DriveConfig,
+) -> Result<Vec<TurnOutcome>, String> {
+    let env = Env::new();
+    let link = Arc::new(SerialLink::open(port, &env)?);
+    let reader = link.reader()?;
+    let (_tx, interrupt) = crossbeam_channel::bounded(1);
+    let mut s = Session {
+        env,
+        link,
+        reader,
+        interrupt,
+    };
+    degrees
+        .iter()
+        .map(|&d| {
+            let first = s.reading_soon()?;
+            turn(&mut s, first, d, cfg)
+        })
+        .collect()
 }
 
 fn safety(r: &Reading) -> Option<StopReason> {

@@ -2,3 +2,4 @@
 //! data. Benchmarks, not tests: they print medians and ratios from one run and assert nothing.
 
 pub mod audio;
+pub mod base;

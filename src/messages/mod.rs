@@ -231,6 +231,8 @@ pub enum BaseFeedback {
     /// A feedback packet; the heading is already in the room frame.
     Sensors {
         t: f64,
+        /// Bytes the decoder has thrown away so far (garbage, corrupt frames).
+        line_garbage_bytes: u64,
         heading_deg: f64,
         /// The gyro's own angle, before the room-frame offset.
         gyro_deg: f64,

@@ -39,14 +39,9 @@ impl Mailbox {
             return;
         }
         let waker = self.waker.lock().unwrap_or_else(|e| e.into_inner());
-        match waker.as_ref() {
-            // Stays scheduled while the actor is down; its next start drains everything.
-            None => {}
-            Some(w) => {
-                if !w.wake() {
-                    self.scheduled.store(false, Ordering::Release);
-                }
-            }
+        // With no waker the actor is down: it stays scheduled, and its next start drains.
+        if waker.as_ref().is_some_and(|w| !w.wake()) {
+            self.scheduled.store(false, Ordering::Release);
         }
     }
 

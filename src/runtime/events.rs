@@ -122,10 +122,14 @@ impl EventLog {
             fields,
         };
         tracing::debug!(target: "avatar::events", actor, event, t, fields = %serde_json::Value::Object(e.fields.clone()));
-        if let Some(w) = self.file.lock().unwrap_or_else(|e| e.into_inner()).as_mut() {
-            if let Err(err) = writeln!(w, "{}", e.to_json()) {
-                tracing::error!("cannot write the event log: {err}");
-            }
+        let written = self
+            .file
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .as_mut()
+            .map(|w| writeln!(w, "{}", e.to_json()));
+        if let Some(Err(err)) = written {
+            tracing::error!("cannot write the event log: {err}");
         }
         self.subscribers
             .lock()

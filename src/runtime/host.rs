@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 const DRAIN_BUDGET: usize = 64;
 
 /// What the runtime keeps for an actor's name across its instances.
+#[derive(Default)]
 pub struct Slot {
     pub mailbox: Arc<Mailbox>,
     pub inputs: RwLock<Vec<Arc<Edge>>>,
@@ -30,16 +31,6 @@ pub struct Slot {
 }
 
 impl Slot {
-    pub fn new() -> Self {
-        Slot {
-            mailbox: Arc::new(Mailbox::default()),
-            inputs: RwLock::new(Vec::new()),
-            sources: Mutex::new(Vec::new()),
-            routes: RwLock::new(Routes::new()),
-            stats: Arc::new(ActorStats::default()),
-        }
-    }
-
     /// Every edge whose queue this actor drains: its inputs and its capture sources.
     pub fn queues(&self) -> Vec<Arc<Edge>> {
         let mut all = self
@@ -231,13 +222,14 @@ impl Actor for Host {
     }
 
     fn stopped(&mut self, _ctx: &mut Context<Self>) {
-        if let Some(mut b) = self.behavior.take() {
-            if let Err(p) = catch_unwind(AssertUnwindSafe(|| {
+        let stopped = self.behavior.take().map(|mut b| {
+            catch_unwind(AssertUnwindSafe(|| {
                 b.stop();
                 drop(b);
-            })) {
-                tracing::error!(actor = %self.name, "panic while stopping: {}", panic_message(p.as_ref()));
-            }
+            }))
+        });
+        if let Some(Err(p)) = stopped {
+            tracing::error!(actor = %self.name, "panic while stopping: {}", panic_message(p.as_ref()));
         }
         self.report_exit();
     }

@@ -92,6 +92,10 @@ pub enum Lifecycle {
 }
 
 type MotorStop = Arc<dyn Fn(&str) + Send + Sync>;
+
+/// The `why` of a motor stop after its driver crashed: the only stop after which the driver's
+/// restart may take up the interrupted turn again.
+pub const CRASH_STOP: &str = "driver crashed";
 type ClockFn = Arc<dyn Fn() -> f64 + Send + Sync>;
 
 /// What every actor of one run shares: the event log, the shutdown flag, the motor stops,
@@ -339,7 +343,7 @@ impl Runtime {
         for a in &spec.actors {
             rt.actors.push(Running {
                 spec: a.clone(),
-                slot: Arc::new(Slot::new()),
+                slot: Arc::new(Slot::default()),
                 arbiter: new_arbiter(&a.name),
                 addr: None,
                 instance: 0,
@@ -587,7 +591,7 @@ impl Runtime {
                     return;
                 }
                 // A base driver that dies leaves its motors running: stop them before deciding.
-                self.env.stop_motors_of(&actor, "driver crashed");
+                self.env.stop_motors_of(&actor, CRASH_STOP);
                 tracing::warn!(actor = %actor, "crashed: {reason}");
                 self.env.events.lifecycle(
                     &actor,
@@ -772,7 +776,7 @@ impl Runtime {
                 }
                 None => reordered.push(Running {
                     spec: a.clone(),
-                    slot: Arc::new(Slot::new()),
+                    slot: Arc::new(Slot::default()),
                     arbiter: new_arbiter(&a.name),
                     addr: None,
                     instance: 0,
@@ -797,7 +801,6 @@ impl Runtime {
         self.faults = new
             .faults
             .iter()
-            .cloned()
             .map(|f| (f.clone(), f.at_s <= now))
             .collect();
         for i in 0..self.actors.len() {
@@ -857,15 +860,13 @@ impl Runtime {
             {
                 return Outcome::Interrupted;
             }
-            if let Some(d) = limits.duration_s {
-                if self.env.events.clock.now() >= d || self.env.events.wall() >= d {
-                    return Outcome::DurationElapsed;
-                }
+            let now = (self.env.events.clock.now(), self.env.events.wall());
+            if limits.duration_s.is_some_and(|d| now.0 >= d || now.1 >= d) {
+                return Outcome::DurationElapsed;
             }
-            if let (Some(w), Some(path)) = (watcher.as_mut(), limits.watch.as_ref()) {
-                if w.changed() {
-                    self.reload_file(path);
-                }
+            let changed = watcher.as_mut().is_some_and(|w| w.changed());
+            if let (true, Some(path)) = (changed, limits.watch.as_ref()) {
+                self.reload_file(path);
             }
         }
     }

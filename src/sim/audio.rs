@@ -266,10 +266,10 @@ impl AudioScene {
                             * fs
                     };
                     let (l0, l1) = (lead(&o0[m]), lead(&o1[m]));
-                    for k in 0..n {
+                    for (k, y) in out[m].iter_mut().enumerate() {
                         let l = l0 + (l1 - l0) * k as f64 / n as f64;
                         let x = (n0 + k) as f64 - (img.delay - l);
-                        out[m][k] += img.gain * self.sample(&track.dry, x);
+                        *y += img.gain * self.sample(&track.dry, x);
                     }
                 }
             }

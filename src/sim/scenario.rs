@@ -236,8 +236,12 @@ impl Scenario {
                     ),
                 );
             }
-            if let Some(face) = &s.face {
-                if crate::fixtures::face_image(face.get_ref()).is_err() {
+            if let Some(face) = s
+                .face
+                .as_ref()
+                .filter(|f| crate::fixtures::face_image(f.get_ref()).is_err())
+            {
+                {
                     err(
                         face.span(),
                         format!(

@@ -109,7 +109,7 @@ fn run_reloads_an_edited_file_restarting_only_what_changed() {
         )
     };
     std::fs::write(&file, with_rate(10)).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_avatar"))
+    let child = Command::new(env!("CARGO_BIN_EXE_avatar"))
         .args([
             "run",
             file.to_str().unwrap(),

@@ -1,6 +1,7 @@
 //! Integration tests, one binary: supervision, mailboxes, reload, pipeline files, the CLI, the
 //! base over a pseudo-terminal.
 
+mod base;
 mod cli;
 mod files;
 mod mailboxes;

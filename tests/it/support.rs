@@ -147,7 +147,6 @@ pub fn parse(text: &str) -> PipelineSpec {
 /// A running pipeline and every event it has produced so far.
 pub struct Run {
     pub rt: Runtime,
-    pub env: Arc<Env>,
     rx: crossbeam_channel::Receiver<Event>,
     pub events: Vec<Event>,
 }
@@ -166,7 +165,6 @@ impl Run {
         let rt = Runtime::start(spec, env.clone(), faults).unwrap_or_else(|e| panic!("{e}"));
         Run {
             rt,
-            env,
             rx,
             events: Vec::new(),
         }
