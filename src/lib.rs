@@ -16,3 +16,4 @@ pub mod messages;
 pub mod pipeline;
 pub mod runtime;
 pub mod sim;
+pub mod vision;

@@ -105,6 +105,21 @@ enum Command {
         #[command(subcommand)]
         what: BenchWhat,
     },
+    /// Faces on an image, a video or a folder of images: boxes, bearings, track ids, lip activity.
+    Faces {
+        path: PathBuf,
+        #[arg(long, value_enum, default_value_t = ModelArg::Yunet)]
+        model: ModelArg,
+        /// Horizontal field of view of the camera, degrees.
+        #[arg(long, default_value_t = 60.0)]
+        hfov: f64,
+        /// One JSON object per frame instead of a summary.
+        #[arg(long)]
+        json: bool,
+        /// Write every frame with its faces drawn into this folder.
+        #[arg(long)]
+        annotate: Option<PathBuf>,
+    },
     /// Check a Kobuki base by hand: status, turn, spin, stop.
     Base {
         /// Serial device of the base (for example /dev/kobuki), or "sim" for the simulated base.
@@ -127,6 +142,14 @@ enum BenchWhat {
     },
     /// The base: turns of 5°, 45°, 90°, 180°, -135° over the simulated Kobuki, real time.
     Base,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ModelArg {
+    /// YuNet (2023mar) through OpenCV DNN, with our decoder.
+    Yunet,
+    /// The paper's Haar cascade (frontal face, default).
+    Haar,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -186,6 +209,13 @@ fn main() -> ExitCode {
         Command::Check { file } => check(&file),
         Command::Base { port, action } => base(&port, action),
         Command::Bench { what } => bench(what),
+        Command::Faces {
+            path,
+            model,
+            hfov,
+            json,
+            annotate,
+        } => faces(&path, model, hfov, json, annotate),
         Command::Demo {
             scenario,
             pipeline,
@@ -551,6 +581,68 @@ fn eval(
         let mut rows = results.clone();
         rows.push(metrics::overall(&results));
         print!("{}", metrics::table(&rows));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn faces(
+    path: &Path,
+    model: ModelArg,
+    hfov: f64,
+    json: bool,
+    annotate: Option<PathBuf>,
+) -> Result<ExitCode, Failure> {
+    use avatar::vision::{detect::FaceModel, offline};
+    if !(hfov > 1.0 && hfov < 179.0) {
+        return Err(Failure(format!(
+            "--hfov {hfov}: expected a field of view between 1 and 179 degrees"
+        )));
+    }
+    let (model, file) = match model {
+        ModelArg::Yunet => (FaceModel::Yunet, "models/face_detection_yunet_2023mar.onnx"),
+        ModelArg::Haar => (
+            FaceModel::Haar,
+            "models/haarcascade_frontalface_default.xml",
+        ),
+    };
+    let opts = offline::Options {
+        model,
+        model_path: avatar::fixtures::path(file).map_err(Failure)?,
+        hfov_deg: hfov,
+        score_threshold: 0.6,
+        annotate,
+    };
+    let mut total = 0usize;
+    let frames = offline::analyse(path, &opts, |r| {
+        total += r.faces.len();
+        if json {
+            println!(
+                "{}",
+                serde_json::to_string(r).expect("plain numbers serialise")
+            );
+        } else if r.faces.is_empty() {
+            println!("frame {:>4} t={:>7.3}s: no face", r.frame, r.t);
+        } else {
+            let list: Vec<String> = r
+                .faces
+                .iter()
+                .map(|f| {
+                    let speaking = match f.speaking {
+                        Some(true) => " speaking",
+                        _ => "",
+                    };
+                    format!(
+                        "#{} at {:.1}° ({:.0}x{:.0} px, score {:.2}){speaking}",
+                        f.id, f.bearing_deg, f.w, f.h, f.score
+                    )
+                })
+                .collect();
+            println!("frame {:>4} t={:>7.3}s: {}", r.frame, r.t, list.join("; "));
+        }
+    })
+    .map_err(Failure)?;
+    if !json {
+        println!("{frames} frames, {total} faces");
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -1,0 +1,230 @@
+//! Face detection with OpenCV: YuNet through the DNN module (decoded by `yunet`), or the
+//! paper's Haar cascade as the baseline. Also the conversions between our [`Frame`]s and
+//! OpenCV's matrices, and image loading.
+
+use super::yunet::{self, Detection, StrideOutputs};
+use crate::messages::Frame;
+use opencv::core::{self, Mat, Rect, Scalar, Size, Vector};
+use opencv::prelude::*;
+use opencv::{dnn, imgcodecs, imgproc, objdetect};
+use std::path::Path;
+use std::sync::Arc;
+
+fn cv(what: &str) -> impl FnOnce(opencv::Error) -> String + '_ {
+    move |e| format!("{what}: {}", e.message)
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaceModel {
+    Yunet,
+    Haar,
+}
+
+/// Our frame as an OpenCV BGR matrix (a copy: OpenCV may keep it after we return).
+pub fn to_mat(f: &Frame) -> Result<Mat, String> {
+    let flat =
+        Mat::new_rows_cols_with_data(f.height as i32, (f.width * 3) as i32, f.bgr.as_slice())
+            .map_err(cv("frame"))?;
+    let bgr = flat.reshape(3, f.height as i32).map_err(cv("frame"))?;
+    bgr.try_clone().map_err(cv("frame"))
+}
+
+/// An OpenCV BGR matrix as our frame, stamped `t`.
+pub fn from_mat(m: &Mat, t: f64) -> Result<Frame, String> {
+    let m = if m.is_continuous() {
+        m.clone()
+    } else {
+        m.try_clone().map_err(cv("frame"))?
+    };
+    let bytes = m.data_bytes().map_err(cv("frame"))?.to_vec();
+    Ok(Frame {
+        t,
+        width: m.cols() as u32,
+        height: m.rows() as u32,
+        bgr: Arc::new(bytes),
+    })
+}
+
+/// Reads an image file as a frame.
+pub fn read_image(path: &Path, t: f64) -> Result<Frame, String> {
+    let m = imgcodecs::imread(path.to_string_lossy().as_ref(), imgcodecs::IMREAD_COLOR)
+        .map_err(cv("imread"))?;
+    if m.empty() {
+        return Err(format!("{}: not a readable image", path.display()));
+    }
+    from_mat(&m, t)
+}
+
+pub fn write_image(path: &Path, f: &Frame) -> Result<(), String> {
+    let m = to_mat(f)?;
+    match imgcodecs::imwrite(path.to_string_lossy().as_ref(), &m, &Vector::new()) {
+        Ok(true) => Ok(()),
+        Ok(false) => Err(format!("{}: could not write the image", path.display())),
+        Err(e) => Err(format!("{}: {}", path.display(), e.message)),
+    }
+}
+
+/// A detector of either kind; one OpenCV thread, as the 2-core budget assumes.
+pub enum FaceDetector {
+    Yunet {
+        net: dnn::Net,
+        names: Vector<String>,
+        score_threshold: f32,
+        nms_threshold: f32,
+    },
+    Haar(objdetect::CascadeClassifier),
+}
+
+impl FaceDetector {
+    pub fn open(model: FaceModel, path: &Path, score_threshold: f32) -> Result<Self, String> {
+        let _ = core::set_num_threads(1);
+        let p = path.to_string_lossy().into_owned();
+        if !path.is_file() {
+            return Err(format!(
+                "model file {p} is missing (run scripts/fetch-fixtures.sh)"
+            ));
+        }
+        match model {
+            FaceModel::Yunet => {
+                let mut net = dnn::read_net_from_onnx(&p)
+                    .map_err(|e| format!("YuNet model {p}: {}", e.message))?;
+                net.set_preferable_backend(dnn::DNN_BACKEND_OPENCV)
+                    .map_err(cv("dnn backend"))?;
+                net.set_preferable_target(dnn::DNN_TARGET_CPU)
+                    .map_err(cv("dnn target"))?;
+                let mut names = Vector::new();
+                for kind in ["cls", "obj", "bbox", "kps"] {
+                    for s in yunet::STRIDES {
+                        names.push(format!("{kind}_{s}").as_str());
+                    }
+                }
+                Ok(FaceDetector::Yunet {
+                    net,
+                    names,
+                    score_threshold,
+                    nms_threshold: 0.3,
+                })
+            }
+            FaceModel::Haar => {
+                let c = objdetect::CascadeClassifier::new(&p)
+                    .map_err(|e| format!("Haar cascade {p}: {}", e.message))?;
+                if c.empty().unwrap_or(true) {
+                    return Err(format!("Haar cascade {p}: not a cascade file"));
+                }
+                Ok(FaceDetector::Haar(c))
+            }
+        }
+    }
+
+    /// Faces in a BGR image, in its pixels.
+    pub fn detect(&mut self, bgr: &Mat) -> Result<Vec<Detection>, String> {
+        match self {
+            FaceDetector::Yunet {
+                net,
+                names,
+                score_threshold,
+                nms_threshold,
+            } => {
+                // Sides must be multiples of 32: pad right and bottom.
+                let (w, h) = (bgr.cols(), bgr.rows());
+                let (pw, ph) = ((w + 31) / 32 * 32, (h + 31) / 32 * 32);
+                let mut padded = Mat::default();
+                core::copy_make_border(
+                    bgr,
+                    &mut padded,
+                    0,
+                    ph - h,
+                    0,
+                    pw - w,
+                    core::BORDER_CONSTANT,
+                    Scalar::all(0.0),
+                )
+                .map_err(cv("pad"))?;
+                let blob = dnn::blob_from_image(
+                    &padded,
+                    1.0,
+                    Size::new(pw, ph),
+                    Scalar::all(0.0),
+                    false,
+                    false,
+                    core::CV_32F,
+                )
+                .map_err(cv("blob"))?;
+                net.set_input(&blob, "", 1.0, Scalar::default())
+                    .map_err(cv("dnn input"))?;
+                let mut outs: Vector<Mat> = Vector::new();
+                net.forward(&mut outs, names).map_err(cv("dnn forward"))?;
+                let mats = outs.to_vec();
+                if mats.len() != 12 {
+                    return Err(format!(
+                        "YuNet gave {} outputs, expected 12 (is this the 2023mar model?)",
+                        mats.len()
+                    ));
+                }
+                let owned: Vec<&[f32]> = mats
+                    .iter()
+                    .map(|m| m.data_typed::<f32>().unwrap_or(&[]))
+                    .collect();
+                let strides: Vec<StrideOutputs<'_>> = yunet::STRIDES
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &s)| StrideOutputs {
+                        stride: s,
+                        cls: owned[i],
+                        obj: owned[3 + i],
+                        bbox: owned[6 + i],
+                        kps: owned[9 + i],
+                    })
+                    .collect();
+                let dets = yunet::decode(&strides, pw as usize, *score_threshold);
+                Ok(yunet::nms(dets, *nms_threshold)
+                    .into_iter()
+                    .filter(|d| d.x < w as f32 && d.y < h as f32)
+                    .collect())
+            }
+            FaceDetector::Haar(cascade) => {
+                let mut gray = Mat::default();
+                imgproc::cvt_color(bgr, &mut gray, imgproc::COLOR_BGR2GRAY, 0)
+                    .map_err(cv("gray"))?;
+                let mut eq = Mat::default();
+                imgproc::equalize_hist(&gray, &mut eq).map_err(cv("equalize"))?;
+                let mut rects: Vector<Rect> = Vector::new();
+                cascade
+                    .detect_multi_scale(
+                        &eq,
+                        &mut rects,
+                        1.1,
+                        4,
+                        0,
+                        Size::new(24, 24),
+                        Size::new(0, 0),
+                    )
+                    .map_err(cv("haar"))?;
+                Ok(rects
+                    .iter()
+                    .map(|r| Detection {
+                        x: r.x as f32,
+                        y: r.y as f32,
+                        w: r.width as f32,
+                        h: r.height as f32,
+                        landmarks: [(0.0, 0.0); 5],
+                        score: 1.0,
+                    })
+                    .collect())
+            }
+        }
+    }
+
+    pub fn has_landmarks(&self) -> bool {
+        matches!(self, FaceDetector::Yunet { .. })
+    }
+}
+
+/// The grayscale pixels of a frame, row-major.
+pub fn gray_pixels(f: &Frame) -> Vec<u8> {
+    f.bgr
+        .chunks_exact(3)
+        .map(|p| ((p[0] as u32 * 29 + p[1] as u32 * 150 + p[2] as u32 * 77) >> 8) as u8)
+        .collect()
+}

@@ -1,0 +1,379 @@
+//! Who is speaking: lip activity per tracked face, in time with the microphones' voice activity.
+//! Pure over grayscale pixels and timestamps.
+//!
+//! Per face and frame, the mouth region (from YuNet's mouth corners, or the lower face for a
+//! box without landmarks) and the upper face are resampled into small patches that move with
+//! the face, so head motion is mostly undone; each patch is brightness-normalised. Mouth motion
+//! is the mean absolute change of the mouth patch since the last frame, divided by that of the
+//! upper face: a nod, a lighting flicker or camera shake moves both, speech moves the mouth.
+//! Over the last `window_s`, the speaking score is the correlation between that ratio and the
+//! share of voiced VAD frames in each frame's interval: a speaker's mouth moves when there is
+//! voice and rests in the pauses. Without voice activity wired in, the score is the ratio's
+//! z-score against the face's own history (motion alone; weaker, see README).
+
+use std::collections::{BTreeMap, VecDeque};
+
+const MOUTH_W: usize = 24;
+const MOUTH_H: usize = 12;
+const FACE_W: usize = 24;
+const FACE_H: usize = 16;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LipConfig {
+    pub window_s: f64,
+    /// Correlation (with voice) or z-score (without) above which a face is speaking.
+    pub threshold: f64,
+    /// Least share of voiced time in the window for anyone to be speaking.
+    pub min_voiced_share: f64,
+}
+
+impl Default for LipConfig {
+    fn default() -> Self {
+        LipConfig {
+            window_s: 1.5,
+            threshold: 0.3,
+            min_voiced_share: 0.15,
+        }
+    }
+}
+
+/// A grayscale image.
+pub struct Gray<'a> {
+    pub width: usize,
+    pub height: usize,
+    pub pixels: &'a [u8],
+}
+
+impl Gray<'_> {
+    fn at(&self, x: f32, y: f32) -> f32 {
+        let x = x.clamp(0.0, (self.width - 1) as f32);
+        let y = y.clamp(0.0, (self.height - 1) as f32);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let p = |xx: usize, yy: usize| self.pixels[yy * self.width + xx] as f32;
+        (p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx) * (1.0 - fy)
+            + (p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx) * fy
+    }
+
+    /// The region centred at (cx, cy), `w` × `h` pixels, resampled to `pw` × `ph` and
+    /// normalised to zero mean and unit spread.
+    fn patch(&self, cx: f32, cy: f32, w: f32, h: f32, pw: usize, ph: usize) -> Vec<f32> {
+        let mut p = Vec::with_capacity(pw * ph);
+        for j in 0..ph {
+            for i in 0..pw {
+                let x = cx - w / 2.0 + (i as f32 + 0.5) * w / pw as f32;
+                let y = cy - h / 2.0 + (j as f32 + 0.5) * h / ph as f32;
+                p.push(self.at(x, y));
+            }
+        }
+        let mean = p.iter().sum::<f32>() / p.len() as f32;
+        let sd = (p.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / p.len() as f32)
+            .sqrt()
+            .max(4.0);
+        p.iter_mut().for_each(|v| *v = (*v - mean) / sd);
+        p
+    }
+}
+
+/// A face to judge in one frame: its track id, box, and landmarks when the detector gave them.
+#[derive(Clone, Copy, Debug)]
+pub struct FaceObservation {
+    pub id: u64,
+    pub x: f32,
+    pub y: f32,
+    pub w: f32,
+    pub h: f32,
+    pub landmarks: Option<[(f32, f32); 5]>,
+}
+
+struct FaceState {
+    mouth: Vec<f32>,
+    upper: Vec<f32>,
+    /// (capture time, mouth motion / face motion).
+    ratios: VecDeque<(f64, f64)>,
+    /// Long-run statistics of the ratio, for the motion-only score.
+    mean: f64,
+    var: f64,
+    seen: u64,
+}
+
+pub struct LipCore {
+    cfg: LipConfig,
+    faces: BTreeMap<u64, FaceState>,
+    /// (start, end, voiced) of recent VAD frames.
+    voice: VecDeque<(f64, f64, bool)>,
+    voice_wired: bool,
+    last_t: Option<f64>,
+}
+
+fn mean_abs_diff(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() as f64)
+        .sum::<f64>()
+        / a.len().max(1) as f64
+}
+
+fn correlation(x: &[f64], y: &[f64]) -> Option<f64> {
+    let n = x.len() as f64;
+    if x.len() < 4 {
+        return None;
+    }
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in x.iter().zip(y) {
+        sxy += (a - mx) * (b - my);
+        sxx += (a - mx).powi(2);
+        syy += (b - my).powi(2);
+    }
+    (sxx > 1e-12 && syy > 1e-12).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// A face's verdict for one frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LipVerdict {
+    pub id: u64,
+    pub score: f64,
+    pub speaking: bool,
+}
+
+impl LipCore {
+    pub fn new(cfg: LipConfig) -> Self {
+        LipCore {
+            cfg,
+            faces: BTreeMap::new(),
+            voice: VecDeque::new(),
+            voice_wired: false,
+            last_t: None,
+        }
+    }
+
+    /// A VAD frame `[t, t_end)`.
+    pub fn on_voice(&mut self, t: f64, t_end: f64, voiced: bool) {
+        self.voice_wired = true;
+        self.voice.push_back((t, t_end, voiced));
+        while self
+            .voice
+            .front()
+            .is_some_and(|v| t_end - v.1 > self.cfg.window_s * 2.0 + 1.0)
+        {
+            self.voice.pop_front();
+        }
+    }
+
+    /// Share of voiced time in `[t0, t1)`.
+    fn voiced_share(&self, t0: f64, t1: f64) -> f64 {
+        let (mut voiced, mut total) = (0.0, 0.0);
+        for &(a, b, v) in &self.voice {
+            let overlap = (b.min(t1) - a.max(t0)).max(0.0);
+            total += overlap;
+            if v {
+                voiced += overlap;
+            }
+        }
+        if total > 0.0 { voiced / total } else { 0.0 }
+    }
+
+    fn regions(f: &FaceObservation) -> ((f32, f32, f32, f32), (f32, f32, f32, f32)) {
+        match f.landmarks {
+            Some(l) => {
+                let (rm, lm, nose) = (l[3], l[4], l[2]);
+                let span = ((lm.0 - rm.0).powi(2) + (lm.1 - rm.1).powi(2))
+                    .sqrt()
+                    .max(4.0);
+                let mouth = (
+                    (rm.0 + lm.0) / 2.0,
+                    (rm.1 + lm.1) / 2.0 + 0.1 * span,
+                    1.5 * span,
+                    0.9 * span,
+                );
+                let eyes = ((l[0].0 + l[1].0) / 2.0, (l[0].1 + l[1].1) / 2.0);
+                let upper = (
+                    (eyes.0 + nose.0) / 2.0,
+                    (eyes.1 + nose.1) / 2.0,
+                    2.2 * span,
+                    1.4 * span,
+                );
+                (mouth, upper)
+            }
+            None => (
+                (f.x + 0.5 * f.w, f.y + 0.8 * f.h, 0.5 * f.w, 0.25 * f.h),
+                (f.x + 0.5 * f.w, f.y + 0.4 * f.h, 0.7 * f.w, 0.4 * f.h),
+            ),
+        }
+    }
+
+    /// One frame at capture time `t`: a verdict per face.
+    pub fn on_frame(
+        &mut self,
+        t: f64,
+        image: &Gray<'_>,
+        faces: &[FaceObservation],
+    ) -> Vec<LipVerdict> {
+        let dt = self.last_t.map_or(0.1, |p| (t - p).clamp(0.01, 0.5));
+        self.last_t = Some(t);
+        let seen: Vec<u64> = faces.iter().map(|f| f.id).collect();
+        self.faces.retain(|id, _| seen.contains(id));
+        let window = self.cfg.window_s;
+        let mut out = Vec::with_capacity(faces.len());
+        for f in faces {
+            let (m, u) = Self::regions(f);
+            let mouth = image.patch(m.0, m.1, m.2, m.3, MOUTH_W, MOUTH_H);
+            let upper = image.patch(u.0, u.1, u.2, u.3, FACE_W, FACE_H);
+            let state = self.faces.entry(f.id).or_insert_with(|| FaceState {
+                mouth: mouth.clone(),
+                upper: upper.clone(),
+                ratios: VecDeque::new(),
+                mean: 0.0,
+                var: 0.0,
+                seen: 0,
+            });
+            let mouth_motion = mean_abs_diff(&mouth, &state.mouth);
+            let face_motion = mean_abs_diff(&upper, &state.upper);
+            state.mouth = mouth;
+            state.upper = upper;
+            let ratio = mouth_motion / (face_motion + 0.05);
+            state.ratios.push_back((t, ratio));
+            while state.ratios.front().is_some_and(|r| t - r.0 > window) {
+                state.ratios.pop_front();
+            }
+            state.seen += 1;
+            let k = state.seen as f64;
+            let delta = ratio - state.mean;
+            state.mean += delta / k;
+            state.var += (delta * (ratio - state.mean) - state.var) / k;
+            out.push((f.id, ratio));
+        }
+        let mut verdicts = Vec::with_capacity(out.len());
+        let window_share = self.voiced_share(t - window, t);
+        for (id, ratio) in out {
+            let state = &self.faces[&id];
+            let score = if self.voice_wired {
+                let times: Vec<f64> = state.ratios.iter().map(|r| r.0).collect();
+                let xs: Vec<f64> = state.ratios.iter().map(|r| r.1).collect();
+                let ys: Vec<f64> = times
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &tt)| {
+                        let start = if i == 0 { tt - dt } else { times[i - 1] };
+                        self.voiced_share(start, tt)
+                    })
+                    .collect();
+                correlation(&xs, &ys).unwrap_or(0.0)
+            } else {
+                (ratio - state.mean) / state.var.sqrt().max(1e-6)
+            };
+            let voiced_enough = !self.voice_wired || window_share >= self.cfg.min_voiced_share;
+            verdicts.push(LipVerdict {
+                id,
+                score,
+                speaking: voiced_enough && score >= self.cfg.threshold,
+            });
+        }
+        verdicts
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 200 × 120 gray image with two textured "faces"; face 1's mouth opens when `open`.
+    fn frame(open1: f32, shake: f32) -> Vec<u8> {
+        let (w, h) = (200usize, 120usize);
+        let mut px = vec![90u8; w * h];
+        for (fi, x0) in [(1usize, 20.0f32), (2, 120.0)] {
+            for y in 0..80 {
+                for x in 0..60 {
+                    let xx = (x as f32 + x0 + shake) as usize;
+                    let yy = y + 20;
+                    // Skin texture, eyes and a mouth slot whose height changes.
+                    let mut v = 150.0 + 20.0 * ((x as f32 * 0.7).sin() * (y as f32 * 0.5).cos());
+                    if (18..24).contains(&y) && ((12..22).contains(&x) || (38..48).contains(&x)) {
+                        v = 40.0;
+                    }
+                    let opening = if fi == 1 { open1 } else { 0.0 };
+                    if (20..40).contains(&x)
+                        && (y as f32) >= 60.0
+                        && (y as f32) < 62.0 + 10.0 * opening
+                    {
+                        v = 30.0;
+                    }
+                    if xx < w && yy < h {
+                        px[yy * w + xx] = v as u8;
+                    }
+                }
+            }
+        }
+        px
+    }
+
+    fn faces(shake: f32) -> Vec<FaceObservation> {
+        [(1u64, 20.0f32), (2, 120.0)]
+            .iter()
+            .map(|&(id, x)| FaceObservation {
+                id,
+                x: x + shake,
+                y: 20.0,
+                w: 60.0,
+                h: 80.0,
+                landmarks: None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_face_whose_mouth_moves_with_the_voice_is_the_speaker() {
+        let mut core = LipCore::new(LipConfig::default());
+        let mut last = Vec::new();
+        for k in 0..40 {
+            let t = k as f64 * 0.1;
+            // Voice in bursts of 0.3 s on, 0.2 s off; the speaker's mouth moves only then, and
+            // the whole view shakes a little all the time.
+            let voiced = (k % 5) < 3;
+            core.on_voice(t - 0.1, t, voiced);
+            let open = if voiced {
+                ((k * 7) % 3) as f32 / 2.0
+            } else {
+                0.0
+            };
+            let shake = ((k * 13) % 3) as f32 - 1.0;
+            let px = frame(open, shake);
+            last = core.on_frame(
+                t,
+                &Gray {
+                    width: 200,
+                    height: 120,
+                    pixels: &px,
+                },
+                &faces(shake),
+            );
+        }
+        let speaker = last.iter().find(|v| v.id == 1).unwrap();
+        let still = last.iter().find(|v| v.id == 2).unwrap();
+        assert!(speaker.speaking && speaker.score > 0.5, "{speaker:?}");
+        assert!(!still.speaking, "{still:?}");
+    }
+
+    #[test]
+    fn nobody_speaks_in_silence_even_if_a_mouth_moves() {
+        let mut core = LipCore::new(LipConfig::default());
+        let mut last = Vec::new();
+        for k in 0..30 {
+            let t = k as f64 * 0.1;
+            core.on_voice(t - 0.1, t, false);
+            let px = frame((k % 2) as f32, 0.0);
+            last = core.on_frame(
+                t,
+                &Gray {
+                    width: 200,
+                    height: 120,
+                    pixels: &px,
+                },
+                &faces(0.0),
+            );
+        }
+        assert!(last.iter().all(|v| !v.speaking), "{last:?}");
+    }
+}
