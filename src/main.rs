@@ -609,7 +609,7 @@ fn faces(
         model,
         model_path: avatar::fixtures::path(file).map_err(Failure)?,
         hfov_deg: hfov,
-        score_threshold: 0.6,
+        score_threshold: 0.8,
         annotate,
     };
     let mut total = 0usize;

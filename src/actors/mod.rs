@@ -3,7 +3,10 @@
 
 pub mod attention_fsm;
 pub mod base_driver;
+pub mod camera_capture;
 pub mod clusterer;
+pub mod face_detector;
+pub mod lip_detector;
 pub mod mic_capture;
 pub mod rule_gate;
 pub mod tdoa;
@@ -18,6 +21,9 @@ pub static KINDS: &[KindSpec] = &[
     tdoa::KIND,
     clusterer::KIND,
     rule_gate::KIND,
+    camera_capture::KIND,
+    face_detector::KIND,
+    lip_detector::KIND,
     attention_fsm::KIND,
     base_driver::KIND,
 ];

@@ -209,6 +209,22 @@ impl AudioScene {
         })
     }
 
+    /// How loud person `track` speaks around simulated time `t`: the RMS of their dry voice over
+    /// ±50 ms, relative to a voice's usual level (0 in silence, about 1 while talking).
+    pub fn envelope(&self, track: usize, t: f64) -> f32 {
+        let Some(tr) = self.tracks.get(track) else {
+            return 0.0;
+        };
+        let fs = SAMPLE_RATE as f64;
+        let (a, b) = (
+            ((t - 0.05) * fs).max(0.0) as usize,
+            ((t + 0.05) * fs) as usize,
+        );
+        let slice = &tr.dry[a.min(tr.dry.len())..b.min(tr.dry.len())];
+        let rms = (slice.iter().map(|x| x * x).sum::<f32>() / slice.len().max(1) as f32).sqrt();
+        rms / (VOICE_RMS * 0.7)
+    }
+
     pub fn len(&self) -> usize {
         self.background.first().map_or(0, Vec::len)
     }

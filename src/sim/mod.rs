@@ -6,4 +6,5 @@ pub mod clock;
 pub mod kobuki;
 pub mod room;
 pub mod scenario;
+pub mod video;
 pub mod world;

@@ -10,6 +10,7 @@ use super::audio::{AudioScene, SAMPLE_RATE};
 use super::clock::SimClock;
 use super::kobuki::{SimKobuki, SimKobukiConfig};
 use super::scenario::Scenario;
+use super::video::VideoScene;
 use crate::audio::geometry::ArrayGeometry;
 use crate::messages::{AudioFrame, Message};
 use crate::runtime::Env;
@@ -26,6 +27,7 @@ pub struct World {
     pub clock: SimClock,
     pub kobuki: Arc<SimKobuki>,
     pub audio: AudioScene,
+    pub video: VideoScene,
 }
 
 impl World {
@@ -37,6 +39,7 @@ impl World {
         speed: f64,
     ) -> Result<World, String> {
         let audio = AudioScene::build(&scenario, geometry)?;
+        let video = VideoScene::build(&scenario)?;
         let clock = SimClock::new(speed);
         let kobuki = Arc::new(SimKobuki::start(
             SimKobukiConfig {
@@ -50,6 +53,7 @@ impl World {
             clock,
             kobuki,
             audio,
+            video,
         })
     }
 
@@ -109,4 +113,32 @@ pub fn spawn_mic(
             }
         })
         .map_err(|e| format!("cannot start the simulated microphones: {e}"))
+}
+
+/// The capture thread of `camera_capture` with `source = "sim"`: the world's view at `fps`.
+pub fn spawn_camera(
+    env: &Arc<Env>,
+    fps: f64,
+    sender: SourceSender,
+) -> Result<JoinHandle<()>, String> {
+    let world = env
+        .get::<World>(WORLD)
+        .ok_or("source = \"sim\" needs the simulated meeting: run the pipeline with `avatar demo` or `avatar eval`")?;
+    std::thread::Builder::new()
+        .name("camera-sim".into())
+        .spawn(move || {
+            let period = 1.0 / fps;
+            let mut k = (world.clock.now() / period).ceil() as u64;
+            while !sender.is_closed() {
+                let t = k as f64 * period;
+                if t >= world.scenario.duration_s {
+                    return;
+                }
+                world.clock.sleep_until(t);
+                let (heading, _) = world.kobuki.heading_at(t);
+                sender.send(Message::Frame(world.video.render(t, heading, &world.audio)));
+                k += 1;
+            }
+        })
+        .map_err(|e| format!("cannot start the simulated camera: {e}"))
 }

@@ -72,12 +72,20 @@ pub enum FaceDetector {
         names: Vector<String>,
         score_threshold: f32,
         nms_threshold: f32,
+        /// The image is shrunk by this before the network sees it (speed; faces at meeting
+        /// distances stay well above YuNet's smallest size).
+        scale: f32,
     },
     Haar(objdetect::CascadeClassifier),
 }
 
 impl FaceDetector {
-    pub fn open(model: FaceModel, path: &Path, score_threshold: f32) -> Result<Self, String> {
+    pub fn open(
+        model: FaceModel,
+        path: &Path,
+        score_threshold: f32,
+        scale: f32,
+    ) -> Result<Self, String> {
         let _ = core::set_num_threads(1);
         let p = path.to_string_lossy().into_owned();
         if !path.is_file() {
@@ -104,6 +112,7 @@ impl FaceDetector {
                     names,
                     score_threshold,
                     nms_threshold: 0.3,
+                    scale: scale.clamp(0.1, 1.0),
                 })
             }
             FaceModel::Haar => {
@@ -125,9 +134,24 @@ impl FaceDetector {
                 names,
                 score_threshold,
                 nms_threshold,
+                scale,
             } => {
+                let shrunk;
+                let input = if *scale < 1.0 {
+                    let mut small = Mat::default();
+                    let size = Size::new(
+                        (bgr.cols() as f32 * *scale).round() as i32,
+                        (bgr.rows() as f32 * *scale).round() as i32,
+                    );
+                    imgproc::resize(bgr, &mut small, size, 0.0, 0.0, imgproc::INTER_AREA)
+                        .map_err(cv("resize"))?;
+                    shrunk = small;
+                    &shrunk
+                } else {
+                    bgr
+                };
                 // Sides must be multiples of 32: pad right and bottom.
-                let (w, h) = (bgr.cols(), bgr.rows());
+                let (w, h) = (input.cols(), input.rows());
                 let (pw, ph) = ((w + 31) / 32 * 32, (h + 31) / 32 * 32);
                 let mut padded = Mat::default();
                 core::copy_make_border(
@@ -178,9 +202,18 @@ impl FaceDetector {
                     })
                     .collect();
                 let dets = yunet::decode(&strides, pw as usize, *score_threshold);
+                let back = 1.0 / *scale;
                 Ok(yunet::nms(dets, *nms_threshold)
                     .into_iter()
                     .filter(|d| d.x < w as f32 && d.y < h as f32)
+                    .map(|d| Detection {
+                        x: d.x * back,
+                        y: d.y * back,
+                        w: d.w * back,
+                        h: d.h * back,
+                        landmarks: d.landmarks.map(|(x, y)| (x * back, y * back)),
+                        score: d.score,
+                    })
                     .collect())
             }
             FaceDetector::Haar(cascade) => {

@@ -6,9 +6,11 @@
 //! the face, so head motion is mostly undone; each patch is brightness-normalised. Mouth motion
 //! is the mean absolute change of the mouth patch since the last frame, divided by that of the
 //! upper face: a nod, a lighting flicker or camera shake moves both, speech moves the mouth.
-//! Over the last `window_s`, the speaking score is the correlation between that ratio and the
-//! share of voiced VAD frames in each frame's interval: a speaker's mouth moves when there is
-//! voice and rests in the pauses. Without voice activity wired in, the score is the ratio's
+//! Over the last `window_s`, the speaking score is how much of that ratio moves with the share
+//! of voiced VAD frames in each frame's interval (their covariance, over the voice's spread and
+//! the face's usual ratio): a speaker's mouth moves when there is voice and rests in the pauses,
+//! while a still mouth only covaries with the voice by chance, and a plain correlation of its
+//! noise with the voice is often large. Without voice activity wired in, the score is the ratio's
 //! z-score against the face's own history (motion alone; weaker, see README).
 
 use std::collections::{BTreeMap, VecDeque};
@@ -21,7 +23,7 @@ const FACE_H: usize = 16;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LipConfig {
     pub window_s: f64,
-    /// Correlation (with voice) or z-score (without) above which a face is speaking.
+    /// Voice-locked motion (with voice) or z-score (without) above which a face is speaking.
     pub threshold: f64,
     /// Least share of voiced time in the window for anyone to be speaking.
     pub min_voiced_share: f64,
@@ -76,6 +78,8 @@ impl Gray<'_> {
     }
 }
 
+type Region = (f32, f32, f32, f32);
+
 /// A face to judge in one frame: its track id, box, and landmarks when the detector gave them.
 #[derive(Clone, Copy, Debug)]
 pub struct FaceObservation {
@@ -115,19 +119,23 @@ fn mean_abs_diff(a: &[f32], b: &[f32]) -> f64 {
         / a.len().max(1) as f64
 }
 
-fn correlation(x: &[f64], y: &[f64]) -> Option<f64> {
-    let n = x.len() as f64;
+/// How much of `x` moves with `y`: cov(x, y) / (σ_y · `scale`). With `scale` the usual level of
+/// `x`, a mouth that opens with the voice scores near 1, a still one a few hundredths (chance
+/// covariance of its noise), a mouth moving against the voice below 0.
+fn locked_motion(x: &[f64], y: &[f64], scale: f64) -> Option<f64> {
     if x.len() < 4 {
         return None;
     }
+    let n = x.len() as f64;
     let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
-    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-    for (a, b) in x.iter().zip(y) {
-        sxy += (a - mx) * (b - my);
-        sxx += (a - mx).powi(2);
-        syy += (b - my).powi(2);
-    }
-    (sxx > 1e-12 && syy > 1e-12).then(|| sxy / (sxx * syy).sqrt())
+    let cov = x
+        .iter()
+        .zip(y)
+        .map(|(a, b)| (a - mx) * (b - my))
+        .sum::<f64>()
+        / n;
+    let sy = (y.iter().map(|b| (b - my).powi(2)).sum::<f64>() / n).sqrt();
+    (sy > 1e-6 && scale > 1e-9).then(|| cov / (sy * scale))
 }
 
 /// A face's verdict for one frame.
@@ -175,7 +183,8 @@ impl LipCore {
         if total > 0.0 { voiced / total } else { 0.0 }
     }
 
-    fn regions(f: &FaceObservation) -> ((f32, f32, f32, f32), (f32, f32, f32, f32)) {
+    /// The mouth and upper-face regions, each (center x, center y, width, height).
+    fn regions(f: &FaceObservation) -> (Region, Region) {
         match f.landmarks {
             Some(l) => {
                 let (rm, lm, nose) = (l[3], l[4], l[2]);
@@ -260,7 +269,7 @@ impl LipCore {
                         self.voiced_share(start, tt)
                     })
                     .collect();
-                correlation(&xs, &ys).unwrap_or(0.0)
+                locked_motion(&xs, &ys, state.mean).unwrap_or(0.0)
             } else {
                 (ratio - state.mean) / state.var.sqrt().max(1e-6)
             };
@@ -352,8 +361,8 @@ mod tests {
         }
         let speaker = last.iter().find(|v| v.id == 1).unwrap();
         let still = last.iter().find(|v| v.id == 2).unwrap();
-        assert!(speaker.speaking && speaker.score > 0.5, "{speaker:?}");
-        assert!(!still.speaking, "{still:?}");
+        assert!(speaker.speaking && speaker.score > 0.3, "{speaker:?}");
+        assert!(!still.speaking && still.score < 0.15, "{still:?}");
     }
 
     #[test]

@@ -98,7 +98,7 @@ pub fn analyse(
     opts: &Options,
     mut each: impl FnMut(&FrameReport),
 ) -> Result<usize, String> {
-    let mut detector = FaceDetector::open(opts.model, &opts.model_path, opts.score_threshold)?;
+    let mut detector = FaceDetector::open(opts.model, &opts.model_path, opts.score_threshold, 1.0)?;
     let mut tracker = FaceTracker::new(0.3, 3);
     let mut lips = LipCore::new(LipConfig::default());
     if let Some(dir) = &opts.annotate {

@@ -7,3 +7,4 @@ mod files;
 mod mailboxes;
 mod supervision;
 mod support;
+mod vision;

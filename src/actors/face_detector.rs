@@ -1,0 +1,161 @@
+//! FaceDetector: faces in each frame (YuNet, or the paper's Haar cascade), with stable track
+//! ids and the bearing of each face's center. Each processed frame is a `faces` event.
+
+use crate::fields;
+use crate::messages::{Face, Faces, Message, MessageKind};
+use crate::pipeline::params::Params;
+use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::behavior::{Behavior, Outbox, StartContext};
+use crate::vision::detect::{self, FaceDetector as Detector, FaceModel};
+use crate::vision::track::{FaceTracker, bearing_deg};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+pub const KIND: KindSpec = KindSpec {
+    name: "face_detector",
+    summary: "faces per frame (YuNet or Haar), tracked, with bearings",
+    inputs: &[PortSpec {
+        name: "frame",
+        kind: MessageKind::Frame,
+        required: true,
+    }],
+    outputs: &[PortSpec {
+        name: "faces",
+        kind: MessageKind::Faces,
+        required: false,
+    }],
+    rate: Some(RateSpec {
+        default_hz: 10.0,
+        min_hz: 1.0,
+        max_hz: 30.0,
+        meaning: "frames processed per second (frames coming faster are skipped)",
+        bounded_by_input: Some("frame"),
+    }),
+    parse,
+    build,
+};
+
+#[derive(Clone, Debug)]
+pub struct DetectorConfig {
+    pub model: FaceModel,
+    pub model_path: PathBuf,
+    pub hfov_deg: f64,
+    pub score_threshold: f32,
+    /// YuNet sees the frame shrunk by this.
+    pub input_scale: f32,
+    pub period_s: f64,
+}
+
+fn default_model_file(model: FaceModel) -> &'static str {
+    match model {
+        FaceModel::Yunet => "models/face_detection_yunet_2023mar.onnx",
+        FaceModel::Haar => "models/haarcascade_frontalface_default.xml",
+    }
+}
+
+fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
+    let model = p.or("model", FaceModel::Yunet);
+    let model_path = match p.optional::<String>("model_path") {
+        Some(path) => ctx.resolve(&path),
+        None => crate::fixtures::cache_dir().join(default_model_file(model)),
+    };
+    let hfov_deg = p.or("hfov_deg", 60.0);
+    if !(hfov_deg > 1.0 && hfov_deg < 179.0) {
+        p.reject(
+            "hfov_deg",
+            "expected a field of view between 1 and 179 degrees",
+        );
+    }
+    Some(Arc::new(DetectorConfig {
+        model,
+        model_path,
+        hfov_deg,
+        score_threshold: p.or("score_threshold", 0.8),
+        input_scale: p.or("input_scale", 0.5),
+        period_s: 1.0 / ctx.rate_hz,
+    }))
+}
+
+fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
+    Ok(Box::new(FaceDetectorActor {
+        cfg: spec.config::<DetectorConfig>().clone(),
+        detector: None,
+        tracker: FaceTracker::new(0.3, 3),
+        last_t: f64::NEG_INFINITY,
+    }))
+}
+
+pub struct FaceDetectorActor {
+    cfg: DetectorConfig,
+    detector: Option<Detector>,
+    tracker: FaceTracker,
+    last_t: f64,
+}
+
+impl Behavior for FaceDetectorActor {
+    fn start(&mut self, _ctx: &mut StartContext<'_>) -> Result<(), String> {
+        self.detector = Some(Detector::open(
+            self.cfg.model,
+            &self.cfg.model_path,
+            self.cfg.score_threshold,
+            self.cfg.input_scale,
+        )?);
+        Ok(())
+    }
+
+    fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
+        let Message::Frame(frame) = msg else {
+            return Ok(());
+        };
+        // Honour the rate: a frame closer than one period to the last processed one waits out.
+        if frame.t - self.last_t < self.cfg.period_s * 0.9 {
+            return Ok(());
+        }
+        self.last_t = frame.t;
+        let detector = self.detector.as_mut().ok_or("the detector is not open")?;
+        let dets = detector.detect(&detect::to_mat(&frame)?)?;
+        let ids = self.tracker.update(
+            &dets
+                .iter()
+                .map(|d| (d.x, d.y, d.w, d.h))
+                .collect::<Vec<_>>(),
+        );
+        let landmarks = detector.has_landmarks();
+        let faces: Vec<Face> = dets
+            .iter()
+            .zip(ids)
+            .map(|(d, id)| Face {
+                id,
+                x: d.x,
+                y: d.y,
+                w: d.w,
+                h: d.h,
+                landmarks: landmarks.then_some(d.landmarks),
+                score: d.score,
+                bearing_deg: bearing_deg(
+                    (d.x + d.w / 2.0) as f64,
+                    frame.width as f64,
+                    self.cfg.hfov_deg,
+                ),
+            })
+            .collect();
+        let summary: Vec<serde_json::Value> = faces
+            .iter()
+            .map(
+                |f| serde_json::json!({"id": f.id, "bearing_deg": f.bearing_deg, "score": f.score}),
+            )
+            .collect();
+        out.event(
+            frame.t,
+            "faces",
+            fields! {"count" => faces.len(), "faces" => summary},
+        );
+        out.send(Message::Faces(Faces {
+            t: frame.t,
+            width: frame.width,
+            height: frame.height,
+            faces,
+        }));
+        Ok(())
+    }
+}

@@ -1,0 +1,96 @@
+//! The vision chain against known ground truth: faces in the fixture photos, none in the
+//! face-free ones, and the bearing of faces placed at known directions in the simulated view.
+
+use avatar::sim::scenario::Scenario;
+use avatar::sim::video::VideoScene;
+use avatar::vision::detect::{self, FaceDetector, FaceModel};
+use avatar::vision::track::bearing_deg;
+
+fn detector(model: FaceModel, scale: f32) -> FaceDetector {
+    let file = match model {
+        FaceModel::Yunet => "models/face_detection_yunet_2023mar.onnx",
+        FaceModel::Haar => "models/haarcascade_frontalface_default.xml",
+    };
+    FaceDetector::open(model, &avatar::fixtures::path(file).unwrap(), 0.8, scale).unwrap()
+}
+
+fn count_faces(d: &mut FaceDetector, set: &str) -> Vec<(String, usize)> {
+    let dir = avatar::fixtures::cache_dir().join(set);
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    files
+        .into_iter()
+        .map(|f| {
+            let frame = detect::read_image(&f, 0.0).unwrap();
+            let n = d.detect(&detect::to_mat(&frame).unwrap()).unwrap().len();
+            (f.file_name().unwrap().to_string_lossy().into_owned(), n)
+        })
+        .collect()
+}
+
+#[test]
+fn yunet_finds_the_one_face_of_each_portrait_and_none_elsewhere() {
+    let mut d = detector(FaceModel::Yunet, 1.0);
+    for (name, n) in count_faces(&mut d, "faces") {
+        assert_eq!(n, 1, "{name}");
+    }
+    for (name, n) in count_faces(&mut d, "nofaces") {
+        assert_eq!(n, 0, "{name}");
+    }
+}
+
+fn view(people: &[(f64, f64)]) -> (Scenario, VideoScene) {
+    let mut text = String::from(
+        "duration_s = 5.0\n[room]\nsize_m = [8.0, 8.0, 3.0]\nrt60_s = 0.3\n[robot]\nposition_m = [4.0, 4.0]\nheading_deg = 0.0\n",
+    );
+    for (i, (az, d)) in people.iter().enumerate() {
+        let face = if i % 2 == 0 {
+            "astronaut"
+        } else {
+            "grace_hopper"
+        };
+        text.push_str(&format!("[[person]]\nname = \"p{i}\"\nazimuth_deg = {az}\ndistance_m = {d}\nvoice = \"espeak_v1\"\nface = \"{face}\"\n"));
+    }
+    let s = Scenario::parse(&avatar::pipeline::SourceText::new("view.toml", text)).unwrap();
+    let v = VideoScene::build(&s).unwrap();
+    (s, v)
+}
+
+#[test]
+fn face_bearings_match_where_the_faces_were_placed_within_a_degree() {
+    let geometry = avatar::audio::geometry::ArrayGeometry::preset("respeaker4").unwrap();
+    for scale in [1.0, 0.5] {
+        let mut d = detector(FaceModel::Yunet, scale);
+        for (heading, people) in [
+            (0.0, vec![(12.0, 1.5), (-14.0, 2.0)]),
+            (100.0, vec![(95.0, 1.2), (117.0, 1.8), (80.0, 1.6)]),
+        ] {
+            let (s, v) = view(&people);
+            let audio = avatar::sim::audio::AudioScene::build(&s, &geometry).unwrap();
+            let frame = v.render(1.0, heading, &audio);
+            let found = d.detect(&detect::to_mat(&frame).unwrap()).unwrap();
+            let truth = v.bearings(1.0, heading);
+            assert_eq!(found.len(), truth.len(), "scale {scale}, heading {heading}");
+            for (_, b) in truth {
+                let best = found
+                    .iter()
+                    .map(|f| {
+                        bearing_deg(
+                            (f.x + f.w / 2.0) as f64,
+                            frame.width as f64,
+                            avatar::sim::video::HFOV_DEG,
+                        )
+                    })
+                    .min_by(|x, y| (x - b).abs().total_cmp(&(y - b).abs()))
+                    .unwrap();
+                assert!(
+                    (best - b).abs() <= 1.0,
+                    "scale {scale}: face at {b:.2}°, found {best:.2}°"
+                );
+            }
+        }
+    }
+}
