@@ -51,6 +51,7 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     Some(Arc::new(LipConfig {
         window_s: p.or("window_s", d.window_s),
         threshold: p.or("threshold", d.threshold),
+        share_of_top: p.or("share_of_top", d.share_of_top),
         min_voiced_share: p.or("min_voiced_share", d.min_voiced_share),
     }))
 }
@@ -97,7 +98,7 @@ impl LipDetector {
                 })
                 .collect();
             let verdicts = self.core.on_frame(faces.t, &image, &obs);
-            let speaking = faces
+            let speaking: Vec<SpeakingFace> = faces
                 .faces
                 .iter()
                 .zip(&verdicts)
@@ -108,6 +109,11 @@ impl LipDetector {
                     score: v.score,
                 })
                 .collect();
+            let summary: Vec<serde_json::Value> = speaking
+                .iter()
+                .map(|f| serde_json::json!({"id": f.id, "bearing_deg": f.bearing_deg, "speaking": f.speaking, "score": f.score}))
+                .collect();
+            out.event(faces.t, "speaking", crate::fields! {"faces" => summary});
             out.send(Message::SpeakingFaces(SpeakingFaces {
                 t: faces.t,
                 faces: speaking,

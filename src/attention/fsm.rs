@@ -27,6 +27,9 @@ pub struct FsmConfig {
     pub settle_rate_dps: f64,
     /// Vision only considers faces this close to the audio target.
     pub max_visual_correction_deg: f64,
+    /// θ2 only centers a face this close to the audio target (about the DOA's error): a lone
+    /// face further off is more likely a bystander than the speaker.
+    pub center_window_deg: f64,
 }
 
 impl Default for FsmConfig {
@@ -38,6 +41,7 @@ impl Default for FsmConfig {
             stable_spread_deg: 2.0,
             settle_rate_dps: 5.0,
             max_visual_correction_deg: 30.0,
+            center_window_deg: 12.0,
         }
     }
 }
@@ -242,7 +246,10 @@ impl AttentionFsm {
             .collect();
         match candidates.len() {
             0 => None,
-            1 => self.center_single(t, heading, candidates[0]),
+            1 if wrap_delta(candidates[0].1, audio_target).abs() <= self.cfg.center_window_deg => {
+                self.center_single(t, heading, candidates[0])
+            }
+            1 => None,
             _ => self.face_speakers(t, heading, &candidates, &speaking),
         }
     }

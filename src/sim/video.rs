@@ -210,7 +210,7 @@ impl VideoScene {
                 (col - s.face_center.0).round() as i64,
                 (row - s.face_center.1).round() as i64,
             );
-            let opening = (audio.envelope(s.person, t) as f64 * 1.6).clamp(0.0, 1.0);
+            let opening = (audio.envelope(s.person, t) as f64 * 0.8).clamp(0.0, 1.0);
             let (mx, my, mw) = s.mouth;
             for y in 0..s.h {
                 for x in 0..s.w {
@@ -222,8 +222,8 @@ impl VideoScene {
                     let so = (y * s.w + x) * 3;
                     // The open mouth: a dark ellipse whose height follows the voice.
                     let (dx, dy) = (
-                        (x as f64 - mx) / (0.42 * mw),
-                        (y as f64 - my) / (0.4 * mw * opening + 1e-6),
+                        (x as f64 - mx) / (0.36 * mw),
+                        (y as f64 - my) / (0.22 * mw * opening + 1e-6),
                     );
                     if opening > 0.05 && dx * dx + dy * dy <= 1.0 {
                         px[o] = 40;

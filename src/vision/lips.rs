@@ -2,19 +2,27 @@
 //! Pure over grayscale pixels and timestamps.
 //!
 //! Per face and frame, the mouth region (from YuNet's mouth corners, or the lower face for a
-//! box without landmarks) and the upper face are resampled into small patches that move with
-//! the face, so head motion is mostly undone; each patch is brightness-normalised. Mouth motion
-//! is the mean absolute change of the mouth patch since the last frame, divided by that of the
-//! upper face: a nod, a lighting flicker or camera shake moves both, speech moves the mouth.
-//! Over the last `window_s`, the speaking score is how much of that ratio moves with the share
-//! of voiced VAD frames in each frame's interval (their covariance, over the voice's spread and
-//! the face's usual ratio): a speaker's mouth moves when there is voice and rests in the pauses,
-//! while a still mouth only covaries with the voice by chance, and a plain correlation of its
-//! noise with the voice is often large. Without voice activity wired in, the score is the ratio's
-//! z-score against the face's own history (motion alone; weaker, see README).
+//! box without landmarks) and the eye region are resampled into small patches that move with
+//! the face, so head motion is mostly undone; each patch is brightness-normalised. The motion
+//! ratio is the mean absolute change of the mouth patch since the last frame over that of the
+//! eye region: a nod, a lighting flicker or camera shake moves both, speech moves the mouth.
+//! With the microphones' voice activity wired in, the speaking score is the mean ratio over the
+//! frames of the current stretch of voice less the face's ratio at rest (frames with no voice
+//! near them): a speaker's mouth moves several times more while there is voice, a listener's
+//! stays at its resting level. A face speaks when its score passes `threshold` and at least
+//! `share_of_top` of the best score in view. Without voice, the score is the ratio's z-score
+//! against the face's own history (motion alone; weaker, see README).
 
 use std::collections::{BTreeMap, VecDeque};
 
+/// About one syllable: the span over which mouth motion and voice are compared.
+const SYLLABLE_S: f64 = 0.3;
+/// A pause this long may be a change of speaker.
+const TURN_PAUSE_S: f64 = 0.5;
+/// Voiced frames needed in the window before a face is judged against the voice.
+const MIN_VOICED_FRAMES: usize = 3;
+/// Weight of each new resting frame in the resting ratio (about the last 20 frames count).
+const REST_RATE: f64 = 0.05;
 const MOUTH_W: usize = 24;
 const MOUTH_H: usize = 12;
 const FACE_W: usize = 24;
@@ -25,6 +33,8 @@ pub struct LipConfig {
     pub window_s: f64,
     /// Voice-locked motion (with voice) or z-score (without) above which a face is speaking.
     pub threshold: f64,
+    /// Least score, as a share of the highest in view, for a face to be speaking too.
+    pub share_of_top: f64,
     /// Least share of voiced time in the window for anyone to be speaking.
     pub min_voiced_share: f64,
 }
@@ -34,6 +44,7 @@ impl Default for LipConfig {
         LipConfig {
             window_s: 1.5,
             threshold: 0.3,
+            share_of_top: 0.5,
             min_voiced_share: 0.15,
         }
     }
@@ -100,6 +111,10 @@ struct FaceState {
     mean: f64,
     var: f64,
     seen: u64,
+    /// The ratio at rest (no voice around), learnt from covered unvoiced frames.
+    rest: Option<f64>,
+    /// Capture time up to which frames have been folded into `rest`.
+    rest_until: f64,
 }
 
 pub struct LipCore {
@@ -108,7 +123,6 @@ pub struct LipCore {
     /// (start, end, voiced) of recent VAD frames.
     voice: VecDeque<(f64, f64, bool)>,
     voice_wired: bool,
-    last_t: Option<f64>,
 }
 
 fn mean_abs_diff(a: &[f32], b: &[f32]) -> f64 {
@@ -117,25 +131,6 @@ fn mean_abs_diff(a: &[f32], b: &[f32]) -> f64 {
         .map(|(x, y)| (x - y).abs() as f64)
         .sum::<f64>()
         / a.len().max(1) as f64
-}
-
-/// How much of `x` moves with `y`: cov(x, y) / (σ_y · `scale`). With `scale` the usual level of
-/// `x`, a mouth that opens with the voice scores near 1, a still one a few hundredths (chance
-/// covariance of its noise), a mouth moving against the voice below 0.
-fn locked_motion(x: &[f64], y: &[f64], scale: f64) -> Option<f64> {
-    if x.len() < 4 {
-        return None;
-    }
-    let n = x.len() as f64;
-    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
-    let cov = x
-        .iter()
-        .zip(y)
-        .map(|(a, b)| (a - mx) * (b - my))
-        .sum::<f64>()
-        / n;
-    let sy = (y.iter().map(|b| (b - my).powi(2)).sum::<f64>() / n).sqrt();
-    (sy > 1e-6 && scale > 1e-9).then(|| cov / (sy * scale))
 }
 
 /// A face's verdict for one frame.
@@ -153,7 +148,6 @@ impl LipCore {
             faces: BTreeMap::new(),
             voice: VecDeque::new(),
             voice_wired: false,
-            last_t: None,
         }
     }
 
@@ -183,11 +177,53 @@ impl LipCore {
         if total > 0.0 { voiced / total } else { 0.0 }
     }
 
+    /// How much more the mouth moves while there is voice than at rest: the mean motion ratio
+    /// over the window's voiced frames less the face's resting ratio. A speaker's mouth moves
+    /// several times more than at rest; a listener's ratio stays at its resting level however
+    /// much the head sways, because sway moves the upper face too.
+    fn voice_locked_motion(&self, state: &FaceState) -> f64 {
+        // Voice frames reach us later than the video (the audio path buffers a block), so only
+        // frames whose syllable the VAD has already covered are judged.
+        // Only the current stretch of voice counts: after a pause as long as a change of turn
+        // someone else may be talking, and a mouth that moved before says nothing about now.
+        let heard_until = self.voice.back().map_or(f64::NEG_INFINITY, |v| v.1);
+        let mut voiced = Vec::new();
+        let mut last_voiced = f64::NEG_INFINITY;
+        for p in state.ratios.iter().filter(|p| p.0 <= heard_until) {
+            if self.voiced_share(p.0 - SYLLABLE_S, p.0) >= 0.5 {
+                voiced.push(p.1);
+                last_voiced = p.0;
+            } else if p.0 - last_voiced >= TURN_PAUSE_S {
+                voiced.clear();
+            }
+        }
+        if voiced.len() < MIN_VOICED_FRAMES {
+            return 0.0;
+        }
+        let rest = state.rest.unwrap_or(state.mean);
+        voiced.iter().sum::<f64>() / voiced.len() as f64 - rest
+    }
+
+    /// Folds the frames the VAD has covered since the last call into the face's resting ratio.
+    fn update_rest(&self, state: &mut FaceState) {
+        let heard_until = self.voice.back().map_or(f64::NEG_INFINITY, |v| v.1);
+        for &(t, ratio) in state
+            .ratios
+            .iter()
+            .filter(|p| p.0 > state.rest_until && p.0 <= heard_until)
+        {
+            if self.voiced_share(t - SYLLABLE_S, t + SYLLABLE_S) == 0.0 {
+                state.rest = Some(state.rest.map_or(ratio, |r| r + REST_RATE * (ratio - r)));
+            }
+        }
+        state.rest_until = state.rest_until.max(heard_until);
+    }
+
     /// The mouth and upper-face regions, each (center x, center y, width, height).
     fn regions(f: &FaceObservation) -> (Region, Region) {
         match f.landmarks {
             Some(l) => {
-                let (rm, lm, nose) = (l[3], l[4], l[2]);
+                let (rm, lm) = (l[3], l[4]);
                 let span = ((lm.0 - rm.0).powi(2) + (lm.1 - rm.1).powi(2))
                     .sqrt()
                     .max(4.0);
@@ -197,12 +233,16 @@ impl LipCore {
                     1.5 * span,
                     0.9 * span,
                 );
+                // The eyes and brow: they move with the head, not with speech.
                 let eyes = ((l[0].0 + l[1].0) / 2.0, (l[0].1 + l[1].1) / 2.0);
+                let eye_span = ((l[1].0 - l[0].0).powi(2) + (l[1].1 - l[0].1).powi(2))
+                    .sqrt()
+                    .max(4.0);
                 let upper = (
-                    (eyes.0 + nose.0) / 2.0,
-                    (eyes.1 + nose.1) / 2.0,
-                    2.2 * span,
-                    1.4 * span,
+                    eyes.0,
+                    eyes.1 - 0.1 * eye_span,
+                    1.6 * eye_span,
+                    0.6 * eye_span,
                 );
                 (mouth, upper)
             }
@@ -220,8 +260,6 @@ impl LipCore {
         image: &Gray<'_>,
         faces: &[FaceObservation],
     ) -> Vec<LipVerdict> {
-        let dt = self.last_t.map_or(0.1, |p| (t - p).clamp(0.01, 0.5));
-        self.last_t = Some(t);
         let seen: Vec<u64> = faces.iter().map(|f| f.id).collect();
         self.faces.retain(|id, _| seen.contains(id));
         let window = self.cfg.window_s;
@@ -237,6 +275,8 @@ impl LipCore {
                 mean: 0.0,
                 var: 0.0,
                 seen: 0,
+                rest: None,
+                rest_until: f64::NEG_INFINITY,
             });
             let mouth_motion = mean_abs_diff(&mouth, &state.mouth);
             let face_motion = mean_abs_diff(&upper, &state.upper);
@@ -256,20 +296,14 @@ impl LipCore {
         }
         let mut verdicts = Vec::with_capacity(out.len());
         let window_share = self.voiced_share(t - window, t);
+        let mut states = std::mem::take(&mut self.faces);
         for (id, ratio) in out {
-            let state = &self.faces[&id];
+            let state = states
+                .get_mut(&id)
+                .expect("every observed face has a state");
+            self.update_rest(state);
             let score = if self.voice_wired {
-                let times: Vec<f64> = state.ratios.iter().map(|r| r.0).collect();
-                let xs: Vec<f64> = state.ratios.iter().map(|r| r.1).collect();
-                let ys: Vec<f64> = times
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &tt)| {
-                        let start = if i == 0 { tt - dt } else { times[i - 1] };
-                        self.voiced_share(start, tt)
-                    })
-                    .collect();
-                locked_motion(&xs, &ys, state.mean).unwrap_or(0.0)
+                self.voice_locked_motion(state)
             } else {
                 (ratio - state.mean) / state.var.sqrt().max(1e-6)
             };
@@ -279,6 +313,14 @@ impl LipCore {
                 score,
                 speaking: voiced_enough && score >= self.cfg.threshold,
             });
+        }
+        self.faces = states;
+        // Several faces share one voice: a face whose mouth moves far less than the liveliest
+        // one is listening, whatever its own score (a swaying listener reaches a third of a
+        // speaker's).
+        let top = verdicts.iter().map(|v| v.score).fold(0.0, f64::max);
+        for v in &mut verdicts {
+            v.speaking &= v.score >= self.cfg.share_of_top * top;
         }
         verdicts
     }

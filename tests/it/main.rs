@@ -1,10 +1,11 @@
 //! Integration tests, one binary: supervision, mailboxes, reload, pipeline files, the CLI, the
-//! base over a pseudo-terminal.
+//! base over a pseudo-terminal, whole simulated meetings.
 
 mod base;
 mod cli;
 mod files;
 mod mailboxes;
+mod meeting;
 mod supervision;
 mod support;
 mod vision;
