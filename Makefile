@@ -18,3 +18,5 @@ test: setup lint
 bench: setup
 	cargo run --release --quiet -- bench audio
 	cargo run --release --quiet -- bench base
+	cargo run --release --quiet -- bench vision
+	cargo run --release --quiet -- bench pipeline

@@ -142,6 +142,17 @@ enum BenchWhat {
     },
     /// The base: turns of 5°, 45°, 90°, 180°, -135° over the simulated Kobuki, real time.
     Base,
+    /// The whole pipeline in a simulated meeting, real time: CPU per actor and in total,
+    /// handler latency, drops, speech onset to turn command.
+    Pipeline {
+        #[arg(long, default_value = "pipelines/meeting.toml")]
+        pipeline: PathBuf,
+        #[arg(long, default_value = "fixtures/scenarios/demo.toml")]
+        scenario: PathBuf,
+    },
+    /// Vision: detection time per frame (YuNet, Haar), detection on the fixture photos, and
+    /// speaking-face identification per 1-s window in simulated meetings and composites.
+    Vision,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -449,6 +460,10 @@ fn bench(what: BenchWhat) -> Result<ExitCode, Failure> {
             avatar::bench::audio::run(&avatar::bench::audio::Options { placements, seed })
         }
         BenchWhat::Base => avatar::bench::base::run(),
+        BenchWhat::Vision => avatar::bench::vision::run(),
+        BenchWhat::Pipeline { pipeline, scenario } => {
+            avatar::bench::pipeline::run(&pipeline, &scenario)
+        }
     }
     .map_err(Failure)?;
     print!("{report}");

@@ -3,3 +3,5 @@
 
 pub mod audio;
 pub mod base;
+pub mod pipeline;
+pub mod vision;

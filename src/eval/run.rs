@@ -23,6 +23,8 @@ pub struct ScenarioRun {
     pub events: Vec<Event>,
     pub report: Vec<ActorReport>,
     pub wall_s: f64,
+    /// Wall time (seconds since the run began, as in events) at which simulated time began.
+    pub started_wall: f64,
     pub outcome: Outcome,
 }
 
@@ -42,6 +44,7 @@ pub fn run_scenario(
     world.install(&env);
     let mut rt =
         Runtime::start(spec, env.clone(), cfg.faults.clone()).map_err(|e| e.to_string())?;
+    let started_wall = env.events.wall();
     world.start();
     let limit = scenario.duration_s / cfg.speed + 30.0;
     let mut events = Vec::new();
@@ -69,6 +72,7 @@ pub fn run_scenario(
         events,
         report,
         wall_s: env.events.wall(),
+        started_wall,
         outcome,
     })
 }

@@ -10,15 +10,15 @@
 //! frames of the current stretch of voice less the face's ratio at rest (frames with no voice
 //! near them): a speaker's mouth moves several times more while there is voice, a listener's
 //! stays at its resting level. A face speaks when its score passes `threshold` and at least
-//! `share_of_top` of the best score in view. Without voice, the score is the ratio's z-score
-//! against the face's own history (motion alone; weaker, see README).
+//! `share_of_top` of the best score in view. Without voice, the score is the face's mean ratio
+//! over the window (motion alone; weaker, see README).
 
 use std::collections::{BTreeMap, VecDeque};
 
 /// About one syllable: the span over which mouth motion and voice are compared.
 const SYLLABLE_S: f64 = 0.3;
 /// A pause this long may be a change of speaker.
-const TURN_PAUSE_S: f64 = 0.5;
+const TURN_PAUSE_S: f64 = 0.3;
 /// Voiced frames needed in the window before a face is judged against the voice.
 const MIN_VOICED_FRAMES: usize = 3;
 /// Weight of each new resting frame in the resting ratio (about the last 20 frames count).
@@ -31,7 +31,8 @@ const FACE_H: usize = 16;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LipConfig {
     pub window_s: f64,
-    /// Voice-locked motion (with voice) or z-score (without) above which a face is speaking.
+    /// Voice-locked motion (with voice) or mean motion ratio (without) above which a face is
+    /// speaking.
     pub threshold: f64,
     /// Least score, as a share of the highest in view, for a face to be speaking too.
     pub share_of_top: f64,
@@ -43,7 +44,7 @@ impl Default for LipConfig {
     fn default() -> Self {
         LipConfig {
             window_s: 1.5,
-            threshold: 0.3,
+            threshold: 1.0,
             share_of_top: 0.5,
             min_voiced_share: 0.15,
         }
@@ -103,14 +104,8 @@ pub struct FaceObservation {
 }
 
 struct FaceState {
-    mouth: Vec<f32>,
-    upper: Vec<f32>,
     /// (capture time, mouth motion / face motion).
     ratios: VecDeque<(f64, f64)>,
-    /// Long-run statistics of the ratio, for the motion-only score.
-    mean: f64,
-    var: f64,
-    seen: u64,
     /// The ratio at rest (no voice around), learnt from covered unvoiced frames.
     rest: Option<f64>,
     /// Capture time up to which frames have been folded into `rest`.
@@ -123,6 +118,31 @@ pub struct LipCore {
     /// (start, end, voiced) of recent VAD frames.
     voice: VecDeque<(f64, f64, bool)>,
     voice_wired: bool,
+    /// The last frame (width, height, pixels): motion is measured against it.
+    previous: Option<(usize, usize, Vec<u8>)>,
+}
+
+/// Largest shift, in pixels, by which a region is re-aligned with the last frame.
+const ALIGN_PX: i32 = 3;
+
+/// How much `region` changed since `previous` once re-aligned: the least mean absolute
+/// difference over shifts of up to `ALIGN_PX`. A face that only moves (jitter, a nod, camera
+/// shake) aligns back to nearly nothing; a mouth that opens or closes cannot.
+fn residual(image: &Gray<'_>, previous: &Gray<'_>, region: Region, pw: usize, ph: usize) -> f64 {
+    let (cx, cy, w, h) = region;
+    let now = image.patch(cx, cy, w, h, pw, ph);
+    let mut best = f64::INFINITY;
+    for dy in -ALIGN_PX..=ALIGN_PX {
+        for dx in -ALIGN_PX..=ALIGN_PX {
+            let then = previous.patch(cx + dx as f32, cy + dy as f32, w, h, pw, ph);
+            best = best.min(mean_abs_diff(&now, &then));
+        }
+    }
+    best
+}
+
+fn mean_ratio(state: &FaceState) -> f64 {
+    state.ratios.iter().map(|r| r.1).sum::<f64>() / state.ratios.len().max(1) as f64
 }
 
 fn mean_abs_diff(a: &[f32], b: &[f32]) -> f64 {
@@ -148,6 +168,7 @@ impl LipCore {
             faces: BTreeMap::new(),
             voice: VecDeque::new(),
             voice_wired: false,
+            previous: None,
         }
     }
 
@@ -200,7 +221,7 @@ impl LipCore {
         if voiced.len() < MIN_VOICED_FRAMES {
             return 0.0;
         }
-        let rest = state.rest.unwrap_or(state.mean);
+        let rest = state.rest.unwrap_or_else(|| mean_ratio(state));
         voiced.iter().sum::<f64>() / voiced.len() as f64 - rest
     }
 
@@ -266,38 +287,31 @@ impl LipCore {
         let mut out = Vec::with_capacity(faces.len());
         for f in faces {
             let (m, u) = Self::regions(f);
-            let mouth = image.patch(m.0, m.1, m.2, m.3, MOUTH_W, MOUTH_H);
-            let upper = image.patch(u.0, u.1, u.2, u.3, FACE_W, FACE_H);
             let state = self.faces.entry(f.id).or_insert_with(|| FaceState {
-                mouth: mouth.clone(),
-                upper: upper.clone(),
                 ratios: VecDeque::new(),
-                mean: 0.0,
-                var: 0.0,
-                seen: 0,
                 rest: None,
                 rest_until: f64::NEG_INFINITY,
             });
-            let mouth_motion = mean_abs_diff(&mouth, &state.mouth);
-            let face_motion = mean_abs_diff(&upper, &state.upper);
-            state.mouth = mouth;
-            state.upper = upper;
+            let Some(previous) = self.previous.as_ref().map(|(w, h, px)| Gray {
+                width: *w,
+                height: *h,
+                pixels: px,
+            }) else {
+                continue;
+            };
+            let mouth_motion = residual(image, &previous, m, MOUTH_W, MOUTH_H);
+            let face_motion = residual(image, &previous, u, FACE_W, FACE_H);
             let ratio = mouth_motion / (face_motion + 0.05);
             state.ratios.push_back((t, ratio));
             while state.ratios.front().is_some_and(|r| t - r.0 > window) {
                 state.ratios.pop_front();
             }
-            state.seen += 1;
-            let k = state.seen as f64;
-            let delta = ratio - state.mean;
-            state.mean += delta / k;
-            state.var += (delta * (ratio - state.mean) - state.var) / k;
-            out.push((f.id, ratio));
+            out.push(f.id);
         }
         let mut verdicts = Vec::with_capacity(out.len());
         let window_share = self.voiced_share(t - window, t);
         let mut states = std::mem::take(&mut self.faces);
-        for (id, ratio) in out {
+        for id in out {
             let state = states
                 .get_mut(&id)
                 .expect("every observed face has a state");
@@ -305,7 +319,7 @@ impl LipCore {
             let score = if self.voice_wired {
                 self.voice_locked_motion(state)
             } else {
-                (ratio - state.mean) / state.var.sqrt().max(1e-6)
+                mean_ratio(state)
             };
             let voiced_enough = !self.voice_wired || window_share >= self.cfg.min_voiced_share;
             verdicts.push(LipVerdict {
@@ -315,6 +329,7 @@ impl LipCore {
             });
         }
         self.faces = states;
+        self.previous = Some((image.width, image.height, image.pixels.to_vec()));
         // Several faces share one voice: a face whose mouth moves far less than the liveliest
         // one is listening, whatever its own score (a swaying listener reaches a third of a
         // speaker's).

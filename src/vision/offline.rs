@@ -2,8 +2,9 @@
 //! folder of images, with the same detector, tracker and lip core as the pipeline.
 
 use super::detect::{self, FaceDetector, FaceModel};
-use super::lips::{FaceObservation, Gray, LipConfig, LipCore};
+use super::lips::{FaceObservation, Gray, LipConfig, LipCore, LipVerdict};
 use super::track::{FaceTracker, bearing_deg};
+use super::yunet::Detection;
 use crate::messages::Frame;
 use opencv::prelude::*;
 use opencv::videoio;
@@ -92,31 +93,40 @@ pub struct Options {
     pub annotate: Option<PathBuf>,
 }
 
-/// Runs detection, tracking and (for videos and folders) motion-only lip activity.
-pub fn analyse(
-    path: &Path,
-    opts: &Options,
-    mut each: impl FnMut(&FrameReport),
-) -> Result<usize, String> {
-    let mut detector = FaceDetector::open(opts.model, &opts.model_path, opts.score_threshold, 1.0)?;
-    let mut tracker = FaceTracker::new(0.3, 3);
-    let mut lips = LipCore::new(LipConfig::default());
-    if let Some(dir) = &opts.annotate {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+/// The detector, the tracker and the lip core chained as in the pipeline, one frame at a time.
+pub struct FaceJudge {
+    detector: FaceDetector,
+    tracker: FaceTracker,
+    /// Public so that a caller with voice activity can feed it (`LipCore::on_voice`).
+    pub lips: LipCore,
+}
+
+/// One face of a frame: its detection, track id and lip verdict.
+pub struct JudgedFace {
+    pub detection: Detection,
+    pub id: u64,
+    pub verdict: Option<LipVerdict>,
+}
+
+impl FaceJudge {
+    pub fn new(detector: FaceDetector, lips: LipConfig) -> Self {
+        FaceJudge {
+            detector,
+            tracker: FaceTracker::new(0.3, 3),
+            lips: LipCore::new(lips),
+        }
     }
-    let mut n = 0;
-    let still_image = is_image(path);
-    for (i, frame) in frames(path)?.enumerate() {
-        let frame = frame?;
-        let mat = detect::to_mat(&frame)?;
-        let dets = detector.detect(&mat)?;
-        let ids = tracker.update(
+
+    pub fn frame(&mut self, frame: &Frame) -> Result<Vec<JudgedFace>, String> {
+        let dets = self.detector.detect(&detect::to_mat(frame)?)?;
+        let ids = self.tracker.update(
             &dets
                 .iter()
                 .map(|d| (d.x, d.y, d.w, d.h))
                 .collect::<Vec<_>>(),
         );
-        let gray = detect::gray_pixels(&frame);
+        let gray = detect::gray_pixels(frame);
+        let landmarks = self.detector.has_landmarks();
         let obs: Vec<FaceObservation> = dets
             .iter()
             .zip(&ids)
@@ -126,10 +136,10 @@ pub fn analyse(
                 y: d.y,
                 w: d.w,
                 h: d.h,
-                landmarks: detector.has_landmarks().then_some(d.landmarks),
+                landmarks: landmarks.then_some(d.landmarks),
             })
             .collect();
-        let verdicts = lips.on_frame(
+        let verdicts = self.lips.on_frame(
             frame.t,
             &Gray {
                 width: frame.width as usize,
@@ -138,14 +148,39 @@ pub fn analyse(
             },
             &obs,
         );
-        let faces: Vec<FaceReport> = dets
-            .iter()
-            .zip(&ids)
-            .map(|(d, &id)| {
-                let v = verdicts
-                    .iter()
-                    .find(|v| v.id == id)
-                    .filter(|_| !still_image && i >= 2);
+        Ok(dets
+            .into_iter()
+            .zip(ids)
+            .map(|(detection, id)| JudgedFace {
+                detection,
+                id,
+                verdict: verdicts.iter().find(|v| v.id == id).copied(),
+            })
+            .collect())
+    }
+}
+
+/// Runs detection, tracking and (for videos and folders) motion-only lip activity.
+pub fn analyse(
+    path: &Path,
+    opts: &Options,
+    mut each: impl FnMut(&FrameReport),
+) -> Result<usize, String> {
+    let detector = FaceDetector::open(opts.model, &opts.model_path, opts.score_threshold, 1.0)?;
+    let mut judge = FaceJudge::new(detector, LipConfig::default());
+    if let Some(dir) = &opts.annotate {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let mut n = 0;
+    let still_image = is_image(path);
+    for (i, frame) in frames(path)?.enumerate() {
+        let frame = frame?;
+        let faces: Vec<FaceReport> = judge
+            .frame(&frame)?
+            .into_iter()
+            .map(|j| {
+                let d = j.detection;
+                let v = j.verdict.filter(|_| !still_image && i >= 2);
                 FaceReport {
                     x: d.x,
                     y: d.y,
@@ -157,7 +192,7 @@ pub fn analyse(
                         frame.width as f64,
                         opts.hfov_deg,
                     ),
-                    id,
+                    id: j.id,
                     speaking: v.map(|v| v.speaking),
                     speaking_score: v.map(|v| v.score),
                 }

@@ -1,0 +1,106 @@
+//! `avatar bench pipeline`: the demo pipeline in the simulated meeting, in real time: CPU per
+//! actor and in total against the 2-core budget, handler latency, drops, and the delay from a
+//! speech onset to the turn command it causes.
+
+use crate::eval::metrics::episodes;
+use crate::eval::run::{RunConfig, run_scenario};
+use crate::runtime::stats::format_table;
+use crate::sim::scenario::Scenario;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Actors on the audio path: a drop on their inputs loses microphone data.
+const AUDIO_PATH: [&str; 5] = ["mic", "vad", "tdoa", "clusterer", "rules"];
+/// A turn command more than this long after an episode's onset is not its reaction.
+const REACTION_WITHIN_S: f64 = 5.0;
+
+/// CPU seconds this process has used (user + system), from /proc (USER_HZ is 100 on Linux).
+fn process_cpu_s() -> Result<f64, String> {
+    let stat =
+        std::fs::read_to_string("/proc/self/stat").map_err(|e| format!("/proc/self/stat: {e}"))?;
+    // Fields after the parenthesised command name: state is field 3, utime 14, stime 15.
+    let rest = stat
+        .rsplit_once(')')
+        .map(|(_, r)| r)
+        .ok_or("/proc/self/stat: unexpected format")?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| -> Result<f64, String> {
+        fields
+            .get(i - 3)
+            .and_then(|v| v.parse::<f64>().ok())
+            .ok_or_else(|| format!("/proc/self/stat: field {i} unreadable"))
+    };
+    Ok((ticks(14)? + ticks(15)?) / 100.0)
+}
+
+pub fn run(pipeline: &Path, scenario: &Path) -> Result<String, String> {
+    let sc = Scenario::load(scenario).map_err(|e| e.to_string())?;
+    let cfg = RunConfig {
+        pipeline: pipeline.to_path_buf(),
+        speed: 1.0,
+        faults: Vec::new(),
+    };
+    let cpu0 = process_cpu_s()?;
+    let r = run_scenario(sc.clone(), &cfg, &mut |_| {})?;
+    let process_cpu = process_cpu_s()? - cpu0;
+    let ran_s = r.wall_s - r.started_wall;
+    let mut s = format!(
+        "{} on {} in real time ({:.1} s)\n",
+        pipeline.display(),
+        sc.name,
+        ran_s
+    );
+    s.push_str(&format_table(&r.report, ran_s));
+    let _ = writeln!(
+        s,
+        "process cpu {process_cpu:.2} s ({:.1}% of one core, including the simulated room, camera and base)",
+        100.0 * process_cpu / ran_s
+    );
+    let audio_drops: u64 = r
+        .report
+        .iter()
+        .filter(|a| AUDIO_PATH.contains(&a.actor.as_str()))
+        .map(|a| a.drops)
+        .sum();
+    let _ = writeln!(s, "drops on the audio path: {audio_drops}");
+    // Simulated time ran at wall speed from `started_wall`, so a command's wall time says when,
+    // in simulated time, it was sent.
+    let commands: Vec<f64> = r
+        .events
+        .iter()
+        .filter(|e| e.event == "turn_command")
+        .map(|e| e.wall - r.started_wall)
+        .collect();
+    let mut delays: Vec<f64> = episodes(&sc)
+        .iter()
+        .filter_map(|ep| {
+            commands
+                .iter()
+                .find(|&&c| c >= ep.start && c <= ep.start + REACTION_WITHIN_S)
+                .map(|c| c - ep.start)
+        })
+        .collect();
+    delays.sort_by(f64::total_cmp);
+    match (delays.first(), delays.last()) {
+        (Some(min), Some(max)) => {
+            let _ = writeln!(
+                s,
+                "speech onset to turn command over {} episodes: median {:.2} s, min {min:.2} s, max {max:.2} s",
+                delays.len(),
+                delays[delays.len() / 2]
+            );
+        }
+        _ => s.push_str("no turn command followed a speech onset\n"),
+    }
+    let _ = writeln!(
+        s,
+        "closed-loop scores: UEI {:.2} (p1 {:.1}, p2 {:.1}, p3 {:.1}, p4 {:.1}, p5 {:.1})",
+        r.metrics.uei,
+        r.metrics.p1_unnecessary_turns,
+        r.metrics.p2_missed_turns,
+        r.metrics.p3_turn_accuracy,
+        r.metrics.p4_misjudged,
+        r.metrics.p5_missed_detections
+    );
+    Ok(s)
+}
