@@ -5,19 +5,16 @@
 
 use crate::angles::{circular_mean, wrap_delta};
 use crate::audio::geometry::ArrayGeometry;
-use crate::messages::Frame;
 use crate::sim::audio::AudioScene;
 use crate::sim::scenario::Scenario;
 use crate::sim::video::{HFOV_DEG, VideoScene};
+use crate::vision::composite;
 use crate::vision::detect::{self, FaceDetector, FaceModel};
 use crate::vision::lips::LipConfig;
-use crate::vision::offline::{FaceJudge, frames};
+use crate::vision::offline::FaceJudge;
 use crate::vision::track::bearing_deg;
-use opencv::core::{Mat, Size};
-use opencv::imgproc;
 use std::fmt::Write as _;
 use std::path::Path;
-use std::sync::Arc;
 use std::time::Instant;
 
 /// The pipeline's detector settings (pipelines/meeting.toml).
@@ -351,62 +348,12 @@ fn all_in_view(sc: &Scenario, heading: f64) -> Result<(), String> {
     }
 }
 
-/// A BGR image resized to `height` rows, keeping its aspect.
-fn resized(f: &Frame, height: i32) -> Result<Frame, String> {
-    let m = detect::to_mat(f)?;
-    let width = (f.width as f64 * height as f64 / f.height as f64).round() as i32;
-    let mut out = Mat::default();
-    imgproc::resize(
-        &m,
-        &mut out,
-        Size::new(width, height),
-        0.0,
-        0.0,
-        imgproc::INTER_AREA,
-    )
-    .map_err(|e| e.message)?;
-    detect::from_mat(&out, f.t)
-}
-
-/// Copies `src` into the 640x480 `canvas` with its center at (cx, cy), brightness scaled.
-fn paste(canvas: &mut [u8], src: &Frame, cx: i64, cy: i64, gain: f64) {
-    let (w, h) = (src.width as i64, src.height as i64);
-    for y in 0..h {
-        for x in 0..w {
-            let (tx, ty) = (cx - w / 2 + x, cy - h / 2 + y);
-            if !(0..640).contains(&tx) || !(0..480).contains(&ty) {
-                continue;
-            }
-            let (o, so) = (((ty * 640 + tx) * 3) as usize, ((y * w + x) * 3) as usize);
-            for k in 0..3 {
-                canvas[o + k] = (src.bgr[so + k] as f64 * gain).min(255.0) as u8;
-            }
-        }
-    }
-}
-
-/// The talking clip beside the two portraits, in each of three places; the portraits jitter
-/// by up to 2 px and flicker by up to 3% every frame, like a handheld camera in changing light.
+/// The talking clip beside the two portraits, in each of three places (see
+/// `vision::composite`).
 fn composites(s: &mut String) -> Result<(), String> {
-    const SLOTS: [i64; 3] = [107, 320, 533];
-    const ROWS: i32 = 180;
-    let clip: Vec<Frame> = frames(&crate::fixtures::path("video/carphone_pristine.mp4")?)?
-        .map(|f| f.and_then(|f| resized(&f, ROWS)))
-        .collect::<Result<_, _>>()?;
-    let portraits: Vec<Frame> = ["faces/astronaut.png", "faces/grace_hopper.jpg"]
-        .iter()
-        .map(|p| resized(&detect::read_image(&crate::fixtures::path(p)?, 0.0)?, ROWS))
-        .collect::<Result<_, _>>()?;
-    let duration = clip.last().map_or(0.0, |f| f.t);
     let mut tally = Tally::default();
-    let mut seed = 0x2545_f491_u64;
-    let mut jitter = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 33) % 1000) as f64 / 1000.0
-    };
-    for (talker_slot, &talker_x) in SLOTS.iter().enumerate() {
+    for talker_slot in 0..composite::SLOTS.len() {
+        let c = composite::talking_beside_portraits(talker_slot)?;
         let mut judge = FaceJudge::new(
             detector(FaceModel::Yunet, 1.0)?,
             LipConfig {
@@ -415,41 +362,21 @@ fn composites(s: &mut String) -> Result<(), String> {
             },
         );
         let mut judged = Judged::new();
-        for f in &clip {
-            let mut canvas = vec![110u8; 640 * 480 * 3];
-            paste(&mut canvas, f, talker_x, 240, 1.0);
-            let others = (0..SLOTS.len()).filter(|&k| k != talker_slot);
-            for (portrait, slot) in portraits.iter().zip(others) {
-                let (dx, dy) = ((jitter() * 5.0) as i64 - 2, (jitter() * 5.0) as i64 - 2);
-                paste(
-                    &mut canvas,
-                    portrait,
-                    SLOTS[slot] + dx,
-                    240 + dy,
-                    0.97 + 0.06 * jitter(),
-                );
-            }
-            let frame = Frame {
-                t: f.t,
-                width: 640,
-                height: 480,
-                bgr: Arc::new(canvas),
-            };
+        for frame in &c.frames {
             let faces = judge
-                .frame(&frame)?
+                .frame(frame)?
                 .into_iter()
                 .filter_map(|j| {
-                    let cx = (j.detection.x + j.detection.w / 2.0) as i64;
-                    let slot = (0..SLOTS.len()).min_by_key(|&k| (SLOTS[k] - cx).abs())?;
+                    let slot = composite::slot_of(j.detection.x + j.detection.w / 2.0);
                     let v = j.verdict?;
                     Some((slot, v.score, v.speaking))
                 })
                 .collect();
-            judged.push((f.t, faces));
+            judged.push((frame.t, faces));
         }
-        // The first second trains each face's history; the man talks throughout the clip.
-        tally.add(&judged, duration, true, |k| {
-            (k >= 1.0).then_some(talker_slot)
+        // The first second fills each face's window; the man talks throughout the clip.
+        tally.add(&judged, c.duration_s, true, |k| {
+            (k >= 1.0).then_some(c.talker_slot)
         });
     }
     let _ = writeln!(

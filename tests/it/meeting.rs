@@ -1,25 +1,20 @@
 //! The whole robot in simulated meetings: one scenario per situation of the paper (a lone
 //! speaker, a quick exchange, a group, noise), and the same meeting with every actor killed once.
 //! Ground truth is the scenario file (who speaks where and when), not the pipeline.
-//!
-//! Runs are serialised: each one is the whole pipeline, vision included, faster than real time,
-//! and two at once on a 2-core machine would starve each other into drops.
+//! Runs are serialised (`whole_pipeline_alone`).
 
 use avatar::eval::metrics::Metrics;
 use avatar::eval::run::{RunConfig, ScenarioRun, run_scenario};
 use avatar::pipeline::spec::parse_fault_arg;
 use avatar::sim::scenario::Scenario;
 use std::path::Path;
-use std::sync::Mutex;
-
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// Simulated seconds per wall second: fast enough for a test, slow enough that the test
 /// build keeps up on a shared 2-core machine.
 const SPEED: f64 = 2.0;
 
 fn run(scenario: &str, faults: &[&str]) -> ScenarioRun {
-    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    let _alone = crate::support::whole_pipeline_alone();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let scenario = Scenario::load(&root.join("fixtures/scenarios").join(scenario))
         .unwrap_or_else(|e| panic!("{e}"));

@@ -1,15 +1,18 @@
 //! Supervision closes actix's gaps: crashes restart, restarts are limited, escalation stops the
 //! base first and ends the run.
 
-use crate::support::{ACTORS, Run, chain, env_with_sim_base, meeting_wav, of, parse};
+use crate::support::{
+    ACTORS, Run, chain, env_with_sim_base, meeting_wav, of, parse, sim_meeting,
+    whole_pipeline_alone,
+};
 use avatar::messages::{Message, TurnCommand, TurnReason};
 use avatar::pipeline::{FaultKind, FaultSpec};
 use avatar::runtime::Outcome;
 use std::collections::HashMap;
 use std::time::Duration;
 
-fn staggered(kind: FaultKind) -> Vec<FaultSpec> {
-    ACTORS
+fn staggered(kind: FaultKind, actors: &[&str]) -> Vec<FaultSpec> {
+    actors
         .iter()
         .enumerate()
         .map(|(k, a)| FaultSpec {
@@ -20,15 +23,11 @@ fn staggered(kind: FaultKind) -> Vec<FaultSpec> {
         .collect()
 }
 
-/// Kills or panics every actor once, one after another, and checks each came back in time,
-/// went on working, and took nobody down with it.
-fn every_actor_recovers(kind: FaultKind, reason: &str) {
-    let spec = parse(&chain(
-        &meeting_wav(),
-        "[supervisor]\nstrategy = \"one_for_one\"\nmax_restarts = 10\nwithin_s = 10.0",
-    ));
-    let mut run = Run::start(spec, staggered(kind));
+/// Kills or panics each of `actors` once, one after another, and checks each came back in
+/// time, went on working, and took nobody down with it.
+fn every_actor_recovers(reason: &str, mut run: Run, actors: &[&str]) {
     let mut handled_at_restart: HashMap<String, u64> = HashMap::new();
+    let last_fault = 1.0 + 0.7 * actors.len() as f64;
     run.drive(
         Duration::from_secs(20),
         |e, rt| {
@@ -41,11 +40,11 @@ fn every_actor_recovers(kind: FaultKind, reason: &str) {
                 handled_at_restart.insert(e.actor.clone(), r.messages_in);
             }
         },
-        |events| events.last().is_some_and(|e| e.t > 10.0),
+        |events| events.last().is_some_and(|e| e.t > last_fault + 2.0),
     );
     let report = run.rt.report();
     let events = run.finish();
-    for actor in ACTORS {
+    for actor in actors {
         let crashed = of(&events, actor, "crashed");
         let restarted = of(&events, actor, "restarted");
         assert_eq!(crashed.len(), 1, "{actor}: one crash");
@@ -60,26 +59,71 @@ fn every_actor_recovers(kind: FaultKind, reason: &str) {
             delay <= 0.2,
             "{actor}: restarted {delay:.3} s after the crash"
         );
-        let r = report.iter().find(|r| r.actor == actor).unwrap();
-        assert_eq!(
-            r.restarts, 1,
-            "{actor}: one_for_one restarts only the one that crashed"
-        );
         assert!(
-            r.messages_in > handled_at_restart[actor],
+            report
+                .iter()
+                .find(|r| r.actor == *actor)
+                .unwrap()
+                .messages_in
+                > handled_at_restart[*actor],
             "{actor}: handled nothing after its restart"
+        );
+    }
+    for r in &report {
+        let expected = u64::from(actors.contains(&r.actor.as_str()));
+        assert_eq!(
+            r.restarts, expected,
+            "{}: one_for_one restarts only the one that crashed",
+            r.actor
         );
     }
 }
 
+fn audio_chain(kind: FaultKind) -> Run {
+    let spec = parse(&chain(
+        &meeting_wav(),
+        "[supervisor]\nstrategy = \"one_for_one\"\nmax_restarts = 10\nwithin_s = 10.0",
+    ));
+    Run::start(spec, staggered(kind, &ACTORS))
+}
+
+const VISION: [&str; 3] = ["camera", "faces", "lips"];
+
+/// The whole meeting pipeline in a simulated meeting, in real time, vision included.
+fn meeting(kind: FaultKind) -> Run {
+    let (run, world) = sim_meeting("group_of_two.toml", staggered(kind, &VISION));
+    world.start();
+    run
+}
+
 #[test]
 fn killed_actors_restart_within_200ms_and_go_on() {
-    every_actor_recovers(FaultKind::Kill, "killed");
+    every_actor_recovers("killed", audio_chain(FaultKind::Kill), &ACTORS);
+}
+
+#[test]
+fn killed_vision_actors_restart_within_200ms_and_go_on() {
+    let _alone = whole_pipeline_alone();
+    every_actor_recovers("killed", meeting(FaultKind::Kill), &VISION);
+}
+
+#[test]
+fn a_panic_in_a_vision_handler_is_a_restart() {
+    let _alone = whole_pipeline_alone();
+    every_actor_recovers(
+        "panic: injected panic fault",
+        meeting(FaultKind::Panic),
+        &VISION,
+    );
 }
 
 #[test]
 fn a_panic_in_a_handler_is_a_restart_not_a_dead_actor_or_process() {
-    every_actor_recovers(FaultKind::Panic, "panic: injected panic fault");
+    every_actor_recovers(
+        "panic: injected panic fault",
+        audio_chain(FaultKind::Panic),
+        &ACTORS,
+    );
 }
 
 #[test]

@@ -220,3 +220,29 @@ pub fn env_with_sim_base() -> (Arc<Env>, Arc<avatar::sim::kobuki::SimKobuki>) {
     env.provide(avatar::base::link::SIM_KOBUKI, sim.clone());
     (env, sim)
 }
+
+/// `pipelines/meeting.toml` started in the simulated meeting of `scenario` (a file of
+/// fixtures/scenarios) at real speed; simulated time begins with `World::start`.
+pub fn sim_meeting(
+    scenario: &str,
+    faults: Vec<avatar::pipeline::FaultSpec>,
+) -> (Run, Arc<avatar::sim::world::World>) {
+    use avatar::sim::{scenario::Scenario, world::World};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let spec = pipeline::load(&root.join("pipelines/meeting.toml"), avatar::actors::KINDS)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let scenario = Scenario::load(&root.join("fixtures/scenarios").join(scenario))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let geometry = ArrayGeometry::preset("respeaker4").unwrap();
+    let world = Arc::new(World::build(scenario, &geometry, 1.0).unwrap());
+    let env = Arc::new(Env::new());
+    world.install(&env);
+    (Run::start_in(spec, faults, env), world)
+}
+
+/// Whole pipelines, vision included, run one at a time: two at once on a 2-core machine would
+/// starve each other into drops. Hold the guard for the whole run.
+pub fn whole_pipeline_alone() -> std::sync::MutexGuard<'static, ()> {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}

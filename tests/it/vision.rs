@@ -1,5 +1,6 @@
 //! The vision chain against known ground truth: faces in the fixture photos, none in the
-//! face-free ones, and the bearing of faces placed at known directions in the simulated view.
+//! face-free ones, the bearing of faces placed at known directions in the simulated view, and
+//! the talking clip told from jittered portraits.
 
 use avatar::sim::scenario::Scenario;
 use avatar::sim::video::VideoScene;
@@ -89,6 +90,44 @@ fn face_bearings_match_where_the_faces_were_placed_within_a_degree() {
                 assert!(
                     (best - b).abs() <= 1.0,
                     "scale {scale}: face at {b:.2}°, found {best:.2}°"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_talking_clip_is_picked_out_among_jittered_portraits_by_mouth_motion() {
+    use avatar::vision::composite::{self, SLOTS};
+    use avatar::vision::lips::LipConfig;
+    use avatar::vision::offline::FaceJudge;
+    for talker in 0..SLOTS.len() {
+        let c = composite::talking_beside_portraits(talker).unwrap();
+        let lips = LipConfig {
+            threshold: 0.4,
+            ..LipConfig::default()
+        };
+        let mut judge = FaceJudge::new(detector(FaceModel::Yunet, 1.0), lips);
+        // Per place: frames judged, frames judged speaking (after the first second).
+        let mut tally = [(0usize, 0usize); 3];
+        for frame in &c.frames {
+            for j in judge.frame(frame).unwrap() {
+                let slot = composite::slot_of(j.detection.x + j.detection.w / 2.0);
+                if let Some(v) = j.verdict.filter(|_| frame.t >= 1.0) {
+                    tally[slot].0 += 1;
+                    tally[slot].1 += usize::from(v.speaking);
+                }
+            }
+        }
+        for (slot, &(judged, speaking)) in tally.iter().enumerate() {
+            assert!(judged >= 60, "place {slot}: only {judged} frames judged");
+            let share = speaking as f64 / judged as f64;
+            if slot == talker {
+                assert!(share >= 0.8, "talker at {slot}: speaking in {share:.2}");
+            } else {
+                assert!(
+                    share <= 0.1,
+                    "portrait at {slot} (talker at {talker}): {share:.2}"
                 );
             }
         }
