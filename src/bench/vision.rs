@@ -20,8 +20,6 @@ use std::time::Instant;
 /// The pipeline's detector settings (pipelines/meeting.toml).
 const SCORE_THRESHOLD: f32 = 0.8;
 const PIPELINE_SCALE: f32 = 0.5;
-/// The motion-only threshold of pipelines/paper.toml.
-const MOTION_ONLY_THRESHOLD: f64 = 0.4;
 /// Simulated meetings whose people all fit in the view from their middle.
 const MEETINGS: [&str; 2] = ["group_of_two", "group_of_three"];
 const FRAME_S: f64 = 0.1;
@@ -277,10 +275,7 @@ fn meetings(s: &mut String) -> Result<(), String> {
             let cfg = if with_voice {
                 LipConfig::default()
             } else {
-                LipConfig {
-                    threshold: MOTION_ONLY_THRESHOLD,
-                    ..LipConfig::default()
-                }
+                LipConfig::motion_only()
             };
             let mut judge = FaceJudge::new(detector(FaceModel::Yunet, PIPELINE_SCALE)?, cfg);
             let mut judged = Judged::new();
@@ -354,13 +349,7 @@ fn composites(s: &mut String) -> Result<(), String> {
     let mut tally = Tally::default();
     for talker_slot in 0..composite::SLOTS.len() {
         let c = composite::talking_beside_portraits(talker_slot)?;
-        let mut judge = FaceJudge::new(
-            detector(FaceModel::Yunet, 1.0)?,
-            LipConfig {
-                threshold: MOTION_ONLY_THRESHOLD,
-                ..LipConfig::default()
-            },
-        );
+        let mut judge = FaceJudge::new(detector(FaceModel::Yunet, 1.0)?, LipConfig::motion_only());
         let mut judged = Judged::new();
         for frame in &c.frames {
             let faces = judge

@@ -40,6 +40,17 @@ pub struct LipConfig {
     pub min_voiced_share: f64,
 }
 
+impl LipConfig {
+    /// For a lip detector without voice activity wired in (`avatar faces`, the paper's
+    /// pipeline): the score is then the mean motion ratio, and a still face's is about 0.25.
+    pub fn motion_only() -> Self {
+        LipConfig {
+            threshold: 0.4,
+            ..LipConfig::default()
+        }
+    }
+}
+
 impl Default for LipConfig {
     fn default() -> Self {
         LipConfig {

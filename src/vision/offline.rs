@@ -167,7 +167,7 @@ pub fn analyse(
     mut each: impl FnMut(&FrameReport),
 ) -> Result<usize, String> {
     let detector = FaceDetector::open(opts.model, &opts.model_path, opts.score_threshold, 1.0)?;
-    let mut judge = FaceJudge::new(detector, LipConfig::default());
+    let mut judge = FaceJudge::new(detector, LipConfig::motion_only());
     if let Some(dir) = &opts.annotate {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }

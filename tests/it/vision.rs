@@ -103,10 +103,7 @@ fn the_talking_clip_is_picked_out_among_jittered_portraits_by_mouth_motion() {
     use avatar::vision::offline::FaceJudge;
     for talker in 0..SLOTS.len() {
         let c = composite::talking_beside_portraits(talker).unwrap();
-        let lips = LipConfig {
-            threshold: 0.4,
-            ..LipConfig::default()
-        };
+        let lips = LipConfig::motion_only();
         let mut judge = FaceJudge::new(detector(FaceModel::Yunet, 1.0), lips);
         // Per place: frames judged, frames judged speaking (after the first second).
         let mut tally = [(0usize, 0usize); 3];
