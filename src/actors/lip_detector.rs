@@ -101,12 +101,14 @@ impl LipDetector {
             let speaking: Vec<SpeakingFace> = faces
                 .faces
                 .iter()
-                .zip(&verdicts)
-                .map(|(f, v)| SpeakingFace {
-                    id: f.id,
-                    bearing_deg: f.bearing_deg,
-                    speaking: v.speaking,
-                    score: v.score,
+                .filter_map(|f| {
+                    let v = verdicts.iter().find(|v| v.id == f.id)?;
+                    Some(SpeakingFace {
+                        id: f.id,
+                        bearing_deg: f.bearing_deg,
+                        speaking: v.speaking,
+                        score: v.score,
+                    })
                 })
                 .collect();
             let summary: Vec<serde_json::Value> = speaking

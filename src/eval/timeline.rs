@@ -1,5 +1,6 @@
 //! The demo's live, readable timeline: who speaks (the scenario's truth), what the robot heard
-//! (DOA), which rule decided, the state tuple, the turn, the heading where the base stopped.
+//! (DOA), which rule decided, who the camera sees speaking, the state tuple, the turn, the
+//! heading where the base stopped.
 
 use crate::runtime::events::Event;
 use crate::sim::scenario::Scenario;
@@ -7,6 +8,8 @@ use crate::sim::scenario::Scenario;
 pub struct Timeline {
     /// Truth lines not yet printed: (time, text), latest first.
     truth: Vec<(f64, String)>,
+    /// The faces last seen speaking: a line is printed when the set changes.
+    speaking: Vec<u64>,
 }
 
 impl Timeline {
@@ -38,7 +41,10 @@ impl Timeline {
             }))
             .collect();
         truth.sort_by(|a, b| b.0.total_cmp(&a.0));
-        Timeline { truth }
+        Timeline {
+            truth,
+            speaking: Vec::new(),
+        }
     }
 
     /// The lines an event adds (truth that came due first, then the event's own).
@@ -89,6 +95,7 @@ impl Timeline {
                     e.get_str("reason").unwrap_or("")
                 ))
             }
+            "speaking" => self.speaking_changed(e),
             "turn_command" => Some(format!(
                 "turn     to {:.1}° ({})",
                 f("target_deg"),
@@ -108,5 +115,30 @@ impl Timeline {
             out.push(format!("{:6.2}  {l}", e.t));
         }
         out
+    }
+
+    fn speaking_changed(&mut self, e: &Event) -> Option<String> {
+        let faces = e.fields.get("faces")?.as_array()?;
+        let speakers: Vec<(u64, f64)> = faces
+            .iter()
+            .filter(|f| f.get("speaking").and_then(|v| v.as_bool()) == Some(true))
+            .filter_map(|f| Some((f.get("id")?.as_u64()?, f.get("bearing_deg")?.as_f64()?)))
+            .collect();
+        let ids: Vec<u64> = speakers.iter().map(|s| s.0).collect();
+        if ids == self.speaking {
+            return None;
+        }
+        self.speaking = ids;
+        if speakers.is_empty() {
+            return Some(format!(
+                "lips     nobody in view speaking ({} faces)",
+                faces.len()
+            ));
+        }
+        let who: Vec<String> = speakers
+            .iter()
+            .map(|(id, b)| format!("face {id} at {b:+.1}°"))
+            .collect();
+        Some(format!("lips     speaking: {}", who.join(", ")))
     }
 }

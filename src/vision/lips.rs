@@ -156,6 +156,13 @@ fn mean_ratio(state: &FaceState) -> f64 {
     state.ratios.iter().map(|r| r.1).sum::<f64>() / state.ratios.len().max(1) as f64
 }
 
+/// The face's ratio that a fifth of the window's frames fall below.
+fn low_ratio(state: &FaceState) -> f64 {
+    let mut r: Vec<f64> = state.ratios.iter().map(|r| r.1).collect();
+    r.sort_by(f64::total_cmp);
+    r.get(r.len() / 5).copied().unwrap_or(0.0)
+}
+
 fn mean_abs_diff(a: &[f32], b: &[f32]) -> f64 {
     a.iter()
         .zip(b)
@@ -232,7 +239,9 @@ impl LipCore {
         if voiced.len() < MIN_VOICED_FRAMES {
             return 0.0;
         }
-        let rest = state.rest.unwrap_or_else(|| mean_ratio(state));
+        // A face first seen while someone talks has no resting frames yet: its mouth closes
+        // between syllables, so its lowest ratios stand in for rest until a pause comes.
+        let rest = state.rest.unwrap_or_else(|| low_ratio(state));
         voiced.iter().sum::<f64>() / voiced.len() as f64 - rest
     }
 
