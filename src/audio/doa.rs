@@ -2,7 +2,7 @@
 //! paper's integer-lag GCC-PHAT on the two diagonals (`gcc2pair`, the baseline to beat).
 //!
 //! [`DoaEstimator`] is planned once: the FFT, the window, the band's bins, a table of
-//! `cos/sin(ω·τ)` over a fine lag grid (0.02 samples), and, for every (azimuth, elevation) of
+//! `cos/sin(ω·τ)` over a fine lag grid (0.1 samples), and, for every (azimuth, elevation) of
 //! the search grid, each pair's position on that lag grid. Frames added with
 //! [`DoaEstimator::add_frame`] only accumulate PHAT-weighted cross-spectra (no allocation);
 //! [`DoaEstimator::estimate`] turns them into each pair's GCC on the fine lag grid (an exact,
@@ -70,8 +70,10 @@ pub struct DoaResult {
     pub frames: usize,
 }
 
-/// Lag grid resolution, in samples.
-const LAG_STEP_SAMPLES: f64 = 0.02;
+/// Lag grid resolution, in samples. Over a 300-6000 Hz band a GCC's main lobe is about three
+/// samples wide, so linear interpolation between points a tenth of a sample apart moves no peak
+/// measurably (`bench audio`: errors within ±0.1° of a 0.02-sample grid) at a fifth of the cost.
+const LAG_STEP_SAMPLES: f64 = 0.1;
 
 pub struct DoaEstimator {
     cfg: DoaConfig,
@@ -135,8 +137,10 @@ impl DoaEstimator {
             .collect();
         let max_lag = geometry.aperture() / SPEED_OF_SOUND + 2.0 / fs;
         let lag_step = LAG_STEP_SAMPLES / fs;
-        let lags = (2.0 * max_lag / lag_step).ceil() as usize + 1;
-        let lag0 = -max_lag;
+        // Symmetric about 0, so that whole-sample lags (gcc2pair's) fall on grid points.
+        let half = (max_lag / lag_step).ceil() as usize;
+        let lags = 2 * half + 1;
+        let lag0 = -(half as f64) * lag_step;
         let mut cos = Vec::with_capacity(lags * bins);
         let mut sin = Vec::with_capacity(lags * bins);
         for l in 0..lags {
