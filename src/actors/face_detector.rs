@@ -2,12 +2,11 @@
 //! ids and the bearing of each face's center. Each processed frame is a `faces` event.
 
 use crate::fields;
-use crate::messages::{Face, Faces, Message, MessageKind};
+use crate::messages::{Faces, Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
 use crate::runtime::behavior::{Behavior, Outbox, StartContext};
-use crate::vision::detect::{self, FaceDetector as Detector, FaceModel};
-use crate::vision::track::{FaceTracker, bearing_deg};
+use crate::vision::detect::{FaceDetector as Detector, FaceModel, TrackedFaces};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -79,27 +78,26 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
 fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
     Ok(Box::new(FaceDetectorActor {
         cfg: spec.config::<DetectorConfig>().clone(),
-        detector: None,
-        tracker: FaceTracker::new(0.3, 3),
+        faces: None,
         last_t: f64::NEG_INFINITY,
     }))
 }
 
 pub struct FaceDetectorActor {
     cfg: DetectorConfig,
-    detector: Option<Detector>,
-    tracker: FaceTracker,
+    faces: Option<TrackedFaces>,
     last_t: f64,
 }
 
 impl Behavior for FaceDetectorActor {
     fn start(&mut self, _ctx: &mut StartContext<'_>) -> Result<(), String> {
-        self.detector = Some(Detector::open(
+        let detector = Detector::open(
             self.cfg.model,
             &self.cfg.model_path,
             self.cfg.score_threshold,
             self.cfg.input_scale,
-        )?);
+        )?;
+        self.faces = Some(TrackedFaces::new(detector, self.cfg.hfov_deg));
         Ok(())
     }
 
@@ -112,33 +110,11 @@ impl Behavior for FaceDetectorActor {
             return Ok(());
         }
         self.last_t = frame.t;
-        let detector = self.detector.as_mut().ok_or("the detector is not open")?;
-        let dets = detector.detect(&detect::to_mat(&frame)?)?;
-        let ids = self.tracker.update(
-            &dets
-                .iter()
-                .map(|d| (d.x, d.y, d.w, d.h))
-                .collect::<Vec<_>>(),
-        );
-        let landmarks = detector.has_landmarks();
-        let faces: Vec<Face> = dets
-            .iter()
-            .zip(ids)
-            .map(|(d, id)| Face {
-                id,
-                x: d.x,
-                y: d.y,
-                w: d.w,
-                h: d.h,
-                landmarks: landmarks.then_some(d.landmarks),
-                score: d.score,
-                bearing_deg: bearing_deg(
-                    (d.x + d.w / 2.0) as f64,
-                    frame.width as f64,
-                    self.cfg.hfov_deg,
-                ),
-            })
-            .collect();
+        let faces = self
+            .faces
+            .as_mut()
+            .ok_or("the detector is not open")?
+            .faces(&frame)?;
         let summary: Vec<serde_json::Value> = faces
             .iter()
             .map(

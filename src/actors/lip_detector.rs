@@ -6,7 +6,7 @@ use crate::messages::{Frame, Message, MessageKind, SpeakingFace, SpeakingFaces};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
 use crate::runtime::behavior::{Behavior, Outbox};
-use crate::vision::lips::{FaceObservation, Gray, LipConfig, LipCore};
+use crate::vision::lips::{Gray, LipConfig, LipCore};
 use std::collections::VecDeque;
 use std::sync::Arc;
 
@@ -85,19 +85,7 @@ impl LipDetector {
                 height: frame.height as usize,
                 pixels: &gray,
             };
-            let obs: Vec<FaceObservation> = faces
-                .faces
-                .iter()
-                .map(|f| FaceObservation {
-                    id: f.id,
-                    x: f.x,
-                    y: f.y,
-                    w: f.w,
-                    h: f.h,
-                    landmarks: f.landmarks,
-                })
-                .collect();
-            let verdicts = self.core.on_frame(faces.t, &image, &obs);
+            let verdicts = self.core.on_frame(faces.t, &image, &faces.faces);
             let speaking: Vec<SpeakingFace> = faces
                 .faces
                 .iter()

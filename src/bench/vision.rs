@@ -12,7 +12,6 @@ use crate::vision::composite;
 use crate::vision::detect::{self, FaceDetector, FaceModel};
 use crate::vision::lips::LipConfig;
 use crate::vision::offline::FaceJudge;
-use crate::vision::track::bearing_deg;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
@@ -277,7 +276,8 @@ fn meetings(s: &mut String) -> Result<(), String> {
             } else {
                 LipConfig::motion_only()
             };
-            let mut judge = FaceJudge::new(detector(FaceModel::Yunet, PIPELINE_SCALE)?, cfg);
+            let mut judge =
+                FaceJudge::new(detector(FaceModel::Yunet, PIPELINE_SCALE)?, HFOV_DEG, cfg);
             let mut judged = Judged::new();
             let mut t = 0.0;
             while t < sc.duration_s {
@@ -294,8 +294,7 @@ fn meetings(s: &mut String) -> Result<(), String> {
                     .frame(&frame)?
                     .into_iter()
                     .filter_map(|j| {
-                        let d = &j.detection;
-                        let b = bearing_deg((d.x + d.w / 2.0) as f64, frame.width as f64, HFOV_DEG);
+                        let b = j.face.bearing_deg;
                         let (person, _) = truth
                             .iter()
                             .copied()
@@ -349,14 +348,18 @@ fn composites(s: &mut String) -> Result<(), String> {
     let mut tally = Tally::default();
     for talker_slot in 0..composite::SLOTS.len() {
         let c = composite::talking_beside_portraits(talker_slot)?;
-        let mut judge = FaceJudge::new(detector(FaceModel::Yunet, 1.0)?, LipConfig::motion_only());
+        let mut judge = FaceJudge::new(
+            detector(FaceModel::Yunet, 1.0)?,
+            HFOV_DEG,
+            LipConfig::motion_only(),
+        );
         let mut judged = Judged::new();
         for frame in &c.frames {
             let faces = judge
                 .frame(frame)?
                 .into_iter()
                 .filter_map(|j| {
-                    let slot = composite::slot_of(j.detection.x + j.detection.w / 2.0);
+                    let slot = composite::slot_of(j.face.x + j.face.w / 2.0);
                     let v = j.verdict?;
                     Some((slot, v.score, v.speaking))
                 })

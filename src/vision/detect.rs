@@ -2,8 +2,9 @@
 //! paper's Haar cascade as the baseline. Also the conversions between our [`Frame`]s and
 //! OpenCV's matrices, and image loading.
 
+use super::track::{FaceTracker, bearing_deg};
 use super::yunet::{self, Detection, StrideOutputs};
-use crate::messages::Frame;
+use crate::messages::{Face, Frame};
 use opencv::core::{self, Mat, Rect, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{dnn, imgcodecs, imgproc, objdetect};
@@ -19,6 +20,53 @@ fn cv(what: &str) -> impl FnOnce(opencv::Error) -> String + '_ {
 pub enum FaceModel {
     Yunet,
     Haar,
+}
+
+/// A detector and a tracker together: the faces of each frame with stable ids and bearings,
+/// as the FaceDetector actor publishes them and `avatar faces` reports them.
+pub struct TrackedFaces {
+    detector: FaceDetector,
+    tracker: FaceTracker,
+    hfov_deg: f64,
+}
+
+impl TrackedFaces {
+    pub fn new(detector: FaceDetector, hfov_deg: f64) -> Self {
+        TrackedFaces {
+            detector,
+            tracker: FaceTracker::new(0.3, 3),
+            hfov_deg,
+        }
+    }
+
+    pub fn faces(&mut self, frame: &Frame) -> Result<Vec<Face>, String> {
+        let dets = self.detector.detect(&to_mat(frame)?)?;
+        let ids = self.tracker.update(
+            &dets
+                .iter()
+                .map(|d| (d.x, d.y, d.w, d.h))
+                .collect::<Vec<_>>(),
+        );
+        let landmarks = self.detector.has_landmarks();
+        Ok(dets
+            .iter()
+            .zip(ids)
+            .map(|(d, id)| Face {
+                id,
+                x: d.x,
+                y: d.y,
+                w: d.w,
+                h: d.h,
+                landmarks: landmarks.then_some(d.landmarks),
+                score: d.score,
+                bearing_deg: bearing_deg(
+                    (d.x + d.w / 2.0) as f64,
+                    frame.width as f64,
+                    self.hfov_deg,
+                ),
+            })
+            .collect())
+    }
 }
 
 /// Our frame as an OpenCV BGR matrix (a copy: OpenCV may keep it after we return).

@@ -13,6 +13,7 @@
 //! `share_of_top` of the best score in view. Without voice, the score is the face's mean ratio
 //! over the window (motion alone; weaker, see README).
 
+use crate::messages::Face;
 use std::collections::{BTreeMap, VecDeque};
 
 /// About one syllable: the span over which mouth motion and voice are compared.
@@ -81,10 +82,10 @@ impl Gray<'_> {
             + (p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx) * fy
     }
 
-    /// The region centred at (cx, cy), `w` × `h` pixels, resampled to `pw` × `ph` and
-    /// normalised to zero mean and unit spread.
-    fn patch(&self, cx: f32, cy: f32, w: f32, h: f32, pw: usize, ph: usize) -> Vec<f32> {
-        let mut p = Vec::with_capacity(pw * ph);
+    /// The region centred at (cx, cy), `w` × `h` pixels, resampled to `pw` × `ph` into `p`
+    /// and normalised to zero mean and unit spread.
+    fn patch(&self, (cx, cy, w, h): Region, pw: usize, ph: usize, p: &mut Vec<f32>) {
+        p.clear();
         for j in 0..ph {
             for i in 0..pw {
                 let x = cx - w / 2.0 + (i as f32 + 0.5) * w / pw as f32;
@@ -97,22 +98,10 @@ impl Gray<'_> {
             .sqrt()
             .max(4.0);
         p.iter_mut().for_each(|v| *v = (*v - mean) / sd);
-        p
     }
 }
 
 type Region = (f32, f32, f32, f32);
-
-/// A face to judge in one frame: its track id, box, and landmarks when the detector gave them.
-#[derive(Clone, Copy, Debug)]
-pub struct FaceObservation {
-    pub id: u64,
-    pub x: f32,
-    pub y: f32,
-    pub w: f32,
-    pub h: f32,
-    pub landmarks: Option<[(f32, f32); 5]>,
-}
 
 struct FaceState {
     /// (capture time, mouth motion / face motion).
@@ -131,6 +120,9 @@ pub struct LipCore {
     voice_wired: bool,
     /// The last frame (width, height, pixels): motion is measured against it.
     previous: Option<(usize, usize, Vec<u8>)>,
+    /// Patch buffers, reused from frame to frame.
+    now: Vec<f32>,
+    then: Vec<f32>,
 }
 
 /// Largest shift, in pixels, by which a region is re-aligned with the last frame.
@@ -139,14 +131,20 @@ const ALIGN_PX: i32 = 3;
 /// How much `region` changed since `previous` once re-aligned: the least mean absolute
 /// difference over shifts of up to `ALIGN_PX`. A face that only moves (jitter, a nod, camera
 /// shake) aligns back to nearly nothing; a mouth that opens or closes cannot.
-fn residual(image: &Gray<'_>, previous: &Gray<'_>, region: Region, pw: usize, ph: usize) -> f64 {
+fn residual(
+    image: &Gray<'_>,
+    previous: &Gray<'_>,
+    region: Region,
+    (pw, ph): (usize, usize),
+    (now, then): (&mut Vec<f32>, &mut Vec<f32>),
+) -> f64 {
     let (cx, cy, w, h) = region;
-    let now = image.patch(cx, cy, w, h, pw, ph);
+    image.patch(region, pw, ph, now);
     let mut best = f64::INFINITY;
     for dy in -ALIGN_PX..=ALIGN_PX {
         for dx in -ALIGN_PX..=ALIGN_PX {
-            let then = previous.patch(cx + dx as f32, cy + dy as f32, w, h, pw, ph);
-            best = best.min(mean_abs_diff(&now, &then));
+            previous.patch((cx + dx as f32, cy + dy as f32, w, h), pw, ph, then);
+            best = best.min(mean_abs_diff(now, then));
         }
     }
     best
@@ -187,6 +185,8 @@ impl LipCore {
             voice: VecDeque::new(),
             voice_wired: false,
             previous: None,
+            now: Vec::with_capacity(MOUTH_W * MOUTH_H),
+            then: Vec::with_capacity(MOUTH_W * MOUTH_H),
         }
     }
 
@@ -261,7 +261,7 @@ impl LipCore {
     }
 
     /// The mouth and upper-face regions, each (center x, center y, width, height).
-    fn regions(f: &FaceObservation) -> (Region, Region) {
+    fn regions(f: &Face) -> (Region, Region) {
         match f.landmarks {
             Some(l) => {
                 let (rm, lm) = (l[3], l[4]);
@@ -295,16 +295,17 @@ impl LipCore {
     }
 
     /// One frame at capture time `t`: a verdict per face.
-    pub fn on_frame(
-        &mut self,
-        t: f64,
-        image: &Gray<'_>,
-        faces: &[FaceObservation],
-    ) -> Vec<LipVerdict> {
+    pub fn on_frame(&mut self, t: f64, image: &Gray<'_>, faces: &[Face]) -> Vec<LipVerdict> {
         let seen: Vec<u64> = faces.iter().map(|f| f.id).collect();
         self.faces.retain(|id, _| seen.contains(id));
         let window = self.cfg.window_s;
         let mut out = Vec::with_capacity(faces.len());
+        let previous = self.previous.take();
+        let previous_image = previous.as_ref().map(|(w, h, px)| Gray {
+            width: *w,
+            height: *h,
+            pixels: px,
+        });
         for f in faces {
             let (m, u) = Self::regions(f);
             let state = self.faces.entry(f.id).or_insert_with(|| FaceState {
@@ -312,15 +313,13 @@ impl LipCore {
                 rest: None,
                 rest_until: f64::NEG_INFINITY,
             });
-            let Some(previous) = self.previous.as_ref().map(|(w, h, px)| Gray {
-                width: *w,
-                height: *h,
-                pixels: px,
-            }) else {
+            let Some(previous) = &previous_image else {
                 continue;
             };
-            let mouth_motion = residual(image, &previous, m, MOUTH_W, MOUTH_H);
-            let face_motion = residual(image, &previous, u, FACE_W, FACE_H);
+            let buffers = (&mut self.now, &mut self.then);
+            let mouth_motion = residual(image, previous, m, (MOUTH_W, MOUTH_H), buffers);
+            let buffers = (&mut self.now, &mut self.then);
+            let face_motion = residual(image, previous, u, (FACE_W, FACE_H), buffers);
             let ratio = mouth_motion / (face_motion + 0.05);
             state.ratios.push_back((t, ratio));
             while state.ratios.front().is_some_and(|r| t - r.0 > window) {
@@ -349,7 +348,11 @@ impl LipCore {
             });
         }
         self.faces = states;
-        self.previous = Some((image.width, image.height, image.pixels.to_vec()));
+        // Keep this frame for the next one, in the last frame's buffer.
+        let (_, _, mut pixels) = previous.unwrap_or_default();
+        pixels.clear();
+        pixels.extend_from_slice(image.pixels);
+        self.previous = Some((image.width, image.height, pixels));
         // Several faces share one voice: a face whose mouth moves far less than the liveliest
         // one is listening, whatever its own score (a swaying listener reaches a third of a
         // speaker's).
@@ -395,16 +398,18 @@ mod tests {
         px
     }
 
-    fn faces(shake: f32) -> Vec<FaceObservation> {
+    fn faces(shake: f32) -> Vec<Face> {
         [(1u64, 20.0f32), (2, 120.0)]
             .iter()
-            .map(|&(id, x)| FaceObservation {
+            .map(|&(id, x)| Face {
                 id,
                 x: x + shake,
                 y: 20.0,
                 w: 60.0,
                 h: 80.0,
                 landmarks: None,
+                score: 1.0,
+                bearing_deg: 0.0,
             })
             .collect()
     }

@@ -1,11 +1,9 @@
 //! `avatar faces`: faces, their bearings, tracks and lip activity on an image, a video or a
 //! folder of images, with the same detector, tracker and lip core as the pipeline.
 
-use super::detect::{self, FaceDetector, FaceModel};
-use super::lips::{FaceObservation, Gray, LipConfig, LipCore, LipVerdict};
-use super::track::{FaceTracker, bearing_deg};
-use super::yunet::Detection;
-use crate::messages::Frame;
+use super::detect::{self, FaceDetector, FaceModel, TrackedFaces};
+use super::lips::{Gray, LipConfig, LipCore, LipVerdict};
+use crate::messages::{Face, Frame};
 use opencv::prelude::*;
 use opencv::videoio;
 use std::path::{Path, PathBuf};
@@ -93,52 +91,30 @@ pub struct Options {
     pub annotate: Option<PathBuf>,
 }
 
-/// The detector, the tracker and the lip core chained as in the pipeline, one frame at a time.
+/// The tracked detector and the lip core chained as in the pipeline, one frame at a time.
 pub struct FaceJudge {
-    detector: FaceDetector,
-    tracker: FaceTracker,
+    faces: TrackedFaces,
     /// Public so that a caller with voice activity can feed it (`LipCore::on_voice`).
     pub lips: LipCore,
 }
 
-/// One face of a frame: its detection, track id and lip verdict.
+/// One face of a frame and its lip verdict.
 pub struct JudgedFace {
-    pub detection: Detection,
-    pub id: u64,
+    pub face: Face,
     pub verdict: Option<LipVerdict>,
 }
 
 impl FaceJudge {
-    pub fn new(detector: FaceDetector, lips: LipConfig) -> Self {
+    pub fn new(detector: FaceDetector, hfov_deg: f64, lips: LipConfig) -> Self {
         FaceJudge {
-            detector,
-            tracker: FaceTracker::new(0.3, 3),
+            faces: TrackedFaces::new(detector, hfov_deg),
             lips: LipCore::new(lips),
         }
     }
 
     pub fn frame(&mut self, frame: &Frame) -> Result<Vec<JudgedFace>, String> {
-        let dets = self.detector.detect(&detect::to_mat(frame)?)?;
-        let ids = self.tracker.update(
-            &dets
-                .iter()
-                .map(|d| (d.x, d.y, d.w, d.h))
-                .collect::<Vec<_>>(),
-        );
+        let faces = self.faces.faces(frame)?;
         let gray = detect::gray_pixels(frame);
-        let landmarks = self.detector.has_landmarks();
-        let obs: Vec<FaceObservation> = dets
-            .iter()
-            .zip(&ids)
-            .map(|(d, &id)| FaceObservation {
-                id,
-                x: d.x,
-                y: d.y,
-                w: d.w,
-                h: d.h,
-                landmarks: landmarks.then_some(d.landmarks),
-            })
-            .collect();
         let verdicts = self.lips.on_frame(
             frame.t,
             &Gray {
@@ -146,15 +122,13 @@ impl FaceJudge {
                 height: frame.height as usize,
                 pixels: &gray,
             },
-            &obs,
+            &faces,
         );
-        Ok(dets
+        Ok(faces
             .into_iter()
-            .zip(ids)
-            .map(|(detection, id)| JudgedFace {
-                detection,
-                id,
-                verdict: verdicts.iter().find(|v| v.id == id).copied(),
+            .map(|face| JudgedFace {
+                verdict: verdicts.iter().find(|v| v.id == face.id).copied(),
+                face,
             })
             .collect())
     }
@@ -167,7 +141,7 @@ pub fn analyse(
     mut each: impl FnMut(&FrameReport),
 ) -> Result<usize, String> {
     let detector = FaceDetector::open(opts.model, &opts.model_path, opts.score_threshold, 1.0)?;
-    let mut judge = FaceJudge::new(detector, LipConfig::motion_only());
+    let mut judge = FaceJudge::new(detector, opts.hfov_deg, LipConfig::motion_only());
     if let Some(dir) = &opts.annotate {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
@@ -179,20 +153,16 @@ pub fn analyse(
             .frame(&frame)?
             .into_iter()
             .map(|j| {
-                let d = j.detection;
+                let f = j.face;
                 let v = j.verdict.filter(|_| !still_image && i >= 2);
                 FaceReport {
-                    x: d.x,
-                    y: d.y,
-                    w: d.w,
-                    h: d.h,
-                    score: d.score,
-                    bearing_deg: bearing_deg(
-                        (d.x + d.w / 2.0) as f64,
-                        frame.width as f64,
-                        opts.hfov_deg,
-                    ),
-                    id: j.id,
+                    x: f.x,
+                    y: f.y,
+                    w: f.w,
+                    h: f.h,
+                    score: f.score,
+                    bearing_deg: f.bearing_deg,
+                    id: f.id,
                     speaking: v.map(|v| v.speaking),
                     speaking_score: v.map(|v| v.score),
                 }

@@ -104,12 +104,16 @@ fn the_talking_clip_is_picked_out_among_jittered_portraits_by_mouth_motion() {
     for talker in 0..SLOTS.len() {
         let c = composite::talking_beside_portraits(talker).unwrap();
         let lips = LipConfig::motion_only();
-        let mut judge = FaceJudge::new(detector(FaceModel::Yunet, 1.0), lips);
+        let mut judge = FaceJudge::new(
+            detector(FaceModel::Yunet, 1.0),
+            avatar::sim::video::HFOV_DEG,
+            lips,
+        );
         // Per place: frames judged, frames judged speaking (after the first second).
         let mut tally = [(0usize, 0usize); 3];
         for frame in &c.frames {
             for j in judge.frame(frame).unwrap() {
-                let slot = composite::slot_of(j.detection.x + j.detection.w / 2.0);
+                let slot = composite::slot_of(j.face.x + j.face.w / 2.0);
                 if let Some(v) = j.verdict.filter(|_| frame.t >= 1.0) {
                     tally[slot].0 += 1;
                     tally[slot].1 += usize::from(v.speaking);
