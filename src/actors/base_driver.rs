@@ -14,9 +14,8 @@ use crate::messages::{BaseFeedback, BaseStatus, Heading, Message, MessageKind, S
 use crate::pipeline::params::Params;
 use crate::pipeline::schema::OverflowPolicy;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
-use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
+use crate::runtime::behavior::{Behavior, CaptureThread, Outbox, StartContext};
 use std::sync::Arc;
-use std::thread::JoinHandle;
 
 pub const KIND: KindSpec = KindSpec {
     name: "base_driver",
@@ -110,7 +109,7 @@ pub struct BaseDriver {
     cfg: BaseConfig,
     core: DriveCore,
     link: Option<Arc<SerialLink>>,
-    reader: Option<(SourceSender, JoinHandle<()>)>,
+    reader: Option<CaptureThread>,
     last_status: Option<BaseStatus>,
     last_heading_event: f64,
     /// A turn taken up again after a restart, to be announced with the first feedback.
@@ -185,7 +184,7 @@ impl Behavior for BaseDriver {
         }
         let sender = ctx.source("serial", 16, OverflowPolicy::DropOldest);
         let thread = link.spawn_reader(env, sender.clone())?;
-        self.reader = Some((sender, thread));
+        self.reader = Some(CaptureThread::new(sender, thread));
         self.link = Some(link);
         Ok(())
     }
@@ -275,9 +274,8 @@ impl Behavior for BaseDriver {
         if let Some(link) = &self.link {
             link.stop_motors("driver stopping");
         }
-        if let Some((sender, thread)) = self.reader.take() {
-            sender.close();
-            let _ = thread.join();
+        if let Some(reader) = self.reader.take() {
+            reader.stop();
         }
     }
 }

@@ -11,7 +11,7 @@ use crate::pipeline::params::Params;
 use crate::pipeline::schema::OverflowPolicy;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
 use crate::runtime::Env;
-use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
+use crate::runtime::behavior::{Behavior, CaptureThread, Outbox, SourceSender, StartContext};
 use opencv::prelude::*;
 use opencv::videoio;
 use serde::Deserialize;
@@ -110,7 +110,7 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
 
 pub struct CameraCapture {
     config: CameraConfig,
-    capture: Option<(SourceSender, JoinHandle<()>)>,
+    capture: Option<CaptureThread>,
     lost: Arc<AtomicU64>,
     lost_reported: u64,
 }
@@ -144,7 +144,7 @@ impl Behavior for CameraCapture {
                 crate::sim::world::spawn_camera(ctx.env(), self.config.fps, sender.clone())?
             }
         };
-        self.capture = Some((sender, thread));
+        self.capture = Some(CaptureThread::new(sender, thread));
         Ok(())
     }
 
@@ -162,9 +162,8 @@ impl Behavior for CameraCapture {
     }
 
     fn stop(&mut self) {
-        if let Some((sender, thread)) = self.capture.take() {
-            sender.close();
-            let _ = thread.join();
+        if let Some(c) = self.capture.take() {
+            c.stop();
         }
     }
 }

@@ -12,7 +12,7 @@ use crate::pipeline::params::Params;
 use crate::pipeline::schema::OverflowPolicy;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
 use crate::runtime::Env;
-use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
+use crate::runtime::behavior::{Behavior, CaptureThread, Outbox, SourceSender, StartContext};
 use crate::runtime::stats::thread_cpu_time;
 use ndarray::Array2;
 use serde::Deserialize;
@@ -170,14 +170,9 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
     }))
 }
 
-struct Capture {
-    sender: SourceSender,
-    thread: JoinHandle<()>,
-}
-
 pub struct MicCapture {
     config: MicConfig,
-    capture: Option<Capture>,
+    capture: Option<CaptureThread>,
     overruns: Arc<AtomicU64>,
     overruns_reported: u64,
 }
@@ -226,7 +221,7 @@ impl Behavior for MicCapture {
                 crate::sim::world::spawn_mic(ctx.env(), self.config.block_s, sender.clone())?
             }
         };
-        self.capture = Some(Capture { sender, thread });
+        self.capture = Some(CaptureThread::new(sender, thread));
         Ok(())
     }
 
@@ -249,8 +244,7 @@ impl Behavior for MicCapture {
 
     fn stop(&mut self) {
         if let Some(c) = self.capture.take() {
-            c.sender.close();
-            let _ = c.thread.join();
+            c.stop();
         }
     }
 }

@@ -122,6 +122,24 @@ impl StartContext<'_> {
     }
 }
 
+/// A capture thread and the sender it feeds. Stopping closes the sender, then waits for the
+/// thread, so no capture thread outlives its actor.
+pub struct CaptureThread {
+    sender: SourceSender,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl CaptureThread {
+    pub fn new(sender: SourceSender, thread: std::thread::JoinHandle<()>) -> Self {
+        CaptureThread { sender, thread }
+    }
+
+    pub fn stop(self) {
+        self.sender.close();
+        let _ = self.thread.join();
+    }
+}
+
 /// The capture thread's end of a source channel.
 #[derive(Clone)]
 pub struct SourceSender {
