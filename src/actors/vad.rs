@@ -50,6 +50,8 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         hangover_s: p.or("hangover_s", d.hangover_s),
         min_segment_s: p.or("min_segment_s", d.min_segment_s),
         speech_activity_s: p.or("speech_activity_s", d.speech_activity_s),
+        onset_rise_db: p.or("onset_rise_db", d.onset_rise_db),
+        max_pre_roll_s: p.or("max_pre_roll_s", d.max_pre_roll_s),
     };
     if let Err(e) = cfg.validate() {
         p.reject_rate(e);

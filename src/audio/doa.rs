@@ -87,8 +87,10 @@ pub struct DoaEstimator {
     baselines: Vec<[f64; 3]>,
     first_bin: usize,
     bins: usize,
-    /// Sum over frames of the PHAT cross-spectrum, `pairs × bins`.
-    acc: Vec<Complex<f64>>,
+    /// Sum over frames of the PHAT cross-spectrum, `pairs × bins`, real and imaginary parts
+    /// apart so that the GCC's dot products vectorise.
+    acc_re: Vec<f32>,
+    acc_im: Vec<f32>,
     /// Sum of the magnitudes that went into `acc`, per pair: its GCC's scale.
     acc_weight: Vec<f64>,
     frames: usize,
@@ -175,7 +177,8 @@ impl DoaEstimator {
                 .collect(),
             fft,
             window,
-            acc: vec![Complex::new(0.0, 0.0); pairs.len() * bins],
+            acc_re: vec![0.0; pairs.len() * bins],
+            acc_im: vec![0.0; pairs.len() * bins],
             acc_weight: vec![0.0; pairs.len()],
             background: vec![0.0; bins],
             weights: vec![1.0; bins],
@@ -205,17 +208,17 @@ impl DoaEstimator {
     }
 
     pub fn clear(&mut self) {
-        self.acc
-            .iter_mut()
-            .for_each(|c| *c = Complex::new(0.0, 0.0));
+        self.acc_re.iter_mut().for_each(|c| *c = 0.0);
+        self.acc_im.iter_mut().for_each(|c| *c = 0.0);
         self.acc_weight.iter_mut().for_each(|w| *w = 0.0);
         self.background.iter_mut().for_each(|b| *b = 0.0);
         self.frames = 0;
     }
 
-    /// Adds one frame: `channels[m]` holds `frame_len` samples of mic m.
-    pub fn add_frame(&mut self, channels: &[&[f32]]) {
-        for (m, x) in channels.iter().enumerate().take(self.spectra.len()) {
+    /// Adds one frame: the `m`-th slice holds `frame_len` samples of mic m. Slices rather than
+    /// a buffer, so callers hand frames straight out of their audio history.
+    pub fn add_frame<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>) {
+        for (m, x) in channels.into_iter().enumerate().take(self.spectra.len()) {
             for ((dst, &s), &w) in self.input.iter_mut().zip(x.iter()).zip(&self.window) {
                 *dst = s * w;
             }
@@ -243,12 +246,14 @@ impl DoaEstimator {
         }
         for (p, &(i, j)) in self.pairs.iter().enumerate() {
             let (xi, xj) = (&self.spectra[i], &self.spectra[j]);
-            let acc = &mut self.acc[p * self.bins..(p + 1) * self.bins];
+            let range = p * self.bins..(p + 1) * self.bins;
+            let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
             let mut total = 0.0f64;
-            for (b, a) in acc.iter_mut().enumerate() {
+            for (b, (re, im)) in acc_re.iter_mut().zip(acc_im.iter_mut()).enumerate() {
                 let k = self.first_bin + b;
                 let c = xi[k] * xj[k].conj();
-                let m = c.norm();
+                // Not `norm()`: its overflow-safe `hypot` costs more than the rest of the loop.
+                let m = c.norm_sqr().sqrt();
                 if m > 1e-20 {
                     let w = self.weights[b]
                         / if self.cfg.phat_beta == 1.0 {
@@ -256,7 +261,8 @@ impl DoaEstimator {
                         } else {
                             m.powf(self.cfg.phat_beta)
                         };
-                    *a += Complex::new((c.re * w) as f64, (c.im * w) as f64);
+                    *re += c.re * w;
+                    *im += c.im * w;
                     total += (m * w) as f64;
                 }
             }
@@ -269,17 +275,12 @@ impl DoaEstimator {
     fn compute_gcc(&mut self) {
         for p in 0..self.pairs.len() {
             let norm = 1.0 / self.acc_weight[p].max(1e-30);
-            let acc = &self.acc[p * self.bins..(p + 1) * self.bins];
+            let range = p * self.bins..(p + 1) * self.bins;
+            let (re, im) = (&self.acc_re[range.clone()], &self.acc_im[range]);
             for l in 0..self.lags {
-                let (cs, sn) = (
-                    &self.cos[l * self.bins..(l + 1) * self.bins],
-                    &self.sin[l * self.bins..(l + 1) * self.bins],
-                );
-                let mut s = 0.0f64;
-                for b in 0..self.bins {
-                    s += acc[b].re * cs[b] as f64 - acc[b].im * sn[b] as f64;
-                }
-                self.gcc[p * self.lags + l] = s * norm;
+                let lag = l * self.bins..(l + 1) * self.bins;
+                let s = real_part_of_product(re, im, &self.cos[lag.clone()], &self.sin[lag]);
+                self.gcc[p * self.lags + l] = s as f64 * norm;
             }
         }
     }
@@ -391,6 +392,27 @@ impl DoaEstimator {
 }
 
 /// The two longest pairs that are not parallel (the diagonals of a square array).
+/// `Σ re·cos − im·sin` in eight independent lanes: a float sum in one accumulator cannot be
+/// reordered by the compiler, so it would not vectorise.
+fn real_part_of_product(re: &[f32], im: &[f32], cos: &[f32], sin: &[f32]) -> f32 {
+    const LANES: usize = 8;
+    let mut lanes = [0.0f32; LANES];
+    let chunks = re
+        .chunks_exact(LANES)
+        .zip(im.chunks_exact(LANES))
+        .zip(cos.chunks_exact(LANES).zip(sin.chunks_exact(LANES)));
+    for ((r, i), (c, s)) in chunks {
+        for l in 0..LANES {
+            lanes[l] += r[l] * c[l] - i[l] * s[l];
+        }
+    }
+    let tail = re.len() / LANES * LANES;
+    let rest: f32 = (tail..re.len())
+        .map(|b| re[b] * cos[b] - im[b] * sin[b])
+        .sum();
+    lanes.iter().sum::<f32>() + rest
+}
+
 fn two_longest_pairs(geometry: &ArrayGeometry) -> Result<Vec<(usize, usize)>, String> {
     let mut pairs = geometry.pairs();
     let len =
@@ -423,8 +445,7 @@ mod tests {
         let mut est = DoaEstimator::new(&g, DoaConfig::new(method, 16000)).unwrap();
         let signals = far_field_noise(&g, az, el, 16000, 8192, 7);
         for start in (0..8192 - 512).step_by(256) {
-            let frame: Vec<&[f32]> = signals.iter().map(|s| &s[start..start + 512]).collect();
-            est.add_frame(&frame);
+            est.add_frame(signals.iter().map(|s| &s[start..start + 512]));
         }
         est.estimate().unwrap()
     }

@@ -2,7 +2,7 @@
 //! and what `avatar bench audio` scores.
 //!
 //! The VAD runs over the mono mix; each window of `window_s` (consecutive, from t = 0) is
-//! `voice` when it holds at least two voiced VAD frames, and a voice window's DOA is estimated
+//! `voice` when it holds a voiced frame of a VAD segment, and a voice window's DOA is estimated
 //! from all its STFT frames: unvoiced consonants are broadband onsets, the best frames for
 //! direction, and onset weighting discounts the room's decay (figures in README).
 
@@ -19,6 +19,20 @@ pub struct WindowDoa {
     /// Robot frame, [0, 360); `None` when the window holds no voiced frame.
     pub azimuth_deg: Option<f64>,
     pub confidence: f64,
+}
+
+/// The span of every VAD segment, start to last voiced frame. Offline, the whole recording is
+/// known, so the frames a segment was confirmed on count as the segment's too.
+fn segment_spans(voice: &[VoiceActivity]) -> Vec<(f64, f64)> {
+    let mut spans: Vec<(u64, f64, f64)> = Vec::new();
+    for seg in voice.iter().filter_map(|v| v.segment) {
+        let end = seg.start + seg.length_s;
+        match spans.last_mut() {
+            Some(last) if last.0 == seg.id => last.2 = end,
+            _ => spans.push((seg.id, seg.start, end)),
+        }
+    }
+    spans.into_iter().map(|(_, a, b)| (a, b)).collect()
 }
 
 pub struct OfflineDoa {
@@ -101,20 +115,25 @@ impl OfflineDoa {
         let win = ((window_s * fs).round() as usize).max(1);
         let n = self.estimator.config().frame_len;
         let hop = n / 2;
+        let segments = segment_spans(voice);
+        let in_segment = |t: f64| segments.iter().any(|&(a, b)| t >= a - 1e-9 && t < b + 1e-9);
         let mut out = Vec::new();
         let mut start = 0;
         while start + win <= len {
             let (t0, t1) = (start as f64 / fs, (start + win) as f64 / fs);
-            let voiced_frames = voice
+            let overlap: f64 = segments
                 .iter()
-                .filter(|v| v.voiced && v.t >= t0 && v.t_end <= t1 + 1e-9)
-                .count();
-            let voice = voiced_frames >= 2;
+                .map(|&(a, b)| (b.min(t1) - a.max(t0)).max(0.0))
+                .sum();
+            let voice = 2.0 * overlap >= t1 - t0
+                || voice
+                    .iter()
+                    .any(|v| v.voiced && v.t >= t0 && v.t_end <= t1 + 1e-9 && in_segment(v.t));
             self.estimator.clear();
             let mut f = start;
             while voice && f + n <= start + win {
-                let frame: Vec<&[f32]> = channels.iter().map(|c| &c[f..f + n]).collect();
-                self.estimator.add_frame(&frame);
+                self.estimator
+                    .add_frame(channels.iter().map(|c| &c[f..f + n]));
                 f += hop;
             }
             let est = self.estimator.estimate();
@@ -146,8 +165,8 @@ impl OfflineDoa {
         self.estimator.clear();
         let mut f = a;
         while f + n <= b {
-            let frame: Vec<&[f32]> = channels.iter().map(|c| &c[f..f + n]).collect();
-            self.estimator.add_frame(&frame);
+            self.estimator
+                .add_frame(channels.iter().map(|c| &c[f..f + n]));
             f += n / 2;
         }
         self.estimator.estimate()

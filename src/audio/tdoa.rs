@@ -68,14 +68,14 @@ pub struct TdoaCore {
     estimator: DoaEstimator,
     fs: f64,
     hop: usize,
-    /// Per-channel audio history and the capture time of its first sample.
-    audio: Vec<VecDeque<f32>>,
+    /// Per-channel audio history and the capture time of its first sample. Plain vectors,
+    /// trimmed a quarter of the history at a time, so STFT frames are slices of them.
+    audio: Vec<Vec<f32>>,
     audio_t0: f64,
     voice: VecDeque<VoiceActivity>,
     headings: VecDeque<Heading>,
     track: Option<Track>,
     pending: VecDeque<Request>,
-    frame: Vec<Vec<f32>>,
 }
 
 impl TdoaCore {
@@ -85,13 +85,12 @@ impl TdoaCore {
         Ok(TdoaCore {
             fs: cfg.doa.sample_rate as f64,
             hop: n / 2,
-            audio: vec![VecDeque::new(); geometry.mics.len()],
+            audio: vec![Vec::new(); geometry.mics.len()],
             audio_t0: 0.0,
             voice: VecDeque::new(),
             headings: VecDeque::new(),
             track: None,
             pending: VecDeque::new(),
-            frame: vec![vec![0.0; n]; geometry.mics.len()],
             estimator,
             cfg,
         })
@@ -119,17 +118,20 @@ impl TdoaCore {
         let empty = self.audio[0].is_empty();
         if empty || (a.t - self.audio_end()).abs() > 0.5 / self.fs {
             // First block, or a gap: the history starts again here.
-            self.audio.iter_mut().for_each(VecDeque::clear);
+            self.audio.iter_mut().for_each(Vec::clear);
             self.audio_t0 = a.t;
         }
-        for (ring, row) in self.audio.iter_mut().zip(a.samples.rows()) {
-            ring.extend(row.iter().copied());
+        for (history, row) in self.audio.iter_mut().zip(a.samples.rows()) {
+            match row.as_slice() {
+                Some(samples) => history.extend_from_slice(samples),
+                None => history.extend(row.iter().copied()),
+            }
         }
         let keep = (self.cfg.history_s * self.fs) as usize;
         let excess = self.audio[0].len().saturating_sub(keep);
-        if excess > 0 {
-            for ring in &mut self.audio {
-                ring.drain(..excess);
+        if excess > keep / 4 {
+            for history in &mut self.audio {
+                history.drain(..excess);
             }
             self.audio_t0 += excess as f64 / self.fs;
         }
@@ -275,13 +277,8 @@ impl TdoaCore {
         let last = ((end - self.audio_t0) * self.fs).floor() as usize;
         let mut start = first;
         while start + n <= last.min(self.audio[0].len()) {
-            for (dst, ring) in self.frame.iter_mut().zip(&self.audio) {
-                for (d, s) in dst.iter_mut().zip(ring.range(start..start + n)) {
-                    *d = *s;
-                }
-            }
-            let views: Vec<&[f32]> = self.frame.iter().map(Vec::as_slice).collect();
-            self.estimator.add_frame(&views);
+            self.estimator
+                .add_frame(self.audio.iter().map(|history| &history[start..start + n]));
             start += self.hop;
         }
         let result = self.estimator.estimate()?;

@@ -42,6 +42,10 @@ pub struct VadConfig {
     pub hangover_s: f64,
     pub min_segment_s: f64,
     pub speech_activity_s: f64,
+    /// A segment starts where its sound rose this far above the noise floor, up to
+    /// `max_pre_roll_s` before its first voiced frame (0 s: at the first voiced frame).
+    pub onset_rise_db: f64,
+    pub max_pre_roll_s: f64,
 }
 
 impl VadConfig {
@@ -61,6 +65,8 @@ impl VadConfig {
             hangover_s: 0.3,
             min_segment_s: 0.12,
             speech_activity_s: 1.0,
+            onset_rise_db: 6.0,
+            max_pre_roll_s: 0.2,
         }
     }
 
@@ -83,6 +89,14 @@ impl VadConfig {
             _ if self.webrtc_mode > 3 => {
                 Err(format!("webrtc_mode {} is not 0 to 3", self.webrtc_mode))
             }
+            _ if !(self.onset_rise_db > 0.0 && self.onset_rise_db.is_finite()) => Err(format!(
+                "onset_rise_db {} is not a positive number of dB",
+                self.onset_rise_db
+            )),
+            _ if !(0.0..=1.0).contains(&self.max_pre_roll_s) => Err(format!(
+                "max_pre_roll_s {} is not 0 to 1 s",
+                self.max_pre_roll_s
+            )),
             _ => Ok(()),
         }
     }
@@ -310,13 +324,16 @@ impl Segmenter {
         }
     }
 
-    /// The verdict on the frame `[t, t_end)`.
-    pub fn push(&mut self, t: f64, t_end: f64, voiced: bool) -> VoiceActivity {
+    /// The verdict on the frame `[t, t_end)`; `onset` (at most `t`) is where the sound this
+    /// frame belongs to began, where a segment it starts is dated from.
+    pub fn push(&mut self, t: f64, t_end: f64, voiced: bool, onset: f64) -> VoiceActivity {
         let mut edge = SegmentEdge::None;
         let mut segment = None;
         self.state = match (self.state, voiced) {
             (SegState::Idle, false) => SegState::Idle,
-            (SegState::Idle, true) => self.confirm(t, t_end - t, t_end, &mut edge, &mut segment),
+            (SegState::Idle, true) => {
+                self.confirm(onset.min(t), t_end - t, t_end, &mut edge, &mut segment)
+            }
             (
                 SegState::Candidate {
                     start, voiced_s, ..
@@ -400,6 +417,54 @@ impl Segmenter {
     }
 }
 
+/// Where a sound began: frame energies against a tracked noise floor.
+///
+/// The VAD engine and the voicing check call a frame voice some frames into a word (a median of
+/// 50 ms, up to 250 ms after a soft consonant: `bench audio`), so a segment dated from its first
+/// voiced frame starts late, and so does its first DOA. The onset is the first frame of the run
+/// of frames, ending at the current one, that stand `rise` above the floor. The floor follows
+/// the quietest frames: down at once, up by 3 dB a second, so speech does not lift it.
+#[derive(Clone, Debug)]
+pub struct OnsetFinder {
+    rise: f32,
+    floor_rise_per_frame: f32,
+    floor: Option<f32>,
+    /// Start of the current loud run, if the current frame is loud.
+    run_start: Option<f64>,
+    max_pre_roll_s: f64,
+}
+
+impl OnsetFinder {
+    pub fn new(rise_db: f64, max_pre_roll_s: f64, frame_s: f64) -> Self {
+        OnsetFinder {
+            rise: 10f32.powf(rise_db as f32 / 10.0),
+            floor_rise_per_frame: 10f32.powf(0.3 * frame_s as f32),
+            floor: None,
+            run_start: None,
+            max_pre_roll_s,
+        }
+    }
+
+    /// Takes the frame `[t, …)` of mean power `power`; returns where its sound began (`t` when
+    /// the frame is not above the floor).
+    pub fn push(&mut self, t: f64, power: f32) -> f64 {
+        let floor = self.floor.get_or_insert(power);
+        let loud = power > *floor * self.rise;
+        *floor = if power < *floor {
+            power
+        } else {
+            *floor * self.floor_rise_per_frame
+        };
+        self.run_start = if loud {
+            Some(self.run_start.unwrap_or(t))
+        } else {
+            None
+        };
+        self.run_start
+            .map_or(t, |start| start.max(t - self.max_pre_roll_s))
+    }
+}
+
 pub struct VadCore {
     cfg: VadConfig,
     engine: Engine,
@@ -407,6 +472,7 @@ pub struct VadCore {
     /// The last 32 ms of mono audio, for the voicing check.
     recent: Vec<f32>,
     segmenter: Segmenter,
+    onsets: OnsetFinder,
     frame_len: usize,
     mono: Vec<f32>,
     frame: Vec<f32>,
@@ -441,6 +507,7 @@ impl VadCore {
             voicing: VoicingCheck::new(cfg.sample_rate, cfg.min_periodicity, cfg.min_harmonics),
             recent: vec![0.0; VOICING_WINDOW],
             segmenter: Segmenter::new(cfg.hangover_s, cfg.min_segment_s, cfg.speech_activity_s),
+            onsets: OnsetFinder::new(cfg.onset_rise_db, cfg.max_pre_roll_s, cfg.frame_s),
             engine,
             frame_len,
             mono: Vec::with_capacity(frame_len * 4),
@@ -495,10 +562,18 @@ impl VadCore {
             self.mono.clear();
             self.mono_t = t;
         }
-        let n = channels.first().map_or(0, |c| c.len());
+        let n = channels.iter().map(|c| c.len()).min().unwrap_or(0);
         let scale = 1.0 / channels.len().max(1) as f32;
-        self.mono
-            .extend((0..n).map(|i| channels.iter().map(|c| c[i]).sum::<f32>() * scale));
+        let from = self.mono.len();
+        self.mono.resize(from + n, 0.0);
+        // Channel by channel over slices: the per-sample sum across channels did not vectorise
+        // and cost as much as the DOA.
+        for c in channels {
+            for (m, &x) in self.mono[from..].iter_mut().zip(*c) {
+                *m += x;
+            }
+        }
+        self.mono[from..].iter_mut().for_each(|m| *m *= scale);
         let mut consumed = 0;
         while self.mono.len() - consumed >= self.frame_len {
             let frame_t = self.mono_t + consumed as f64 / fs;
@@ -506,11 +581,15 @@ impl VadCore {
             frame.clear();
             frame.extend_from_slice(&self.mono[consumed..consumed + self.frame_len]);
             let voiced = self.classify(&frame);
+            let power = frame.iter().map(|x| x * x).sum::<f32>() / frame.len() as f32;
+            let onset = self.onsets.push(frame_t, power);
             self.frame = frame;
-            out.push(
-                self.segmenter
-                    .push(frame_t, frame_t + self.frame_len as f64 / fs, voiced),
-            );
+            out.push(self.segmenter.push(
+                frame_t,
+                frame_t + self.frame_len as f64 / fs,
+                voiced,
+                onset,
+            ));
             consumed += self.frame_len;
         }
         self.mono.drain(..consumed);
@@ -528,7 +607,10 @@ mod tests {
         pattern
             .chars()
             .enumerate()
-            .map(|(i, c)| s.push(i as f64 * 0.01, (i + 1) as f64 * 0.01, c == '#'))
+            .map(|(i, c)| {
+                let t = i as f64 * 0.01;
+                s.push(t, t + 0.01, c == '#', t)
+            })
             .collect()
     }
 
@@ -576,6 +658,54 @@ mod tests {
         let v = run("##############......");
         assert!(!v[8].segment.unwrap().speech_activity);
         assert!(v[12].segment.unwrap().speech_activity);
+    }
+
+    #[test]
+    fn a_segment_is_dated_from_the_onset_of_its_sound() {
+        let mut s = Segmenter::new(0.05, 0.03, 0.1);
+        assert!(s.push(0.00, 0.01, false, 0.00).segment.is_none());
+        s.push(0.01, 0.02, true, 0.005);
+        s.push(0.02, 0.03, true, 0.005);
+        let v = s.push(0.03, 0.04, true, 0.005);
+        assert_eq!(v.edge, SegmentEdge::Started);
+        assert_eq!(v.segment.unwrap().start, 0.005);
+    }
+
+    /// Onsets found over frames of 10 ms with these powers in dB (noise floor at 0 dB).
+    fn onsets(powers_db: &[f32], max_pre_roll_s: f64) -> Vec<f64> {
+        let mut f = OnsetFinder::new(6.0, max_pre_roll_s, 0.01);
+        powers_db
+            .iter()
+            .enumerate()
+            .map(|(i, db)| f.push(i as f64 * 0.01, 10f32.powf(db / 10.0)))
+            .map(|t| (t * 100.0).round() / 100.0)
+            .collect()
+    }
+
+    #[test]
+    fn the_onset_is_where_the_sound_rose_above_the_floor() {
+        let o = onsets(&[0.0, 1.0, 0.0, 10.0, 20.0, 25.0, 0.0, 12.0], 1.0);
+        assert_eq!(o, vec![0.0, 0.01, 0.02, 0.03, 0.03, 0.03, 0.06, 0.07]);
+    }
+
+    #[test]
+    fn the_onset_is_at_most_the_pre_roll_back() {
+        let o = onsets(&[0.0, 20.0, 20.0, 20.0, 20.0, 20.0], 0.02);
+        assert_eq!(o, vec![0.0, 0.01, 0.01, 0.01, 0.02, 0.03]);
+    }
+
+    #[test]
+    fn the_floor_follows_a_quieter_room_at_once_and_a_louder_one_slowly() {
+        // The room falls 20 dB quieter: the old level is now a sound.
+        let o = onsets(&[20.0, 0.0, 20.0], 1.0);
+        assert_eq!(o[2], 0.02);
+        // The room turns 10 dB louder for good (a fan starts): a sound at first, then, once
+        // the floor has risen 3 dB a second to within 6 dB of it (after about 1.3 s), not.
+        let mut p = vec![0.0];
+        p.extend(std::iter::repeat_n(10.0, 300));
+        let o = onsets(&p, 1.0);
+        assert_eq!((o[1], o[100]), (0.01, 0.01));
+        assert_eq!((o[200], o[300]), (2.0, 3.0));
     }
 
     fn tone(partials: &[(f32, f32)]) -> Vec<f32> {

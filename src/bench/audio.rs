@@ -397,11 +397,19 @@ pub fn run(opts: &Options) -> Result<String, String> {
         );
     }
 
-    let (cpu, latency) = cpu_and_latency(&g, &speech, &mut rng)?;
+    let bands = [(300.0, 6000.0), (300.0, 3500.0)];
+    let (cpu, latency) = cpu_and_latency(&g, &speech, &bands, 5, &mut rng)?;
     let _ = writeln!(
         report,
-        "\nCPU, VAD (earshot + check) + DOA + clustering + rules, one core: {cpu:.5} s per second of 4-channel 16 kHz audio"
+        "\nCPU, VAD (earshot + check) + DOA + clustering + rules, one core, median of 5 runs over a minute of turn-taking:"
     );
+    for (band, cpu) in bands.iter().zip(&cpu) {
+        let _ = writeln!(
+            report,
+            "  DOA band {:.0}-{:.0} Hz: {cpu:.5} s per second of 4-channel 16 kHz audio",
+            band.0, band.1
+        );
+    }
     let _ = writeln!(
         report,
         "latency from speech onset to the first DOA (capture time, RT60 0.6 s, SNR 20 dB): median {:.3} s, max {:.3} s (min_voiced_s = 0.3)",
@@ -494,15 +502,13 @@ fn count_estimates(
     Ok(n)
 }
 
-/// CPU of the audio cores on a minute of alternating talkers, and onset-to-DOA latency.
-fn cpu_and_latency(
+/// A minute of talkers taking turns from random directions, 1.5 m away, with each utterance's
+/// onset (capture time).
+fn turn_taking_minute(
     g: &ArrayGeometry,
     speech: &[(String, Vec<f32>)],
     rng: &mut Rng,
-) -> Result<(f64, (f64, f64)), String> {
-    use crate::attention::cluster::{ClusterConfig, Clusterer};
-    use crate::attention::rules::{RuleConfig, RuleGate};
-    use crate::messages::ClusteredDoa;
+) -> (Vec<Vec<f32>>, Vec<f64>) {
     let room = Room::new([6.0, 5.0, 3.0], 0.6, FS);
     let pose = ArrayPose {
         center: [3.0, 2.5, 0.5],
@@ -529,18 +535,34 @@ fn cpu_and_latency(
     }
     let p = power(&mix[0], None);
     add_noise(&room, &mut mix, &mics, p, 20.0, rng.next_u64());
-    let frames: Vec<AudioFrame> = blocks(&mix).collect();
+    (mix, onsets)
+}
+
+/// The audio chain (VAD, DOA, clustering, rules) over `frames` on this thread: its DOA
+/// estimates and the thread's CPU seconds.
+fn audio_chain(
+    g: &ArrayGeometry,
+    frames: &[AudioFrame],
+    band_hz: (f64, f64),
+) -> Result<(Vec<crate::messages::DoaEstimate>, f64), String> {
+    use crate::attention::cluster::{ClusterConfig, Clusterer};
+    use crate::attention::rules::{RuleConfig, RuleGate};
+    use crate::audio::doa::DoaConfig;
+    use crate::messages::ClusteredDoa;
     let cpu0 = thread_cpu_time();
     let mut vad = VadCore::new(VadConfig::new(VadEngine::Earshot))?;
     let mut tdoa = TdoaCore::new(
         g,
-        TdoaConfig::new(crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)),
+        TdoaConfig::new(DoaConfig {
+            band_hz,
+            ..DoaConfig::new(DoaMethod::Srp, FS)
+        }),
     )?;
     let mut clusterer = Clusterer::new(ClusterConfig::default());
     let mut rules = RuleGate::new(RuleConfig::default());
     let mut verdicts = Vec::new();
     let mut estimates = Vec::new();
-    for f in &frames {
+    for f in frames {
         estimates.extend(tdoa.on_audio(f)?);
         let rows: Vec<&[f32]> = f
             .samples
@@ -558,11 +580,39 @@ fn cpu_and_latency(
         let cluster = clusterer.add(d);
         rules.handle_doa(&ClusteredDoa { doa: *d, cluster });
     }
-    let cpu = (thread_cpu_time() - cpu0).as_secs_f64() / (mix[0].len() as f64 / FS as f64);
+    Ok((estimates, (thread_cpu_time() - cpu0).as_secs_f64()))
+}
+
+/// CPU of the audio chain per second of audio (median of `runs`), for each band; and latency
+/// from speech onset to the first DOA (median, max) with the first band.
+fn cpu_and_latency(
+    g: &ArrayGeometry,
+    speech: &[(String, Vec<f32>)],
+    bands: &[(f64, f64)],
+    runs: usize,
+    rng: &mut Rng,
+) -> Result<(Vec<f64>, (f64, f64)), String> {
+    let (mix, onsets) = turn_taking_minute(g, speech, rng);
+    let seconds = mix[0].len() as f64 / FS as f64;
+    let frames: Vec<AudioFrame> = blocks(&mix).collect();
+    let mut cpu = Vec::new();
+    let mut first_estimates = Vec::new();
+    for (b, &band) in bands.iter().enumerate() {
+        let mut per_run = Vec::new();
+        for _ in 0..runs {
+            let (estimates, seconds_cpu) = audio_chain(g, &frames, band)?;
+            per_run.push(seconds_cpu / seconds);
+            if b == 0 {
+                first_estimates = estimates;
+            }
+        }
+        per_run.sort_by(f64::total_cmp);
+        cpu.push(per_run[per_run.len() / 2]);
+    }
     let mut latencies: Vec<f64> = onsets
         .iter()
         .filter_map(|&on| {
-            estimates
+            first_estimates
                 .iter()
                 .find(|d| d.t >= on && d.segment_start >= on - 0.1)
                 .map(|d| d.t - on)
