@@ -89,6 +89,9 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     doa.band_hz = p.or("band_hz", doa.band_hz);
     doa.az_step_deg = p.or("az_step_deg", doa.az_step_deg);
     doa.elevations_deg = p.or("elevations_deg", doa.elevations_deg.clone());
+    doa.onset_weighting = p.or("onset_weighting", doa.onset_weighting);
+    doa.cdr_sharpness = p.or("cdr_sharpness", doa.cdr_sharpness);
+    doa.cdr_smoothing = p.or("cdr_smoothing", doa.cdr_smoothing);
     let mut tdoa = TdoaConfig::new(doa);
     tdoa.update_s = 1.0 / ctx.rate_hz;
     tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);
@@ -100,6 +103,18 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     }
     if !(tdoa.doa.az_step_deg > 0.0 && tdoa.doa.az_step_deg <= 10.0) {
         p.reject("az_step_deg", "expected more than 0 and at most 10 degrees");
+    }
+    if !(0..=64).contains(&tdoa.doa.cdr_sharpness) {
+        p.reject(
+            "cdr_sharpness",
+            "expected a whole number from 0 (off) to 64",
+        );
+    }
+    if !(0.0..1.0).contains(&tdoa.doa.cdr_smoothing) {
+        p.reject(
+            "cdr_smoothing",
+            "expected a forgetting factor from 0 up to (not) 1",
+        );
     }
     Some(Arc::new(TdoaActorConfig {
         geometry: geometry?,

@@ -5,6 +5,12 @@
 //! `cos/sin(ω·τ)` over a fine lag grid (0.1 samples), and, for every (azimuth, elevation) of
 //! the search grid, each pair's position on that lag grid. Frames added with
 //! [`DoaEstimator::add_frame`] only accumulate PHAT-weighted cross-spectra (no allocation);
+//! each time-frequency bin of each pair is weighted by its onset (power rising over the past
+//! frames) and by its estimated share of direct sound, from the coherent-to-diffuse ratio of
+//! smoothed spectra ([`coherent_to_diffuse_ratio`]), raised to a sharpness power so that only
+//! bins the direct wave dominates count: in a room at RT60 1 s this took the mean error of
+//! 200 ms windows from 18° to 6° (`bench audio`). The smoothed spectra are warmed up on the
+//! frames before a window ([`DoaEstimator::observe_frame`]).
 //! [`DoaEstimator::estimate`] turns them into each pair's GCC on the fine lag grid (an exact,
 //! band-limited evaluation, so there is no integer-sample quantisation), sums the GCCs along
 //! each direction's delays, and refines the best azimuth by a parabola. Searching elevations
@@ -37,8 +43,11 @@ pub struct DoaConfig {
     /// Weight each time-frequency bin by how much its power rose over the previous frames
     /// (0 when it fell): onsets carry the direct sound, the decay carries the room.
     pub onset_weighting: bool,
-    /// PHAT-β: cross-spectra are divided by their magnitude to this power (1 = full PHAT).
-    pub phat_beta: f32,
+    /// Weight each pair's bin by `(CDR / (1 + CDR))^cdr_sharpness`, its estimated share of
+    /// coherent (direct) sound; 0 leaves it out. See [`coherent_to_diffuse_ratio`].
+    pub cdr_sharpness: i32,
+    /// Per-frame forgetting factor of the smoothed spectra the CDR is estimated from.
+    pub cdr_smoothing: f32,
 }
 
 impl DoaConfig {
@@ -55,7 +64,8 @@ impl DoaConfig {
             az_step_deg: 1.0,
             elevations_deg: vec![0.0, 10.0, 20.0, 30.0, 40.0, 50.0],
             onset_weighting: method == DoaMethod::Srp,
-            phat_beta: 1.0,
+            cdr_sharpness: if method == DoaMethod::Srp { 12 } else { 0 },
+            cdr_smoothing: 0.68,
         }
     }
 }
@@ -97,6 +107,20 @@ pub struct DoaEstimator {
     /// Smoothed mic-averaged power per bin of the previous frames, and this frame's weights.
     background: Vec<f32>,
     weights: Vec<f32>,
+    /// Frames seen since [`DoaEstimator::clear`], warm-up included.
+    observed: usize,
+    /// Smoothed power per mic and bin (`mics × bins`), cross-power per pair and bin
+    /// (`pairs × bins`), and the coherence a diffuse field has across each pair at each bin.
+    psd: Vec<f32>,
+    cross_re: Vec<f32>,
+    cross_im: Vec<f32>,
+    diffuse_coherence: Vec<f32>,
+    /// This frame's cross-spectrum of one pair, its bins' share of direct sound and their
+    /// weights (reused).
+    frame_re: Vec<f32>,
+    frame_im: Vec<f32>,
+    direct_share: Vec<f32>,
+    pair_weights: Vec<f32>,
     /// Lag grid: lag `l` is `lag0 + l·lag_step` seconds.
     lag0: f64,
     lag_step: f64,
@@ -164,6 +188,15 @@ impl DoaEstimator {
                 }
             }
         }
+        let mut diffuse_coherence = Vec::with_capacity(pairs.len() * bins);
+        for &(i, j) in &pairs {
+            let d = super::geometry::distance(&geometry.mics[i], &geometry.mics[j]);
+            for k in first_bin..=last_bin {
+                // sinc(ωd/c): the coherence of a spherically isotropic field.
+                let x = 2.0 * std::f64::consts::PI * k as f64 * fs / n as f64 * d / SPEED_OF_SOUND;
+                diffuse_coherence.push((x.sin() / x) as f32);
+            }
+        }
         let mut planner = RealFftPlanner::<f32>::new();
         let fft = planner.plan_fft_forward(n);
         let window = (0..n)
@@ -182,6 +215,15 @@ impl DoaEstimator {
             acc_weight: vec![0.0; pairs.len()],
             background: vec![0.0; bins],
             weights: vec![1.0; bins],
+            observed: 0,
+            psd: vec![0.0; geometry.mics.len() * bins],
+            cross_re: vec![0.0; pairs.len() * bins],
+            cross_im: vec![0.0; pairs.len() * bins],
+            diffuse_coherence,
+            frame_re: vec![0.0; bins],
+            frame_im: vec![0.0; bins],
+            direct_share: vec![1.0; bins],
+            pair_weights: vec![1.0; bins],
             gcc: vec![0.0; pairs.len() * lags],
             pairs,
             baselines,
@@ -213,11 +255,26 @@ impl DoaEstimator {
         self.acc_weight.iter_mut().for_each(|w| *w = 0.0);
         self.background.iter_mut().for_each(|b| *b = 0.0);
         self.frames = 0;
+        self.observed = 0;
     }
+
+    /// Frames to show the estimator (with [`DoaEstimator::observe_frame`]) before a window's
+    /// first: the CDR's smoothed spectra need them to settle (0.68⁸ ≈ 5 % of the start left),
+    /// and without them the window's first frames look perfectly coherent.
+    pub const WARM_UP_FRAMES: usize = 8;
 
     /// Adds one frame: the `m`-th slice holds `frame_len` samples of mic m. Slices rather than
     /// a buffer, so callers hand frames straight out of their audio history.
     pub fn add_frame<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>) {
+        self.process(channels, true);
+    }
+
+    /// Shows the estimator a frame that only updates its smoothed spectra (a window's warm-up).
+    pub fn observe_frame<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>) {
+        self.process(channels, false);
+    }
+
+    fn process<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>, accumulate: bool) {
         for (m, x) in channels.into_iter().enumerate().take(self.spectra.len()) {
             for ((dst, &s), &w) in self.input.iter_mut().zip(x.iter()).zip(&self.window) {
                 *dst = s * w;
@@ -235,7 +292,7 @@ impl DoaEstimator {
                 let k = self.first_bin + b;
                 let p = self.spectra.iter().map(|s| s[k].norm_sqr()).sum::<f32>() / mics;
                 let bg = self.background[b];
-                self.weights[b] = if self.frames == 0 || p <= 0.0 {
+                self.weights[b] = if self.observed == 0 || p <= 0.0 {
                     1.0
                 } else {
                     ((p - bg) / p).clamp(0.0, 1.0)
@@ -244,31 +301,96 @@ impl DoaEstimator {
                 self.background[b] = (0.63 * bg).max(p);
             }
         }
-        for (p, &(i, j)) in self.pairs.iter().enumerate() {
-            let (xi, xj) = (&self.spectra[i], &self.spectra[j]);
-            let range = p * self.bins..(p + 1) * self.bins;
-            let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
-            let mut total = 0.0f64;
-            for (b, (re, im)) in acc_re.iter_mut().zip(acc_im.iter_mut()).enumerate() {
-                let k = self.first_bin + b;
-                let c = xi[k] * xj[k].conj();
-                // Not `norm()`: its overflow-safe `hypot` costs more than the rest of the loop.
-                let m = c.norm_sqr().sqrt();
-                if m > 1e-20 {
-                    let w = self.weights[b]
-                        / if self.cfg.phat_beta == 1.0 {
-                            m
-                        } else {
-                            m.powf(self.cfg.phat_beta)
-                        };
-                    *re += c.re * w;
-                    *im += c.im * w;
-                    total += (m * w) as f64;
+        let cdr = self.cfg.cdr_sharpness > 0;
+        // The first frame starts the smoothed spectra; later ones are blended in.
+        let keep = if self.observed == 0 {
+            0.0
+        } else {
+            self.cfg.cdr_smoothing
+        };
+        if cdr {
+            for (m, spectrum) in self.spectra.iter().enumerate() {
+                let psd = &mut self.psd[m * self.bins..(m + 1) * self.bins];
+                for (v, x) in psd.iter_mut().zip(&spectrum[self.first_bin..]) {
+                    *v = keep * *v + (1.0 - keep) * x.norm_sqr();
                 }
             }
-            self.acc_weight[p] += total;
         }
-        self.frames += 1;
+        self.observed += 1;
+        let bins = self.first_bin..self.first_bin + self.bins;
+        // Plain slices of f32 walked by iterators, one pass per step, so each loop vectorises.
+        let (frame_re, frame_im) = (&mut self.frame_re, &mut self.frame_im);
+        let (share, pair_weights) = (&mut self.direct_share, &mut self.pair_weights);
+        for (p, &(i, j)) in self.pairs.iter().enumerate() {
+            let (xi, xj) = (
+                &self.spectra[i][bins.clone()],
+                &self.spectra[j][bins.clone()],
+            );
+            for ((re, im), (a, c)) in frame_re
+                .iter_mut()
+                .zip(frame_im.iter_mut())
+                .zip(xi.iter().zip(xj))
+            {
+                let x = a * c.conj();
+                (*re, *im) = (x.re, x.im);
+            }
+            let range = p * self.bins..(p + 1) * self.bins;
+            let (cross_re, cross_im) = (
+                &mut self.cross_re[range.clone()],
+                &mut self.cross_im[range.clone()],
+            );
+            if cdr {
+                for ((cr, ci), (&fr, &fi)) in cross_re
+                    .iter_mut()
+                    .zip(cross_im.iter_mut())
+                    .zip(frame_re.iter().zip(frame_im.iter()))
+                {
+                    *cr = keep * *cr + (1.0 - keep) * fr;
+                    *ci = keep * *ci + (1.0 - keep) * fi;
+                }
+            }
+            if !accumulate {
+                continue;
+            }
+            pair_weights.copy_from_slice(&self.weights);
+            if cdr {
+                let (psd_i, psd_j) = (
+                    &self.psd[i * self.bins..(i + 1) * self.bins],
+                    &self.psd[j * self.bins..(j + 1) * self.bins],
+                );
+                let diffuse = &self.diffuse_coherence[range.clone()];
+                for ((d, (&pi, &pj)), ((&cr, &ci), &n)) in share
+                    .iter_mut()
+                    .zip(psd_i.iter().zip(psd_j))
+                    .zip(cross_re.iter().zip(cross_im.iter()).zip(diffuse))
+                {
+                    let scale = 1.0 / (pi * pj).sqrt().max(1e-30);
+                    let ratio = coherent_to_diffuse_ratio(cr * scale, ci * scale, n);
+                    *d = ratio / (1.0 + ratio);
+                }
+                for _ in 0..self.cfg.cdr_sharpness {
+                    for (w, d) in pair_weights.iter_mut().zip(share.iter()) {
+                        *w *= d;
+                    }
+                }
+            }
+            let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
+            for ((ar, ai), ((&re, &im), &w)) in acc_re.iter_mut().zip(acc_im.iter_mut()).zip(
+                frame_re
+                    .iter()
+                    .zip(frame_im.iter())
+                    .zip(pair_weights.iter()),
+            ) {
+                // PHAT. Not `norm()`: its overflow-safe `hypot` costs more than this loop.
+                let phat = w / (re * re + im * im).sqrt().max(1e-20);
+                *ar += re * phat;
+                *ai += im * phat;
+            }
+            self.acc_weight[p] += pair_weights.iter().sum::<f32>() as f64;
+        }
+        if accumulate {
+            self.frames += 1;
+        }
     }
 
     /// Each pair's GCC on the lag grid, normalised to [-1, 1].
@@ -392,6 +514,21 @@ impl DoaEstimator {
 }
 
 /// The two longest pairs that are not parallel (the diagonals of a square array).
+/// The coherent-to-diffuse power ratio of a pair's bin from its measured complex coherence
+/// and the coherence a diffuse field would have there, by the estimator of Schwarz & Kellermann
+/// (2015, "Coherent-to-diffuse power ratio estimation for dereverberation", eq. 25) that needs
+/// no direction: it assumes only that the direct part is fully coherent, whatever its delay.
+/// The direct sound of a talker is coherent across a small array; the room's late reverberation
+/// and its noise are diffuse. Ours because no crate provides it.
+pub fn coherent_to_diffuse_ratio(coherence_re: f32, coherence_im: f32, diffuse: f32) -> f32 {
+    let (re, n) = (coherence_re, diffuse);
+    let g2 = (re * re + coherence_im * coherence_im).min(0.9999);
+    let root = (g2 + n * n * re * re - n * n * g2 - 2.0 * n * re + n * n)
+        .max(0.0)
+        .sqrt();
+    ((n * re - g2 - root) / (g2 - 1.0)).max(0.0)
+}
+
 /// `Σ re·cos − im·sin` in eight independent lanes: a float sum in one accumulator cannot be
 /// reordered by the compiler, so it would not vectorise.
 fn real_part_of_product(re: &[f32], im: &[f32], cos: &[f32], sin: &[f32]) -> f32 {
@@ -487,6 +624,31 @@ mod tests {
                 r.azimuth_deg
             );
         }
+    }
+
+    #[test]
+    fn the_cdr_of_a_direct_wave_in_a_diffuse_field_is_recovered_whatever_its_delay() {
+        // Coherence of a mix of a plane wave (coherence e^{jφ}) and a diffuse field (coherence
+        // Γn) at power ratio CDR: (CDR·e^{jφ} + Γn) / (CDR + 1).
+        for cdr in [0.1f32, 1.0, 3.0, 10.0] {
+            for phase in [0.3f32, 1.0, 2.5, -2.0] {
+                for diffuse in [0.9f32, 0.5, 0.0, -0.2] {
+                    let re = (cdr * phase.cos() + diffuse) / (cdr + 1.0);
+                    let im = cdr * phase.sin() / (cdr + 1.0);
+                    let got = coherent_to_diffuse_ratio(re, im, diffuse);
+                    assert!(
+                        (got - cdr).abs() < 1e-3 * cdr.max(1.0),
+                        "CDR {cdr}, φ {phase}, Γn {diffuse}: got {got}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_diffuse_bin_has_no_direct_sound_and_a_plane_wave_is_all_direct() {
+        assert_eq!(coherent_to_diffuse_ratio(0.6, 0.0, 0.6), 0.0);
+        assert!(coherent_to_diffuse_ratio(0.0, 1.0, 0.6) > 1000.0);
     }
 
     #[test]

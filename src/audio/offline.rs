@@ -130,6 +130,9 @@ impl OfflineDoa {
                     .iter()
                     .any(|v| v.voiced && v.t >= t0 && v.t_end <= t1 + 1e-9 && in_segment(v.t));
             self.estimator.clear();
+            if voice {
+                self.warm_up(channels, start);
+            }
             let mut f = start;
             while voice && f + n <= start + win {
                 self.estimator
@@ -163,6 +166,7 @@ impl OfflineDoa {
             ((t1 * fs) as usize).min(channels[0].len()),
         );
         self.estimator.clear();
+        self.warm_up(channels, a);
         let mut f = a;
         while f + n <= b {
             self.estimator
@@ -170,6 +174,18 @@ impl OfflineDoa {
             f += n / 2;
         }
         self.estimator.estimate()
+    }
+
+    /// Shows the estimator the frames before sample `start` (as many as there are).
+    fn warm_up(&mut self, channels: &[Vec<f32>], start: usize) {
+        let hop = self.estimator.config().frame_len / 2;
+        let n = self.estimator.config().frame_len;
+        let mut f = start.saturating_sub(DoaEstimator::WARM_UP_FRAMES * hop);
+        while f + hop <= start && f + n <= channels[0].len() {
+            self.estimator
+                .observe_frame(channels.iter().map(|c| &c[f..f + n]));
+            f += hop;
+        }
     }
 
     pub fn estimator(&self) -> &DoaEstimator {

@@ -275,7 +275,13 @@ impl TdoaCore {
             .max(r.t0 + frame_s);
         let first = ((r.t0 - self.audio_t0) * self.fs).ceil().max(0.0) as usize;
         let last = ((end - self.audio_t0) * self.fs).floor() as usize;
-        let mut start = first;
+        let mut start = first.saturating_sub(DoaEstimator::WARM_UP_FRAMES * self.hop);
+        while start < first && start + n <= self.audio[0].len() {
+            self.estimator
+                .observe_frame(self.audio.iter().map(|history| &history[start..start + n]));
+            start += self.hop;
+        }
+        start = first;
         while start + n <= last.min(self.audio[0].len()) {
             self.estimator
                 .add_frame(self.audio.iter().map(|history| &history[start..start + n]));
