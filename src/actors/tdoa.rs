@@ -92,6 +92,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     doa.onset_weighting = p.or("onset_weighting", doa.onset_weighting);
     doa.cdr_sharpness = p.or("cdr_sharpness", doa.cdr_sharpness);
     doa.cdr_smoothing = p.or("cdr_smoothing", doa.cdr_smoothing);
+    doa.min_evidence = p.or("min_evidence", doa.min_evidence);
     let mut tdoa = TdoaConfig::new(doa);
     tdoa.update_s = 1.0 / ctx.rate_hz;
     tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);

@@ -48,6 +48,10 @@ pub struct DoaConfig {
     pub cdr_sharpness: i32,
     /// Per-frame forgetting factor of the smoothed spectra the CDR is estimated from.
     pub cdr_smoothing: f32,
+    /// No estimate from less evidence than this ([`DoaResult::evidence`]): a window of room
+    /// reverberation and noise points nowhere in particular (`bench audio`: at RT60 1 s every
+    /// 200 ms window under 0.01 was more than 10° off, and no window over it).
+    pub min_evidence: f64,
 }
 
 impl DoaConfig {
@@ -66,6 +70,7 @@ impl DoaConfig {
             onset_weighting: method == DoaMethod::Srp,
             cdr_sharpness: if method == DoaMethod::Srp { 12 } else { 0 },
             cdr_smoothing: 0.68,
+            min_evidence: if method == DoaMethod::Srp { 0.01 } else { 0.0 },
         }
     }
 }
@@ -78,6 +83,10 @@ pub struct DoaResult {
     pub confidence: f64,
     /// Frames the estimate is made of.
     pub frames: usize,
+    /// Frames' worth of evidence behind it: the weights of every pair's bins summed, over
+    /// pairs × bins. A frame of one clean plane wave onset counts about 1; a window of
+    /// reverberant tail or diffuse noise counts near 0 however long it is.
+    pub evidence: f64,
 }
 
 /// Lag grid resolution, in samples. Over a 300-6000 Hz band a GCC's main lobe is about three
@@ -393,6 +402,10 @@ impl DoaEstimator {
         }
     }
 
+    fn evidence(&self) -> f64 {
+        self.acc_weight.iter().sum::<f64>() / (self.pairs.len() * self.bins) as f64
+    }
+
     /// Each pair's GCC on the lag grid, normalised to [-1, 1].
     fn compute_gcc(&mut self) {
         for p in 0..self.pairs.len() {
@@ -424,9 +437,10 @@ impl DoaEstimator {
             / n as f64
     }
 
-    /// The direction the accumulated frames point to, or `None` before any frame.
+    /// The direction the accumulated frames point to, or `None` before any frame or on too
+    /// little evidence.
     pub fn estimate(&mut self) -> Option<DoaResult> {
-        if self.frames == 0 {
+        if self.frames == 0 || self.evidence() < self.cfg.min_evidence {
             return None;
         }
         self.compute_gcc();
@@ -471,6 +485,7 @@ impl DoaEstimator {
             elevation_deg: self.cfg.elevations_deg[row],
             confidence: best.clamp(0.0, 1.0),
             frames: self.frames,
+            evidence: self.evidence(),
         }
     }
 
@@ -509,6 +524,7 @@ impl DoaEstimator {
             elevation_deg: 0.0,
             confidence: (0.5 * (peaks[0] + peaks[1])).clamp(0.0, 1.0),
             frames: self.frames,
+            evidence: self.evidence(),
         })
     }
 }

@@ -60,16 +60,22 @@ impl OfflineDoa {
         vad: VadConfig,
         band_hz: (f64, f64),
     ) -> Result<Self, String> {
+        let doa = DoaConfig {
+            band_hz,
+            ..DoaConfig::new(method, sample_rate)
+        };
+        OfflineDoa::with_config(geometry, doa, vad)
+    }
+
+    pub fn with_config(
+        geometry: &ArrayGeometry,
+        doa: DoaConfig,
+        vad: VadConfig,
+    ) -> Result<Self, String> {
         Ok(OfflineDoa {
-            estimator: DoaEstimator::new(
-                geometry,
-                DoaConfig {
-                    band_hz,
-                    ..DoaConfig::new(method, sample_rate)
-                },
-            )?,
+            fs: doa.sample_rate,
+            estimator: DoaEstimator::new(geometry, doa)?,
             vad,
-            fs: sample_rate,
             channels: geometry.mics.len(),
         })
     }

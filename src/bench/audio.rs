@@ -229,11 +229,11 @@ pub fn run(opts: &Options) -> Result<String, String> {
     );
     let _ = writeln!(
         report,
-        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz (pipelines/meeting.toml); gcc2pair: the paper's method"
+        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz (pipelines/meeting.toml); srp-6k-all: the same with no evidence gate (min_evidence 0); gcc2pair: the paper's method"
     );
     let _ = writeln!(
         report,
-        "{:>6} {:>5}  {:<9} {:>7} {:>7} {:>9} {:>9}",
+        "{:>6} {:>5}  {:<10} {:>7} {:>7} {:>9} {:>9}",
         "RT60", "SNR", "method", "mean°", "median°", "≤10°", "with DOA"
     );
     let mut srp_offline =
@@ -244,6 +244,15 @@ pub fn run(opts: &Options) -> Result<String, String> {
         FS,
         vad_config(VadEngine::Earshot, true),
         (300.0, 6000.0),
+    )?;
+    let mut ungated_offline = OfflineDoa::with_config(
+        &g,
+        crate::audio::doa::DoaConfig {
+            band_hz: (300.0, 6000.0),
+            min_evidence: 0.0,
+            ..crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)
+        },
+        vad_config(VadEngine::Earshot, true),
     )?;
     let mut gcc_offline = OfflineDoa::new(
         &g,
@@ -256,16 +265,22 @@ pub fn run(opts: &Options) -> Result<String, String> {
         for snr in [20.0, 10.0, 5.0] {
             let mut srp = Errors::default();
             let mut wide = Errors::default();
+            let mut ungated = Errors::default();
             let mut gcc = Errors::default();
             for _ in 0..opts.placements {
                 let sc = scene(&room, &g, &speech, 1, snr, &mut rng);
                 let voice = srp_offline.voice(&sc.mics)?;
                 let srp_w = srp_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let wide_w = wide_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
+                let ungated_w = ungated_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let gcc_w = gcc_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let truth = speech_windows(&sc.truth[0].0, srp_w.len());
-                for (acc, windows) in [(&mut srp, &srp_w), (&mut wide, &wide_w), (&mut gcc, &gcc_w)]
-                {
+                for (acc, windows) in [
+                    (&mut srp, &srp_w),
+                    (&mut wide, &wide_w),
+                    (&mut ungated, &ungated_w),
+                    (&mut gcc, &gcc_w),
+                ] {
                     for (w, &is_speech) in windows.iter().zip(&truth) {
                         if !is_speech {
                             continue;
@@ -296,11 +311,16 @@ pub fn run(opts: &Options) -> Result<String, String> {
                     }
                 }
             }
-            for (name, e) in [("srp", &srp), ("srp-6k", &wide), ("gcc2pair", &gcc)] {
+            for (name, e) in [
+                ("srp", &srp),
+                ("srp-6k", &wide),
+                ("srp-6k-all", &ungated),
+                ("gcc2pair", &gcc),
+            ] {
                 let (mean, median, within, with) = e.summary();
                 let _ = writeln!(
                     report,
-                    "{rt60:>6.1} {snr:>5.0}  {name:<9} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%",
+                    "{rt60:>6.1} {snr:>5.0}  {name:<10} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%",
                     100.0 * within,
                     100.0 * with
                 );
@@ -361,7 +381,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
         let (mean, median, within, with) = e.summary();
         let _ = writeln!(
             report,
-            "{:>6} {:>5}  {name:<9} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%",
+            "{:>6} {:>5}  {name:<10} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%",
             0.6,
             20,
             100.0 * within,
