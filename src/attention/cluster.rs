@@ -5,7 +5,7 @@
 //! cluster with no members left is gone. The number of people in a cluster is the number of
 //! groups its members form when split wherever two neighbouring azimuths are more than
 //! `person_gap_deg` apart: one talker's DOAs scatter by a few degrees, neighbours at a table sit
-//! 15° or more apart.
+//! 15° or more apart. DOAs heard while the robot turns are labelled but never members.
 
 use crate::angles::{circular_mean, wrap_delta};
 use crate::messages::{ClusterInfo, DoaEstimate};
@@ -36,6 +36,15 @@ struct Cluster {
 }
 
 impl Cluster {
+    fn info(&self, gap_deg: f64) -> ClusterInfo {
+        ClusterInfo {
+            id: self.id,
+            mean_deg: self.mean_deg,
+            members: self.members.len(),
+            people: self.people(gap_deg),
+        }
+    }
+
     fn people(&self, gap_deg: f64) -> usize {
         // Members lie within ±radius of the mean, so their signed offsets sort without wrapping.
         let mut az: Vec<f64> = self
@@ -81,6 +90,20 @@ impl Clusterer {
             .filter(|(dist, _)| *dist <= self.cfg.radius_deg)
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|(_, c)| c);
+        if d.while_turning {
+            // Heard while turning: its bearing is smeared by the turn (more so the more its
+            // estimate leans on a few onset frames), so it says which cluster it is near but
+            // moves no mean and starts none. Id 0: near none.
+            return nearest.map_or(
+                ClusterInfo {
+                    id: 0,
+                    mean_deg: az,
+                    members: 0,
+                    people: 0,
+                },
+                |c| c.info(self.cfg.person_gap_deg),
+            );
+        }
         let cluster = match nearest {
             Some(c) => c,
             None => {
@@ -100,12 +123,7 @@ impl Clusterer {
         cluster
             .members
             .retain(|&(_, a)| wrap_delta(a, mean).abs() <= radius);
-        ClusterInfo {
-            id: cluster.id,
-            mean_deg: cluster.mean_deg,
-            members: cluster.members.len(),
-            people: cluster.people(self.cfg.person_gap_deg),
-        }
+        cluster.info(self.cfg.person_gap_deg)
     }
 
     pub fn len(&self) -> usize {
@@ -185,6 +203,23 @@ mod tests {
                 (1, 88.0, 4, 2),
             ],
         );
+    }
+
+    #[test]
+    fn doas_heard_while_turning_are_labelled_but_move_nothing() {
+        let mut c = Clusterer::new(ClusterConfig::default());
+        c.add(&doa(0.0, 250.0));
+        let turning = |t, az| DoaEstimate {
+            while_turning: true,
+            ..doa(t, az)
+        };
+        let near = c.add(&turning(1.0, 236.0));
+        assert_eq!((near.id, near.members, near.mean_deg), (1, 1, 250.0));
+        let far = c.add(&turning(2.0, 100.0));
+        assert_eq!((far.id, far.members, c.len()), (0, 0, 1));
+        // The next steady DOA finds the cluster as it was.
+        let next = c.add(&doa(3.0, 266.0));
+        assert_eq!((next.id, next.members, next.mean_deg), (1, 2, 258.0));
     }
 
     #[test]
