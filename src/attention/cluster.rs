@@ -118,7 +118,7 @@ impl Clusterer {
         };
         cluster.members.push((now, az));
         cluster.mean_deg = circular_mean(cluster.members.iter().map(|&(_, a)| a)).unwrap_or(az);
-        // A moved mean may leave old members outside the radius: they start over on their own.
+        // A moved mean may leave old members outside the radius: they leave the cluster.
         let (mean, radius) = (cluster.mean_deg, self.cfg.radius_deg);
         cluster
             .members
