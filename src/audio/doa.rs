@@ -10,7 +10,7 @@
 //! smoothed spectra ([`coherent_to_diffuse_ratio`]), raised to a sharpness power so that only
 //! bins the direct wave dominates count: in a room at RT60 1 s this took the mean error of
 //! 200 ms windows from 18° to 6° (`bench audio`). The smoothed spectra are warmed up on the
-//! frames before a window ([`DoaEstimator::observe_frame`]).
+//! frames before a window ([`DoaEstimator::accumulate_span`]).
 //! [`DoaEstimator::estimate`] turns them into each pair's GCC on the fine lag grid (an exact,
 //! band-limited evaluation, so there is no integer-sample quantisation), sums the GCCs along
 //! each direction's delays, and refines the best azimuth by a parabola. Searching elevations
@@ -267,10 +267,32 @@ impl DoaEstimator {
         self.observed = 0;
     }
 
-    /// Frames to show the estimator (with [`DoaEstimator::observe_frame`]) before a window's
-    /// first: the CDR's smoothed spectra need them to settle (0.68⁸ ≈ 5 % of the start left),
-    /// and without them the window's first frames look perfectly coherent.
-    pub const WARM_UP_FRAMES: usize = 8;
+    /// Frames shown to the estimator before a span's first: the CDR's smoothed spectra need
+    /// them to settle (0.68⁸ ≈ 5 % of the start left), and without them the span's first
+    /// frames look perfectly coherent.
+    const WARM_UP_FRAMES: usize = 8;
+
+    /// Starts over on samples `[start, end)` of `channels` (one per mic): after warming up on
+    /// the frames before `start` (as many as there are), adds every frame, half a frame apart,
+    /// that fits in the span. The one way callers feed a window, so none forgets the warm-up.
+    pub fn accumulate_span<C: AsRef<[f32]>>(&mut self, channels: &[C], start: usize, end: usize) {
+        let n = self.cfg.frame_len;
+        let hop = n / 2;
+        let len = channels.iter().map(|c| c.as_ref().len()).min().unwrap_or(0);
+        let end = end.min(len);
+        self.clear();
+        let frame = |f: usize| channels.iter().map(move |c| &c.as_ref()[f..f + n]);
+        let mut f = start.saturating_sub(Self::WARM_UP_FRAMES * hop);
+        while f < start && f + n <= len {
+            self.process(frame(f), false);
+            f += hop;
+        }
+        let mut f = start;
+        while f + n <= end {
+            self.process(frame(f), true);
+            f += hop;
+        }
+    }
 
     /// Adds one frame: the `m`-th slice holds `frame_len` samples of mic m. Slices rather than
     /// a buffer, so callers hand frames straight out of their audio history.
@@ -278,11 +300,8 @@ impl DoaEstimator {
         self.process(channels, true);
     }
 
-    /// Shows the estimator a frame that only updates its smoothed spectra (a window's warm-up).
-    pub fn observe_frame<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>) {
-        self.process(channels, false);
-    }
-
+    /// One frame: FFTs and smoothed spectra always; the weighted cross-spectra only when
+    /// `accumulate` (not during a warm-up).
     fn process<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>, accumulate: bool) {
         for (m, x) in channels.into_iter().enumerate().take(self.spectra.len()) {
             for ((dst, &s), &w) in self.input.iter_mut().zip(x.iter()).zip(&self.window) {
@@ -326,6 +345,10 @@ impl DoaEstimator {
             }
         }
         self.observed += 1;
+        if !accumulate && !cdr {
+            // A warm-up frame only feeds the smoothed spectra the pairs would not use.
+            return;
+        }
         let bins = self.first_bin..self.first_bin + self.bins;
         // Plain slices of f32 walked by iterators, one pass per step, so each loop vectorises.
         let (frame_re, frame_im) = (&mut self.frame_re, &mut self.frame_im);
@@ -529,7 +552,6 @@ impl DoaEstimator {
     }
 }
 
-/// The two longest pairs that are not parallel (the diagonals of a square array).
 /// The coherent-to-diffuse power ratio of a pair's bin from its measured complex coherence
 /// and the coherence a diffuse field would have there, by the estimator of Schwarz & Kellermann
 /// (2015, "Coherent-to-diffuse power ratio estimation for dereverberation", eq. 25) that needs
@@ -566,6 +588,7 @@ fn real_part_of_product(re: &[f32], im: &[f32], cos: &[f32], sin: &[f32]) -> f32
     lanes.iter().sum::<f32>() + rest
 }
 
+/// The two longest pairs that are not parallel (the diagonals of a square array).
 fn two_longest_pairs(geometry: &ArrayGeometry) -> Result<Vec<(usize, usize)>, String> {
     let mut pairs = geometry.pairs();
     let len =

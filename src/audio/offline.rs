@@ -119,8 +119,6 @@ impl OfflineDoa {
         let fs = self.fs as f64;
         let len = channels.iter().map(Vec::len).min().unwrap_or(0);
         let win = ((window_s * fs).round() as usize).max(1);
-        let n = self.estimator.config().frame_len;
-        let hop = n / 2;
         let segments = segment_spans(voice);
         let in_segment = |t: f64| segments.iter().any(|&(a, b)| t >= a - 1e-9 && t < b + 1e-9);
         let mut out = Vec::new();
@@ -135,15 +133,10 @@ impl OfflineDoa {
                 || voice
                     .iter()
                     .any(|v| v.voiced && v.t >= t0 && v.t_end <= t1 + 1e-9 && in_segment(v.t));
-            self.estimator.clear();
             if voice {
-                self.warm_up(channels, start);
-            }
-            let mut f = start;
-            while voice && f + n <= start + win {
-                self.estimator
-                    .add_frame(channels.iter().map(|c| &c[f..f + n]));
-                f += hop;
+                self.estimator.accumulate_span(channels, start, start + win);
+            } else {
+                self.estimator.clear();
             }
             let est = self.estimator.estimate();
             out.push(WindowDoa {
@@ -166,32 +159,9 @@ impl OfflineDoa {
         t1: f64,
     ) -> Option<super::doa::DoaResult> {
         let fs = self.fs as f64;
-        let n = self.estimator.config().frame_len;
-        let (a, b) = (
-            (t0 * fs) as usize,
-            ((t1 * fs) as usize).min(channels[0].len()),
-        );
-        self.estimator.clear();
-        self.warm_up(channels, a);
-        let mut f = a;
-        while f + n <= b {
-            self.estimator
-                .add_frame(channels.iter().map(|c| &c[f..f + n]));
-            f += n / 2;
-        }
+        self.estimator
+            .accumulate_span(channels, (t0 * fs) as usize, (t1 * fs) as usize);
         self.estimator.estimate()
-    }
-
-    /// Shows the estimator the frames before sample `start` (as many as there are).
-    fn warm_up(&mut self, channels: &[Vec<f32>], start: usize) {
-        let hop = self.estimator.config().frame_len / 2;
-        let n = self.estimator.config().frame_len;
-        let mut f = start.saturating_sub(DoaEstimator::WARM_UP_FRAMES * hop);
-        while f + hop <= start && f + n <= channels[0].len() {
-            self.estimator
-                .observe_frame(channels.iter().map(|c| &c[f..f + n]));
-            f += hop;
-        }
     }
 
     pub fn estimator(&self) -> &DoaEstimator {

@@ -67,7 +67,6 @@ pub struct TdoaCore {
     cfg: TdoaConfig,
     estimator: DoaEstimator,
     fs: f64,
-    hop: usize,
     /// Per-channel audio history and the capture time of its first sample. Plain vectors,
     /// trimmed a quarter of the history at a time, so STFT frames are slices of them.
     audio: Vec<Vec<f32>>,
@@ -81,10 +80,8 @@ pub struct TdoaCore {
 impl TdoaCore {
     pub fn new(geometry: &ArrayGeometry, cfg: TdoaConfig) -> Result<Self, String> {
         let estimator = DoaEstimator::new(geometry, cfg.doa.clone())?;
-        let n = cfg.doa.frame_len;
         Ok(TdoaCore {
             fs: cfg.doa.sample_rate as f64,
-            hop: n / 2,
             audio: vec![Vec::new(); geometry.mics.len()],
             audio_t0: 0.0,
             voice: VecDeque::new(),
@@ -267,7 +264,6 @@ impl TdoaCore {
         }
         let n = self.cfg.doa.frame_len;
         let frame_s = n as f64 / self.fs;
-        self.estimator.clear();
         // STFT frames on the audio history's sample grid, inside [t0, t1].
         let end = self
             .last_voiced_before(r.t1)
@@ -275,18 +271,7 @@ impl TdoaCore {
             .max(r.t0 + frame_s);
         let first = ((r.t0 - self.audio_t0) * self.fs).ceil().max(0.0) as usize;
         let last = ((end - self.audio_t0) * self.fs).floor() as usize;
-        let mut start = first.saturating_sub(DoaEstimator::WARM_UP_FRAMES * self.hop);
-        while start < first && start + n <= self.audio[0].len() {
-            self.estimator
-                .observe_frame(self.audio.iter().map(|history| &history[start..start + n]));
-            start += self.hop;
-        }
-        start = first;
-        while start + n <= last.min(self.audio[0].len()) {
-            self.estimator
-                .add_frame(self.audio.iter().map(|history| &history[start..start + n]));
-            start += self.hop;
-        }
+        self.estimator.accumulate_span(&self.audio, first, last);
         let result = self.estimator.estimate()?;
         let (heading, _) = self.heading_at(0.5 * (r.t0 + r.t1));
         Some(DoaEstimate {
