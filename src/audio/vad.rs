@@ -420,10 +420,11 @@ impl Segmenter {
 /// Where a sound began: frame energies against a tracked noise floor.
 ///
 /// The VAD engine and the voicing check call a frame voice some frames into a word (a median of
-/// 50 ms, up to 250 ms after a soft consonant: `bench audio`), so a segment dated from its first
-/// voiced frame starts late, and so does its first DOA. The onset is the first frame of the run
-/// of frames, ending at the current one, that stand `rise` above the floor. The floor follows
-/// the quietest frames: down at once, up by 3 dB a second, so speech does not lift it.
+/// 50 ms, up to 270 ms after a soft consonant, on the fixture voices), so a segment dated from
+/// its first voiced frame starts late, and so does its first DOA. The onset is the first frame
+/// of the run of frames, ending at the current one, that stand `rise` above the floor. The
+/// floor follows the quietest frames: down at once, up by 3 dB a second, so speech does not
+/// lift it.
 #[derive(Clone, Debug)]
 pub struct OnsetFinder {
     rise: f32,
