@@ -52,6 +52,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         speech_activity_s: p.or("speech_activity_s", d.speech_activity_s),
         onset_rise_db: p.or("onset_rise_db", d.onset_rise_db),
         max_pre_roll_s: p.or("max_pre_roll_s", d.max_pre_roll_s),
+        quiet_margin_db: p.or("quiet_margin_db", d.quiet_margin_db),
     };
     if let Err(e) = cfg.validate() {
         p.reject_rate(e);

@@ -46,6 +46,9 @@ pub struct VadConfig {
     /// `max_pre_roll_s` before its first voiced frame (0 s: at the first voiced frame).
     pub onset_rise_db: f64,
     pub max_pre_roll_s: f64,
+    /// Frames at most this far above the noise floor are not voice, and the engine is not
+    /// asked (0 dB: only frames at or below the floor).
+    pub quiet_margin_db: f64,
 }
 
 impl VadConfig {
@@ -67,6 +70,7 @@ impl VadConfig {
             speech_activity_s: 1.0,
             onset_rise_db: 6.0,
             max_pre_roll_s: 0.2,
+            quiet_margin_db: 3.0,
         }
     }
 
@@ -93,6 +97,10 @@ impl VadConfig {
                 "onset_rise_db {} is not a positive number of dB",
                 self.onset_rise_db
             )),
+            _ if !(0.0..=self.onset_rise_db).contains(&self.quiet_margin_db) => Err(format!(
+                "quiet_margin_db {} is not 0 to onset_rise_db ({} dB)",
+                self.quiet_margin_db, self.onset_rise_db
+            )),
             _ if !(0.0..=1.0).contains(&self.max_pre_roll_s) => Err(format!(
                 "max_pre_roll_s {} is not 0 to 1 s",
                 self.max_pre_roll_s
@@ -110,8 +118,133 @@ struct WebrtcVad(webrtc_vad::Vad);
 unsafe impl Send for WebrtcVad {}
 
 enum Engine {
-    Earshot(Box<earshot::Detector>),
+    Earshot(Box<EarshotModel>),
     Webrtc(WebrtcVad, Vec<i16>),
+}
+
+const EARSHOT_WINDOW: usize = 768;
+const EARSHOT_FFT: usize = 1024;
+const EARSHOT_BANDS: usize = 40;
+/// earshot's model takes samples at 16-bit scale, as its own front end makes them.
+const EARSHOT_SCALE: f32 = 32768.0;
+
+/// earshot's neural model behind our own front end.
+///
+/// earshot's `Detector` computes its features (log power in 40 mel bands of a 48 ms window,
+/// every 16 ms) with a recursive FFT of its own, which took more of the VAD's instructions
+/// than the model itself (callgrind over a minute of speech: 164 M of 574 M). This computes
+/// the same features with realfft and hands them to earshot's model (`DefaultPredictor`,
+/// through its `Predictor` trait, hidden from its docs, hence the pinned version). A test
+/// checks the scores against earshot's own `Detector` on the fixture voices and sounds.
+/// Ours because the crate offers no way to bring a front end.
+struct EarshotModel {
+    model: earshot::DefaultPredictor,
+    fft: Arc<dyn RealToComplex<f32>>,
+    input: Vec<f32>,
+    spectrum: Vec<Complex<f32>>,
+    scratch: Vec<Complex<f32>>,
+    window: Vec<f32>,
+    /// The last 48 ms, pre-emphasised, at 16-bit scale.
+    recent: Vec<f32>,
+    previous_sample: f32,
+    /// Per mel band: its first bin and its weights.
+    bands: Vec<(usize, Vec<f32>)>,
+    /// Log-mel features of the last three frames, oldest first: the model's input.
+    features: [f32; 3 * EARSHOT_BANDS],
+    /// The model's working memory.
+    model_scratch: [f32; EARSHOT_FFT + 2],
+}
+
+impl EarshotModel {
+    fn new() -> Self {
+        let mut planner = RealFftPlanner::<f32>::new();
+        let fft = planner.plan_fft_forward(EARSHOT_FFT);
+        // Periodic Hann, as earshot's table.
+        let window = (0..EARSHOT_WINDOW)
+            .map(|i| {
+                (std::f64::consts::PI * i as f64 / EARSHOT_WINDOW as f64)
+                    .sin()
+                    .powi(2) as f32
+            })
+            .collect();
+        EarshotModel {
+            model: earshot::DefaultPredictor::new(),
+            input: fft.make_input_vec(),
+            spectrum: fft.make_output_vec(),
+            scratch: fft.make_scratch_vec(),
+            fft,
+            window,
+            recent: vec![0.0; EARSHOT_WINDOW],
+            previous_sample: 0.0,
+            bands: Self::mel_bands(),
+            features: [0.0; 3 * EARSHOT_BANDS],
+            model_scratch: [0.0; EARSHOT_FFT + 2],
+        }
+    }
+
+    /// earshot's filterbank, which its source holds as a table: triangles between whole bins
+    /// `floor(1025 f / 16000)` at 42 points evenly spaced on the HTK mel scale from 72 to
+    /// 7600 Hz.
+    fn mel_bands() -> Vec<(usize, Vec<f32>)> {
+        let mel = |f: f64| 2595.0 * (1.0 + f / 700.0).log10();
+        let hz = |m: f64| 700.0 * (10f64.powf(m / 2595.0) - 1.0);
+        let (low, high) = (mel(72.0), mel(7600.0));
+        let points: Vec<usize> = (0..EARSHOT_BANDS + 2)
+            .map(|i| {
+                let f = hz(low + (high - low) * i as f64 / (EARSHOT_BANDS + 1) as f64);
+                ((EARSHOT_FFT + 1) as f64 * f / 16_000.0).floor() as usize
+            })
+            .collect();
+        points
+            .windows(3)
+            .map(|p| {
+                let (a, b, c) = (p[0], p[1], p[2]);
+                let weights = (a..c)
+                    .map(|k| {
+                        if k <= b {
+                            (k - a) as f32 / (b - a) as f32
+                        } else {
+                            (c - k) as f32 / (c - b) as f32
+                        }
+                    })
+                    .collect();
+                (a, weights)
+            })
+            .collect()
+    }
+
+    /// The voice score, 0 to 1, of the next 16 ms frame (256 samples).
+    fn predict(&mut self, frame: &[f32]) -> f32 {
+        use earshot::Predictor as _;
+        let kept = EARSHOT_WINDOW - frame.len().min(EARSHOT_WINDOW);
+        self.recent.copy_within(EARSHOT_WINDOW - kept.., 0);
+        for (dst, &x) in self.recent[kept..].iter_mut().zip(frame) {
+            let sample = x * EARSHOT_SCALE;
+            *dst = sample - 0.97 * self.previous_sample;
+            self.previous_sample = sample;
+        }
+        for ((dst, &x), &w) in self.input.iter_mut().zip(&self.recent).zip(&self.window) {
+            *dst = x * w;
+        }
+        self.input[EARSHOT_WINDOW..].fill(0.0);
+        // Lengths come from the plan, so this cannot fail.
+        let _ =
+            self.fft
+                .process_with_scratch(&mut self.input, &mut self.spectrum, &mut self.scratch);
+        self.features.copy_within(EARSHOT_BANDS.., 0);
+        let current = &mut self.features[2 * EARSHOT_BANDS..];
+        let power_scale = 1.0 / (EARSHOT_SCALE * EARSHOT_SCALE);
+        for (feature, (first, weights)) in current.iter_mut().zip(&self.bands) {
+            let energy: f32 = weights
+                .iter()
+                .zip(&self.spectrum[*first..])
+                .map(|(w, c)| c.norm_sqr() * power_scale * w)
+                .sum();
+            *feature = (energy + 1e-20).ln();
+        }
+        self.model.normalize(current);
+        self.model.predict(&self.features, &mut self.model_scratch)
+    }
 }
 
 /// Our voicing check: is there a voice-like pitch with a voice-like harmonic series?
@@ -446,6 +579,11 @@ impl OnsetFinder {
         }
     }
 
+    /// The noise floor (mean power per sample) so far, once a frame has been seen.
+    pub fn floor(&self) -> Option<f32> {
+        self.floor
+    }
+
     /// Takes the frame `[t, …)` of mean power `power`; returns where its sound began (`t` when
     /// the frame is not above the floor).
     pub fn push(&mut self, t: f64, power: f32) -> f64 {
@@ -482,6 +620,8 @@ pub struct VadCore {
     /// Last frame's engine score (earshot) or 0/1 (webrtc), and our check's verdict.
     pub last_score: f32,
     pub last_voicing: Option<Voicing>,
+    /// `quiet_margin_db` as a power ratio.
+    quiet_ratio: f32,
 }
 
 impl VadCore {
@@ -489,7 +629,7 @@ impl VadCore {
         cfg.validate()?;
         let frame_len = (cfg.frame_s * cfg.sample_rate as f64).round() as usize;
         let engine = match cfg.engine {
-            VadEngine::Earshot => Engine::Earshot(earshot::Detector::default_boxed()),
+            VadEngine::Earshot => Engine::Earshot(Box::new(EarshotModel::new())),
             VadEngine::Webrtc => {
                 let mode = match cfg.webrtc_mode {
                     0 => webrtc_vad::VadMode::Quality,
@@ -516,6 +656,7 @@ impl VadCore {
             mono_t: 0.0,
             last_score: 0.0,
             last_voicing: None,
+            quiet_ratio: 10f32.powf(cfg.quiet_margin_db as f32 / 10.0),
             cfg,
         })
     }
@@ -527,7 +668,7 @@ impl VadCore {
     /// One frame's verdict, before segmenting.
     pub fn classify(&mut self, frame: &[f32]) -> bool {
         let score = match &mut self.engine {
-            Engine::Earshot(d) => d.predict_f32(frame),
+            Engine::Earshot(model) => model.predict(frame),
             Engine::Webrtc(v, pcm) => {
                 for (dst, &s) in pcm.iter_mut().zip(frame) {
                     *dst = (s.clamp(-1.0, 1.0) * 32767.0) as i16;
@@ -581,8 +722,16 @@ impl VadCore {
             let mut frame = std::mem::take(&mut self.frame);
             frame.clear();
             frame.extend_from_slice(&self.mono[consumed..consumed + self.frame_len]);
-            let voiced = self.classify(&frame);
             let power = frame.iter().map(|x| x * x).sum::<f32>() / frame.len() as f32;
+            // No voice stands within a few dB of the noise floor, so the engine is not asked
+            // (about a fifth of the frames of a minute of turn-taking, by instruction counts).
+            // earshot's recurrent state carries on from the last frame it saw: reset after
+            // each skip instead, it found 69 % of the speech windows of `bench audio`, not 90 %.
+            let quiet = self
+                .onsets
+                .floor()
+                .is_some_and(|floor| power <= floor * self.quiet_ratio);
+            let voiced = !quiet && self.classify(&frame);
             let onset = self.onsets.push(frame_t, power);
             self.frame = frame;
             out.push(self.segmenter.push(
@@ -758,5 +907,32 @@ mod tests {
         let mut w = VadConfig::new(VadEngine::Webrtc);
         w.frame_s = 0.016;
         assert!(w.validate().unwrap_err().contains("10, 20 or 30 ms"));
+    }
+
+    #[test]
+    fn our_front_end_gives_earshots_own_scores_on_voices_and_sounds() {
+        // The truth is earshot's own detector, front end and all.
+        let speech = crate::fixtures::clips("speech").expect("speech fixtures");
+        let noise = crate::fixtures::clips("noise").expect("noise fixtures");
+        let (mut frames, mut voiced) = (0, 0);
+        for (name, clip) in speech.iter().take(6).chain(noise.iter().take(6)) {
+            let mut theirs = earshot::Detector::default_boxed();
+            let mut ours = EarshotModel::new();
+            for frame in clip.chunks_exact(256) {
+                let frame: Vec<f32> = frame.iter().map(|x| x.clamp(-1.0, 1.0)).collect();
+                let (want, got) = (theirs.predict_f32(&frame), ours.predict(&frame));
+                assert!(
+                    (want - got).abs() < 1e-3,
+                    "{name}: earshot {want}, ours {got}"
+                );
+                frames += 1;
+                voiced += usize::from(want >= 0.5);
+            }
+        }
+        // Both verdicts are covered.
+        assert!(
+            voiced > 200 && voiced + 200 < frames,
+            "{voiced} of {frames}"
+        );
     }
 }
