@@ -93,6 +93,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     doa.cdr_sharpness = p.or("cdr_sharpness", doa.cdr_sharpness);
     doa.cdr_smoothing = p.or("cdr_smoothing", doa.cdr_smoothing);
     doa.min_evidence = p.or("min_evidence", doa.min_evidence);
+    doa.look_back_s = p.or("look_back_s", doa.look_back_s);
     let mut tdoa = TdoaConfig::new(doa);
     tdoa.update_s = 1.0 / ctx.rate_hz;
     tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);
@@ -116,6 +117,9 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
             "cdr_smoothing",
             "expected a forgetting factor from 0 up to (not) 1",
         );
+    }
+    if !(0.0..=4.0).contains(&tdoa.doa.look_back_s) {
+        p.reject("look_back_s", "expected 0 (off) to 4 seconds");
     }
     Some(Arc::new(TdoaActorConfig {
         geometry: geometry?,

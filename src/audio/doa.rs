@@ -52,6 +52,12 @@ pub struct DoaConfig {
     /// reverberation and noise points nowhere in particular (`bench audio`: at RT60 1 s every
     /// 200 ms window under 0.01 was more than 10° off, and no window over it).
     pub min_evidence: f64,
+    /// A window with less evidence than `min_evidence` is extended back, a window's length at
+    /// a time, up to this many seconds (and never before its voice segment; see
+    /// [`DoaEstimator::accumulate_back_to`]). Late in an utterance the room's tail can bury a
+    /// short window's direct sound; the same talker's frames just before carry it
+    /// (`bench audio`, RT60 0.6 s: 96.7 % of 200 ms windows within 10° ungated, 99.4 % so).
+    pub look_back_s: f64,
 }
 
 impl DoaConfig {
@@ -71,6 +77,7 @@ impl DoaConfig {
             cdr_sharpness: if method == DoaMethod::Srp { 12 } else { 0 },
             cdr_smoothing: 0.68,
             min_evidence: if method == DoaMethod::Srp { 0.01 } else { 0.0 },
+            look_back_s: 1.0,
         }
     }
 }
@@ -93,6 +100,9 @@ pub struct DoaResult {
 /// samples wide, so linear interpolation between points a tenth of a sample apart moves no peak
 /// measurably (`bench audio`: errors within ±0.1° of a 0.02-sample grid) at a fifth of the cost.
 const LAG_STEP_SAMPLES: f64 = 0.1;
+
+/// Azimuth step of the first, coarse pass of the peak search.
+const COARSE_STEP_DEG: f64 = 4.0;
 
 pub struct DoaEstimator {
     cfg: DoaConfig,
@@ -294,6 +304,29 @@ impl DoaEstimator {
         }
     }
 
+    /// As [`DoaEstimator::accumulate_span`], and while the span holds less than `min_evidence`,
+    /// starts it a span's length earlier, never before `earliest` (the caller's voice segment)
+    /// nor more than `look_back_s` before `start`.
+    pub fn accumulate_back_to<C: AsRef<[f32]>>(
+        &mut self,
+        channels: &[C],
+        earliest: usize,
+        start: usize,
+        end: usize,
+    ) {
+        let step = end.saturating_sub(start).max(1);
+        let look_back = (self.cfg.look_back_s * self.cfg.sample_rate as f64) as usize;
+        let earliest = earliest.max(start.saturating_sub(look_back)).min(start);
+        let mut from = start;
+        loop {
+            self.accumulate_span(channels, from, end);
+            if from == earliest || self.evidence() >= self.cfg.min_evidence {
+                return;
+            }
+            from = from.saturating_sub(step).max(earliest);
+        }
+    }
+
     /// Adds one frame: the `m`-th slice holds `frame_len` samples of mic m. Slices rather than
     /// a buffer, so callers hand frames straight out of their audio history.
     pub fn add_frame<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>) {
@@ -330,6 +363,7 @@ impl DoaEstimator {
             }
         }
         let cdr = self.cfg.cdr_sharpness > 0;
+        let direct_floor = 1e-12f32.powf(1.0 / self.cfg.cdr_sharpness.max(1) as f32);
         // The first frame starts the smoothed spectra; later ones are blended in.
         let keep = if self.observed == 0 {
             0.0
@@ -398,12 +432,25 @@ impl DoaEstimator {
                 {
                     let scale = 1.0 / (pi * pj).sqrt().max(1e-30);
                     let ratio = coherent_to_diffuse_ratio(cr * scale, ci * scale, n);
-                    *d = ratio / (1.0 + ratio);
+                    let direct = ratio / (1.0 + ratio);
+                    // Below the floor the weight would be under 1e-12 anyway; powers of it
+                    // would sink into subnormal floats, which cost far more per operation.
+                    *d = if direct < direct_floor { 0.0 } else { direct };
                 }
-                for _ in 0..self.cfg.cdr_sharpness {
-                    for (w, d) in pair_weights.iter_mut().zip(share.iter()) {
-                        *w *= d;
+                // The power by squaring, a pass over the slice per step, so each vectorises
+                // (`powi` with a run-time exponent is a call per bin).
+                let mut exponent = self.cfg.cdr_sharpness;
+                loop {
+                    if exponent & 1 == 1 {
+                        for (w, d) in pair_weights.iter_mut().zip(share.iter()) {
+                            *w *= d;
+                        }
                     }
+                    exponent >>= 1;
+                    if exponent == 0 {
+                        break;
+                    }
+                    share.iter_mut().for_each(|d| *d *= *d);
                 }
             }
             let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
@@ -485,16 +532,28 @@ impl DoaEstimator {
             .collect()
     }
 
-    fn srp_peak(&self) -> DoaResult {
-        let (mut best, mut row, mut col) = (f64::MIN, 0, 0);
-        for r in 0..self.cfg.elevations_deg.len() {
-            for c in 0..self.azimuths {
+    /// The best (response, elevation row, azimuth column) over these columns and every row.
+    fn best_of(&self, cols: impl Iterator<Item = usize>) -> (f64, usize, usize) {
+        let mut best = (f64::MIN, 0, 0);
+        for c in cols {
+            for r in 0..self.cfg.elevations_deg.len() {
                 let v = self.response(r, c);
-                if v > best {
-                    (best, row, col) = (v, r, c);
+                if v > best.0 {
+                    best = (v, r, c);
                 }
             }
         }
+        best
+    }
+
+    /// The grid's best point, by a search every [`COARSE_STEP_DEG`] then around the best of
+    /// those at full resolution: a small array's steered response has a main lobe tens of
+    /// degrees wide, and the fine grid everywhere cost the estimate three times as much.
+    fn srp_peak(&self) -> DoaResult {
+        let coarse = ((COARSE_STEP_DEG / self.cfg.az_step_deg).round() as usize).max(1);
+        let (_, _, coarse_col) = self.best_of((0..self.azimuths).step_by(coarse));
+        let around = coarse_col + self.azimuths - coarse;
+        let (best, row, col) = self.best_of((1..2 * coarse).map(|d| (around + d) % self.azimuths));
         let left = self.response(row, (col + self.azimuths - 1) % self.azimuths);
         let right = self.response(row, (col + 1) % self.azimuths);
         let curvature = left - 2.0 * best + right;

@@ -4,7 +4,9 @@
 //! The VAD runs over the mono mix; each window of `window_s` (consecutive, from t = 0) is
 //! `voice` when it holds a voiced frame of a VAD segment, and a voice window's DOA is estimated
 //! from all its STFT frames: unvoiced consonants are broadband onsets, the best frames for
-//! direction, and onset weighting discounts the room's decay (figures in README).
+//! direction, and onset weighting discounts the room's decay (figures in README). A window
+//! with too little direct sound of its own looks back over its segment
+//! ([`DoaConfig::look_back_s`]).
 
 use super::doa::{DoaConfig, DoaEstimator, DoaMethod};
 use super::geometry::ArrayGeometry;
@@ -134,7 +136,16 @@ impl OfflineDoa {
                     .iter()
                     .any(|v| v.voiced && v.t >= t0 && v.t_end <= t1 + 1e-9 && in_segment(v.t));
             if voice {
-                self.estimator.accumulate_span(channels, start, start + win);
+                // The segment this window continues: a look-back stays inside it.
+                let segment_start = segments
+                    .iter()
+                    .filter(|&&(a, b)| a < t1 && b > t0)
+                    .map(|&(a, _)| a)
+                    .reduce(f64::max)
+                    .unwrap_or(t0);
+                let earliest = ((segment_start * fs).ceil().max(0.0) as usize).min(start);
+                self.estimator
+                    .accumulate_back_to(channels, earliest, start, start + win);
             } else {
                 self.estimator.clear();
             }

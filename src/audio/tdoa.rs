@@ -4,11 +4,13 @@
 //! headings, all by capture time, so it gives the same estimates whatever order its three inputs
 //! arrive in. A voiced segment gets its first estimate once it has lasted `min_voiced_s` (over
 //! the whole segment so far), then one every `update_s` while it continues (over the audio since
-//! the last). Every STFT frame from the segment's start to its last voiced frame enters an
-//! estimate (the hangover after it does not): consonants are broadband onsets, the best frames
-//! for direction, and onset weighting discounts the room's decay. The robot-frame azimuth
-//! is turned into the room frame with the heading at the window's middle; a window during which
-//! the robot turned faster than `max_listen_rate_dps` is marked `while_turning`.
+//! the last; with too little direct sound, over more of the segment before it, see
+//! [`DoaConfig::look_back_s`]). Every STFT frame from the segment's start to its last voiced
+//! frame enters an estimate (the hangover after it does not): consonants are broadband onsets,
+//! the best frames for direction, and onset weighting discounts the room's decay. The
+//! robot-frame azimuth is turned into the room frame with the heading at the window's middle; a
+//! window during which the robot turned faster than `max_listen_rate_dps` is marked
+//! `while_turning`.
 
 use super::doa::{DoaConfig, DoaEstimator};
 use super::geometry::ArrayGeometry;
@@ -271,7 +273,11 @@ impl TdoaCore {
             .max(r.t0 + frame_s);
         let first = ((r.t0 - self.audio_t0) * self.fs).ceil().max(0.0) as usize;
         let last = ((end - self.audio_t0) * self.fs).floor() as usize;
-        self.estimator.accumulate_span(&self.audio, first, last);
+        let earliest = ((r.segment_start - self.audio_t0) * self.fs)
+            .ceil()
+            .max(0.0) as usize;
+        self.estimator
+            .accumulate_back_to(&self.audio, earliest, first, last);
         let result = self.estimator.estimate()?;
         let (heading, _) = self.heading_at(0.5 * (r.t0 + r.t1));
         Some(DoaEstimate {
