@@ -750,6 +750,25 @@ mod tests {
     }
 
     #[test]
+    fn a_window_of_diffuse_sound_looks_back_over_its_segment_and_no_further() {
+        // 0.2 s of a source at 60°, then 0.4 s of sound incoherent across the mics; the
+        // window is the last 0.2 s.
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let mut est = DoaEstimator::new(&g, DoaConfig::new(DoaMethod::Srp, 16000)).unwrap();
+        let mut signals = far_field_noise(&g, 60.0, 0.0, 16000, 3200, 3);
+        for (m, s) in signals.iter_mut().enumerate() {
+            s.extend(crate::audio::testing::white_noise(6400, 10 + m as u64));
+        }
+        est.accumulate_span(&signals, 6400, 9600);
+        assert_eq!(est.estimate(), None, "the diffuse window alone");
+        est.accumulate_back_to(&signals, 6400, 6400, 9600);
+        assert_eq!(est.estimate(), None, "its segment starts with it");
+        est.accumulate_back_to(&signals, 0, 6400, 9600);
+        let r = est.estimate().expect("the segment's source");
+        assert!(wrap_error(r.azimuth_deg, 60.0) < 5.0, "{r:?}");
+    }
+
+    #[test]
     fn no_frames_no_estimate() {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let mut est = DoaEstimator::new(&g, DoaConfig::new(DoaMethod::Srp, 16000)).unwrap();

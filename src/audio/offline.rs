@@ -162,19 +162,6 @@ impl OfflineDoa {
         Ok(out)
     }
 
-    /// DOA over an explicit set of frames: every STFT frame in `[t0, t1)` (no VAD gating).
-    pub fn estimate_span(
-        &mut self,
-        channels: &[Vec<f32>],
-        t0: f64,
-        t1: f64,
-    ) -> Option<super::doa::DoaResult> {
-        let fs = self.fs as f64;
-        self.estimator
-            .accumulate_span(channels, (t0 * fs) as usize, (t1 * fs) as usize);
-        self.estimator.estimate()
-    }
-
     pub fn estimator(&self) -> &DoaEstimator {
         &self.estimator
     }

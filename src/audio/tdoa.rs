@@ -70,7 +70,8 @@ pub struct TdoaCore {
     estimator: DoaEstimator,
     fs: f64,
     /// Per-channel audio history and the capture time of its first sample. Plain vectors,
-    /// trimmed a quarter of the history at a time, so STFT frames are slices of them.
+    /// trimmed once they hold twice the history, so STFT frames are slices of them and each
+    /// sample is moved about once (trimmed by quarters, it was moved four times).
     audio: Vec<Vec<f32>>,
     audio_t0: f64,
     voice: VecDeque<VoiceActivity>,
@@ -128,7 +129,7 @@ impl TdoaCore {
         }
         let keep = (self.cfg.history_s * self.fs) as usize;
         let excess = self.audio[0].len().saturating_sub(keep);
-        if excess > keep / 4 {
+        if excess > keep {
             for history in &mut self.audio {
                 history.drain(..excess);
             }

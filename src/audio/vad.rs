@@ -391,17 +391,17 @@ impl VoicingCheck {
             .unwrap_or(best_lag);
         let f0 = fs / period as f32;
         let bin_hz = fs / (VOICING_WINDOW * 2) as f32;
-        let mut peaks = Vec::with_capacity(64);
-        let mut k = 1.0;
-        while k * f0 < 4000.0 {
-            let b = (k * f0 / bin_hz).round() as usize;
-            let lo_b = b.saturating_sub(1).max(1);
-            let hi_b = (b + 1).min(self.power.len() - 1);
-            peaks.push(self.power[lo_b..=hi_b].iter().copied().fold(0.0, f32::max));
-            k += 1.0;
-        }
-        let strongest = peaks.iter().copied().fold(0.0, f32::max);
-        let harmonics = peaks.iter().filter(|&&p| p > strongest * 1e-3).count();
+        let peaks = (1..)
+            .map(|k| k as f32 * f0)
+            .take_while(|&f| f < 4000.0)
+            .map(|f| {
+                let b = (f / bin_hz).round() as usize;
+                let lo_b = b.saturating_sub(1).max(1);
+                let hi_b = (b + 1).min(self.power.len() - 1);
+                self.power[lo_b..=hi_b].iter().copied().fold(0.0, f32::max)
+            });
+        let strongest = peaks.clone().fold(0.0, f32::max);
+        let harmonics = peaks.filter(|&p| p > strongest * 1e-3).count();
         Voicing {
             f0_hz: Some(f0),
             periodicity: best,
