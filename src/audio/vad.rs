@@ -266,8 +266,8 @@ pub struct VoicingCheck {
     scratch_inv: Vec<Complex<f32>>,
     power: Vec<f32>,
     autocorr: Vec<f32>,
-    /// Autocorrelation of the window itself, to undo its taper bias.
-    window_ac: Vec<f32>,
+    /// Per lag, `r_w(0) / r_w(lag)` of the window `w` itself: undoes its taper's bias.
+    taper_gain: Vec<f32>,
     window: Vec<f32>,
     sample_rate: f32,
     min_periodicity: f32,
@@ -296,7 +296,7 @@ impl VoicingCheck {
                 0.5 - 0.5 * (2.0 * std::f32::consts::PI * i as f32 / VOICING_WINDOW as f32).cos()
             })
             .collect();
-        let window_ac = (0..VOICING_WINDOW)
+        let window_ac: Vec<f32> = (0..VOICING_WINDOW)
             .map(|lag| {
                 window
                     .iter()
@@ -312,7 +312,10 @@ impl VoicingCheck {
             scratch_inv: ifft.make_scratch_vec(),
             power: vec![0.0; n / 2 + 1],
             autocorr: vec![0.0; n],
-            window_ac,
+            taper_gain: window_ac
+                .iter()
+                .map(|&r| window_ac[0] / r.max(1e-6))
+                .collect(),
             window,
             fft,
             ifft,
@@ -357,18 +360,24 @@ impl VoicingCheck {
             return none;
         }
         let fs = self.sample_rate;
-        let norm = |lag: usize, ac: &[f32], wac: &[f32]| ac[lag] / r0 * wac[0] / wac[lag].max(1e-6);
         let (lo, hi) = ((fs / 400.0) as usize, (fs / 70.0) as usize);
+        let hi = hi.min(VOICING_WINDOW / 2);
+        // Normalised in place, once: multiplications in one pass rather than two divisions
+        // per look-up.
+        let scale = 1.0 / r0;
+        for (a, &g) in self.autocorr[..=hi + 1].iter_mut().zip(&self.taper_gain) {
+            *a *= scale * g;
+        }
+        let norm = &self.autocorr;
         let (mut best, mut best_lag) = (f32::MIN, lo);
-        for lag in lo..=hi.min(VOICING_WINDOW / 2) {
-            let v = norm(lag, &self.autocorr, &self.window_ac);
+        for lag in lo..=hi {
+            let v = norm[lag];
             if v > best {
                 (best, best_lag) = (v, lag);
             }
         }
         // A repeat at a shorter lag means the fundamental is above the voice range.
-        let higher = ((fs / 1000.0) as usize..lo)
-            .any(|lag| norm(lag, &self.autocorr, &self.window_ac) >= 0.9 * best);
+        let higher = ((fs / 1000.0) as usize..lo).any(|lag| norm[lag] >= 0.9 * best);
         if best < self.min_periodicity || higher {
             return Voicing {
                 periodicity: best.max(0.0),
@@ -379,14 +388,8 @@ impl VoicingCheck {
         // (a multiple halves the pitch and doubles the harmonics counted).
         let period = (lo..best_lag)
             .find(|&lag| {
-                let v = norm(lag, &self.autocorr, &self.window_ac);
-                v >= 0.85 * best
-                    && v >= norm(
-                        lag.saturating_sub(1).max(lo),
-                        &self.autocorr,
-                        &self.window_ac,
-                    )
-                    && v >= norm(lag + 1, &self.autocorr, &self.window_ac)
+                let v = norm[lag];
+                v >= 0.85 * best && v >= norm[lag.saturating_sub(1).max(lo)] && v >= norm[lag + 1]
             })
             .unwrap_or(best_lag);
         let f0 = fs / period as f32;
