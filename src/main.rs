@@ -135,7 +135,7 @@ enum BenchWhat {
     /// The audio chain on simulated rooms: DOA error by RT60 and SNR, VAD, CPU, latency.
     Audio {
         /// Talker placements per condition.
-        #[arg(long, default_value_t = 12)]
+        #[arg(long, default_value_t = 24)]
         placements: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,

@@ -229,7 +229,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
     );
     let _ = writeln!(
         report,
-        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz (pipelines/meeting.toml); srp-6k-all: the same with no evidence gate (min_evidence 0); gcc2pair: the paper's method"
+        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz (pipelines/meeting.toml); srp-6k-own: the same, each window on its own (look_back_s 0); srp-6k-all: on its own and with no evidence gate (min_evidence 0); gcc2pair: the paper's method"
     );
     let _ = writeln!(
         report,
@@ -245,13 +245,21 @@ pub fn run(opts: &Options) -> Result<String, String> {
         vad_config(VadEngine::Earshot, true),
         (300.0, 6000.0),
     )?;
+    let wide_config = |look_back_s, min_evidence| crate::audio::doa::DoaConfig {
+        band_hz: (300.0, 6000.0),
+        look_back_s,
+        min_evidence,
+        ..crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)
+    };
+    let default_gate = crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS).min_evidence;
+    let mut own_offline = OfflineDoa::with_config(
+        &g,
+        wide_config(0.0, default_gate),
+        vad_config(VadEngine::Earshot, true),
+    )?;
     let mut ungated_offline = OfflineDoa::with_config(
         &g,
-        crate::audio::doa::DoaConfig {
-            band_hz: (300.0, 6000.0),
-            min_evidence: 0.0,
-            ..crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)
-        },
+        wide_config(0.0, 0.0),
         vad_config(VadEngine::Earshot, true),
     )?;
     let mut gcc_offline = OfflineDoa::new(
@@ -265,6 +273,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
         for snr in [20.0, 10.0, 5.0] {
             let mut srp = Errors::default();
             let mut wide = Errors::default();
+            let mut own = Errors::default();
             let mut ungated = Errors::default();
             let mut gcc = Errors::default();
             for _ in 0..opts.placements {
@@ -272,12 +281,14 @@ pub fn run(opts: &Options) -> Result<String, String> {
                 let voice = srp_offline.voice(&sc.mics)?;
                 let srp_w = srp_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let wide_w = wide_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
+                let own_w = own_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let ungated_w = ungated_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let gcc_w = gcc_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
                 let truth = speech_windows(&sc.truth[0].0, srp_w.len());
                 for (acc, windows) in [
                     (&mut srp, &srp_w),
                     (&mut wide, &wide_w),
+                    (&mut own, &own_w),
                     (&mut ungated, &ungated_w),
                     (&mut gcc, &gcc_w),
                 ] {
@@ -314,6 +325,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
             for (name, e) in [
                 ("srp", &srp),
                 ("srp-6k", &wide),
+                ("srp-6k-own", &own),
                 ("srp-6k-all", &ungated),
                 ("gcc2pair", &gcc),
             ] {
@@ -398,7 +410,9 @@ pub fn run(opts: &Options) -> Result<String, String> {
         report,
         "\nVAD: hit rate on speech windows (all conditions above) and DOA estimates on non-speech sounds"
     );
-    let noise_eval = noise_false_alarms(&g, &noises, &vad_engines, &mut rng)?;
+    // Each part draws from its own generator, so that more placements leave the others' scenes
+    // as they were.
+    let noise_eval = noise_false_alarms(&g, &noises, &vad_engines, &mut Rng::new(opts.seed + 1))?;
     let _ = writeln!(
         report,
         "{:<22} {:>10} {:>14} {:>16}",
@@ -418,7 +432,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
     }
 
     let bands = [(300.0, 6000.0), (300.0, 3500.0)];
-    let (cpu, latency) = cpu_and_latency(&g, &speech, &bands, 5, &mut rng)?;
+    let (cpu, latency) = cpu_and_latency(&g, &speech, &bands, 5, &mut Rng::new(opts.seed + 2))?;
     let _ = writeln!(
         report,
         "\nCPU, VAD (earshot + check) + DOA + clustering + rules, one core, median of 5 runs over a minute of turn-taking:"
@@ -569,7 +583,6 @@ fn audio_chain(
     use crate::attention::rules::{RuleConfig, RuleGate};
     use crate::audio::doa::DoaConfig;
     use crate::messages::ClusteredDoa;
-    let cpu0 = thread_cpu_time();
     let mut vad = VadCore::new(VadConfig::new(VadEngine::Earshot))?;
     let mut tdoa = TdoaCore::new(
         g,
@@ -580,6 +593,8 @@ fn audio_chain(
     )?;
     let mut clusterer = Clusterer::new(ClusterConfig::default());
     let mut rules = RuleGate::new(RuleConfig::default());
+    // Per second of audio: the set-up (FFT plans, lag tables) happens once, before.
+    let cpu0 = thread_cpu_time();
     let mut verdicts = Vec::new();
     let mut estimates = Vec::new();
     for f in frames {
