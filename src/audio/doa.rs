@@ -56,7 +56,8 @@ pub struct DoaConfig {
     /// a time, up to this many seconds (and never before its voice segment; see
     /// [`DoaEstimator::accumulate_back_to`]). Late in an utterance the room's tail can bury a
     /// short window's direct sound; the same talker's frames just before carry it
-    /// (`bench audio`, RT60 0.6 s: 96.7 % of 200 ms windows within 10° ungated, 99.4 % so).
+    /// (`bench audio`, RT60 0.6 s, SNR 20: 99.1 % of 200 ms speech windows get a DOA either
+    /// way; ungated 94.3 % of them are within 10°, gated with the look-back 99.4 %).
     pub look_back_s: f64,
 }
 
@@ -548,7 +549,8 @@ impl DoaEstimator {
 
     /// The grid's best point, by a search every [`COARSE_STEP_DEG`] then around the best of
     /// those at full resolution: a small array's steered response has a main lobe tens of
-    /// degrees wide, and the fine grid everywhere cost the estimate three times as much.
+    /// degrees wide, and the fine grid everywhere cost the estimate twice as much
+    /// (instruction counts).
     fn srp_peak(&self) -> DoaResult {
         let coarse = ((COARSE_STEP_DEG / self.cfg.az_step_deg).round() as usize).max(1);
         let (_, _, coarse_col) = self.best_of((0..self.azimuths).step_by(coarse));
