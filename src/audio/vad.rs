@@ -370,8 +370,7 @@ impl VoicingCheck {
         }
         let norm = &self.autocorr;
         let (mut best, mut best_lag) = (f32::MIN, lo);
-        for lag in lo..=hi {
-            let v = norm[lag];
+        for (lag, &v) in norm.iter().enumerate().take(hi + 1).skip(lo) {
             if v > best {
                 (best, best_lag) = (v, lag);
             }
