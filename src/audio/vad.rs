@@ -29,7 +29,11 @@ pub struct VadConfig {
     pub sample_rate: u32,
     /// Frame length: 16 ms for earshot; 10, 20 or 30 ms for webrtc.
     pub frame_s: f64,
-    /// earshot score above which a frame is voiced.
+    /// earshot score above which a frame is voiced. 0.45 rather than earshot's suggested 0.5:
+    /// in reverberant rooms at SNR 10 it missed whole quiet stretches of some voices, and the
+    /// voicing check keeps noises out. `bench audio` with the check: scores 0.35 / 0.42 found
+    /// 95.6 / 93.6 % of speech windows (12 placements), 0.45 / 0.5 92.6 / 90.9 % (24); they
+    /// made 1.63 / 1.09 / 0.54 / 0.00 DOAs per minute of non-speech sounds (at most 1 asked).
     pub threshold: f32,
     /// webrtc aggressiveness, 0 (quality) to 3 (very aggressive).
     pub webrtc_mode: u8,
@@ -60,7 +64,7 @@ impl VadConfig {
                 VadEngine::Earshot => 0.016,
                 VadEngine::Webrtc => 0.02,
             },
-            threshold: 0.5,
+            threshold: 0.45,
             webrtc_mode: 3,
             voicing_check: true,
             min_periodicity: 0.3,
