@@ -50,8 +50,10 @@ pub struct VadConfig {
     /// `max_pre_roll_s` before its first voiced frame (0 s: at the first voiced frame).
     pub onset_rise_db: f64,
     pub max_pre_roll_s: f64,
-    /// Frames at most this far above the noise floor are not voice, and the engine is not
-    /// asked (0 dB: only frames at or below the floor).
+    /// Frames at most this far above the noise floor are not voice, and earshot is not asked
+    /// (0 dB: only frames at or below the floor). webrtc always is: it adapts its noise model
+    /// on every frame, and skipping them cost it 4 points of hit rate (`bench audio`, with the
+    /// voicing check: 69.7 % → 65.9 %).
     pub quiet_margin_db: f64,
 }
 
@@ -729,14 +731,16 @@ impl VadCore {
             frame.clear();
             frame.extend_from_slice(&self.mono[consumed..consumed + self.frame_len]);
             let power = frame.iter().map(|x| x * x).sum::<f32>() / frame.len() as f32;
-            // No voice stands within a few dB of the noise floor, so the engine is not asked
+            // No voice stands within a few dB of the noise floor, so earshot is not asked
             // (about a fifth of the frames of a minute of turn-taking, by instruction counts).
-            // earshot's recurrent state carries on from the last frame it saw: reset after
-            // each skip instead, it found 69 % of the speech windows of `bench audio`, not 90 %.
-            let quiet = self
-                .onsets
-                .floor()
-                .is_some_and(|floor| power <= floor * self.quiet_ratio);
+            // Its recurrent state carries on from the last frame it saw: reset after each
+            // skip instead, it found 69 % of the speech windows of `bench audio`, not 90 %.
+            // webrtc sees every frame (see `quiet_margin_db`).
+            let quiet = matches!(self.engine, Engine::Earshot(_))
+                && self
+                    .onsets
+                    .floor()
+                    .is_some_and(|floor| power <= floor * self.quiet_ratio);
             let voiced = !quiet && self.classify(&frame);
             let onset = self.onsets.push(frame_t, power);
             self.frame = frame;
