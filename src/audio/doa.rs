@@ -3,8 +3,8 @@
 //!
 //! [`DoaEstimator`] is planned once: the FFT, the window, the band's bins, a table of
 //! `cos/sin(ω·τ)` over a fine lag grid (0.1 samples), and, for every (azimuth, elevation) of
-//! the search grid, each pair's position on that lag grid. Frames added with
-//! [`DoaEstimator::add_frame`] only accumulate PHAT-weighted cross-spectra (no allocation);
+//! the search grid, each pair's position on that lag grid. Frames fed by
+//! [`DoaEstimator::accumulate_span`] only accumulate PHAT-weighted cross-spectra (no allocation);
 //! each time-frequency bin of each pair is weighted by its onset (power rising over the past
 //! frames) and by its estimated share of direct sound, from the coherent-to-diffuse ratio of
 //! smoothed spectra ([`coherent_to_diffuse_ratio`]), raised to a sharpness power so that only
@@ -135,6 +135,8 @@ pub struct DoaEstimator {
     cross_re: Vec<f32>,
     cross_im: Vec<f32>,
     diffuse_coherence: Vec<f32>,
+    /// The least direct share that keeps a weight: its `cdr_sharpness` power is 1e-12.
+    direct_floor: f32,
     /// This frame's cross-spectrum of one pair, its bins' share of direct sound and their
     /// weights (reused).
     frame_re: Vec<f32>,
@@ -240,6 +242,7 @@ impl DoaEstimator {
             cross_re: vec![0.0; pairs.len() * bins],
             cross_im: vec![0.0; pairs.len() * bins],
             diffuse_coherence,
+            direct_floor: 1e-12f32.powf(1.0 / cfg.cdr_sharpness.max(1) as f32),
             frame_re: vec![0.0; bins],
             frame_im: vec![0.0; bins],
             direct_share: vec![1.0; bins],
@@ -328,13 +331,8 @@ impl DoaEstimator {
         }
     }
 
-    /// Adds one frame: the `m`-th slice holds `frame_len` samples of mic m. Slices rather than
-    /// a buffer, so callers hand frames straight out of their audio history.
-    pub fn add_frame<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>) {
-        self.process(channels, true);
-    }
-
-    /// One frame: FFTs and smoothed spectra always; the weighted cross-spectra only when
+    /// One frame (the `m`-th slice holds `frame_len` samples of mic m, straight out of the
+    /// caller's audio): FFTs and smoothed spectra always; the weighted cross-spectra only when
     /// `accumulate` (not during a warm-up).
     fn process<'a>(&mut self, channels: impl IntoIterator<Item = &'a [f32]>, accumulate: bool) {
         for (m, x) in channels.into_iter().enumerate().take(self.spectra.len()) {
@@ -364,7 +362,6 @@ impl DoaEstimator {
             }
         }
         let cdr = self.cfg.cdr_sharpness > 0;
-        let direct_floor = 1e-12f32.powf(1.0 / self.cfg.cdr_sharpness.max(1) as f32);
         // The first frame starts the smoothed spectra; later ones are blended in.
         let keep = if self.observed == 0 {
             0.0
@@ -436,7 +433,11 @@ impl DoaEstimator {
                     let direct = ratio / (1.0 + ratio);
                     // Below the floor the weight would be under 1e-12 anyway; powers of it
                     // would sink into subnormal floats, which cost far more per operation.
-                    *d = if direct < direct_floor { 0.0 } else { direct };
+                    *d = if direct < self.direct_floor {
+                        0.0
+                    } else {
+                        direct
+                    };
                 }
                 // The power by squaring, a pass over the slice per step, so each vectorises
                 // (`powi` with a run-time exponent is a call per bin).
@@ -681,9 +682,7 @@ mod tests {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let mut est = DoaEstimator::new(&g, DoaConfig::new(method, 16000)).unwrap();
         let signals = far_field_noise(&g, az, el, 16000, 8192, 7);
-        for start in (0..8192 - 512).step_by(256) {
-            est.add_frame(signals.iter().map(|s| &s[start..start + 512]));
-        }
+        est.accumulate_span(&signals, 0, 8192);
         est.estimate().unwrap()
     }
 
