@@ -153,7 +153,7 @@ struct EarshotModel {
     /// The last 48 ms, pre-emphasised, at 16-bit scale.
     recent: Vec<f32>,
     previous_sample: f32,
-    /// Per mel band: its first bin and its weights.
+    /// Per mel band: its first bin and its weights, which also undo the 16-bit scale.
     bands: Vec<(usize, Vec<f32>)>,
     /// Log-mel features of the last three frames, oldest first: the model's input.
     features: [f32; 3 * EARSHOT_BANDS],
@@ -190,8 +190,9 @@ impl EarshotModel {
 
     /// earshot's filterbank, which its source holds as a table: triangles between whole bins
     /// `floor(1025 f / 16000)` at 42 points evenly spaced on the HTK mel scale from 72 to
-    /// 7600 Hz.
+    /// 7600 Hz; scaled so that they take power at 16-bit scale to power at [-1, 1] scale.
     fn mel_bands() -> Vec<(usize, Vec<f32>)> {
+        let power_scale = 1.0 / (EARSHOT_SCALE * EARSHOT_SCALE);
         let mel = |f: f64| 2595.0 * (1.0 + f / 700.0).log10();
         let hz = |m: f64| 700.0 * (10f64.powf(m / 2595.0) - 1.0);
         let (low, high) = (mel(72.0), mel(7600.0));
@@ -207,11 +208,12 @@ impl EarshotModel {
                 let (a, b, c) = (p[0], p[1], p[2]);
                 let weights = (a..c)
                     .map(|k| {
-                        if k <= b {
-                            (k - a) as f32 / (b - a) as f32
-                        } else {
-                            (c - k) as f32 / (c - b) as f32
-                        }
+                        power_scale
+                            * if k <= b {
+                                (k - a) as f32 / (b - a) as f32
+                            } else {
+                                (c - k) as f32 / (c - b) as f32
+                            }
                     })
                     .collect();
                 (a, weights)
@@ -222,9 +224,9 @@ impl EarshotModel {
     /// The voice score, 0 to 1, of the next 16 ms frame (256 samples).
     fn predict(&mut self, frame: &[f32]) -> f32 {
         use earshot::Predictor as _;
-        let kept = EARSHOT_WINDOW - frame.len().min(EARSHOT_WINDOW);
-        self.recent.copy_within(EARSHOT_WINDOW - kept.., 0);
-        for (dst, &x) in self.recent[kept..].iter_mut().zip(frame) {
+        let new = frame.len().min(EARSHOT_WINDOW);
+        self.recent.copy_within(new.., 0);
+        for (dst, &x) in self.recent[EARSHOT_WINDOW - new..].iter_mut().zip(frame) {
             let sample = x * EARSHOT_SCALE;
             *dst = sample - 0.97 * self.previous_sample;
             self.previous_sample = sample;
@@ -239,12 +241,11 @@ impl EarshotModel {
                 .process_with_scratch(&mut self.input, &mut self.spectrum, &mut self.scratch);
         self.features.copy_within(EARSHOT_BANDS.., 0);
         let current = &mut self.features[2 * EARSHOT_BANDS..];
-        let power_scale = 1.0 / (EARSHOT_SCALE * EARSHOT_SCALE);
         for (feature, (first, weights)) in current.iter_mut().zip(&self.bands) {
             let energy: f32 = weights
                 .iter()
                 .zip(&self.spectrum[*first..])
-                .map(|(w, c)| c.norm_sqr() * power_scale * w)
+                .map(|(w, c)| c.norm_sqr() * w)
                 .sum();
             *feature = (energy + 1e-20).ln();
         }
@@ -271,6 +272,8 @@ pub struct VoicingCheck {
     scratch: Vec<Complex<f32>>,
     scratch_inv: Vec<Complex<f32>>,
     power: Vec<f32>,
+    /// Each harmonic's peak power, below 4 kHz (reused).
+    peaks: Vec<f32>,
     autocorr: Vec<f32>,
     /// Per lag, `r_w(0) / r_w(lag)` of the window `w` itself: undoes its taper's bias.
     taper_gain: Vec<f32>,
@@ -317,6 +320,8 @@ impl VoicingCheck {
             scratch: fft.make_scratch_vec(),
             scratch_inv: ifft.make_scratch_vec(),
             power: vec![0.0; n / 2 + 1],
+            // Harmonics of a 70 Hz pitch below 4 kHz: 57.
+            peaks: Vec::with_capacity(64),
             autocorr: vec![0.0; n],
             taper_gain: window_ac
                 .iter()
@@ -399,17 +404,21 @@ impl VoicingCheck {
             .unwrap_or(best_lag);
         let f0 = fs / period as f32;
         let bin_hz = fs / (VOICING_WINDOW * 2) as f32;
-        let peaks = (1..)
-            .map(|k| k as f32 * f0)
-            .take_while(|&f| f < 4000.0)
-            .map(|f| {
-                let b = (f / bin_hz).round() as usize;
-                let lo_b = b.saturating_sub(1).max(1);
-                let hi_b = (b + 1).min(self.power.len() - 1);
-                self.power[lo_b..=hi_b].iter().copied().fold(0.0, f32::max)
-            });
-        let strongest = peaks.clone().fold(0.0, f32::max);
-        let harmonics = peaks.filter(|&p| p > strongest * 1e-3).count();
+        let power = &self.power;
+        self.peaks.clear();
+        self.peaks.extend(
+            (1..)
+                .map(|k| k as f32 * f0)
+                .take_while(|&f| f < 4000.0)
+                .map(|f| {
+                    let b = (f / bin_hz).round() as usize;
+                    let lo_b = b.saturating_sub(1).max(1);
+                    let hi_b = (b + 1).min(power.len() - 1);
+                    power[lo_b..=hi_b].iter().copied().fold(0.0, f32::max)
+                }),
+        );
+        let strongest = self.peaks.iter().copied().fold(0.0, f32::max);
+        let harmonics = self.peaks.iter().filter(|&&p| p > strongest * 1e-3).count();
         Voicing {
             f0_hz: Some(f0),
             periodicity: best,
@@ -628,8 +637,9 @@ pub struct VadCore {
     /// Last frame's engine score (earshot) or 0/1 (webrtc), and our check's verdict.
     pub last_score: f32,
     pub last_voicing: Option<Voicing>,
-    /// `quiet_margin_db` as a power ratio.
-    quiet_ratio: f32,
+    /// `quiet_margin_db` as a power ratio, for the engine that skips quiet frames (earshot;
+    /// webrtc sees every frame, see `quiet_margin_db`).
+    quiet_ratio: Option<f32>,
 }
 
 impl VadCore {
@@ -664,7 +674,8 @@ impl VadCore {
             mono_t: 0.0,
             last_score: 0.0,
             last_voicing: None,
-            quiet_ratio: 10f32.powf(cfg.quiet_margin_db as f32 / 10.0),
+            quiet_ratio: (cfg.engine == VadEngine::Earshot)
+                .then(|| 10f32.powf(cfg.quiet_margin_db as f32 / 10.0)),
             cfg,
         })
     }
@@ -735,12 +746,10 @@ impl VadCore {
             // (about a fifth of the frames of a minute of turn-taking, by instruction counts).
             // Its recurrent state carries on from the last frame it saw: reset after each
             // skip instead, it found 69 % of the speech windows of `bench audio`, not 90 %.
-            // webrtc sees every frame (see `quiet_margin_db`).
-            let quiet = matches!(self.engine, Engine::Earshot(_))
-                && self
-                    .onsets
-                    .floor()
-                    .is_some_and(|floor| power <= floor * self.quiet_ratio);
+            let quiet = self
+                .quiet_ratio
+                .zip(self.onsets.floor())
+                .is_some_and(|(ratio, floor)| power <= floor * ratio);
             let voiced = !quiet && self.classify(&frame);
             let onset = self.onsets.push(frame_t, power);
             self.frame = frame;
