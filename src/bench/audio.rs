@@ -8,7 +8,7 @@
 //! geometric azimuth in the robot frame, never something the estimator produced.
 
 use crate::angles::wrap_delta;
-use crate::audio::doa::DoaMethod;
+use crate::audio::doa::{DoaConfig, DoaMethod};
 use crate::audio::geometry::ArrayGeometry;
 use crate::audio::offline::OfflineDoa;
 use crate::audio::tdoa::{TdoaConfig, TdoaCore};
@@ -238,30 +238,23 @@ pub fn run(opts: &Options) -> Result<String, String> {
     );
     let mut srp_offline =
         OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(VadEngine::Earshot, true))?;
-    let mut wide_offline = OfflineDoa::with_band(
-        &g,
-        DoaMethod::Srp,
-        FS,
-        vad_config(VadEngine::Earshot, true),
-        (300.0, 6000.0),
-    )?;
-    let wide_config = |look_back_s, min_evidence| crate::audio::doa::DoaConfig {
+    // The pipeline's band, then the same each window on its own, then also with no gate.
+    let wide = DoaConfig {
         band_hz: (300.0, 6000.0),
-        look_back_s,
-        min_evidence,
-        ..crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)
+        ..DoaConfig::new(DoaMethod::Srp, FS)
     };
-    let default_gate = crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS).min_evidence;
-    let mut own_offline = OfflineDoa::with_config(
-        &g,
-        wide_config(0.0, default_gate),
-        vad_config(VadEngine::Earshot, true),
-    )?;
-    let mut ungated_offline = OfflineDoa::with_config(
-        &g,
-        wide_config(0.0, 0.0),
-        vad_config(VadEngine::Earshot, true),
-    )?;
+    let own = DoaConfig {
+        look_back_s: 0.0,
+        ..wide.clone()
+    };
+    let ungated = DoaConfig {
+        min_evidence: 0.0,
+        ..own.clone()
+    };
+    let offline = |doa| OfflineDoa::with_config(&g, doa, vad_config(VadEngine::Earshot, true));
+    let mut wide_offline = offline(wide)?;
+    let mut own_offline = offline(own)?;
+    let mut ungated_offline = offline(ungated)?;
     let mut gcc_offline = OfflineDoa::new(
         &g,
         DoaMethod::Gcc2pair,
@@ -522,10 +515,7 @@ fn count_estimates(
     mix: &[Vec<f32>],
     voice: &[VoiceActivity],
 ) -> Result<usize, String> {
-    let mut tdoa = TdoaCore::new(
-        g,
-        TdoaConfig::new(crate::audio::doa::DoaConfig::new(DoaMethod::Srp, FS)),
-    )?;
+    let mut tdoa = TdoaCore::new(g, TdoaConfig::new(DoaConfig::new(DoaMethod::Srp, FS)))?;
     let mut n = 0;
     for b in blocks(mix) {
         n += tdoa.on_audio(&b)?.len();
@@ -581,7 +571,6 @@ fn audio_chain(
 ) -> Result<(Vec<crate::messages::DoaEstimate>, f64), String> {
     use crate::attention::cluster::{ClusterConfig, Clusterer};
     use crate::attention::rules::{RuleConfig, RuleGate};
-    use crate::audio::doa::DoaConfig;
     use crate::messages::ClusteredDoa;
     let mut vad = VadCore::new(VadConfig::new(VadEngine::Earshot))?;
     let mut tdoa = TdoaCore::new(
