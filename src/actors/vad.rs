@@ -38,11 +38,16 @@ pub const KIND: KindSpec = KindSpec {
 fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     let engine = p.or("engine", VadEngine::Earshot);
     let d = VadConfig::new(engine);
+    let threshold = p.or("threshold", d.threshold);
     let cfg = VadConfig {
         engine,
         sample_rate: p.or("sample_rate", d.sample_rate),
         frame_s: 1.0 / ctx.rate_hz,
-        threshold: p.or("threshold", d.threshold),
+        threshold,
+        continue_threshold: p.or(
+            "continue_threshold",
+            VadConfig::continue_threshold_for(threshold),
+        ),
         webrtc_mode: p.or("webrtc_mode", d.webrtc_mode),
         voicing_check: p.or("voicing_check", d.voicing_check),
         min_periodicity: p.or("min_periodicity", d.min_periodicity),

@@ -35,6 +35,13 @@ pub struct VadConfig {
     /// 95.6 / 93.6 % of speech windows (12 placements), 0.45 / 0.5 92.6 / 90.9 % (24); they
     /// made 1.63 / 1.09 / 0.54 / 0.00 DOAs per minute of non-speech sounds (at most 1 asked).
     pub threshold: f32,
+    /// earshot score above which a frame is voiced once a segment is confirmed: a voice's
+    /// quieter syllables score lower than its onset, so a segment must start at `threshold`
+    /// but may go on at this (Silero's VAD does the same, at `threshold - 0.15`). `bench
+    /// audio`, RT60 0.6 s, SNR 10: 94.7 % of speech windows got a DOA at 0.45, 96.5 % at 0.3.
+    /// Letting unconfirmed candidates go on at it too found 98.2 %, but confirmed two more
+    /// chimes, each a DOA the robot would turn to (4 on the non-speech sounds instead of 1).
+    pub continue_threshold: f32,
     /// webrtc aggressiveness, 0 (quality) to 3 (very aggressive).
     pub webrtc_mode: u8,
     /// Also require our voicing check on frames the engine calls voice.
@@ -67,6 +74,7 @@ impl VadConfig {
                 VadEngine::Webrtc => 0.02,
             },
             threshold: 0.45,
+            continue_threshold: VadConfig::continue_threshold_for(0.45),
             webrtc_mode: 3,
             voicing_check: true,
             min_periodicity: 0.3,
@@ -78,6 +86,11 @@ impl VadConfig {
             max_pre_roll_s: 0.2,
             quiet_margin_db: 3.0,
         }
+    }
+
+    /// The default `continue_threshold` for a start `threshold`: 0.15 under it, as Silero's.
+    pub fn continue_threshold_for(threshold: f32) -> f32 {
+        (threshold - 0.15).max(0.0)
     }
 
     /// Checks the engine's constraints on rate and frame length.
@@ -95,6 +108,10 @@ impl VadConfig {
             )),
             VadEngine::Webrtc if ![10, 20, 30].contains(&ms) => Err(format!(
                 "webrtc takes 10, 20 or 30 ms frames (rate_hz = 100, 50 or 33.3), not {ms} ms"
+            )),
+            _ if !(0.0..=self.threshold).contains(&self.continue_threshold) => Err(format!(
+                "continue_threshold {} is not 0 to threshold ({})",
+                self.continue_threshold, self.threshold
             )),
             _ if self.webrtc_mode > 3 => {
                 Err(format!("webrtc_mode {} is not 0 to 3", self.webrtc_mode))
@@ -464,6 +481,11 @@ impl Segmenter {
         }
     }
 
+    /// Whether a confirmed segment is going on (in its hangover too).
+    pub fn is_confirmed(&self) -> bool {
+        matches!(self.state, SegState::Active { .. })
+    }
+
     fn segment(&self, id: u64, start: f64, end: f64) -> VoicedSegment {
         let length_s = end - start;
         VoicedSegment {
@@ -702,7 +724,12 @@ impl VadCore {
         self.recent.drain(..frame.len().min(VOICING_WINDOW));
         self.recent
             .extend_from_slice(&frame[frame.len().saturating_sub(VOICING_WINDOW)..]);
-        let voiced = score >= self.cfg.threshold;
+        let threshold = if self.segmenter.is_confirmed() {
+            self.cfg.continue_threshold
+        } else {
+            self.cfg.threshold
+        };
+        let voiced = score >= threshold;
         self.last_voicing = None;
         if voiced && self.cfg.voicing_check {
             let v = self.voicing.check(&self.recent);
@@ -926,6 +953,45 @@ mod tests {
         let mut w = VadConfig::new(VadEngine::Webrtc);
         w.frame_s = 0.016;
         assert!(w.validate().unwrap_err().contains("10, 20 or 30 ms"));
+    }
+
+    /// Per frame of the fixture voices: (a segment was confirmed before it, its score,
+    /// its verdict).
+    fn verdicts(cfg: VadConfig) -> Vec<(bool, f32, bool)> {
+        let speech = crate::fixtures::clips("speech").expect("speech fixtures");
+        let mut out = Vec::new();
+        for (_, clip) in &speech {
+            let mut vad = VadCore::new(cfg.clone()).expect("valid config");
+            let mut activity = Vec::new();
+            for (i, frame) in clip.chunks_exact(vad.frame_len()).enumerate() {
+                let confirmed = vad.segmenter.is_confirmed();
+                // A frame at the noise floor is not scored; it must not keep the last score.
+                vad.last_score = 0.0;
+                activity.clear();
+                vad.push(i as f64 * cfg.frame_s, &[frame], &mut activity);
+                out.push((confirmed, vad.last_score, activity[0].voiced));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_segment_starts_at_the_threshold_and_goes_on_at_the_lower_one() {
+        let cfg = VadConfig::new(VadEngine::Earshot);
+        let (start, go_on) = (cfg.threshold, cfg.continue_threshold);
+        let frames = verdicts(cfg.clone());
+        let between = |&&(_, score, voiced): &&(bool, f32, bool)| voiced && score < start;
+        // Frames under the threshold are voice only inside a confirmed segment, and never
+        // under the lower threshold.
+        assert!(frames.iter().filter(between).all(|f| f.0 && f.1 >= go_on));
+        let carried = frames.iter().filter(between).count();
+        assert!(carried >= 10, "{carried} frames carried a segment on");
+        // With one threshold, no frame under it is voice.
+        let strict = verdicts(VadConfig {
+            continue_threshold: start,
+            ..cfg
+        });
+        assert_eq!(strict.iter().filter(between).count(), 0);
     }
 
     #[test]
