@@ -2,8 +2,9 @@
 //!
 //! A [`VadCore`] mixes the array to mono, cuts it into the engine's frames, asks the engine for
 //! a verdict per frame, and runs the [`Segmenter`]: a segment is confirmed once it holds
-//! `min_segment_s` of voiced frames (clicks never are), lasts through gaps shorter than
-//! `hangover_s`, and is speech activity once longer than `speech_activity_s` (DESIGN.md 4).
+//! `min_segment_s` of voiced frames (clicks never are), goes on at a lower engine score than it
+//! took to start (`continue_threshold`), lasts through gaps shorter than `hangover_s`, and is
+//! speech activity once longer than `speech_activity_s` (DESIGN.md 4).
 //!
 //! Engines, compared in `avatar bench audio` on labelled speech and non-speech sounds:
 //! - `earshot`: a small neural VAD in pure Rust (16 ms frames);
@@ -66,6 +67,7 @@ pub struct VadConfig {
 
 impl VadConfig {
     pub fn new(engine: VadEngine) -> Self {
+        let threshold = 0.45;
         VadConfig {
             engine,
             sample_rate: 16_000,
@@ -73,8 +75,8 @@ impl VadConfig {
                 VadEngine::Earshot => 0.016,
                 VadEngine::Webrtc => 0.02,
             },
-            threshold: 0.45,
-            continue_threshold: VadConfig::continue_threshold_for(0.45),
+            threshold,
+            continue_threshold: VadConfig::continue_threshold_for(threshold),
             webrtc_mode: 3,
             voicing_check: true,
             min_periodicity: 0.3,
