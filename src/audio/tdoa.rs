@@ -253,12 +253,19 @@ impl TdoaCore {
     }
 
     fn voiced_fraction(&self, t0: f64, t1: f64) -> f64 {
-        let inside: Vec<&VoiceActivity> = self
+        let (frames, voiced) = self
             .voice
             .iter()
             .filter(|v| v.t >= t0 - 1e-9 && v.t_end <= t1 + 1e-9)
-            .collect();
-        inside.iter().filter(|v| v.voiced).count() as f64 / inside.len().max(1) as f64
+            .fold((0usize, 0usize), |(n, k), v| {
+                (n + 1, k + usize::from(v.voiced))
+            });
+        voiced as f64 / frames.max(1) as f64
+    }
+
+    /// Index in the audio history of the first sample captured at or after `t`.
+    fn first_sample_from(&self, t: f64) -> usize {
+        ((t - self.audio_t0) * self.fs).ceil().max(0.0) as usize
     }
 
     fn estimate(&mut self, r: Request) -> Option<DoaEstimate> {
@@ -272,11 +279,9 @@ impl TdoaCore {
             .last_voiced_before(r.t1)
             .unwrap_or(r.t1)
             .max(r.t0 + frame_s);
-        let first = ((r.t0 - self.audio_t0) * self.fs).ceil().max(0.0) as usize;
+        let first = self.first_sample_from(r.t0);
         let last = ((end - self.audio_t0) * self.fs).floor() as usize;
-        let earliest = ((r.segment_start - self.audio_t0) * self.fs)
-            .ceil()
-            .max(0.0) as usize;
+        let earliest = self.first_sample_from(r.segment_start);
         self.estimator
             .accumulate_back_to(&self.audio, earliest, first, last);
         let result = self.estimator.estimate()?;
