@@ -37,6 +37,18 @@ fn segment_spans(voice: &[VoiceActivity]) -> Vec<(f64, f64)> {
     spans.into_iter().map(|(_, a, b)| (a, b)).collect()
 }
 
+/// The verdicts of a VAD set up as `vad` over a whole recording (one slice per mic), from t = 0.
+pub fn voice_activity(
+    vad: &VadConfig,
+    channels: &[Vec<f32>],
+) -> Result<Vec<VoiceActivity>, String> {
+    let mut vad = VadCore::new(vad.clone())?;
+    let views: Vec<&[f32]> = channels.iter().map(Vec::as_slice).collect();
+    let mut out = Vec::new();
+    vad.push(0.0, &views, &mut out);
+    Ok(out)
+}
+
 pub struct OfflineDoa {
     estimator: DoaEstimator,
     vad: VadConfig,
@@ -84,14 +96,13 @@ impl OfflineDoa {
 
     /// The VAD's verdicts over the whole recording.
     pub fn voice(&self, channels: &[Vec<f32>]) -> Result<Vec<VoiceActivity>, String> {
-        let mut vad = VadCore::new(VadConfig {
-            sample_rate: self.fs,
-            ..self.vad.clone()
-        })?;
-        let views: Vec<&[f32]> = channels.iter().map(Vec::as_slice).collect();
-        let mut out = Vec::new();
-        vad.push(0.0, &views, &mut out);
-        Ok(out)
+        voice_activity(
+            &VadConfig {
+                sample_rate: self.fs,
+                ..self.vad.clone()
+            },
+            channels,
+        )
     }
 
     /// One result per window.

@@ -10,7 +10,7 @@
 use crate::angles::wrap_delta;
 use crate::audio::doa::{DoaConfig, DoaMethod};
 use crate::audio::geometry::ArrayGeometry;
-use crate::audio::offline::OfflineDoa;
+use crate::audio::offline::{OfflineDoa, voice_activity};
 use crate::audio::tdoa::{TdoaConfig, TdoaCore};
 use crate::audio::vad::{VadConfig, VadCore, VadEngine};
 use crate::messages::{AudioFrame, VoiceActivity};
@@ -220,6 +220,10 @@ pub fn run(opts: &Options) -> Result<String, String> {
         (VadEngine::Webrtc, true),
         (VadEngine::Webrtc, false),
     ];
+    let vad_configs: Vec<VadConfig> = vad_engines
+        .iter()
+        .map(|&(engine, check)| vad_config(engine, check))
+        .collect();
     let mut vad_hits: Vec<(usize, usize)> = vec![(0, 0); vad_engines.len()];
 
     let _ = writeln!(
@@ -271,12 +275,17 @@ pub fn run(opts: &Options) -> Result<String, String> {
             let mut gcc = Errors::default();
             for _ in 0..opts.placements {
                 let sc = scene(&room, &g, &speech, 1, snr, &mut rng);
-                let voice = srp_offline.voice(&sc.mics)?;
-                let srp_w = srp_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
-                let wide_w = wide_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
-                let own_w = own_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
-                let ungated_w = ungated_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
-                let gcc_w = gcc_offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
+                let voices = vad_configs
+                    .iter()
+                    .map(|vad| voice_activity(vad, &sc.mics))
+                    .collect::<Result<Vec<_>, _>>()?;
+                // The pipeline's VAD (the first) gates every DOA row.
+                let voice = &voices[0];
+                let srp_w = srp_offline.analyse_with(&sc.mics, WINDOW_S, voice)?;
+                let wide_w = wide_offline.analyse_with(&sc.mics, WINDOW_S, voice)?;
+                let own_w = own_offline.analyse_with(&sc.mics, WINDOW_S, voice)?;
+                let ungated_w = ungated_offline.analyse_with(&sc.mics, WINDOW_S, voice)?;
+                let gcc_w = gcc_offline.analyse_with(&sc.mics, WINDOW_S, voice)?;
                 let truth = speech_windows(&sc.truth[0].0, srp_w.len());
                 for (acc, windows) in [
                     (&mut srp, &srp_w),
@@ -296,9 +305,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
                     }
                 }
                 // VAD hit rate per engine on the same scene's speech windows.
-                for (k, &(engine, check)) in vad_engines.iter().enumerate() {
-                    let v = OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(engine, check))?
-                        .voice(&sc.mics)?;
+                for (k, v) in voices.iter().enumerate() {
                     for (w, &is_speech) in truth.iter().enumerate() {
                         if !is_speech {
                             continue;
@@ -476,8 +483,7 @@ fn noise_false_alarms(
             let windows = (mix[0].len() as f64 / (WINDOW_S * FS as f64)) as usize;
             let sounding = speech_windows(&padded, windows);
             for (k, &(engine, check)) in engines.iter().enumerate() {
-                let offline = OfflineDoa::new(g, DoaMethod::Srp, FS, vad_config(engine, check))?;
-                let voice = offline.voice(&mix)?;
+                let voice = voice_activity(&vad_config(engine, check), &mix)?;
                 for (w, &s) in sounding.iter().enumerate() {
                     if !s {
                         continue;
