@@ -53,7 +53,11 @@ pub fn clips(set: &str) -> Result<Vec<(String, Vec<f32>)>, String> {
     files
         .into_iter()
         .map(|p| {
-            let (channels, rate) = crate::audio::wav::read_planar(&p)?;
+            let crate::audio::wav::Recording {
+                channels,
+                sample_rate: rate,
+                ..
+            } = crate::audio::wav::read_planar(&p).map_err(|e| e.to_string())?;
             if rate != 16_000 {
                 return Err(format!("{}: {rate} Hz, expected 16000", p.display()));
             }

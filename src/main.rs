@@ -3,6 +3,7 @@
 //! Errors are one line on stderr and exit code 2 (bad input: a file, a device, an argument);
 //! a run that escalates exits 3; a run that ends normally exits 0.
 
+use avatar::actors::REGISTRY;
 use avatar::pipeline::{self, FaultSpec};
 use avatar::runtime::{Env, Outcome, RunLimits, Runtime, stats};
 use clap::{Parser, Subcommand};
@@ -43,7 +44,8 @@ enum Command {
         /// Do not watch the file for changes.
         #[arg(long)]
         no_reload: bool,
-        /// Run in this simulated meeting (sources "sim" and port "sim" need one).
+        /// Run in this simulated meeting (sources "sim" and port "sim" need one; without it, a
+        /// pipeline that has them runs in the demo meeting, fixtures/scenarios/demo.toml).
         #[arg(long)]
         scenario: Option<PathBuf>,
         /// Simulated time per wall second, with --scenario.
@@ -58,8 +60,9 @@ enum Command {
         /// Array preset (channel k = mic k).
         #[arg(long, default_value = "respeaker4", conflicts_with = "mics")]
         array: String,
-        /// Mic positions instead of a preset: "x,y,z;x,y,z;..." in metres, robot frame.
-        #[arg(long)]
+        /// Mic positions instead of a preset: "x,y,z;x,y,z;..." in metres, robot frame (a
+        /// value may start with a minus: --mics "-0.0406,0,0;...").
+        #[arg(long, allow_hyphen_values = true)]
         mics: Option<String>,
         /// Window length; windows are consecutive and start at t = 0.
         #[arg(long, default_value_t = 200)]
@@ -270,8 +273,12 @@ fn init_logging() {
     }));
 }
 
+/// The meeting a pipeline with simulated devices runs in when no --scenario names one.
+const DEMO_SCENARIO: &str = "fixtures/scenarios/demo.toml";
+
 fn load(file: &Path) -> Result<pipeline::PipelineSpec, Failure> {
-    pipeline::load(file, avatar::actors::KINDS)
+    REGISTRY
+        .load(file)
         .map_err(|errors| Failure(errors.to_string().replace('\n', "\navatar: ")))
 }
 
@@ -308,11 +315,37 @@ fn run(
             )));
         }
     }
-    let env = Arc::new(Env::new());
-    let world = scenario.map(|path| build_world(path, speed)).transpose()?;
-    if let Some(w) = &world {
-        w.install(&env);
-    }
+    use avatar::pipeline::spec::SimulatedDevice;
+    let simulated = spec.simulated();
+    let scenario = match (scenario, simulated) {
+        (Some(path), Some(_)) => Some(path.to_path_buf()),
+        (Some(path), None) => {
+            tracing::warn!(
+                "{} uses no simulated device: --scenario {} is ignored",
+                file.display(),
+                path.display()
+            );
+            None
+        }
+        (None, Some(SimulatedDevice::Capture)) => {
+            tracing::info!(
+                "{} captures a simulated meeting: running in the demo meeting {DEMO_SCENARIO} (--scenario names another)",
+                file.display()
+            );
+            Some(PathBuf::from(DEMO_SCENARIO))
+        }
+        (None, _) => None,
+    };
+    let world = scenario.map(|path| build_world(&path, speed)).transpose()?;
+    // A simulated base alone needs no meeting: it runs on its own, in real time.
+    let (env, _base) = match (&world, simulated) {
+        (Some(w), _) => (w.env(), None),
+        (None, Some(SimulatedDevice::Base)) => {
+            let (env, base) = avatar::sim::kobuki::standalone().map_err(Failure)?;
+            (env, Some(base))
+        }
+        (None, _) => (Arc::new(Env::new()), None),
+    };
     if let Some(path) = events {
         env.events.write_to(path).map_err(|e| {
             Failure(format!(
@@ -327,7 +360,7 @@ fn run(
     })
     .map_err(|e| Failure(format!("cannot handle Ctrl-C: {e}")))?;
     let mut runtime =
-        Runtime::start(spec, env.clone(), faults).map_err(|e| Failure(e.to_string()))?;
+        Runtime::start(REGISTRY, spec, env.clone(), faults).map_err(|e| Failure(e.to_string()))?;
     if let Some(w) = &world {
         w.start();
     }
@@ -370,7 +403,13 @@ fn base(port: &str, action: BaseAction) -> Result<ExitCode, Failure> {
         let _ = interrupt_tx.try_send(());
     })
     .map_err(|e| Failure(format!("cannot handle Ctrl-C: {e}")))?;
-    let report = manual::run(port, command, Default::default(), interrupt).map_err(Failure)?;
+    let (env, _simulated) = if port == "sim" {
+        let (env, base) = avatar::sim::kobuki::standalone().map_err(Failure)?;
+        (env, Some(base))
+    } else {
+        (Arc::new(Env::new()), None)
+    };
+    let report = manual::run(env, port, command, Default::default(), interrupt).map_err(Failure)?;
     println!("{report}");
     Ok(ExitCode::SUCCESS)
 }
@@ -398,7 +437,14 @@ fn doa(
             "--window-ms {window_ms}: a window must hold at least one 32 ms frame"
         )));
     }
-    let (channels, rate) = wav::read_planar(file).map_err(Failure)?;
+    let wav::Recording {
+        channels,
+        sample_rate: rate,
+        truncated,
+    } = wav::read_planar(file).map_err(|e| Failure(e.to_string()))?;
+    if let Some(cut) = truncated {
+        eprintln!("avatar: warning: {}: {cut}", file.display());
+    }
     if channels.len() != geometry.mics.len() {
         return Err(Failure(format!(
             "{}: {} channels, but the array has {} mics (channel k must be mic k)",
@@ -532,7 +578,7 @@ fn demo(
     let events_path = report.join("events.jsonl");
     let mut log = String::new();
     for e in &result.events {
-        log.push_str(&e.to_json().to_string());
+        log.push_str(&serde_json::to_string(e).expect("events are plain data"));
         log.push('\n');
     }
     std::fs::write(&events_path, log)

@@ -6,52 +6,55 @@
 //! has spoken for a second; with one wired, its speaking faces decide.
 
 use crate::attention::fsm::{AttentionFsm as Core, FsmConfig, Transition, ViewFace};
-use crate::fields;
+use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
+use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, Outbox};
 use std::sync::Arc;
 
-pub const KIND: KindSpec = KindSpec {
-    name: "attention_fsm",
-    summary: "the state model S(θ1..f4): turn commands from qualified DOAs and faces",
-    inputs: &[
-        PortSpec {
-            name: "qualified",
-            kind: MessageKind::QualifiedDoa,
-            required: true,
-        },
-        PortSpec {
-            name: "faces",
-            kind: MessageKind::Faces,
-            required: false,
-        },
-        PortSpec {
-            name: "speaking",
-            kind: MessageKind::SpeakingFaces,
-            required: false,
-        },
-        PortSpec {
-            name: "heading",
-            kind: MessageKind::Heading,
-            required: false,
-        },
-    ],
-    outputs: &[
-        PortSpec {
-            name: "turn",
-            kind: MessageKind::Turn,
-            required: false,
-        },
-        PortSpec {
-            name: "state",
-            kind: MessageKind::State,
-            required: false,
-        },
-    ],
-    rate: None,
-    parse,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "attention_fsm",
+        summary: "the state model S(θ1..f4): turn commands from qualified DOAs and faces",
+        inputs: &[
+            PortSpec {
+                name: "qualified",
+                kind: MessageKind::QualifiedDoa,
+                required: true,
+            },
+            PortSpec {
+                name: "faces",
+                kind: MessageKind::Faces,
+                required: false,
+            },
+            PortSpec {
+                name: "speaking",
+                kind: MessageKind::SpeakingFaces,
+                required: false,
+            },
+            PortSpec {
+                name: "heading",
+                kind: MessageKind::Heading,
+                required: false,
+            },
+        ],
+        outputs: &[
+            PortSpec {
+                name: "turn",
+                kind: MessageKind::Turn,
+                required: false,
+            },
+            PortSpec {
+                name: "state",
+                kind: MessageKind::State,
+                required: false,
+            },
+        ],
+        rate: None,
+        parse,
+    },
     build,
 };
 
@@ -87,14 +90,20 @@ fn publish(tr: Transition, out: &mut Outbox<'_>) {
     let s = &tr.state;
     out.event(
         s.t,
-        "state",
-        fields! {"theta" => s.theta, "f" => s.f.map(u8::from), "target_deg" => s.target_room_deg, "reason" => s.reason.clone()},
+        EventKind::State {
+            theta: s.theta,
+            f: s.f.map(u8::from),
+            target_deg: s.target_room_deg,
+            reason: s.reason.clone(),
+        },
     );
     if let Some(c) = tr.command {
         out.event(
             c.t,
-            "turn_command",
-            fields! {"target_deg" => c.target_room_deg, "reason" => c.reason},
+            EventKind::TurnCommand {
+                target_deg: c.target_room_deg,
+                reason: c.reason,
+            },
         );
         out.send(Message::Turn(c));
     }

@@ -2,49 +2,54 @@
 //!
 //! The shell around [`DriveCore`]: turn commands come in on `turn`, feedback packets come from
 //! the serial reader thread, and every packet is answered with the core's command (resent while
-//! moving, as kobuki_driver does). It registers a motor stop with the runtime, so a crash, an
-//! escalation or a shutdown stops the base even when this actor is the one that failed, and a
-//! restart sends a stop before anything else. Each stop is a `base_stop` event with its reason.
+//! moving, as kobuki_driver does). It hands the serial link to the runtime as the base's motors,
+//! so a crash, an escalation, a shutdown or a stalled handler (the runtime's watchdog) stops the
+//! base even when this actor is the one that failed, and a restart sends a stop before anything
+//! else. Each stop of its own is a `base_stop` event with its reason.
 
 use crate::base::drive::{DriveAction, DriveConfig, DriveCore, SensorReading};
-use crate::base::kobuki;
-use crate::base::link::{SerialLink, link_key};
-use crate::fields;
+use crate::base::link::SerialLink;
+use crate::messages::events::{EventKind, MotorStopCause};
 use crate::messages::{BaseFeedback, BaseStatus, Heading, Message, MessageKind, StopReason};
 use crate::pipeline::params::Params;
 use crate::pipeline::schema::OverflowPolicy;
-use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::pipeline::spec::{
+    ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec, SimulatedDevice,
+};
+use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, CaptureThread, Outbox, StartContext};
 use std::sync::Arc;
 
-pub const KIND: KindSpec = KindSpec {
-    name: "base_driver",
-    summary: "Kobuki base over a serial port (or \"sim\"): turns to room headings, publishes the heading",
-    inputs: &[PortSpec {
-        name: "turn",
-        kind: MessageKind::Turn,
-        required: false,
-    }],
-    outputs: &[
-        PortSpec {
-            name: "heading",
-            kind: MessageKind::Heading,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "base_driver",
+        summary: "Kobuki base over a serial port (or \"sim\"): turns to room headings, publishes the heading",
+        inputs: &[PortSpec {
+            name: "turn",
+            kind: MessageKind::Turn,
             required: false,
-        },
-        PortSpec {
-            name: "status",
-            kind: MessageKind::BaseStatus,
-            required: false,
-        },
-    ],
-    rate: Some(RateSpec {
-        default_hz: 50.0,
-        min_hz: 50.0,
-        max_hz: 50.0,
-        meaning: "feedback packets per second (the Kobuki streams at 50 Hz)",
-        bounded_by_input: None,
-    }),
-    parse,
+        }],
+        outputs: &[
+            PortSpec {
+                name: "heading",
+                kind: MessageKind::Heading,
+                required: false,
+            },
+            PortSpec {
+                name: "status",
+                kind: MessageKind::BaseStatus,
+                required: false,
+            },
+        ],
+        rate: Some(RateSpec {
+            default_hz: 50.0,
+            min_hz: 50.0,
+            max_hz: 50.0,
+            meaning: "feedback packets per second (the Kobuki streams at 50 Hz)",
+            bounded_by_input: None,
+        }),
+        parse,
+    },
     build,
 };
 
@@ -59,7 +64,7 @@ pub struct BaseConfig {
     pub heading_events_hz: f64,
 }
 
-fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
+fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     let d = DriveConfig::default();
     let port = p.required::<String>(
         "port",
@@ -84,8 +89,12 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         min_rate_dps: p.or("min_rate_dps", d.min_rate_dps),
         dead_link_s: p.or::<f64>("dead_link_ms", d.dead_link_s * 1000.0) / 1000.0,
     };
+    let port = port?;
+    if port == "sim" {
+        ctx.uses_simulated(SimulatedDevice::Base);
+    }
     Some(Arc::new(BaseConfig {
-        port: port?,
+        port,
         drive,
         heading_events_hz: p.or("heading_events_hz", 10.0),
     }))
@@ -121,15 +130,17 @@ impl BaseDriver {
     fn apply(&mut self, t: f64, action: DriveAction, out: &mut Outbox<'_>) -> Result<(), String> {
         let link = self.link.as_ref().ok_or("the serial link is not open")?;
         match action {
-            DriveAction::Spin(dps) => link.send(&kobuki::spin(dps.to_radians())),
+            DriveAction::Spin(dps) => link.spin(dps),
             DriveAction::Stop(reason) => {
                 link.set_pending_turn(None);
-                let sent = link.send(&kobuki::spin(0.0));
-                let heading = self.core.last_feedback().map(|r| r.heading_deg);
+                let sent = link.spin(0.0);
+                let heading_deg = self.core.last_feedback().map(|r| r.heading_deg);
                 out.event(
                     t,
-                    "base_stop",
-                    fields! {"reason" => reason, "heading_deg" => heading},
+                    EventKind::BaseStop {
+                        reason,
+                        heading_deg,
+                    },
                 );
                 self.publish_status(t, Some(reason), out);
                 match (sent, reason) {
@@ -164,19 +175,12 @@ impl Behavior for BaseDriver {
     fn start(&mut self, ctx: &mut StartContext<'_>) -> Result<(), String> {
         let env = ctx.env().clone();
         let port = self.cfg.port.clone();
-        let link = env.shared(&link_key(&port), || SerialLink::open(&port, &env))?;
+        let link = env
+            .resources
+            .get_or_try_insert(&port, || SerialLink::open(&port, &env))?;
         // Whatever an earlier instance left running stops first.
-        link.stop_motors("driver start");
-        let stopper = link.clone();
-        env.register_motor_stop(
-            ctx.actor(),
-            Arc::new(move |why: &str| {
-                if why != crate::runtime::CRASH_STOP {
-                    stopper.set_pending_turn(None);
-                }
-                stopper.stop_motors(why)
-            }),
-        );
+        link.stop_motors(MotorStopCause::DriverStart);
+        ctx.register_motors(link.clone(), self.cfg.drive.dead_link_s);
         if let Some(target) = link.pending_turn() {
             // A crash interrupted this turn: finish it, from the next feedback on.
             self.core.turn_to(target);
@@ -194,8 +198,10 @@ impl Behavior for BaseDriver {
             Message::Turn(cmd) => {
                 out.event(
                     cmd.t,
-                    "base_turn",
-                    fields! {"target_deg" => cmd.target_room_deg, "reason" => cmd.reason},
+                    EventKind::BaseTurn {
+                        target_deg: cmd.target_room_deg,
+                        reason: cmd.reason,
+                    },
                 );
                 if let Some(link) = &self.link {
                     link.set_pending_turn(Some(cmd.target_room_deg));
@@ -216,13 +222,15 @@ impl Behavior for BaseDriver {
                 ..
             }) => {
                 if let Some(target) = self.resumed.take() {
-                    out.event(t, "base_resume", fields! {"target_deg" => target});
+                    out.event(t, EventKind::BaseResume { target_deg: target });
                 }
                 if line_garbage_bytes > self.garbage_reported {
                     out.event(
                         t,
-                        "line_garbage",
-                        fields! {"bytes" => line_garbage_bytes - self.garbage_reported, "total" => line_garbage_bytes},
+                        EventKind::LineGarbage {
+                            bytes: line_garbage_bytes - self.garbage_reported,
+                            total: line_garbage_bytes,
+                        },
                     );
                     self.garbage_reported = line_garbage_bytes;
                 }
@@ -244,8 +252,10 @@ impl Behavior for BaseDriver {
                     self.last_heading_event = t;
                     out.event(
                         t,
-                        "heading",
-                        fields! {"heading_deg" => heading_deg, "rate_dps" => rate_dps},
+                        EventKind::Heading {
+                            heading_deg,
+                            rate_dps,
+                        },
                     );
                 }
                 if let Some(s) = self.last_status.as_mut() {
@@ -272,7 +282,7 @@ impl Behavior for BaseDriver {
 
     fn stop(&mut self) {
         if let Some(link) = &self.link {
-            link.stop_motors("driver stopping");
+            link.stop_motors(MotorStopCause::DriverStopping);
         }
         if let Some(reader) = self.reader.take() {
             reader.stop();

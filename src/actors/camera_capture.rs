@@ -5,11 +5,14 @@
 //! busy detector always gets the latest view; what it skipped is counted as drops. A camera
 //! that stops delivering is reported (`camera_lost`) and reopened every second, never a crash.
 
-use crate::fields;
+use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::schema::OverflowPolicy;
-use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::pipeline::spec::{
+    ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec, SimulatedDevice,
+};
+use crate::runtime::ActorKind;
 use crate::runtime::Env;
 use crate::runtime::behavior::{Behavior, CaptureThread, Outbox, SourceSender, StartContext};
 use opencv::prelude::*;
@@ -21,23 +24,25 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-pub const KIND: KindSpec = KindSpec {
-    name: "camera_capture",
-    summary: "frames from a V4L2 camera, a video file or folder, or the simulated view",
-    inputs: &[],
-    outputs: &[PortSpec {
-        name: "frame",
-        kind: MessageKind::Frame,
-        required: false,
-    }],
-    rate: Some(RateSpec {
-        default_hz: 10.0,
-        min_hz: 1.0,
-        max_hz: 30.0,
-        meaning: "frames per second",
-        bounded_by_input: None,
-    }),
-    parse,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "camera_capture",
+        summary: "frames from a V4L2 camera, a video file or folder, or the simulated view",
+        inputs: &[],
+        outputs: &[PortSpec {
+            name: "frame",
+            kind: MessageKind::Frame,
+            required: false,
+        }],
+        rate: Some(RateSpec {
+            default_hz: 10.0,
+            min_hz: 1.0,
+            max_hz: 30.0,
+            meaning: "frames per second",
+            bounded_by_input: None,
+        }),
+        parse,
+    },
     build,
 };
 
@@ -91,7 +96,10 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
                 pace: p.or("pace", crate::actors::mic_capture::Pace::Realtime),
             }
         }
-        SourceKind::Sim => CameraSource::Sim,
+        SourceKind::Sim => {
+            ctx.uses_simulated(SimulatedDevice::Capture);
+            CameraSource::Sim
+        }
     };
     Some(Arc::new(CameraConfig {
         source,
@@ -140,9 +148,11 @@ impl Behavior for CameraCapture {
                 self.lost.clone(),
             )?,
             CameraSource::File { path, pace } => spawn_file(path.clone(), *pace, sender.clone())?,
-            CameraSource::Sim => {
-                crate::sim::world::spawn_camera(ctx.env(), self.config.fps, sender.clone())?
-            }
+            CameraSource::Sim => ctx
+                .env()
+                .devices("source")
+                .and_then(|d| d.spawn_camera(self.config.fps, sender.clone()))
+                .map_err(|e| e.to_string())?,
         };
         self.capture = Some(CaptureThread::new(sender, thread));
         Ok(())
@@ -155,7 +165,7 @@ impl Behavior for CameraCapture {
         }
         let lost = self.lost.load(Ordering::Relaxed);
         if lost > self.lost_reported {
-            out.event(t, "camera_lost", fields! {"times" => lost});
+            out.event(t, EventKind::CameraLost { times: lost });
             self.lost_reported = lost;
         }
         Ok(())

@@ -4,24 +4,27 @@ use crate::attention::cluster::{ClusterConfig, Clusterer as Core};
 use crate::messages::{ClusteredDoa, Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
+use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, Outbox};
 use std::sync::Arc;
 
-pub const KIND: KindSpec = KindSpec {
-    name: "clusterer",
-    summary: "online clustering of DOAs in the room frame",
-    inputs: &[PortSpec {
-        name: "doa",
-        kind: MessageKind::Doa,
-        required: true,
-    }],
-    outputs: &[PortSpec {
-        name: "clustered",
-        kind: MessageKind::ClusteredDoa,
-        required: false,
-    }],
-    rate: None,
-    parse,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "clusterer",
+        summary: "online clustering of DOAs in the room frame",
+        inputs: &[PortSpec {
+            name: "doa",
+            kind: MessageKind::Doa,
+            required: true,
+        }],
+        outputs: &[PortSpec {
+            name: "clustered",
+            kind: MessageKind::ClusteredDoa,
+            required: false,
+        }],
+        rate: None,
+        parse,
+    },
     build,
 };
 

@@ -1,36 +1,39 @@
 //! FaceDetector: faces in each frame (YuNet, or the paper's Haar cascade), with stable track
 //! ids and the bearing of each face's center. Each processed frame is a `faces` event.
 
-use crate::fields;
+use crate::messages::events::{EventKind, FaceSeen};
 use crate::messages::{Faces, Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, Outbox, StartContext};
 use crate::vision::detect::{FaceDetector as Detector, FaceModel, TrackedFaces};
 use std::path::PathBuf;
 use std::sync::Arc;
 
-pub const KIND: KindSpec = KindSpec {
-    name: "face_detector",
-    summary: "faces per frame (YuNet or Haar), tracked, with bearings",
-    inputs: &[PortSpec {
-        name: "frame",
-        kind: MessageKind::Frame,
-        required: true,
-    }],
-    outputs: &[PortSpec {
-        name: "faces",
-        kind: MessageKind::Faces,
-        required: false,
-    }],
-    rate: Some(RateSpec {
-        default_hz: 10.0,
-        min_hz: 1.0,
-        max_hz: 30.0,
-        meaning: "frames processed per second (frames coming faster are skipped)",
-        bounded_by_input: Some("frame"),
-    }),
-    parse,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "face_detector",
+        summary: "faces per frame (YuNet or Haar), tracked, with bearings",
+        inputs: &[PortSpec {
+            name: "frame",
+            kind: MessageKind::Frame,
+            required: true,
+        }],
+        outputs: &[PortSpec {
+            name: "faces",
+            kind: MessageKind::Faces,
+            required: false,
+        }],
+        rate: Some(RateSpec {
+            default_hz: 10.0,
+            min_hz: 1.0,
+            max_hz: 30.0,
+            meaning: "frames processed per second (frames coming faster are skipped)",
+            bounded_by_input: Some("frame"),
+        }),
+        parse,
+    },
     build,
 };
 
@@ -115,16 +118,20 @@ impl Behavior for FaceDetectorActor {
             .as_mut()
             .ok_or("the detector is not open")?
             .faces(&frame)?;
-        let summary: Vec<serde_json::Value> = faces
+        let seen = faces
             .iter()
-            .map(
-                |f| serde_json::json!({"id": f.id, "bearing_deg": f.bearing_deg, "score": f.score}),
-            )
+            .map(|f| FaceSeen {
+                id: f.id,
+                bearing_deg: f.bearing_deg,
+                score: f.score,
+            })
             .collect();
         out.event(
             frame.t,
-            "faces",
-            fields! {"count" => faces.len(), "faces" => summary},
+            EventKind::Faces {
+                count: faces.len(),
+                faces: seen,
+            },
         );
         out.send(Message::Faces(Faces {
             t: frame.t,

@@ -2,47 +2,51 @@
 //! pairs each `faces` message with its frame (by capture time), feeds VAD verdicts in when
 //! `voice` is wired, and sends a speaking flag and score per face.
 
+use crate::messages::events::{EventKind, FaceJudged};
 use crate::messages::{Frame, Message, MessageKind, SpeakingFace, SpeakingFaces};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, Outbox};
 use crate::vision::lips::{Gray, LipConfig, LipCore};
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-pub const KIND: KindSpec = KindSpec {
-    name: "lip_detector",
-    summary: "speaking score per face: mouth motion in time with the voice",
-    inputs: &[
-        PortSpec {
-            name: "faces",
-            kind: MessageKind::Faces,
-            required: true,
-        },
-        PortSpec {
-            name: "frame",
-            kind: MessageKind::Frame,
-            required: true,
-        },
-        PortSpec {
-            name: "voice",
-            kind: MessageKind::Voice,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "lip_detector",
+        summary: "speaking score per face: mouth motion in time with the voice",
+        inputs: &[
+            PortSpec {
+                name: "faces",
+                kind: MessageKind::Faces,
+                required: true,
+            },
+            PortSpec {
+                name: "frame",
+                kind: MessageKind::Frame,
+                required: true,
+            },
+            PortSpec {
+                name: "voice",
+                kind: MessageKind::Voice,
+                required: false,
+            },
+        ],
+        outputs: &[PortSpec {
+            name: "speaking",
+            kind: MessageKind::SpeakingFaces,
             required: false,
-        },
-    ],
-    outputs: &[PortSpec {
-        name: "speaking",
-        kind: MessageKind::SpeakingFaces,
-        required: false,
-    }],
-    rate: Some(RateSpec {
-        default_hz: 10.0,
-        min_hz: 1.0,
-        max_hz: 30.0,
-        meaning: "face sets judged per second",
-        bounded_by_input: Some("faces"),
-    }),
-    parse,
+        }],
+        rate: Some(RateSpec {
+            default_hz: 10.0,
+            min_hz: 1.0,
+            max_hz: 30.0,
+            meaning: "face sets judged per second",
+            bounded_by_input: Some("faces"),
+        }),
+        parse,
+    },
     build,
 };
 
@@ -99,11 +103,16 @@ impl LipDetector {
                     })
                 })
                 .collect();
-            let summary: Vec<serde_json::Value> = speaking
+            let judged = speaking
                 .iter()
-                .map(|f| serde_json::json!({"id": f.id, "bearing_deg": f.bearing_deg, "speaking": f.speaking, "score": f.score}))
+                .map(|f| FaceJudged {
+                    id: f.id,
+                    bearing_deg: f.bearing_deg,
+                    speaking: f.speaking,
+                    score: f.score,
+                })
                 .collect();
-            out.event(faces.t, "speaking", crate::fields! {"faces" => summary});
+            out.event(faces.t, EventKind::Speaking { faces: judged });
             out.send(Message::SpeakingFaces(SpeakingFaces {
                 t: faces.t,
                 faces: speaking,

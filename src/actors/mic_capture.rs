@@ -6,11 +6,14 @@
 //! `overrun` events, never fatal. Timestamps: a file's are sample counts; a live device's are the
 //! run clock at the end of the read, minus the block and the device's delay.
 
-use crate::fields;
+use crate::messages::events::EventKind;
 use crate::messages::{AudioFrame, Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::schema::OverflowPolicy;
-use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::pipeline::spec::{
+    ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec, SimulatedDevice,
+};
+use crate::runtime::ActorKind;
 use crate::runtime::Env;
 use crate::runtime::behavior::{Behavior, CaptureThread, Outbox, SourceSender, StartContext};
 use crate::runtime::stats::thread_cpu_time;
@@ -22,27 +25,25 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-pub const KIND: KindSpec = KindSpec {
-    name: "mic_capture",
-    summary: "audio from an ALSA device, a WAV file or the simulated room",
-    inputs: &[PortSpec {
-        name: "heading",
-        kind: MessageKind::Heading,
-        required: false,
-    }],
-    outputs: &[PortSpec {
-        name: "audio",
-        kind: MessageKind::Audio,
-        required: false,
-    }],
-    rate: Some(RateSpec {
-        default_hz: 50.0,
-        min_hz: 31.25,
-        max_hz: 62.5,
-        meaning: "audio blocks per second (16 to 32 ms blocks)",
-        bounded_by_input: None,
-    }),
-    parse,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "mic_capture",
+        summary: "audio from an ALSA device, a WAV file or the simulated room",
+        inputs: &[],
+        outputs: &[PortSpec {
+            name: "audio",
+            kind: MessageKind::Audio,
+            required: false,
+        }],
+        rate: Some(RateSpec {
+            default_hz: 50.0,
+            min_hz: 31.25,
+            max_hz: 62.5,
+            meaning: "audio blocks per second (16 to 32 ms blocks)",
+            bounded_by_input: None,
+        }),
+        parse,
+    },
     build,
 };
 
@@ -152,7 +153,10 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
                 mic_channels: p.optional("mic_channels"),
             }
         }
-        SourceKind::Sim => MicSource::Sim,
+        SourceKind::Sim => {
+            ctx.uses_simulated(SimulatedDevice::Capture);
+            MicSource::Sim
+        }
     };
     Some(Arc::new(MicConfig {
         source,
@@ -200,14 +204,12 @@ impl Behavior for MicCapture {
                 pace,
                 mic_channels,
             } => {
-                let progress =
-                    ctx.env()
-                        .shared(&format!("wav-progress:{}", ctx.actor()), || {
-                            Ok(WavProgress {
-                                started: Instant::now(),
-                                frames_sent: AtomicU64::new(0),
-                            })
-                        })?;
+                let progress = ctx.env().resources.get_or_try_insert(ctx.actor(), || {
+                    Ok::<_, String>(WavProgress {
+                        started: Instant::now(),
+                        frames_sent: AtomicU64::new(0),
+                    })
+                })?;
                 spawn_wav(
                     path.clone(),
                     *pace,
@@ -217,9 +219,11 @@ impl Behavior for MicCapture {
                     progress,
                 )?
             }
-            MicSource::Sim => {
-                crate::sim::world::spawn_mic(ctx.env(), self.config.block_s, sender.clone())?
-            }
+            MicSource::Sim => ctx
+                .env()
+                .devices("source")
+                .and_then(|d| d.spawn_microphones(self.config.block_s, sender.clone()))
+                .map_err(|e| e.to_string())?,
         };
         self.capture = Some(CaptureThread::new(sender, thread));
         Ok(())
@@ -234,8 +238,10 @@ impl Behavior for MicCapture {
         if overruns > self.overruns_reported {
             out.event(
                 t,
-                "overrun",
-                fields! {"count" => overruns - self.overruns_reported, "total" => overruns},
+                EventKind::Overrun {
+                    count: overruns - self.overruns_reported,
+                    total: overruns,
+                },
             );
             self.overruns_reported = overruns;
         }
@@ -300,8 +306,9 @@ fn spawn_wav(
             path.display()
         )
     })?;
-    let samples = crate::audio::wav::samples_f32(reader)
-        .map_err(|e| format!("WAV file {}: {e}", path.display()))?;
+    let samples = crate::audio::wav::WavSamples::new(reader, &path)
+        .map_err(|e| e.to_string())?
+        .starting_at(resume as u64);
     std::thread::Builder::new()
         .name("mic-wav".into())
         .spawn(move || {
@@ -315,14 +322,17 @@ fn spawn_wav(
                     return;
                 }
                 buf.clear();
-                buf.extend(
-                    samples
-                        .by_ref()
-                        .take(block * channels)
-                        .map_while(Result::ok),
-                );
+                for s in samples.by_ref().take(block * channels) {
+                    match s {
+                        Ok(s) => buf.push(s),
+                        Err(e) => return sender.fail(e.to_string()),
+                    }
+                }
                 let frames = buf.len() / channels;
                 if frames == 0 {
+                    if let Some(cut) = samples.truncated() {
+                        tracing::warn!("{}: {cut}", path.display());
+                    }
                     sender.finish();
                     return;
                 }

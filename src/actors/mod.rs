@@ -1,5 +1,7 @@
 //! Actor shells, one file per actor: each is a [`crate::runtime::behavior::Behavior`] over a
-//! pure core, plus its registry entry ([`KindSpec`]): ports, rates, parameters.
+//! pure core, plus its registry entry (a [`crate::runtime::ActorKind`]: ports, rates, parameters, and how to
+//! build it). [`REGISTRY`] is every kind a pipeline file may name; the binary hands it to the
+//! runtime.
 
 pub mod attention_fsm;
 pub mod base_driver;
@@ -12,10 +14,10 @@ pub mod rule_gate;
 pub mod tdoa;
 pub mod vad;
 
-use crate::pipeline::spec::KindSpec;
+use crate::runtime::Registry;
 
 /// Every actor kind a pipeline file may name.
-pub static KINDS: &[KindSpec] = &[
+pub static REGISTRY: Registry = Registry::new(&[
     mic_capture::KIND,
     vad::KIND,
     tdoa::KIND,
@@ -26,4 +28,4 @@ pub static KINDS: &[KindSpec] = &[
     lip_detector::KIND,
     attention_fsm::KIND,
     base_driver::KIND,
-];
+]);

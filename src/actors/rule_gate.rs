@@ -2,28 +2,31 @@
 //! Every decision is a `qualified_doa` event with its rule, qualified or not.
 
 use crate::attention::rules::{RuleConfig, RuleGate as Core};
-use crate::fields;
+use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
+use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, Outbox};
 use std::sync::Arc;
 
-pub const KIND: KindSpec = KindSpec {
-    name: "rule_gate",
-    summary: "rules 1-4: which DOAs qualify a turn, and to where",
-    inputs: &[PortSpec {
-        name: "clustered",
-        kind: MessageKind::ClusteredDoa,
-        required: true,
-    }],
-    outputs: &[PortSpec {
-        name: "qualified",
-        kind: MessageKind::QualifiedDoa,
-        required: false,
-    }],
-    rate: None,
-    parse,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "rule_gate",
+        summary: "rules 1-4: which DOAs qualify a turn, and to where",
+        inputs: &[PortSpec {
+            name: "clustered",
+            kind: MessageKind::ClusteredDoa,
+            required: true,
+        }],
+        outputs: &[PortSpec {
+            name: "qualified",
+            kind: MessageKind::QualifiedDoa,
+            required: false,
+        }],
+        rate: None,
+        parse,
+    },
     build,
 };
 
@@ -50,11 +53,15 @@ impl Behavior for RuleGate {
         let r = self.0.handle_doa(&c);
         out.event(
             c.doa.t,
-            "qualified_doa",
-            fields! {
-                "rule" => r.verdict, "qualified" => r.qualified.is_some(), "kind" => r.qualified.map(|q| q.kind),
-                "doa_deg" => c.doa.room_azimuth_deg, "aim_deg" => r.aim_deg, "cluster" => c.cluster.id,
-                "people" => c.cluster.people, "speech_activity" => c.doa.speech_activity
+            EventKind::QualifiedDoa {
+                rule: r.verdict,
+                qualified: r.qualified.is_some(),
+                kind: r.qualified.map(|q| q.kind),
+                doa_deg: c.doa.room_azimuth_deg,
+                aim_deg: r.aim_deg,
+                cluster: c.cluster.id,
+                people: c.cluster.people,
+                speech_activity: c.doa.speech_activity,
             },
         );
         if let Some(q) = r.qualified {

@@ -6,46 +6,49 @@
 use crate::audio::doa::{DoaConfig, DoaMethod};
 use crate::audio::geometry::ArrayGeometry;
 use crate::audio::tdoa::{TdoaConfig, TdoaCore};
-use crate::fields;
+use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, Outbox};
 use std::sync::Arc;
 
-pub const KIND: KindSpec = KindSpec {
-    name: "tdoa",
-    summary: "direction of arrival of voiced segments (SRP-PHAT over all pairs, or the paper's gcc2pair)",
-    inputs: &[
-        PortSpec {
-            name: "audio",
-            kind: MessageKind::Audio,
-            required: true,
-        },
-        PortSpec {
-            name: "voice",
-            kind: MessageKind::Voice,
-            required: true,
-        },
-        PortSpec {
-            name: "heading",
-            kind: MessageKind::Heading,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "tdoa",
+        summary: "direction of arrival of voiced segments (SRP-PHAT over all pairs, or the paper's gcc2pair)",
+        inputs: &[
+            PortSpec {
+                name: "audio",
+                kind: MessageKind::Audio,
+                required: true,
+            },
+            PortSpec {
+                name: "voice",
+                kind: MessageKind::Voice,
+                required: true,
+            },
+            PortSpec {
+                name: "heading",
+                kind: MessageKind::Heading,
+                required: false,
+            },
+        ],
+        outputs: &[PortSpec {
+            name: "doa",
+            kind: MessageKind::Doa,
             required: false,
-        },
-    ],
-    outputs: &[PortSpec {
-        name: "doa",
-        kind: MessageKind::Doa,
-        required: false,
-    }],
-    rate: Some(RateSpec {
-        default_hz: 1.0,
-        min_hz: 0.2,
-        max_hz: 5.0,
-        meaning: "estimates per second while a segment continues (windows of 200 ms or more)",
-        bounded_by_input: None,
-    }),
-    parse,
+        }],
+        rate: Some(RateSpec {
+            default_hz: 1.0,
+            min_hz: 0.2,
+            max_hz: 5.0,
+            meaning: "estimates per second while a segment continues (windows of 200 ms or more)",
+            bounded_by_input: None,
+        }),
+        parse,
+    },
     build,
 };
 
@@ -152,11 +155,15 @@ impl Behavior for Tdoa {
         for d in estimates {
             out.event(
                 d.t,
-                "doa",
-                fields! {
-                    "robot_deg" => d.robot_azimuth_deg, "room_deg" => d.room_azimuth_deg, "confidence" => d.confidence,
-                    "segment" => d.segment_id, "window_start" => d.window_start, "speech_activity" => d.speech_activity,
-                    "while_turning" => d.while_turning, "heading_deg" => d.heading_deg
+                EventKind::Doa {
+                    robot_deg: d.robot_azimuth_deg,
+                    room_deg: d.room_azimuth_deg,
+                    confidence: d.confidence,
+                    segment: d.segment_id,
+                    window_start: d.window_start,
+                    speech_activity: d.speech_activity,
+                    while_turning: d.while_turning,
+                    heading_deg: d.heading_deg,
                 },
             );
             out.send(Message::Doa(d));

@@ -4,34 +4,37 @@
 //! completes, sent on `voice`; segment starts and ends are `voice_segment` events.
 
 use crate::audio::vad::{VadConfig, VadCore, VadEngine};
-use crate::fields;
+use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind, SegmentEdge};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, RateSpec};
+use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, Outbox};
 use std::sync::Arc;
 
-pub const KIND: KindSpec = KindSpec {
-    name: "vad",
-    summary: "voice activity and voiced segments (earshot or webrtc, with our voicing check)",
-    inputs: &[PortSpec {
-        name: "audio",
-        kind: MessageKind::Audio,
-        required: true,
-    }],
-    outputs: &[PortSpec {
-        name: "voice",
-        kind: MessageKind::Voice,
-        required: false,
-    }],
-    rate: Some(RateSpec {
-        default_hz: 62.5,
-        min_hz: 33.3,
-        max_hz: 100.0,
-        meaning: "VAD frames per second (earshot: 62.5, webrtc: 100, 50 or 33.3)",
-        bounded_by_input: None,
-    }),
-    parse,
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "vad",
+        summary: "voice activity and voiced segments (earshot or webrtc, with our voicing check)",
+        inputs: &[PortSpec {
+            name: "audio",
+            kind: MessageKind::Audio,
+            required: true,
+        }],
+        outputs: &[PortSpec {
+            name: "voice",
+            kind: MessageKind::Voice,
+            required: false,
+        }],
+        rate: Some(RateSpec {
+            default_hz: 62.5,
+            min_hz: 33.3,
+            max_hz: 100.0,
+            meaning: "VAD frames per second (earshot: 62.5, webrtc: 100, 50 or 33.3)",
+            bounded_by_input: None,
+        }),
+        parse,
+    },
     build,
 };
 
@@ -95,8 +98,13 @@ impl Behavior for Vad {
             if let (true, Some(seg)) = (v.edge != SegmentEdge::None, v.segment) {
                 out.event(
                     v.t_end,
-                    "voice_segment",
-                    fields! {"edge" => v.edge, "segment" => seg.id, "start" => seg.start, "length_s" => seg.length_s, "speech_activity" => seg.speech_activity},
+                    EventKind::VoiceSegment {
+                        edge: v.edge,
+                        segment: seg.id,
+                        start: seg.start,
+                        length_s: seg.length_s,
+                        speech_activity: seg.speech_activity,
+                    },
                 );
             }
             out.send(Message::Voice(v));

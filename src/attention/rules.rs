@@ -14,6 +14,7 @@
 //! `d`, or the aim, is within `min_turn_deg` of the current target.
 
 use crate::angles::{circular_mean, wrap_delta};
+use crate::messages::events::Verdict;
 use crate::messages::{ClusteredDoa, DoaEstimate, QualifiedDoa, QualifiedKind};
 use std::collections::VecDeque;
 
@@ -32,21 +33,6 @@ impl Default for RuleConfig {
             min_confidence: 0.0,
         }
     }
-}
-
-/// Which rule decided, for the event log.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Verdict {
-    Rule1,
-    Rule2,
-    Rule3,
-    Rule4,
-    /// A segment that goes on while the robot looks at the middle of an exchange or a group
-    /// it belongs to: the robot holds.
-    Continuing,
-    WhileTurning,
-    LowConfidence,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,18 +1,20 @@
 //! The serial link to a Kobuki: the port (opened with `serialport`), the feedback reader thread,
 //! and the gyro offset that defines the room frame.
 //!
-//! A [`SerialLink`] outlives BaseDriver restarts (it is an `Env` shared resource), so the runtime
-//! can always send a stop even while the driver is down, and the room frame's 0° stays the
-//! heading the base had when the driver first started. `port = "sim"` runs a [`SimKobuki`] on a
-//! pseudo-terminal and opens its slave path like any device.
+//! A [`SerialLink`] outlives BaseDriver restarts (it is one of the run's `Env` resources), so the
+//! runtime can always send a stop even while the driver is down or stuck (it is the base's
+//! [`Motors`]), and the room frame's 0° stays the heading the base had when the driver first
+//! started. `port = "sim"` opens the serial port the run's provided devices name, like any
+//! device.
 
 use super::kobuki::{self, FrameDecoder};
+use crate::messages::events::MotorStopCause;
 use crate::messages::{BaseFeedback, Message};
-use crate::runtime::Env;
 use crate::runtime::behavior::SourceSender;
-use crate::sim::kobuki::SimKobuki;
+use crate::runtime::{Env, Motors};
 use serialport::SerialPort;
 use std::io::{Read, Write};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -30,24 +32,19 @@ pub struct SerialLink {
     gyro_offset: Mutex<Option<f64>>,
     /// The turn in progress, kept here so that a driver restarted after a crash finishes it.
     pending_turn: Mutex<Option<f64>>,
-    sim: Option<Arc<SimKobuki>>,
+    /// The last speed sent was not zero: the base may be turning.
+    moving: AtomicBool,
 }
 
 impl SerialLink {
-    /// Opens a serial device, or the simulated base when `port` is `"sim"` (using the one the
-    /// environment provides, if any).
+    /// Opens a serial device, or, when `port` is `"sim"`, the one the run's devices provide.
     pub fn open(port: &str, env: &Env) -> Result<Self, String> {
         if port == "sim" {
-            let sim = match env.get::<SimKobuki>(SIM_KOBUKI) {
-                Some(sim) => sim,
-                None => Arc::new(SimKobuki::start(
-                    Default::default(),
-                    crate::sim::clock::SimClock::realtime(),
-                )?),
-            };
-            let mut link = SerialLink::open_device(sim.path())?;
-            link.sim = Some(sim);
-            return Ok(link);
+            let path = env
+                .devices("port")
+                .and_then(|d| d.base_port())
+                .map_err(|e| e.to_string())?;
+            return SerialLink::open_device(&path);
         }
         SerialLink::open_device(port)
     }
@@ -62,26 +59,25 @@ impl SerialLink {
             port: Mutex::new(port),
             gyro_offset: Mutex::new(None),
             pending_turn: Mutex::new(None),
-            sim: None,
+            moving: AtomicBool::new(false),
         })
     }
 
-    pub fn sim(&self) -> Option<&Arc<SimKobuki>> {
-        self.sim.as_ref()
-    }
-
-    pub fn send(&self, frame: &[u8]) -> Result<(), String> {
+    /// Sends a spin in place at `dps` degrees per second (0 stops).
+    pub fn spin(&self, dps: f64) -> Result<(), String> {
         let mut port = self.port.lock().unwrap_or_else(|e| e.into_inner());
-        port.write_all(frame)
+        // Marked before the write: a write that fails half-way may still have reached the base.
+        self.moving.store(dps != 0.0, Ordering::Release);
+        port.write_all(&kobuki::spin(dps.to_radians()))
             .and_then(|_| port.flush())
             .map_err(|e| format!("serial port {}: {e}", self.path))
     }
 
     /// Zero speed, now; failures are logged (there is nothing else left to try).
-    pub fn stop_motors(&self, why: &str) {
-        match self.send(&kobuki::spin(0.0)) {
-            Ok(()) => tracing::info!(port = %self.path, "base stopped ({why})"),
-            Err(e) => tracing::error!("could not stop the base ({why}): {e}"),
+    pub fn stop_motors(&self, why: MotorStopCause) {
+        match self.spin(0.0) {
+            Ok(()) => tracing::info!(port = %self.path, "base stopped ({why:?})"),
+            Err(e) => tracing::error!("could not stop the base ({why:?}): {e}"),
         }
     }
 
@@ -202,10 +198,19 @@ impl FeedbackReader {
     }
 }
 
-/// Key under which a simulation provides its [`SimKobuki`] in the `Env`.
-pub const SIM_KOBUKI: &str = "sim:kobuki";
+impl Motors for SerialLink {
+    fn stop(&self, why: MotorStopCause) {
+        // A crash or a stall interrupts the turn; every other stop ends it.
+        if !matches!(
+            why,
+            MotorStopCause::DriverCrashed | MotorStopCause::Watchdog
+        ) {
+            self.set_pending_turn(None);
+        }
+        self.stop_motors(why);
+    }
 
-/// Key of the shared link for a port.
-pub fn link_key(port: &str) -> String {
-    format!("kobuki:{port}")
+    fn may_be_moving(&self) -> bool {
+        self.moving.load(Ordering::Acquire)
+    }
 }

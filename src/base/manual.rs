@@ -3,9 +3,9 @@
 //! and `stop`. Every way out stops the motors.
 
 use super::drive::{DriveAction, DriveConfig, DriveCore, SensorReading};
-use super::kobuki;
 use super::link::{FeedbackReader, SerialLink};
 use crate::angles::wrap_delta;
+use crate::messages::events::MotorStopCause;
 use crate::messages::{BaseFeedback, StopReason};
 use crate::runtime::Env;
 use std::fmt::Write as _;
@@ -31,7 +31,7 @@ const FIRST_PACKET_S: f64 = 1.0;
 const TURN_LIMIT_S: f64 = 30.0;
 
 struct Session {
-    env: Env,
+    env: Arc<Env>,
     link: Arc<SerialLink>,
     reader: FeedbackReader,
     interrupt: crossbeam_channel::Receiver<()>,
@@ -92,7 +92,7 @@ impl Session {
 
 impl Drop for Session {
     fn drop(&mut self) {
-        self.link.stop_motors("avatar base done");
+        self.link.stop_motors(MotorStopCause::Shutdown);
     }
 }
 
@@ -136,14 +136,15 @@ fn flags(bits: u8, names: &[&str]) -> String {
     }
 }
 
-/// Runs one command against the base on `port` (a device path, or "sim"); returns what to print.
+/// Runs one command against the base on `port` (a device path, or "sim" for the one `env`
+/// provides); returns what to print.
 pub fn run(
+    env: Arc<Env>,
     port: &str,
     command: BaseCommand,
     cfg: DriveConfig,
     interrupt: crossbeam_channel::Receiver<()>,
 ) -> Result<String, String> {
-    let env = Env::new();
     let link = Arc::new(SerialLink::open(port, &env)?);
     let reader = link.reader()?;
     let mut s = Session {
@@ -156,7 +157,7 @@ pub fn run(
     match command {
         BaseCommand::Status => Ok(describe(&first)),
         BaseCommand::Stop => {
-            s.link.send(&kobuki::spin(0.0))?;
+            s.link.spin(0.0)?;
             let mut r = first;
             for _ in 0..50 {
                 r = s.reading_soon()?;
@@ -183,10 +184,10 @@ pub fn run(
                 }
                 let step = cfg.max_accel_dps2 * 0.02;
                 command = dps.clamp(command - step, command + step);
-                s.link.send(&kobuki::spin(command.to_radians()))?;
+                s.link.spin(command)?;
                 r = s.reading_soon()?;
             }
-            s.link.send(&kobuki::spin(0.0))?;
+            s.link.spin(0.0)?;
             Ok(format!("spun {seconds} s at {dps}°/s: {}", describe(&r)))
         }
         BaseCommand::Turn { degrees } => {
@@ -229,13 +230,13 @@ fn turn(
         }
         overshoot = overshoot.max(progress(r.sensors.heading_deg));
         match core.on_sensors(r.sensors) {
-            Some(DriveAction::Spin(v)) => s.link.send(&kobuki::spin(v.to_radians()))?,
+            Some(DriveAction::Spin(v)) => s.link.spin(v)?,
             Some(DriveAction::Stop(StopReason::TargetReached)) => {
-                s.link.send(&kobuki::spin(0.0))?;
+                s.link.spin(0.0)?;
                 break r.sensors.t - first.sensors.t;
             }
             Some(DriveAction::Stop(reason)) => {
-                s.link.send(&kobuki::spin(0.0))?;
+                s.link.spin(0.0)?;
                 return Err(format!("stopped early: {reason:?} ({})", describe(&r)));
             }
             None => {}
@@ -257,13 +258,14 @@ fn turn(
     })
 }
 
-/// Turns by each of `degrees` in turn on the base at `port` (a device, or "sim").
+/// Turns by each of `degrees` in turn on the base at `port` (a device, or "sim" for the one
+/// `env` provides).
 pub fn measure_turns(
+    env: Arc<Env>,
     port: &str,
     degrees: &[f64],
     cfg: DriveConfig,
 ) -> Result<Vec<TurnOutcome>, String> {
-    let env = Env::new();
     let link = Arc::new(SerialLink::open(port, &env)?);
     let reader = link.reader()?;
     let (_tx, interrupt) = crossbeam_channel::bounded(1);

@@ -4,6 +4,7 @@
 
 use crate::eval::metrics::episodes;
 use crate::eval::run::{RunConfig, run_scenario};
+use crate::messages::events::EventKind;
 use crate::runtime::stats::format_table;
 use crate::sim::scenario::Scenario;
 use std::fmt::Write as _;
@@ -68,7 +69,7 @@ pub fn run(pipeline: &Path, scenario: &Path) -> Result<String, String> {
     let commands: Vec<f64> = r
         .events
         .iter()
-        .filter(|e| e.event == "turn_command")
+        .filter(|e| matches!(e.kind, EventKind::TurnCommand { .. }))
         .map(|e| e.wall - r.started_wall)
         .collect();
     let mut delays: Vec<f64> = episodes(&sc)

@@ -26,7 +26,7 @@
 //! max(Q, 1)); UEI = their mean.
 
 use crate::angles::{circular_mean, wrap_delta};
-use crate::runtime::events::Event;
+use crate::messages::events::{Event, EventKind};
 use crate::sim::scenario::Scenario;
 
 pub const GAP_S: f64 = 2.0;
@@ -104,11 +104,36 @@ pub fn episodes(s: &Scenario) -> Vec<Episode> {
 fn heading_track(events: &[Event]) -> Vec<(f64, f64)> {
     let mut track: Vec<(f64, f64)> = events
         .iter()
-        .filter(|e| e.event == "heading" || e.event == "base_stop")
-        .filter_map(|e| e.get_f64("heading_deg").map(|h| (e.t, h)))
+        .filter_map(|e| match e.kind {
+            EventKind::Heading { heading_deg, .. } => Some((e.t, heading_deg)),
+            EventKind::BaseStop { heading_deg, .. } => heading_deg.map(|h| (e.t, h)),
+            _ => None,
+        })
         .collect();
     track.sort_by(|a, b| a.0.total_cmp(&b.0));
     track
+}
+
+/// (capture time, room target) of every turn command.
+pub fn turn_commands(events: &[Event]) -> Vec<(f64, f64)> {
+    events
+        .iter()
+        .filter_map(|e| match e.kind {
+            EventKind::TurnCommand { target_deg, .. } => Some((e.t, target_deg)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// (capture time, room azimuth) of every DOA estimate.
+pub fn doas(events: &[Event]) -> Vec<(f64, f64)> {
+    events
+        .iter()
+        .filter_map(|e| match e.kind {
+            EventKind::Doa { room_deg, .. } => Some((e.t, room_deg)),
+            _ => None,
+        })
+        .collect()
 }
 
 fn heading_at(track: &[(f64, f64)], t: f64) -> f64 {
@@ -200,11 +225,7 @@ pub fn score(s: &Scenario, events: &[Event]) -> Metrics {
         })
         .count();
 
-    let mut commands: Vec<(f64, f64)> = events
-        .iter()
-        .filter(|e| e.event == "turn_command")
-        .filter_map(|e| e.get_f64("target_deg").map(|d| (e.t, d)))
-        .collect();
+    let mut commands = turn_commands(events);
     commands.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut turns = 0;
     let (mut unnecessary, mut accurate, mut wrong) = (0, 0, 0);
@@ -260,11 +281,7 @@ pub fn score(s: &Scenario, events: &[Event]) -> Metrics {
         }
     }
 
-    let doas: Vec<(f64, f64)> = events
-        .iter()
-        .filter(|e| e.event == "doa")
-        .filter_map(|e| e.get_f64("room_deg").map(|d| (e.t, d)))
-        .collect();
+    let doas = doas(events);
     let long: Vec<_> = s
         .utterances
         .iter()
@@ -341,7 +358,6 @@ pub fn table(rows: &[Metrics]) -> String {
 mod tests {
     use super::*;
     use crate::pipeline::diag::SourceText;
-    use serde_json::json;
 
     const SCENARIO: &str = r#"
 duration_s = 30.0
@@ -388,13 +404,12 @@ start_s = 20.0
         Scenario::parse(&SourceText::new("s.toml", SCENARIO)).unwrap()
     }
 
-    fn ev(t: f64, event: &str, fields: serde_json::Value) -> Event {
+    fn ev(t: f64, kind: EventKind) -> Event {
         Event {
             t,
             wall: t,
             actor: "x".into(),
-            event: event.into(),
-            fields: fields.as_object().unwrap().clone(),
+            kind,
         }
     }
 
@@ -403,7 +418,16 @@ start_s = 20.0
     fn robot(turns: &[(f64, f64)]) -> Vec<Event> {
         let mut events: Vec<Event> = turns
             .iter()
-            .map(|&(t, d)| ev(t, "turn_command", json!({"target_deg": d})))
+            .map(|&(t, d)| {
+                let reason = crate::messages::TurnReason::Speaker;
+                ev(
+                    t,
+                    EventKind::TurnCommand {
+                        target_deg: d,
+                        reason,
+                    },
+                )
+            })
             .collect();
         for i in 0..300 {
             let t = i as f64 * 0.1;
@@ -412,14 +436,34 @@ start_s = 20.0
                 .take_while(|(tt, _)| *tt + 0.5 <= t)
                 .last()
                 .map_or(0.0, |&(_, d)| d);
-            events.push(ev(t, "heading", json!({"heading_deg": h})));
+            events.push(ev(
+                t,
+                EventKind::Heading {
+                    heading_deg: h,
+                    rate_dps: 0.0,
+                },
+            ));
         }
         events
     }
 
     fn doas(list: &[(f64, f64)]) -> Vec<Event> {
         list.iter()
-            .map(|&(t, d)| ev(t, "doa", json!({"room_deg": d})))
+            .map(|&(t, d)| {
+                ev(
+                    t,
+                    EventKind::Doa {
+                        robot_deg: d,
+                        room_deg: d,
+                        confidence: 1.0,
+                        segment: 0,
+                        window_start: t - 0.2,
+                        speech_activity: false,
+                        while_turning: false,
+                        heading_deg: 0.0,
+                    },
+                )
+            })
             .collect()
     }
 

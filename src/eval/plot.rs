@@ -1,7 +1,7 @@
 //! The demo's picture: who spoke from where, the robot's heading, and its decisions, over time
 //! (SVG, with `plotters`).
 
-use crate::runtime::events::Event;
+use crate::messages::events::{Event, EventKind};
 use crate::sim::scenario::Scenario;
 use plotters::prelude::*;
 use std::path::Path;
@@ -69,8 +69,8 @@ pub fn timeline_svg(path: &Path, s: &Scenario, events: &[Event]) -> Result<(), S
     // The heading, broken where it wraps so no line crosses the whole chart.
     let mut segment: Vec<(f64, f64)> = Vec::new();
     let mut segments = Vec::new();
-    for e in events.iter().filter(|e| e.event == "heading") {
-        let Some(h) = e.get_f64("heading_deg") else {
+    for e in events {
+        let EventKind::Heading { heading_deg: h, .. } = e.kind else {
             continue;
         };
         if segment.last().is_some_and(|&(_, p)| (h - p).abs() > 180.0) {
@@ -89,11 +89,7 @@ pub fn timeline_svg(path: &Path, s: &Scenario, events: &[Event]) -> Result<(), S
                 .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK.stroke_width(2)));
         }
     }
-    let turns: Vec<(f64, f64)> = events
-        .iter()
-        .filter(|e| e.event == "turn_command")
-        .filter_map(|e| e.get_f64("target_deg").map(|d| (e.t, d)))
-        .collect();
+    let turns = super::metrics::turn_commands(events);
     chart
         .draw_series(
             turns
@@ -103,11 +99,7 @@ pub fn timeline_svg(path: &Path, s: &Scenario, events: &[Event]) -> Result<(), S
         .map_err(|e| err(&e))?
         .label("turn command")
         .legend(|(x, y)| TriangleMarker::new((x + 8, y), 6, RED.filled()));
-    let doas: Vec<(f64, f64)> = events
-        .iter()
-        .filter(|e| e.event == "doa")
-        .filter_map(|e| e.get_f64("room_deg").map(|d| (e.t, d)))
-        .collect();
+    let doas = super::metrics::doas(events);
     chart
         .draw_series(
             doas.iter()

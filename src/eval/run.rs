@@ -1,10 +1,11 @@
 //! Running a pipeline in a simulated meeting, start to end, and scoring it.
 
 use super::metrics::{Metrics, score};
+use crate::actors::REGISTRY;
+use crate::messages::events::Event;
 use crate::pipeline::FaultSpec;
-use crate::runtime::events::Event;
 use crate::runtime::stats::ActorReport;
-use crate::runtime::{Env, Outcome, Runtime};
+use crate::runtime::{Outcome, Runtime};
 use crate::sim::scenario::Scenario;
 use crate::sim::world::World;
 use std::path::PathBuf;
@@ -34,16 +35,14 @@ pub fn run_scenario(
     cfg: &RunConfig,
     on_event: &mut dyn FnMut(&Event),
 ) -> Result<ScenarioRun, String> {
-    let spec =
-        crate::pipeline::load(&cfg.pipeline, crate::actors::KINDS).map_err(|e| e.to_string())?;
+    let spec = REGISTRY.load(&cfg.pipeline).map_err(|e| e.to_string())?;
     let geometry =
         crate::audio::geometry::ArrayGeometry::preset("respeaker4").expect("preset exists");
     let world = Arc::new(World::build(scenario.clone(), &geometry, cfg.speed)?);
-    let env = Arc::new(Env::new());
+    let env = world.env();
     let rx = env.events.subscribe(1 << 20);
-    world.install(&env);
-    let mut rt =
-        Runtime::start(spec, env.clone(), cfg.faults.clone()).map_err(|e| e.to_string())?;
+    let mut rt = Runtime::start(REGISTRY, spec, env.clone(), cfg.faults.clone())
+        .map_err(|e| e.to_string())?;
     let started_wall = env.events.wall();
     world.start();
     let limit = scenario.duration_s / cfg.speed + 30.0;

@@ -2,7 +2,7 @@
 //! (DOA), which rule decided, who the camera sees speaking, the state tuple, the turn, the
 //! heading where the base stopped.
 
-use crate::runtime::events::Event;
+use crate::messages::events::{Event, EventKind, FaceJudged, Verdict};
 use crate::sim::scenario::Scenario;
 
 pub struct Timeline {
@@ -54,61 +54,60 @@ impl Timeline {
             let (t, text) = self.truth.pop().expect("checked");
             out.push(format!("{t:6.2}  [scene]  {text}"));
         }
-        let f = |k: &str| e.get_f64(k).unwrap_or(f64::NAN);
-        let line = match e.event.as_str() {
-            "doa" if e.fields.get("while_turning").and_then(|v| v.as_bool()) != Some(true) => {
-                Some(format!(
-                    "heard    DOA {:5.1}° (confidence {:.2})",
-                    f("room_deg"),
-                    f("confidence")
-                ))
-            }
-            "qualified_doa" => match e.get_str("rule") {
-                Some("while_turning") | None => None,
-                Some(rule @ ("rule3" | "continuing")) => Some(format!("rules    {rule}: no turn")),
-                Some(rule) => Some(format!(
-                    "rules    {rule}: {} toward {:.1}°",
-                    e.get_str("kind").unwrap_or("?"),
-                    f("aim_deg")
+        let line = match &e.kind {
+            EventKind::Doa {
+                room_deg,
+                confidence,
+                while_turning: false,
+                ..
+            } => Some(format!(
+                "heard    DOA {room_deg:5.1}° (confidence {confidence:.2})"
+            )),
+            EventKind::QualifiedDoa {
+                rule,
+                kind,
+                aim_deg,
+                ..
+            } => match rule {
+                Verdict::WhileTurning => None,
+                Verdict::Rule3 | Verdict::Continuing => {
+                    Some(format!("rules    {}: no turn", wire_name(rule)))
+                }
+                _ => Some(format!(
+                    "rules    {}: {} toward {:.1}°",
+                    wire_name(rule),
+                    kind.map_or("?".into(), wire_name),
+                    aim_deg.unwrap_or(f64::NAN)
                 )),
             },
-            "state" => {
-                let theta: Vec<f64> = e
-                    .fields
-                    .get("theta")
-                    .and_then(|v| serde_json::from_value(v.clone()).ok())
-                    .unwrap_or_default();
-                let flags: Vec<u8> = e
-                    .fields
-                    .get("f")
-                    .and_then(|v| serde_json::from_value(v.clone()).ok())
-                    .unwrap_or_default();
+            EventKind::State {
+                theta, f, reason, ..
+            } => {
                 let tuple: Vec<String> = theta
                     .iter()
-                    .zip(&flags)
+                    .zip(f)
                     .enumerate()
                     .map(|(i, (t, f))| format!("θ{}={t:.1} f{}={f}", i + 1, i + 1))
                     .collect();
-                Some(format!(
-                    "state    S({}): {}",
-                    tuple.join(", "),
-                    e.get_str("reason").unwrap_or("")
-                ))
+                Some(format!("state    S({}): {reason}", tuple.join(", ")))
             }
-            "speaking" => self.speaking_changed(e),
-            "turn_command" => Some(format!(
-                "turn     to {:.1}° ({})",
-                f("target_deg"),
-                e.get_str("reason").unwrap_or("?")
+            EventKind::Speaking { faces } => self.speaking_changed(faces),
+            EventKind::TurnCommand { target_deg, reason } => Some(format!(
+                "turn     to {target_deg:.1}° ({})",
+                wire_name(reason)
             )),
-            "base_stop" => Some(format!(
+            EventKind::BaseStop {
+                reason,
+                heading_deg,
+            } => Some(format!(
                 "base     stopped at {:.1}° ({})",
-                f("heading_deg"),
-                e.get_str("reason").unwrap_or("?")
+                heading_deg.unwrap_or(f64::NAN),
+                wire_name(reason)
             )),
-            "crashed" | "restarted" | "escalated" => {
-                Some(format!("runtime  {} {}", e.actor, e.event))
-            }
+            EventKind::Crashed { .. }
+            | EventKind::Restarted { .. }
+            | EventKind::Escalated { .. }
+            | EventKind::MotorsStopped { .. } => Some(format!("runtime  {} {}", e.actor, e.name())),
             _ => None,
         };
         if let Some(l) = line {
@@ -117,12 +116,11 @@ impl Timeline {
         out
     }
 
-    fn speaking_changed(&mut self, e: &Event) -> Option<String> {
-        let faces = e.fields.get("faces")?.as_array()?;
+    fn speaking_changed(&mut self, faces: &[FaceJudged]) -> Option<String> {
         let speakers: Vec<(u64, f64)> = faces
             .iter()
-            .filter(|f| f.get("speaking").and_then(|v| v.as_bool()) == Some(true))
-            .filter_map(|f| Some((f.get("id")?.as_u64()?, f.get("bearing_deg")?.as_f64()?)))
+            .filter(|f| f.speaking)
+            .map(|f| (f.id, f.bearing_deg))
             .collect();
         let ids: Vec<u64> = speakers.iter().map(|s| s.0).collect();
         if ids == self.speaking {
@@ -141,4 +139,12 @@ impl Timeline {
             .collect();
         Some(format!("lips     speaking: {}", who.join(", ")))
     }
+}
+
+/// A unit variant's name as the event log writes it.
+fn wire_name(v: impl serde::Serialize) -> String {
+    serde_json::to_value(v)
+        .ok()
+        .and_then(|v| v.as_str().map(String::from))
+        .unwrap_or_default()
 }

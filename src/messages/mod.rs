@@ -1,4 +1,5 @@
-//! Typed payloads of every pipeline edge (DESIGN.md section 3), and nothing else.
+//! Typed payloads of every pipeline edge (docs/design.md, "The pipeline"), and of the event log
+//! (`events`), and nothing else.
 //!
 //! Each payload carries the capture time `t` of the data it derives from: seconds on the
 //! pipeline's monotonic clock (sample index / rate for a file, simulated time for the simulated
@@ -6,7 +7,9 @@
 //! edge carries; [`MessageKind`] is the type name the pipeline file checks edges against.
 
 use ndarray::Array2;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+pub mod events;
 use std::fmt;
 use std::sync::Arc;
 
@@ -20,7 +23,7 @@ pub struct AudioFrame {
 }
 
 /// Where a VAD frame sits in a voiced segment.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SegmentEdge {
     None,
@@ -99,7 +102,7 @@ pub struct ClusteredDoa {
 }
 
 /// Why a DOA qualified for a turn (DESIGN.md section 4).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum QualifiedKind {
     /// Rule 1: a lone new speaker.
@@ -167,7 +170,7 @@ pub struct SpeakingFaces {
 }
 
 /// Which part of the state model asked for a turn.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TurnReason {
     /// θ1: a qualified speaker DOA.
@@ -201,7 +204,7 @@ pub struct AttentionState {
 }
 
 /// Why the base stopped its motors.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StopReason {
     TargetReached,

@@ -1,14 +1,13 @@
 //! The validated pipeline: what the runtime starts, every reference resolved.
 //!
-//! [`KindSpec`] is the registry entry of an actor kind: its ports, the rates it can honour, and
-//! how to read its parameters and build its behavior. A [`PipelineSpec`] only exists once the
-//! second pass (`validate`) has accepted a file, so the runtime never meets a dangling name.
+//! [`KindSpec`] describes an actor kind to the validator: its ports, the rates it can honour, and
+//! how to read its parameters (the runtime's registry pairs it with how to build the actor). A
+//! [`PipelineSpec`] only exists once the second pass (`validate`) has accepted a file, so the
+//! runtime never meets a dangling name.
 
 use super::params::Params;
-use super::schema::{OverflowPolicy, RestartPolicy};
+use super::schema::{OverflowPolicy, RestartPolicy, Strategy};
 use crate::messages::MessageKind;
-use crate::runtime::behavior::Behavior;
-use crate::runtime::supervisor::GroupSpec;
 use std::any::Any;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -42,9 +41,25 @@ pub struct ParseContext<'a> {
     pub base_dir: &'a Path,
     /// The actor's rate (0 for event-driven kinds).
     pub rate_hz: f64,
+    /// Set by a kind whose parameters ask for a simulated device (`source = "sim"`).
+    pub simulated: std::cell::Cell<Option<SimulatedDevice>>,
+}
+
+/// A device a simulation provides in place of hardware.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimulatedDevice {
+    /// The microphones or the camera: what they capture is a simulated meeting.
+    Capture,
+    /// The base alone: a simulated Kobuki, which needs no meeting.
+    Base,
 }
 
 impl ParseContext<'_> {
+    /// The actor needs this device from a simulation: the run must provide it.
+    pub fn uses_simulated(&self, device: SimulatedDevice) {
+        self.simulated.set(Some(device));
+    }
+
     pub fn resolve(&self, path: &str) -> PathBuf {
         let p = Path::new(path);
         if p.is_absolute() {
@@ -64,8 +79,6 @@ pub struct KindSpec {
     pub rate: Option<RateSpec>,
     /// Reads the `params` table; `None` when an error was reported through `Params`.
     pub parse: fn(&mut Params<'_>, &ParseContext<'_>) -> Option<ActorConfig>,
-    /// Builds a fresh behavior, for the first start and for every restart.
-    pub build: fn(&ActorSpec) -> Result<Box<dyn Behavior>, String>,
 }
 
 impl KindSpec {
@@ -91,6 +104,8 @@ pub struct ActorSpec {
     pub rate_hz: f64,
     pub restart: RestartPolicy,
     pub config: ActorConfig,
+    /// The actor reads or drives a device a simulation provides.
+    pub simulated: Option<SimulatedDevice>,
     /// Everything the file said about the actor, normalised: reload restarts an actor only when
     /// this changes.
     pub fingerprint: String,
@@ -227,6 +242,22 @@ pub fn parse_fault_arg(arg: &str) -> Result<FaultSpec, String> {
     })
 }
 
+/// At most `max_restarts` restarts within `within_s` seconds; one more escalates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intensity {
+    pub max_restarts: u32,
+    pub within_s: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroupSpec {
+    pub name: String,
+    pub strategy: Strategy,
+    /// Start order; rest_for_one restarts the members after the one that crashed.
+    pub members: Vec<String>,
+    pub intensity: Intensity,
+}
+
 /// A validated pipeline file.
 #[derive(Clone, Debug)]
 pub struct PipelineSpec {
@@ -242,6 +273,14 @@ pub struct PipelineSpec {
 impl PipelineSpec {
     pub fn actor(&self, name: &str) -> Option<&ActorSpec> {
         self.actors.iter().find(|a| a.name == name)
+    }
+
+    /// The simulated device the run needs most: a meeting to capture, or only a base.
+    pub fn simulated(&self) -> Option<SimulatedDevice> {
+        let needs = |d| self.actors.iter().any(|a| a.simulated == Some(d));
+        [SimulatedDevice::Capture, SimulatedDevice::Base]
+            .into_iter()
+            .find(|&d| needs(d))
     }
 }
 

@@ -11,9 +11,9 @@ use super::schema::{
     ActorSection, FaultAction, OverflowPolicy, PipelineFile, RestartPolicy, Strategy,
 };
 use super::spec::{
-    ActorSpec, EdgeSpec, FaultKind, FaultSpec, KindSpec, ParseContext, PipelineSpec, PortRef,
+    ActorSpec, EdgeSpec, FaultKind, FaultSpec, GroupSpec, Intensity, KindSpec, ParseContext,
+    PipelineSpec, PortRef,
 };
-use crate::runtime::supervisor::{GroupSpec, Intensity};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::ops::Range;
 use std::path::Path;
@@ -27,12 +27,16 @@ pub const DEFAULT_INTENSITY: Intensity = Intensity {
     within_s: 10.0,
 };
 
-pub fn load(path: &Path, kinds: &'static [KindSpec]) -> Result<PipelineSpec, Diagnostics> {
+/// Reads and validates a pipeline file against the actor kinds a registry offers.
+pub fn load(path: &Path, kinds: &[&'static KindSpec]) -> Result<PipelineSpec, Diagnostics> {
     let source = SourceText::read(path)?;
     parse(&source, kinds)
 }
 
-pub fn parse(source: &SourceText, kinds: &'static [KindSpec]) -> Result<PipelineSpec, Diagnostics> {
+pub fn parse(
+    source: &SourceText,
+    kinds: &[&'static KindSpec],
+) -> Result<PipelineSpec, Diagnostics> {
     let file: PipelineFile = toml::from_str(&source.text).map_err(|e| shape_error(source, &e))?;
     let mut v = Validator {
         source,
@@ -83,7 +87,7 @@ fn misspelt(message: &str) -> Option<String> {
 
 struct Validator<'a> {
     source: &'a SourceText,
-    kinds: &'static [KindSpec],
+    kinds: &'a [&'static KindSpec],
     errors: Vec<Diagnostic>,
 }
 
@@ -138,7 +142,7 @@ impl Validator<'_> {
         base_dir: &Path,
     ) -> Option<ActorSpec> {
         let s = section.get_ref();
-        let Some(kind) = self.kinds.iter().find(|k| k.name == s.kind.get_ref()) else {
+        let Some(&kind) = self.kinds.iter().find(|k| k.name == s.kind.get_ref()) else {
             let hint = did_you_mean(s.kind.get_ref(), self.kinds.iter().map(|k| k.name))
                 .unwrap_or_else(|| {
                     format!(
@@ -213,6 +217,7 @@ impl Validator<'_> {
         let ctx = ParseContext {
             base_dir,
             rate_hz: parse_rate,
+            simulated: Default::default(),
         };
         let table_span = s.params.as_ref().map_or(name.span(), |p| p.span());
         let rate_span = s.rate_hz.as_ref().map(|r| r.span());
@@ -241,6 +246,7 @@ impl Validator<'_> {
                 rate_hz,
                 restart,
                 config,
+                simulated: ctx.simulated.get(),
                 fingerprint,
             }),
             _ => None,

@@ -5,13 +5,14 @@
 //! wraps every call in panic protection, timing and fault injection, so behaviors stay free of
 //! supervision concerns. Capture threads get a [`SourceSender`] from the [`StartContext`].
 
-use super::Env;
 use super::edge::{Edge, Mailbox};
+use super::env::{Env, MotorOwner, Motors};
 use super::events::EventLog;
+use super::lifecycle::Lifecycle;
 use super::stats::ActorStats;
+use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind};
 use crate::pipeline::schema::OverflowPolicy;
-use serde_json::{Map, Value};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
@@ -61,8 +62,8 @@ impl Outbox<'_> {
     }
 
     /// Records a decision in the event log at capture time `t`.
-    pub fn event(&self, t: f64, event: &str, fields: Map<String, Value>) {
-        self.events.emit(t, self.actor, event, fields);
+    pub fn event(&self, t: f64, event: EventKind) {
+        self.events.emit(t, self.actor, event);
     }
 
     pub fn actor(&self) -> &str {
@@ -77,7 +78,7 @@ pub struct StartContext<'a> {
     pub(super) mailbox: &'a Arc<Mailbox>,
     pub(super) sources: &'a Mutex<Vec<Arc<Edge>>>,
     pub(super) stats: &'a Arc<ActorStats>,
-    pub(super) lifecycle: &'a crossbeam_channel::Sender<super::Lifecycle>,
+    pub(super) lifecycle: &'a crossbeam_channel::Sender<Lifecycle>,
 }
 
 impl StartContext<'_> {
@@ -87,6 +88,19 @@ impl StartContext<'_> {
 
     pub fn env(&self) -> &Arc<Env> {
         self.env
+    }
+
+    /// Hands this actor's motors to the runtime: they are stopped on a crash, an escalation and
+    /// at shutdown, and by the watchdog when no handler of this actor finishes for
+    /// `dead_link_s` while they may be moving. Replaces an earlier instance's registration.
+    pub fn register_motors(&mut self, motors: Arc<dyn Motors>, dead_link_s: f64) {
+        self.stats.note_progress(self.env.now());
+        self.env.register_motors(MotorOwner {
+            actor: self.actor.to_string(),
+            motors,
+            stats: self.stats.clone(),
+            dead_link_s,
+        });
     }
 
     /// A bounded channel from a capture thread into this actor. The edge is named
@@ -147,7 +161,7 @@ pub struct SourceSender {
     edge: Arc<Edge>,
     mailbox: Arc<Mailbox>,
     stats: Arc<ActorStats>,
-    lifecycle: crossbeam_channel::Sender<super::Lifecycle>,
+    lifecycle: crossbeam_channel::Sender<Lifecycle>,
     finished: Arc<AtomicBool>,
     closed: Arc<AtomicBool>,
 }
@@ -171,7 +185,7 @@ impl SourceSender {
     /// A finite source reached its end: the run ends once the pipeline has drained.
     pub fn finish(&self) {
         if !self.finished.swap(true, Ordering::AcqRel) {
-            let _ = self.lifecycle.send(super::Lifecycle::SourceFinished {
+            let _ = self.lifecycle.send(Lifecycle::SourceFinished {
                 actor: self.actor.clone(),
             });
         }

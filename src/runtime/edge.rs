@@ -194,11 +194,24 @@ impl Edge {
         self.counters.dropped.load(Ordering::Relaxed)
     }
 
-    /// Moves what is queued here into `to` (a rewired replacement), oldest first.
+    /// Moves what is queued here into `to` (a rewired replacement), oldest first. Never waits:
+    /// the controller rewires while the consumer may be stopped, so nobody would make room.
+    /// What does not fit a smaller `block` edge is dropped, newest first, and counted.
     pub fn transfer_into(&self, to: &Edge) {
         while let Some(m) = self.try_pop() {
-            to.push(m);
+            match to.policy {
+                OverflowPolicy::Block => {
+                    to.counters.pushed.fetch_add(1, Ordering::Relaxed);
+                    if to.tx.try_send(m).is_err() {
+                        to.count_drop();
+                    }
+                }
+                _ => {
+                    to.push(m);
+                }
+            }
         }
+        to.consumer.wake();
     }
 }
 
@@ -272,6 +285,26 @@ mod tests {
         assert_eq!(e.dropped(), 0);
         assert_eq!(got, (0..50).map(f64::from).collect::<Vec<_>>());
         assert!(e.counters.peak_len.load(Ordering::Relaxed) <= 3);
+    }
+
+    #[test]
+    fn moving_a_queue_into_a_smaller_block_edge_never_waits_and_counts_what_did_not_fit() {
+        let old = edge(OverflowPolicy::Block);
+        for t in 0..3 {
+            old.push(heading(t as f64));
+        }
+        // Nobody drains the new edge (its consumer is stopped): the move must not wait.
+        let shrunk = Edge::new(
+            "a.x -> b.y".into(),
+            1,
+            OverflowPolicy::Block,
+            Arc::new(Mailbox::default()),
+            Arc::new(AtomicBool::new(false)),
+        );
+        old.transfer_into(&shrunk);
+        assert_eq!(drain_times(&shrunk), vec![0.0]);
+        assert_eq!(shrunk.dropped(), 2);
+        assert!(old.is_empty());
     }
 
     #[test]

@@ -1,13 +1,13 @@
 //! The event log: one JSON object per line for every lifecycle event and every decision.
 //!
-//! Every event has `t` (capture time, seconds), `wall` (seconds since the run started), `actor`
-//! and `event`, plus fields of its own. Events go to an optional file (`--events FILE`), to
+//! Every event ([`Event`], typed in `messages::events`) has `t` (capture time, seconds), `wall`
+//! (seconds since the run started), `actor` and `event`, plus fields of its own. Events go to an optional file (`--events FILE`), to
 //! `tracing`, and to subscribers (the demo's live timeline, tests) through bounded channels that
 //! drop rather than slow the pipeline. The [`MediaClock`] gives lifecycle events a capture time:
 //! the latest capture timestamp any actor has handled.
 
+use crate::messages::events::{Event, EventKind};
 use crossbeam_channel::{Receiver, Sender};
-use serde_json::{Map, Value};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -15,40 +15,9 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
-/// One line of the event log.
-#[derive(Clone, Debug)]
-pub struct Event {
-    pub t: f64,
-    pub wall: f64,
-    pub actor: String,
-    pub event: String,
-    pub fields: Map<String, Value>,
-}
-
-impl Event {
-    pub fn to_json(&self) -> Value {
-        let mut m = Map::new();
-        m.insert("t".into(), round6(self.t));
-        m.insert("wall".into(), round6(self.wall));
-        m.insert("actor".into(), Value::String(self.actor.clone()));
-        m.insert("event".into(), Value::String(self.event.clone()));
-        for (k, v) in &self.fields {
-            m.insert(k.clone(), v.clone());
-        }
-        Value::Object(m)
-    }
-
-    pub fn get_f64(&self, key: &str) -> Option<f64> {
-        self.fields.get(key).and_then(Value::as_f64)
-    }
-
-    pub fn get_str(&self, key: &str) -> Option<&str> {
-        self.fields.get(key).and_then(Value::as_str)
-    }
-}
-
-fn round6(x: f64) -> Value {
-    serde_json::Number::from_f64((x * 1e6).round() / 1e6).map_or(Value::Null, Value::Number)
+/// Microsecond resolution is plenty for the log, and keeps its lines short.
+fn round6(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
 }
 
 /// The latest capture time handled anywhere in the pipeline.
@@ -113,21 +82,21 @@ impl EventLog {
     }
 
     /// Records an event at capture time `t`.
-    pub fn emit(&self, t: f64, actor: &str, event: &str, fields: Map<String, Value>) {
+    pub fn emit(&self, t: f64, actor: &str, kind: EventKind) {
         let e = Event {
-            t,
-            wall: self.wall(),
+            t: round6(t),
+            wall: round6(self.wall()),
             actor: actor.to_string(),
-            event: event.to_string(),
-            fields,
+            kind,
         };
-        tracing::debug!(target: "avatar::events", actor, event, t, fields = %serde_json::Value::Object(e.fields.clone()));
+        let line = serde_json::to_string(&e).expect("events are plain data");
+        tracing::debug!(target: "avatar::events", "{line}");
         let written = self
             .file
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .as_mut()
-            .map(|w| writeln!(w, "{}", e.to_json()));
+            .map(|w| writeln!(w, "{line}"));
         if let Some(Err(err)) = written {
             tracing::error!("cannot write the event log: {err}");
         }
@@ -143,8 +112,8 @@ impl EventLog {
     }
 
     /// A lifecycle event, stamped with the media clock.
-    pub fn lifecycle(&self, actor: &str, event: &str, fields: Map<String, Value>) {
-        self.emit(self.clock.now(), actor, event, fields);
+    pub fn lifecycle(&self, actor: &str, kind: EventKind) {
+        self.emit(self.clock.now(), actor, kind);
     }
 
     pub fn flush(&self) {
@@ -152,15 +121,4 @@ impl EventLog {
             let _ = w.flush();
         }
     }
-}
-
-/// Builds the fields of an event: `fields!{"count" => 3, "edge" => name}`.
-#[macro_export]
-macro_rules! fields {
-    () => { serde_json::Map::new() };
-    ($($k:expr => $v:expr),+ $(,)?) => {{
-        let mut m = serde_json::Map::new();
-        $( m.insert(String::from($k), serde_json::json!($v)); )+
-        m
-    }};
 }

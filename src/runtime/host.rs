@@ -9,8 +9,9 @@
 
 use super::behavior::{Behavior, Outbox, Routes, StartContext};
 use super::edge::{Edge, Mailbox, Waker};
+use super::env::Env;
+use super::lifecycle::{ExitReason, Lifecycle};
 use super::stats::{ActorStats, thread_cpu_time};
-use super::{Env, ExitReason, Lifecycle};
 use crate::messages::Message;
 use actix::prelude::*;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -149,6 +150,7 @@ impl Host {
         self.slot
             .stats
             .record_handler(wall0.elapsed(), thread_cpu_time().saturating_sub(cpu0));
+        self.slot.stats.note_progress(self.env.now());
         match result {
             Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(ExitReason::Error(e)),

@@ -1,32 +1,43 @@
 //! The runtime: starts a validated pipeline on actix, supervises it, injects faults, reloads it.
 //!
 //! [`Runtime`] is the controller. It owns the edges and one [`host::Slot`] per actor name, starts
-//! each actor on its own arbiter thread, and runs a small loop ([`Runtime::poll`]) over lifecycle
-//! reports from the hosts: a crash is answered by the [`supervisor::SupervisorCore`] (restart,
+//! each actor on its own arbiter thread with a behavior built by the [`Registry`] its caller
+//! handed in, and runs a small loop ([`Runtime::poll`]) over lifecycle reports from the hosts: a
+//! crash (a failed rebuild included) is answered by the [`supervisor::SupervisorCore`] (restart,
 //! leave down, or escalate), faults fire when the pipeline's capture time reaches them, drops are
-//! reported, and the end of a finite source ends the run once the pipeline has drained. On every
-//! way out (escalation, shutdown, Ctrl-C) the base's motors are stopped before anything else.
+//! reported, and the end of a finite source ends the run once the pipeline has drained. A
+//! [`watchdog::Watchdog`] stops a base whose driver stalls. On every way out (escalation,
+//! shutdown, Ctrl-C, a panic of the controller itself) the base's motors are stopped first.
 
 pub mod behavior;
+pub mod devices;
 pub mod edge;
+pub mod env;
 pub mod events;
 pub mod host;
+pub mod lifecycle;
+pub mod registry;
+pub mod reload;
 pub mod stats;
 pub mod supervisor;
+pub mod watchdog;
 
-use crate::fields;
+pub use env::{Env, Motors};
+pub use lifecycle::{ExitReason, Lifecycle, Outcome, StartError};
+pub use registry::{ActorKind, Registry};
+pub use reload::ReloadPlan;
+
 use crate::messages::Message;
+use crate::messages::events::{EventKind, MotorStopCause};
+use crate::pipeline::schema::{OverflowPolicy, RestartPolicy};
 use crate::pipeline::spec::{ActorSpec, EdgeSpec, FaultKind, FaultSpec, PipelineSpec, PortRef};
 use actix::prelude::*;
 use edge::Edge;
-use events::EventLog;
 use host::{Control, Host, Slot};
 use stats::ActorReport;
-use std::any::Any;
-use std::collections::{HashMap, HashSet, VecDeque};
-use std::fmt;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use supervisor::{Decision, SupervisorCore};
 
@@ -39,229 +50,33 @@ const DROP_REPORT_EVERY_S: f64 = 0.5;
 /// Consecutive empty polls after a source finished before the run counts as drained.
 const QUIET_POLLS: u32 = 3;
 
-/// Why an actor instance ended.
-#[derive(Clone, Debug, PartialEq)]
-pub enum ExitReason {
-    /// Asked to stop by the runtime.
-    Shutdown,
-    /// An injected `kill` fault.
-    Killed,
-    Panic(String),
-    /// The behavior returned an error, or its capture thread failed.
-    Error(String),
-    StartFailed(String),
-    /// The actor's future was torn down without stopping.
-    Aborted,
-}
-
-impl ExitReason {
-    pub fn is_abnormal(&self) -> bool {
-        !matches!(self, ExitReason::Shutdown)
-    }
-}
-
-impl fmt::Display for ExitReason {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ExitReason::Shutdown => f.write_str("shutdown"),
-            ExitReason::Killed => f.write_str("killed"),
-            ExitReason::Panic(m) => write!(f, "panic: {m}"),
-            ExitReason::Error(m) => write!(f, "error: {m}"),
-            ExitReason::StartFailed(m) => write!(f, "could not start: {m}"),
-            ExitReason::Aborted => f.write_str("aborted"),
-        }
-    }
-}
-
-/// What hosts tell the controller.
-#[derive(Debug)]
-pub enum Lifecycle {
-    Started {
-        actor: String,
-        instance: u64,
-        result: Result<(), String>,
-    },
-    Exited {
-        actor: String,
-        instance: u64,
-        reason: ExitReason,
-    },
-    SourceFinished {
-        actor: String,
-    },
-}
-
-type MotorStop = Arc<dyn Fn(&str) + Send + Sync>;
-
-/// The `why` of a motor stop after its driver crashed: the only stop after which the driver's
-/// restart may take up the interrupted turn again.
-pub const CRASH_STOP: &str = "driver crashed";
-type ClockFn = Arc<dyn Fn() -> f64 + Send + Sync>;
-
-/// What every actor of one run shares: the event log, the shutdown flag, the motor stops,
-/// and resources that must outlive an actor's restart (an open serial link, the simulated world).
-pub struct Env {
-    pub events: EventLog,
-    pub shutdown: Arc<AtomicBool>,
-    motor_stops: Mutex<Vec<(String, MotorStop)>>,
-    shared: Mutex<HashMap<String, Arc<dyn Any + Send + Sync>>>,
-    clock: Mutex<Option<ClockFn>>,
-}
-
-impl Env {
-    pub fn new() -> Self {
-        Env {
-            events: EventLog::new(Instant::now()),
-            shutdown: Arc::new(AtomicBool::new(false)),
-            motor_stops: Mutex::new(Vec::new()),
-            shared: Mutex::new(HashMap::new()),
-            clock: Mutex::new(None),
-        }
-    }
-
-    /// The capture clock for devices that stamp their own data: seconds since the run started,
-    /// or the simulated world's time when a simulation runs the pipeline (as ROS's sim time).
-    pub fn now(&self) -> f64 {
-        let clock = self.clock.lock().unwrap_or_else(|e| e.into_inner()).clone();
-        match clock {
-            Some(c) => c(),
-            None => self.events.wall(),
-        }
-    }
-
-    pub fn use_clock(&self, clock: ClockFn) {
-        *self.clock.lock().unwrap_or_else(|e| e.into_inner()) = Some(clock);
-    }
-
-    /// Registers how to stop `actor`'s motors without going through the actor, which may be the
-    /// thing that failed. Replaces an earlier registration of the same actor.
-    pub fn register_motor_stop(&self, actor: &str, stop: MotorStop) {
-        let mut stops = self.motor_stops.lock().unwrap_or_else(|e| e.into_inner());
-        stops.retain(|(a, _)| a != actor);
-        stops.push((actor.to_string(), stop));
-    }
-
-    /// Stops every registered base at once.
-    pub fn stop_motors(&self, why: &str) {
-        let stops: Vec<(String, MotorStop)> = self
-            .motor_stops
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .clone();
-        for (actor, stop) in stops {
-            stop(why);
-            self.events
-                .lifecycle(&actor, "motors_stopped", crate::fields! {"why" => why});
-        }
-    }
-
-    pub fn stop_motors_of(&self, actor: &str, why: &str) {
-        let stop = self
-            .motor_stops
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .iter()
-            .find(|(a, _)| a == actor)
-            .map(|(_, s)| s.clone());
-        if let Some(stop) = stop {
-            stop(why);
-            self.events
-                .lifecycle(actor, "motors_stopped", crate::fields! {"why" => why});
-        }
-    }
-
-    /// The resource under `key`, made by `make` the first time.
-    pub fn shared<T: Any + Send + Sync>(
-        &self,
-        key: &str,
-        make: impl FnOnce() -> Result<T, String>,
-    ) -> Result<Arc<T>, String> {
-        let existing = self
-            .shared
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .get(key)
-            .cloned();
-        let found = match existing {
-            Some(e) => e,
-            None => {
-                // Made without the lock held: making may itself look up other resources.
-                let made: Arc<dyn Any + Send + Sync> = Arc::new(make()?);
-                let mut shared = self.shared.lock().unwrap_or_else(|e| e.into_inner());
-                shared.entry(key.to_string()).or_insert(made).clone()
-            }
-        };
-        found
-            .downcast::<T>()
-            .map_err(|_| format!("shared resource \"{key}\" holds another type"))
-    }
-
-    /// Puts a resource in place before the pipeline starts (the simulated world, for one).
-    pub fn provide<T: Any + Send + Sync>(&self, key: &str, value: Arc<T>) {
-        self.shared
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .insert(key.to_string(), value);
-    }
-
-    pub fn get<T: Any + Send + Sync>(&self, key: &str) -> Option<Arc<T>> {
-        self.shared
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .get(key)
-            .cloned()?
-            .downcast::<T>()
-            .ok()
-    }
-}
-
-impl Default for Env {
-    fn default() -> Self {
-        Env::new()
-    }
-}
-
-/// How a run ended.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Outcome {
-    /// A finite source ended and the pipeline drained.
-    SourceFinished,
-    DurationElapsed,
-    Interrupted,
-    /// Restart intensity was exceeded; the message says who and how often.
-    Escalated(String),
-}
-
 /// When [`Runtime::run`] ends a run besides the pipeline's own reasons.
 #[derive(Default)]
 pub struct RunLimits {
     /// Capture seconds, or wall seconds if those come first.
     pub duration_s: Option<f64>,
-    /// Ctrl-C, or any other request to stop.
+    /// Ctrl-C, SIGTERM, or any other request to stop.
     pub interrupt: Option<crossbeam_channel::Receiver<()>>,
     /// The pipeline file to watch and reload on change.
     pub watch: Option<std::path::PathBuf>,
 }
 
-/// An actor that could not start when the pipeline started.
-#[derive(Debug)]
-pub struct StartError {
-    pub actor: String,
-    pub kind: &'static str,
-    pub message: String,
+/// A fault to inject, and whether it has fired.
+#[derive(Clone, Debug)]
+struct PendingFault {
+    spec: FaultSpec,
+    fired: bool,
 }
 
-impl fmt::Display for StartError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "actor \"{}\" ({}) could not start: {}",
-            self.actor, self.kind, self.message
-        )
-    }
+fn pending(faults: &[FaultSpec], now: f64) -> Vec<PendingFault> {
+    faults
+        .iter()
+        .map(|f| PendingFault {
+            spec: f.clone(),
+            fired: f.at_s < now,
+        })
+        .collect()
 }
-
-impl std::error::Error for StartError {}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum State {
@@ -280,18 +95,22 @@ struct Running {
     state: State,
 }
 
-/// What a reload changed.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
-pub struct ReloadReport {
-    pub changed: Vec<String>,
-    pub added: Vec<String>,
-    pub removed: Vec<String>,
-    pub edges_rewired: Vec<String>,
-    pub edges_removed: Vec<String>,
+impl Running {
+    fn new(spec: ActorSpec) -> Self {
+        Running {
+            arbiter: new_arbiter(&spec.name),
+            spec,
+            slot: Arc::new(Slot::default()),
+            addr: None,
+            instance: 0,
+            state: State::Down,
+        }
+    }
 }
 
 pub struct Runtime {
     _system: SystemRunner,
+    registry: Registry,
     env: Arc<Env>,
     spec: PipelineSpec,
     actors: Vec<Running>,
@@ -299,57 +118,60 @@ pub struct Runtime {
     supervisor: SupervisorCore,
     lifecycle_tx: crossbeam_channel::Sender<Lifecycle>,
     lifecycle_rx: crossbeam_channel::Receiver<Lifecycle>,
-    /// Reports that arrived while the controller waited for a particular one.
+    /// Reports that arrived while the controller waited for a particular one, and crashes the
+    /// controller found itself (a rebuild that failed).
     pending: VecDeque<Lifecycle>,
-    faults: Vec<(FaultSpec, bool)>,
+    /// The pipeline file's faults (replaced on reload) and the command line's (kept).
+    file_faults: Vec<PendingFault>,
+    cli_faults: Vec<PendingFault>,
     source_finished: bool,
     quiet_polls: u32,
     reported_drops: HashMap<String, u64>,
     last_drop_report: f64,
     escalation: Option<String>,
+    watchdog: Option<watchdog::Watchdog>,
+    shut_down: bool,
 }
 
 impl Runtime {
-    /// Starts every actor of `spec` in file order; an actor that cannot start stops the ones
-    /// already started (base first) and is reported.
+    /// Starts every actor of `spec` in file order, each built by `registry`; an actor that cannot
+    /// start stops the ones already started (base first) and is reported. `cli_faults` are
+    /// injected besides the file's, and survive reloads.
     pub fn start(
+        registry: Registry,
         spec: PipelineSpec,
         env: Arc<Env>,
-        extra_faults: Vec<FaultSpec>,
+        cli_faults: Vec<FaultSpec>,
     ) -> Result<Runtime, StartError> {
         let system = System::new();
         let (lifecycle_tx, lifecycle_rx) = crossbeam_channel::unbounded();
         let supervisor = SupervisorCore::new(spec.groups.clone(), policies(&spec));
-        let mut faults: Vec<(FaultSpec, bool)> =
-            spec.faults.iter().cloned().map(|f| (f, false)).collect();
-        faults.extend(extra_faults.into_iter().map(|f| (f, false)));
+        let watchdog = watchdog::Watchdog::start(env.clone()).map_err(|e| StartError {
+            actor: "runtime".into(),
+            kind: "watchdog",
+            message: e.to_string(),
+        })?;
         let mut rt = Runtime {
             _system: system,
+            registry,
             env,
+            file_faults: pending(&spec.faults, f64::NEG_INFINITY),
+            cli_faults: pending(&cli_faults, f64::NEG_INFINITY),
             spec: spec.clone(),
-            actors: Vec::new(),
+            actors: spec.actors.iter().cloned().map(Running::new).collect(),
             edges: HashMap::new(),
             supervisor,
             lifecycle_tx,
             lifecycle_rx,
             pending: VecDeque::new(),
-            faults,
             source_finished: false,
             quiet_polls: 0,
             reported_drops: HashMap::new(),
             last_drop_report: 0.0,
             escalation: None,
+            watchdog: Some(watchdog),
+            shut_down: false,
         };
-        for a in &spec.actors {
-            rt.actors.push(Running {
-                spec: a.clone(),
-                slot: Arc::new(Slot::default()),
-                arbiter: new_arbiter(&a.name),
-                addr: None,
-                instance: 0,
-                state: State::Down,
-            });
-        }
         rt.rebuild_edges(&spec.edges);
         for i in 0..rt.actors.len() {
             if let Err(message) = rt.start_and_wait(i) {
@@ -379,11 +201,9 @@ impl Runtime {
     }
 
     /// Creates the edges of `specs` (keeping existing ones that did not change, moving the queue
-    /// of changed ones) and points every slot's inputs and routes at them. Returns the names of
-    /// edges that were rewired and of edges that were removed.
-    fn rebuild_edges(&mut self, specs: &[EdgeSpec]) -> (Vec<String>, Vec<String>) {
+    /// of changed ones) and points every slot's inputs and routes at them.
+    fn rebuild_edges(&mut self, specs: &[EdgeSpec]) {
         let mut old = std::mem::take(&mut self.edges);
-        let mut rewired = Vec::new();
         for es in specs {
             let key = (es.from.clone(), es.to.clone());
             let consumer = match self.actors.iter().find(|r| r.spec.name == es.to.actor) {
@@ -402,14 +222,12 @@ impl Runtime {
                     ));
                     if let Some(p) = previous {
                         p.transfer_into(&e);
-                        rewired.push(es.name());
                     }
                     e
                 }
             };
             self.edges.insert(key, edge);
         }
-        let removed: Vec<String> = old.values().map(|e| e.name.clone()).collect();
         for r in &self.actors {
             let inputs: Vec<Arc<Edge>> = specs
                 .iter()
@@ -427,15 +245,15 @@ impl Runtime {
             // Messages may be waiting on a new input.
             r.slot.mailbox.wake();
         }
-        (rewired, removed)
     }
 
-    /// Builds a fresh behavior for actor `i` and starts it on the actor's arbiter.
+    /// Builds a fresh behavior for actor `i` and starts it on the actor's arbiter. The instance
+    /// counts as starting from here on, so a build that fails is that instance's crash.
     fn spawn_instance(&mut self, i: usize) -> Result<(), String> {
         let r = &mut self.actors[i];
-        let behavior = (r.spec.kind.build)(&r.spec)?;
         r.instance += 1;
         r.state = State::Starting;
+        let behavior = self.registry.build(&r.spec)?;
         let host = Host::new(
             r.spec.name.as_str().into(),
             r.instance,
@@ -446,6 +264,19 @@ impl Runtime {
         );
         r.addr = Some(Host::start_in_arbiter(&r.arbiter.handle(), move |_| host));
         Ok(())
+    }
+
+    /// As [`Runtime::spawn_instance`], but a failed build is queued as the instance's exit, for
+    /// the supervisor to count like any crash.
+    fn spawn_or_report(&mut self, i: usize) {
+        if let Err(e) = self.spawn_instance(i) {
+            let r = &self.actors[i];
+            self.pending.push_back(Lifecycle::Exited {
+                actor: r.spec.name.clone(),
+                instance: r.instance,
+                reason: ExitReason::StartFailed(e),
+            });
+        }
     }
 
     fn start_and_wait(&mut self, i: usize) -> Result<(), String> {
@@ -460,12 +291,16 @@ impl Runtime {
                     instance: n,
                     result,
                 }) if actor == name && n == instance => {
-                    self.actors[i].state = State::Up;
-                    self.env.events.lifecycle(
-                        &name,
-                        "started",
-                        fields! {"kind" => self.actors[i].spec.kind.name},
-                    );
+                    if result.is_ok() {
+                        self.actors[i].state = State::Up;
+                        self.env.events.lifecycle(
+                            &name,
+                            EventKind::Started {
+                                kind: self.actors[i].spec.kind.name.into(),
+                            },
+                        );
+                    }
+                    // A start that failed is followed by the instance's exit report.
                     return result;
                 }
                 Ok(other) => self.pending.push_back(other),
@@ -524,15 +359,15 @@ impl Runtime {
         };
         if let Some(ev) = first {
             self.on_lifecycle(ev);
-            while let Some(ev) = self
-                .pending
-                .pop_front()
-                .or_else(|| self.lifecycle_rx.try_recv().ok())
-            {
-                self.on_lifecycle(ev);
-                if self.escalation.is_some() {
+            while self.escalation.is_none() {
+                let Some(ev) = self
+                    .pending
+                    .pop_front()
+                    .or_else(|| self.lifecycle_rx.try_recv().ok())
+                else {
                     break;
-                }
+                };
+                self.on_lifecycle(ev);
             }
         }
         if let Some(message) = self.escalation.take() {
@@ -568,12 +403,10 @@ impl Runtime {
                     return;
                 }
                 r.state = State::Up;
-                let restarts = r.slot.stats.restarts.load(Ordering::Relaxed);
-                self.env.events.lifecycle(
-                    &actor,
-                    "restarted",
-                    fields! {"count" => restarts, "instance" => instance},
-                );
+                let count = r.slot.stats.restarts.load(Ordering::Relaxed);
+                self.env
+                    .events
+                    .lifecycle(&actor, EventKind::Restarted { count, instance });
             }
             Lifecycle::Exited {
                 actor,
@@ -590,45 +423,49 @@ impl Runtime {
                 if was == State::Stopping || was == State::Down {
                     return;
                 }
-                // A base driver that dies leaves its motors running: stop them before deciding.
-                self.env.stop_motors_of(&actor, CRASH_STOP);
-                tracing::warn!(actor = %actor, "crashed: {reason}");
-                self.env.events.lifecycle(
-                    &actor,
-                    "crashed",
-                    fields! {"reason" => reason.to_string()},
-                );
-                let now = self.env.events.wall();
-                match self.supervisor.on_exit(now, &actor, &reason) {
-                    Decision::Restart {
-                        actor,
-                        then_restart,
-                    } => self.restart(&actor, &then_restart),
-                    Decision::LeaveDown => {
-                        self.env.events.lifecycle(
-                            &actor,
-                            "left_down",
-                            fields! {"policy" => self.actors[i].spec.restart},
-                        );
-                    }
-                    Decision::Escalate {
-                        group,
-                        restarts,
-                        intensity,
-                    } => {
-                        let message = format!(
-                            "actor \"{actor}\" crashed ({reason}); group \"{group}\" needed {restarts} restarts within {} s, more than max_restarts = {}",
-                            intensity.within_s, intensity.max_restarts
-                        );
-                        self.escalate(&actor, message);
-                    }
-                }
+                self.on_crash(i, reason);
             }
             Lifecycle::SourceFinished { actor } => {
                 self.source_finished = true;
+                self.env.events.lifecycle(&actor, EventKind::SourceFinished);
+            }
+        }
+    }
+
+    fn on_crash(&mut self, i: usize, reason: ExitReason) {
+        let actor = self.actors[i].spec.name.clone();
+        // A base driver that dies leaves its motors running: stop them before deciding.
+        self.env
+            .stop_motors_of(&actor, MotorStopCause::DriverCrashed);
+        tracing::warn!(actor = %actor, "crashed: {reason}");
+        self.env.events.lifecycle(
+            &actor,
+            EventKind::Crashed {
+                reason: reason.to_string(),
+            },
+        );
+        let now = self.env.now();
+        match self.supervisor.on_exit(now, &actor, &reason) {
+            Decision::Restart {
+                actor,
+                then_restart,
+            } => self.restart(&actor, &then_restart),
+            Decision::LeaveDown => {
+                let policy = format!("{:?}", self.actors[i].spec.restart).to_lowercase();
                 self.env
                     .events
-                    .lifecycle(&actor, "source_finished", fields! {});
+                    .lifecycle(&actor, EventKind::LeftDown { policy });
+            }
+            Decision::Escalate {
+                group,
+                restarts,
+                intensity,
+            } => {
+                let message = format!(
+                    "actor \"{actor}\" crashed ({reason}); group \"{group}\" needed {restarts} restarts within {} s, more than max_restarts = {}",
+                    intensity.within_s, intensity.max_restarts
+                );
+                self.escalate(&actor, message);
             }
         }
     }
@@ -638,10 +475,10 @@ impl Runtime {
         for &j in later.iter().rev() {
             self.stop_and_wait(j);
         }
-        let first = self.index(actor).into_iter();
-        let temporary =
-            |r: &Running| r.spec.restart == crate::pipeline::schema::RestartPolicy::Temporary;
-        let order: Vec<usize> = first
+        let temporary = |r: &Running| r.spec.restart == RestartPolicy::Temporary;
+        let order: Vec<usize> = self
+            .index(actor)
+            .into_iter()
             .chain(later.into_iter().filter(|&j| !temporary(&self.actors[j])))
             .collect();
         for i in order {
@@ -650,36 +487,33 @@ impl Runtime {
                 .stats
                 .restarts
                 .fetch_add(1, Ordering::Relaxed);
-            if let Err(e) = self.spawn_instance(i) {
-                let r = &self.actors[i];
-                let _ = self.lifecycle_tx.send(Lifecycle::Exited {
-                    actor: r.spec.name.clone(),
-                    instance: r.instance,
-                    reason: ExitReason::StartFailed(e),
-                });
-            }
+            self.spawn_or_report(i);
         }
     }
 
     fn escalate(&mut self, actor: &str, message: String) {
         // The base first: nothing may be left turning while the rest shuts down.
-        self.env.stop_motors("escalation");
+        self.env.stop_motors(MotorStopCause::Escalation);
         tracing::error!("escalating: {message}");
-        self.env
-            .events
-            .lifecycle(actor, "escalated", fields! {"reason" => message.clone()});
+        self.env.events.lifecycle(
+            actor,
+            EventKind::Escalated {
+                reason: message.clone(),
+            },
+        );
         self.escalation = Some(message);
     }
 
     fn fire_due_faults(&mut self) {
         let now = self.env.events.clock.now();
         let due: Vec<FaultSpec> = self
-            .faults
+            .file_faults
             .iter_mut()
-            .filter(|(f, fired)| !*fired && f.at_s <= now)
-            .map(|(f, fired)| {
-                *fired = true;
-                f.clone()
+            .chain(self.cli_faults.iter_mut())
+            .filter(|f| !f.fired && f.spec.at_s <= now)
+            .map(|f| {
+                f.fired = true;
+                f.spec.clone()
             })
             .collect();
         for f in due {
@@ -698,9 +532,12 @@ impl Runtime {
             FaultKind::Panic => ("panic", Control::Panic),
             FaultKind::Stall(d) => ("stall", Control::Stall(d)),
         };
-        self.env
-            .events
-            .lifecycle(actor, "fault", fields! {"action" => action});
+        self.env.events.lifecycle(
+            actor,
+            EventKind::Fault {
+                action: action.into(),
+            },
+        );
         addr.try_send(control).is_ok()
     }
 
@@ -720,52 +557,35 @@ impl Runtime {
                 if total > before {
                     self.env.events.lifecycle(
                         &r.spec.name,
-                        "dropped",
-                        fields! {"edge" => e.name.clone(), "count" => total - before, "total" => total},
+                        EventKind::Dropped {
+                            edge: e.name.clone(),
+                            count: total - before,
+                            total,
+                        },
                     );
                 }
             }
         }
     }
 
-    /// Applies a new, validated version of the pipeline file as a diff.
-    pub fn reload(&mut self, new: PipelineSpec) -> ReloadReport {
-        let old_names: HashSet<String> = self.actors.iter().map(|r| r.spec.name.clone()).collect();
-        let new_names: HashSet<String> = new.actors.iter().map(|a| a.name.clone()).collect();
-        let mut report = ReloadReport::default();
-        for a in &new.actors {
-            match self.actors.iter().find(|r| r.spec.name == a.name) {
-                None => report.added.push(a.name.clone()),
-                Some(r) if r.spec.fingerprint != a.fingerprint => {
-                    report.changed.push(a.name.clone())
-                }
-                Some(_) => {}
-            }
-        }
-        report.removed = self
-            .actors
-            .iter()
-            .map(|r| r.spec.name.clone())
-            .filter(|n| !new_names.contains(n))
-            .collect();
+    /// Applies a new, validated version of the pipeline file as the diff [`reload::plan`] finds.
+    pub fn reload(&mut self, new: PipelineSpec) -> ReloadPlan {
+        let plan = reload::plan(&self.spec, &new);
+        let restarting = |name: &str| plan.changed.iter().chain(&plan.removed).any(|n| n == name);
         let to_stop: Vec<usize> = (0..self.actors.len())
             .rev()
-            .filter(|&i| {
-                report.changed.contains(&self.actors[i].spec.name)
-                    || report.removed.contains(&self.actors[i].spec.name)
-            })
+            .filter(|&i| restarting(&self.actors[i].spec.name))
             .collect();
         for i in to_stop {
             self.stop_and_wait(i);
         }
-        for name in &report.removed {
-            self.env.stop_motors_of(name, "actor removed");
+        for name in &plan.removed {
+            self.env.stop_motors_of(name, MotorStopCause::ActorRemoved);
             if let Some(i) = self.index(name) {
-                let r = self.actors.remove(i);
-                r.arbiter.stop();
+                self.actors.remove(i).arbiter.stop();
             }
         }
-        // New start order is the new file order.
+        // The new start order is the new file order.
         let mut reordered = Vec::new();
         for a in &new.actors {
             match self.index(&a.name) {
@@ -774,39 +594,19 @@ impl Runtime {
                     r.spec = a.clone();
                     reordered.push(r);
                 }
-                None => reordered.push(Running {
-                    spec: a.clone(),
-                    slot: Arc::new(Slot::default()),
-                    arbiter: new_arbiter(&a.name),
-                    addr: None,
-                    instance: 0,
-                    state: State::Down,
-                }),
+                None => reordered.push(Running::new(a.clone())),
             }
         }
         self.actors = reordered;
-        let (rewired, removed_edges) = self.rebuild_edges(&new.edges);
-        report.edges_rewired = rewired;
-        report.edges_removed = removed_edges;
-        let old_edges: HashSet<String> = self.spec.edges.iter().map(|e| e.name()).collect();
-        report.edges_rewired.extend(
-            new.edges
-                .iter()
-                .map(|e| e.name())
-                .filter(|n| !old_edges.contains(n)),
-        );
+        self.rebuild_edges(&new.edges);
         self.supervisor
             .reconfigure(new.groups.clone(), policies(&new));
-        let now = self.env.events.clock.now();
-        self.faults = new
-            .faults
-            .iter()
-            .map(|f| (f.clone(), f.at_s <= now))
-            .collect();
+        // The file's faults are the new file's; those already due count as fired.
+        self.file_faults = pending(&new.faults, self.env.events.clock.now());
         for i in 0..self.actors.len() {
             let name = self.actors[i].spec.name.clone();
-            let changed = report.changed.contains(&name);
-            if !changed && old_names.contains(&name) {
+            let changed = plan.changed.contains(&name);
+            if !changed && !plan.added.contains(&name) {
                 continue;
             }
             if changed {
@@ -817,8 +617,9 @@ impl Runtime {
                     .fetch_add(1, Ordering::Relaxed);
             }
             if let Err(e) = self.start_and_wait(i) {
-                let _ = self.lifecycle_tx.send(Lifecycle::Exited {
-                    actor: name.clone(),
+                // A failed rebuild is a crash: the supervisor counts it and may escalate.
+                self.pending.push_back(Lifecycle::Exited {
+                    actor: name,
                     instance: self.actors[i].instance,
                     reason: ExitReason::StartFailed(e),
                 });
@@ -827,13 +628,15 @@ impl Runtime {
         self.spec = new;
         self.env.events.lifecycle(
             "runtime",
-            "reloaded",
-            fields! {
-                "changed" => report.changed.clone(), "added" => report.added.clone(), "removed" => report.removed.clone(),
-                "edges_rewired" => report.edges_rewired.clone(), "edges_removed" => report.edges_removed.clone()
+            EventKind::Reloaded {
+                changed: plan.changed.clone(),
+                added: plan.added.clone(),
+                removed: plan.removed.clone(),
+                edges_rewired: plan.edges_rewired.clone(),
+                edges_removed: plan.edges_removed.clone(),
             },
         );
-        report
+        plan
     }
 
     /// Runs until the pipeline ends, a limit is reached, or an interrupt arrives; reloads the
@@ -872,17 +675,17 @@ impl Runtime {
     }
 
     /// Reads, validates and applies the pipeline file; an invalid file leaves everything as is.
-    pub fn reload_file(&mut self, path: &std::path::Path) -> Option<ReloadReport> {
-        match crate::pipeline::load(path, crate::actors::KINDS) {
+    pub fn reload_file(&mut self, path: &std::path::Path) -> Option<ReloadPlan> {
+        match self.registry.load(path) {
             Ok(spec) => Some(self.reload(spec)),
             Err(errors) => {
                 for e in &errors.0 {
                     tracing::error!("reload refused: {e}");
                 }
-                let list: Vec<String> = errors.0.iter().map(ToString::to_string).collect();
+                let errors = errors.0.iter().map(ToString::to_string).collect();
                 self.env
                     .events
-                    .lifecycle("runtime", "reload_failed", fields! {"errors" => list});
+                    .lifecycle("runtime", EventKind::ReloadFailed { errors });
                 None
             }
         }
@@ -911,7 +714,7 @@ impl Runtime {
                     let e = Arc::new(Edge::new(
                         name,
                         64,
-                        crate::pipeline::schema::OverflowPolicy::DropNewest,
+                        OverflowPolicy::DropNewest,
                         slot.mailbox.clone(),
                         self.env.shutdown.clone(),
                     ));
@@ -956,14 +759,19 @@ impl Runtime {
             .collect()
     }
 
-    /// Stops the base, then every actor in reverse start order, then the threads.
+    /// Stops the base, then every actor in reverse start order, then the threads. Runs once;
+    /// dropping a runtime that was not shut down shuts it down.
     pub fn shutdown(&mut self) {
+        if std::mem::replace(&mut self.shut_down, true) {
+            return;
+        }
         self.env.shutdown.store(true, Ordering::Release);
-        self.env.stop_motors("shutdown");
+        self.env.stop_motors(MotorStopCause::Shutdown);
         let stopped: Vec<bool> = (0..self.actors.len())
             .rev()
             .map(|i| self.stop_and_wait(i))
             .collect();
+        self.watchdog = None;
         self.report_drops(true);
         for (r, stopped) in self.actors.drain(..).zip(stopped.into_iter().rev()) {
             r.arbiter.stop();
@@ -972,12 +780,19 @@ impl Runtime {
                 let _ = r.arbiter.join();
             }
         }
-        self.env.events.lifecycle("runtime", "stopped", fields! {});
+        self.env.events.lifecycle("runtime", EventKind::Stopped);
         self.env.events.flush();
     }
 }
 
-fn policies(spec: &PipelineSpec) -> HashMap<String, crate::pipeline::schema::RestartPolicy> {
+impl Drop for Runtime {
+    /// The controller leaving by any way (a panic of its own included) stops the base first.
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+fn policies(spec: &PipelineSpec) -> HashMap<String, RestartPolicy> {
     spec.actors
         .iter()
         .map(|a| (a.name.clone(), a.restart))

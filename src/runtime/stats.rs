@@ -16,6 +16,9 @@ pub struct ActorStats {
     pub emitted: AtomicU64,
     pub restarts: AtomicU64,
     cpu_ns: AtomicU64,
+    /// Capture-clock time (f64 bits) at which the actor last finished handling a message: the
+    /// motor watchdog's sign of life.
+    progress_at: AtomicU64,
     /// Handler wall time in microseconds.
     latency_us: Mutex<Histogram<u64>>,
 }
@@ -27,6 +30,7 @@ impl Default for ActorStats {
             emitted: AtomicU64::new(0),
             restarts: AtomicU64::new(0),
             cpu_ns: AtomicU64::new(0),
+            progress_at: AtomicU64::new(0f64.to_bits()),
             // 1 us .. 100 s at 3 significant digits.
             latency_us: Mutex::new(
                 Histogram::new_with_bounds(1, 100_000_000, 3).expect("valid histogram bounds"),
@@ -42,6 +46,15 @@ impl ActorStats {
         let us = (wall.as_micros() as u64).clamp(1, 100_000_000);
         let mut h = self.latency_us.lock().unwrap_or_else(|e| e.into_inner());
         let _ = h.record(us);
+    }
+
+    /// The actor made progress at capture-clock time `now`.
+    pub fn note_progress(&self, now: f64) {
+        self.progress_at.store(now.to_bits(), Ordering::Release);
+    }
+
+    pub fn progress_at(&self) -> f64 {
+        f64::from_bits(self.progress_at.load(Ordering::Acquire))
     }
 
     pub fn add_cpu(&self, cpu: Duration) {

@@ -4,23 +4,8 @@
 
 use super::ExitReason;
 use crate::pipeline::schema::{RestartPolicy, Strategy};
+use crate::pipeline::spec::{GroupSpec, Intensity};
 use std::collections::{HashMap, VecDeque};
-
-/// At most `max_restarts` restarts within `within_s` seconds; one more escalates.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Intensity {
-    pub max_restarts: u32,
-    pub within_s: f64,
-}
-
-#[derive(Clone, Debug, PartialEq)]
-pub struct GroupSpec {
-    pub name: String,
-    pub strategy: Strategy,
-    /// Start order; rest_for_one restarts the members after the one that crashed.
-    pub members: Vec<String>,
-    pub intensity: Intensity,
-}
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Decision {

@@ -11,6 +11,8 @@
 use super::clock::SimClock;
 use crate::angles::{wrap_360, wrap_delta};
 use crate::base::kobuki::{self, BaseControl, BasicSensorData, FrameDecoder, InertialSensor};
+use crate::runtime::Env;
+use crate::runtime::devices::{DeviceError, ProvidedDevices};
 use serialport::{SerialPort, TTYPort};
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -225,6 +227,26 @@ impl SimKobuki {
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .clone()
+    }
+}
+
+/// A simulated base alone, on the real-time clock, and a run environment that provides it as
+/// the base of `port = "sim"` (`avatar base --port sim`, `avatar bench base`, tests).
+pub fn standalone() -> Result<(Arc<Env>, Arc<SimKobuki>), String> {
+    let base = Arc::new(SimKobuki::start(
+        SimKobukiConfig::default(),
+        SimClock::realtime(),
+    )?);
+    Ok((Arc::new(Env::with_devices(base.clone())), base))
+}
+
+impl ProvidedDevices for SimKobuki {
+    fn base_port(&self) -> Result<String, DeviceError> {
+        Ok(self.path.clone())
+    }
+
+    fn now(&self) -> f64 {
+        self.clock.now()
     }
 }
 

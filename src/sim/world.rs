@@ -2,9 +2,10 @@
 //!
 //! A [`World`] holds the scenario, its [`SimClock`] (real time or faster), the simulated Kobuki
 //! on a pseudo-terminal, and the microphones' [`AudioScene`]; all are driven by the robot's
-//! current heading, read from the simulated base. [`World::install`] puts it in a run's `Env`,
-//! where `mic_capture` with `source = "sim"` and `base_driver` with `port = "sim"` find it, and
-//! points the run's capture clock at the simulation's.
+//! current heading, read from the simulated base. [`World::env`] makes a run environment that
+//! provides the world's devices (the runtime's [`ProvidedDevices`]): `mic_capture` and
+//! `camera_capture` with `source = "sim"` and `base_driver` with `port = "sim"` get them, and
+//! every capture time of the run is on the simulation's clock.
 
 use super::audio::{AudioScene, SAMPLE_RATE};
 use super::clock::SimClock;
@@ -15,12 +16,10 @@ use crate::audio::geometry::ArrayGeometry;
 use crate::messages::{AudioFrame, Message};
 use crate::runtime::Env;
 use crate::runtime::behavior::SourceSender;
+use crate::runtime::devices::{DeviceError, ProvidedDevices};
 use ndarray::Array2;
 use std::sync::Arc;
 use std::thread::JoinHandle;
-
-/// Key under which the world is in the `Env`.
-pub const WORLD: &str = "sim:world";
 
 pub struct World {
     pub scenario: Scenario,
@@ -57,11 +56,9 @@ impl World {
         })
     }
 
-    pub fn install(self: &Arc<Self>, env: &Env) {
-        env.provide(WORLD, self.clone());
-        env.provide(crate::base::link::SIM_KOBUKI, self.kobuki.clone());
-        let clock = self.clock.clone();
-        env.use_clock(Arc::new(move || clock.now()));
+    /// A run environment whose devices are this world's.
+    pub fn env(self: &Arc<Self>) -> Arc<Env> {
+        Arc::new(Env::with_devices(Arc::new(WorldDevices(self.clone()))))
     }
 
     /// Simulated time begins: call once the pipeline is up.
@@ -75,70 +72,83 @@ impl World {
     }
 }
 
-/// The capture thread of `mic_capture` with `source = "sim"`: blocks of the world's audio at the
-/// world's pace, from the simulated time it starts at (so a restart goes on where time is).
-pub fn spawn_mic(
-    env: &Arc<Env>,
-    block_s: f64,
-    sender: SourceSender,
-) -> Result<JoinHandle<()>, String> {
-    let world = env
-        .get::<World>(WORLD)
-        .ok_or("source = \"sim\" needs the simulated meeting: run the pipeline with `avatar demo` or `avatar eval`")?;
-    let block = ((block_s * SAMPLE_RATE as f64).round() as usize).max(1);
-    std::thread::Builder::new()
-        .name("mic-sim".into())
-        .spawn(move || {
-            let fs = SAMPLE_RATE as f64;
-            let mut k = (world.clock.now() * fs) as usize / block;
-            let end = (world.scenario.duration_s * fs) as usize;
-            while !sender.is_closed() {
-                let n0 = k * block;
-                if n0 >= end {
-                    sender.finish();
-                    return;
-                }
-                let (t0, t1) = (n0 as f64 / fs, (n0 + block) as f64 / fs);
-                world.clock.sleep_until(t1);
-                let (h0, rate) = world.kobuki.heading_at(t0);
-                let (h1, _) = world.kobuki.heading_at(t1);
-                let planar = world.audio.render(n0, block, h0, h1, rate);
-                let samples = Array2::from_shape_fn((planar.len(), block), |(m, i)| planar[m][i]);
-                sender.send(Message::Audio(AudioFrame {
-                    t: t0,
-                    sample_rate: SAMPLE_RATE,
-                    samples: Arc::new(samples),
-                }));
-                k += 1;
-            }
-        })
-        .map_err(|e| format!("cannot start the simulated microphones: {e}"))
+/// The world's devices, as a run sees them.
+struct WorldDevices(Arc<World>);
+
+fn failed(role: &'static str, e: std::io::Error) -> DeviceError {
+    DeviceError::Failed {
+        role,
+        message: e.to_string(),
+    }
 }
 
-/// The capture thread of `camera_capture` with `source = "sim"`: the world's view at `fps`.
-pub fn spawn_camera(
-    env: &Arc<Env>,
-    fps: f64,
-    sender: SourceSender,
-) -> Result<JoinHandle<()>, String> {
-    let world = env
-        .get::<World>(WORLD)
-        .ok_or("source = \"sim\" needs the simulated meeting: run the pipeline with `avatar demo` or `avatar eval`")?;
-    std::thread::Builder::new()
-        .name("camera-sim".into())
-        .spawn(move || {
-            let period = 1.0 / fps;
-            let mut k = (world.clock.now() / period).ceil() as u64;
-            while !sender.is_closed() {
-                let t = k as f64 * period;
-                if t >= world.scenario.duration_s {
-                    return;
+impl ProvidedDevices for WorldDevices {
+    /// Blocks of the world's audio at the world's pace, from the simulated time the thread
+    /// starts at (so a restart goes on where time is).
+    fn spawn_microphones(
+        &self,
+        block_s: f64,
+        sender: SourceSender,
+    ) -> Result<JoinHandle<()>, DeviceError> {
+        let world = self.0.clone();
+        let block = ((block_s * SAMPLE_RATE as f64).round() as usize).max(1);
+        std::thread::Builder::new()
+            .name("mic-sim".into())
+            .spawn(move || {
+                let fs = SAMPLE_RATE as f64;
+                let mut k = (world.clock.now() * fs) as usize / block;
+                let end = (world.scenario.duration_s * fs) as usize;
+                while !sender.is_closed() {
+                    let n0 = k * block;
+                    if n0 >= end {
+                        sender.finish();
+                        return;
+                    }
+                    let (t0, t1) = (n0 as f64 / fs, (n0 + block) as f64 / fs);
+                    world.clock.sleep_until(t1);
+                    let (h0, rate) = world.kobuki.heading_at(t0);
+                    let (h1, _) = world.kobuki.heading_at(t1);
+                    let planar = world.audio.render(n0, block, h0, h1, rate);
+                    let samples =
+                        Array2::from_shape_fn((planar.len(), block), |(m, i)| planar[m][i]);
+                    sender.send(Message::Audio(AudioFrame {
+                        t: t0,
+                        sample_rate: SAMPLE_RATE,
+                        samples: Arc::new(samples),
+                    }));
+                    k += 1;
                 }
-                world.clock.sleep_until(t);
-                let (heading, _) = world.kobuki.heading_at(t);
-                sender.send(Message::Frame(world.video.render(t, heading, &world.audio)));
-                k += 1;
-            }
-        })
-        .map_err(|e| format!("cannot start the simulated camera: {e}"))
+            })
+            .map_err(|e| failed("microphones", e))
+    }
+
+    /// The world's view at `fps`, rendered at the base's true heading.
+    fn spawn_camera(&self, fps: f64, sender: SourceSender) -> Result<JoinHandle<()>, DeviceError> {
+        let world = self.0.clone();
+        std::thread::Builder::new()
+            .name("camera-sim".into())
+            .spawn(move || {
+                let period = 1.0 / fps;
+                let mut k = (world.clock.now() / period).ceil() as u64;
+                while !sender.is_closed() {
+                    let t = k as f64 * period;
+                    if t >= world.scenario.duration_s {
+                        return;
+                    }
+                    world.clock.sleep_until(t);
+                    let (heading, _) = world.kobuki.heading_at(t);
+                    sender.send(Message::Frame(world.video.render(t, heading, &world.audio)));
+                    k += 1;
+                }
+            })
+            .map_err(|e| failed("camera", e))
+    }
+
+    fn base_port(&self) -> Result<String, DeviceError> {
+        Ok(self.0.kobuki.path().to_string())
+    }
+
+    fn now(&self) -> f64 {
+        self.0.clock.now()
+    }
 }

@@ -1,10 +1,11 @@
 //! The base over a pseudo-terminal: closed-loop turns, a driver that crashes mid-turn, and a
 //! dead link, garbage on the line and a bumper press, each ending in a stopped base.
 
-use crate::support::{Run, env_with_sim_base, of, parse};
+use crate::support::{Run, command_after, env_with_sim_base, of, parse, stop_reasons};
 use avatar::angles::wrap_delta;
 use avatar::base::drive::DriveConfig;
-use avatar::messages::{Message, TurnCommand, TurnReason};
+use avatar::messages::events::{Event, EventKind};
+use avatar::messages::{Message, StopReason, TurnCommand, TurnReason};
 use avatar::pipeline::{FaultKind, FaultSpec};
 use avatar::sim::kobuki::{SimFault, SimKobuki};
 use std::sync::Arc;
@@ -33,7 +34,7 @@ fn turning(target: f64, faults: Vec<FaultSpec>) -> (Run, Arc<SimKobuki>) {
     run.drive(
         Duration::from_secs(3),
         |_, _| {},
-        |ev| ev.iter().any(|e| e.event == "heading"),
+        |ev| ev.iter().any(|e| e.name() == "heading"),
     );
     turn(&mut run, target);
     (run, sim)
@@ -45,8 +46,9 @@ fn wait(run: &mut Run, seconds: f64) {
 
 #[test]
 fn closed_loop_turns_end_within_a_degree_without_overshoot() {
+    let (env, _base) = env_with_sim_base();
     let outcomes =
-        avatar::base::manual::measure_turns("sim", &[45.0, -135.0], DriveConfig::default())
+        avatar::base::manual::measure_turns(env, "sim", &[45.0, -135.0], DriveConfig::default())
             .unwrap();
     for o in outcomes {
         assert!(o.final_error_deg.abs() <= 1.0, "{o:?}");
@@ -64,31 +66,24 @@ fn crash_mid_turn(kind: FaultKind) {
     run.drive(
         Duration::from_secs(8),
         |_, _| {},
-        |ev| {
-            ev.iter()
-                .filter(|e| e.event == "base_stop")
-                .any(|e| e.get_str("reason") == Some("target_reached"))
-        },
+        |ev| stop_reasons(ev).iter().any(|r| r == "target_reached"),
     );
     let events = run.finish();
-    std::thread::sleep(Duration::from_millis(100));
     let crashed = of(&events, "base", "crashed");
     assert_eq!(crashed.len(), 1, "{kind:?}");
-    let crash_t = crashed[0].wall;
-    let commands = sim.commands();
+    // Capture times are the simulated base's clock here: the crash's is the last feedback the
+    // driver handled.
+    let crash_t = crashed[0].t;
     assert!(
-        commands
+        sim.commands()
             .iter()
-            .any(|(t, c)| *t < crash_t && c.speed_mm_s != 0),
+            .any(|(t, c)| *t <= crash_t && c.speed_mm_s != 0),
         "moving before the crash"
     );
-    let stop = commands
-        .iter()
-        .find(|(t, c)| *t >= crash_t - 0.02 && c.speed_mm_s == 0)
-        .expect("a stop after the crash");
+    let stop = command_after(&sim, crash_t, |c| c.speed_mm_s == 0).expect("a stop after the crash");
     assert!(
         stop.0 - crash_t <= 0.1,
-        "{kind:?}: stopped {:.3} s after the crash",
+        "{kind:?}: stopped {:.3} s of simulated time after the crash",
         stop.0 - crash_t
     );
     assert_eq!(of(&events, "base", "restarted").len(), 1);
@@ -97,12 +92,20 @@ fn crash_mid_turn(kind: FaultKind) {
         1,
         "the restarted driver takes the turn up again"
     );
-    let reached: Vec<_> = of(&events, "base", "base_stop")
+    let reached: Vec<&Event> = of(&events, "base", "base_stop")
         .into_iter()
-        .filter(|e| e.get_str("reason") == Some("target_reached"))
+        .filter(|e| {
+            matches!(
+                e.kind,
+                EventKind::BaseStop {
+                    reason: StopReason::TargetReached,
+                    ..
+                }
+            )
+        })
         .collect();
     assert_eq!(reached.len(), 1);
-    assert!(reached[0].wall > crash_t);
+    assert!(reached[0].t > crash_t);
     let (heading, _) = sim.heading_at(sim.clock().now());
     assert!(
         wrap_delta(heading, 180.0).abs() <= 1.0,
@@ -111,12 +114,12 @@ fn crash_mid_turn(kind: FaultKind) {
 }
 
 #[test]
-fn a_driver_killed_mid_turn_stops_the_base_within_100ms_and_finishes_after_its_restart() {
+fn a_driver_killed_mid_turn_stops_the_base_and_finishes_after_its_restart() {
     crash_mid_turn(FaultKind::Kill);
 }
 
 #[test]
-fn a_driver_panicking_mid_turn_stops_the_base_within_100ms_and_finishes_after_its_restart() {
+fn a_driver_panicking_mid_turn_stops_the_base_and_finishes_after_its_restart() {
     crash_mid_turn(FaultKind::Panic);
 }
 
@@ -128,16 +131,14 @@ fn stops_on(fault: SimFault, reason: &str) {
     run.drive(
         Duration::from_secs(5),
         |_, _| {},
-        |ev| ev.iter().any(|e| e.event == "base_stop"),
+        |ev| !stop_reasons(ev).is_empty(),
     );
     wait(&mut run, 0.5);
     let events = run.finish();
-    let stops = of(&events, "base", "base_stop");
     assert_eq!(
-        stops[0].get_str("reason"),
+        stop_reasons(&events).first().map(String::as_str),
         Some(reason),
-        "{fault:?}: {:?}",
-        stops[0].fields
+        "{fault:?}"
     );
     assert!(
         of(&events, "base", "crashed").is_empty(),
@@ -177,17 +178,20 @@ fn garbage_on_the_line_is_skipped_and_the_turn_completes() {
     run.drive(
         Duration::from_secs(6),
         |_, _| {},
-        |ev| ev.iter().any(|e| e.event == "base_stop"),
+        |ev| !stop_reasons(ev).is_empty(),
     );
     let events = run.finish();
-    let garbage: u64 = of(&events, "base", "line_garbage")
+    let garbage: u64 = events
         .iter()
-        .map(|e| e.get_f64("bytes").unwrap() as u64)
+        .filter_map(|e| match e.kind {
+            EventKind::LineGarbage { bytes, .. } => Some(bytes),
+            _ => None,
+        })
         .sum();
     assert!(garbage >= 600, "reported {garbage} bytes of garbage");
     assert!(of(&events, "base", "crashed").is_empty());
     assert_eq!(
-        of(&events, "base", "base_stop")[0].get_str("reason"),
+        stop_reasons(&events).first().map(String::as_str),
         Some("target_reached")
     );
     let (heading, _) = sim.heading_at(sim.clock().now());

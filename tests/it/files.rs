@@ -18,7 +18,7 @@ fn files(dir: &str) -> Vec<PathBuf> {
 fn valid_pipeline_files_check() {
     for dir in ["tests/pipelines/valid", "pipelines"] {
         for f in files(dir) {
-            if let Err(e) = avatar::pipeline::load(&f, avatar::actors::KINDS) {
+            if let Err(e) = avatar::actors::REGISTRY.load(&f) {
                 panic!("{}: {e}", f.display());
             }
         }
@@ -30,7 +30,7 @@ fn invalid_pipeline_files_give_exactly_their_errors() {
     for f in files("tests/pipelines/invalid") {
         let expected = std::fs::read_to_string(f.with_extension("err"))
             .unwrap_or_else(|_| panic!("{} has no .err file", f.display()));
-        let got = match avatar::pipeline::load(Path::new(&f), avatar::actors::KINDS) {
+        let got = match avatar::actors::REGISTRY.load(Path::new(&f)) {
             Ok(_) => panic!("{} was accepted", f.display()),
             Err(e) => e.to_string(),
         };

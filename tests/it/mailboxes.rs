@@ -2,6 +2,7 @@
 //! behind block, nothing is lost.
 
 use crate::support::{Run, meeting_wav, of, parse};
+use avatar::messages::events::EventKind;
 use avatar::pipeline::{FaultKind, FaultSpec};
 use avatar::runtime::Outcome;
 use std::time::Duration;
@@ -60,8 +61,12 @@ fn a_slow_consumer_behind_drop_oldest_stays_bounded_and_counts_its_drops() {
     assert!(peak <= 4, "queue grew to {peak}");
     let reported: u64 = of(&events, "vad", "dropped")
         .iter()
-        .filter(|e| e.get_str("edge") == Some("mic.audio -> vad.audio"))
-        .map(|e| e.get_f64("count").unwrap() as u64)
+        .filter_map(|e| match &e.kind {
+            EventKind::Dropped { edge, count, .. } if edge == "mic.audio -> vad.audio" => {
+                Some(*count)
+            }
+            _ => None,
+        })
         .sum();
     assert_eq!(reported, dropped, "every drop is in the event log");
 }
@@ -75,7 +80,9 @@ fn a_slow_consumer_behind_block_loses_nothing() {
     let edge = run.rt.edge("mic.audio", "vad.audio").unwrap();
     assert_eq!(edge.dropped(), 0);
     run.finish();
-    let (channels, _) = avatar::audio::wav::read_planar(&meeting_wav()).unwrap();
+    let channels = avatar::audio::wav::read_planar(&meeting_wav())
+        .unwrap()
+        .channels;
     let blocks = (channels[0].len() as f64 / 320.0).ceil() as u64;
     let vad = report.iter().find(|r| r.actor == "vad").unwrap();
     let mic = report.iter().find(|r| r.actor == "mic").unwrap();

@@ -59,7 +59,7 @@ fn noises_alone_never_turn_the_robot() {
     let r = run("noise_only.toml", &[]);
     assert_eq!(r.metrics.turns, 0, "{:?}", r.metrics);
     assert!(
-        !r.events.iter().any(|e| e.event == "turn_command"),
+        !r.events.iter().any(|e| e.name() == "turn_command"),
         "a noise produced a turn command"
     );
 }
@@ -89,7 +89,7 @@ fn killing_each_actor_once_still_follows_the_meeting() {
         assert!(
             r.events
                 .iter()
-                .any(|e| e.actor == a && e.event == "restarted"),
+                .any(|e| e.actor == a && e.name() == "restarted"),
             "{a} was not restarted"
         );
     }

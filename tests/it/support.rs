@@ -1,9 +1,10 @@
 //! Shared helpers: a rendered meeting recording, pipeline files, runs with their events.
 
+use avatar::actors::REGISTRY;
 use avatar::audio::geometry::ArrayGeometry;
 use avatar::bench::audio::ArrayPose;
-use avatar::pipeline::{self, PipelineSpec, SourceText};
-use avatar::runtime::events::Event;
+use avatar::messages::events::{Event, EventKind};
+use avatar::pipeline::{PipelineSpec, SourceText};
 use avatar::runtime::{Env, Outcome, Runtime};
 use avatar::sim::room::Room;
 use std::path::{Path, PathBuf};
@@ -140,7 +141,8 @@ to = "base.turn"
 pub const ACTORS: [&str; 7] = ["mic", "vad", "tdoa", "clusterer", "rules", "fsm", "base"];
 
 pub fn parse(text: &str) -> PipelineSpec {
-    pipeline::parse(&SourceText::new("test.toml", text), avatar::actors::KINDS)
+    REGISTRY
+        .parse(&SourceText::new("test.toml", text))
         .unwrap_or_else(|e| panic!("{e}"))
 }
 
@@ -153,7 +155,7 @@ pub struct Run {
 
 impl Run {
     pub fn start(spec: PipelineSpec, faults: Vec<avatar::pipeline::FaultSpec>) -> Run {
-        Run::start_in(spec, faults, Arc::new(Env::new()))
+        Run::start_in(spec, faults, env_with_sim_base().0)
     }
 
     pub fn start_in(
@@ -162,7 +164,8 @@ impl Run {
         env: Arc<Env>,
     ) -> Run {
         let rx = env.events.subscribe(100_000);
-        let rt = Runtime::start(spec, env.clone(), faults).unwrap_or_else(|e| panic!("{e}"));
+        let rt =
+            Runtime::start(REGISTRY, spec, env.clone(), faults).unwrap_or_else(|e| panic!("{e}"));
         Run {
             rt,
             rx,
@@ -204,21 +207,55 @@ impl Run {
     }
 }
 
-pub fn of<'a>(events: &'a [Event], actor: &str, kind: &str) -> Vec<&'a Event> {
+/// The first command the simulated base received at or after simulated time `t` that `pred`
+/// accepts. The base logs what it reads every 20 ms of its clock: this waits up to 5 s of wall
+/// time for it (a bound for a stuck test, not a measurement).
+pub fn command_after(
+    sim: &avatar::sim::kobuki::SimKobuki,
+    t: f64,
+    pred: impl Fn(&avatar::base::kobuki::BaseControl) -> bool,
+) -> Option<(f64, avatar::base::kobuki::BaseControl)> {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let found = sim
+            .commands()
+            .into_iter()
+            .find(|(at, c)| *at >= t && pred(c));
+        if found.is_some() || Instant::now() > deadline {
+            return found;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The reason of every `base_stop`, in order, as the log writes it.
+pub fn stop_reasons(events: &[Event]) -> Vec<String> {
     events
         .iter()
-        .filter(|e| e.actor == actor && e.event == kind)
+        .filter_map(|e| match &e.kind {
+            EventKind::BaseStop { reason, .. } => Some(
+                serde_json::to_value(reason)
+                    .unwrap()
+                    .as_str()
+                    .unwrap()
+                    .to_string(),
+            ),
+            _ => None,
+        })
         .collect()
 }
 
-/// An environment whose simulated base the test can watch: its clock is the run's wall clock.
+pub fn of<'a>(events: &'a [Event], actor: &str, kind: &str) -> Vec<&'a Event> {
+    events
+        .iter()
+        .filter(|e| e.actor == actor && e.name() == kind)
+        .collect()
+}
+
+/// An environment whose simulated base (`port = "sim"`) the test can watch, on the real-time
+/// clock.
 pub fn env_with_sim_base() -> (Arc<Env>, Arc<avatar::sim::kobuki::SimKobuki>) {
-    use avatar::sim::{clock::SimClock, kobuki::SimKobuki};
-    let env = Arc::new(Env::new());
-    let clock = SimClock::starting_at(env.events.started(), 1.0);
-    let sim = Arc::new(SimKobuki::start(Default::default(), clock).unwrap());
-    env.provide(avatar::base::link::SIM_KOBUKI, sim.clone());
-    (env, sim)
+    avatar::sim::kobuki::standalone().unwrap()
 }
 
 /// `pipelines/meeting.toml` started in the simulated meeting of `scenario` (a file of
@@ -229,14 +266,14 @@ pub fn sim_meeting(
 ) -> (Run, Arc<avatar::sim::world::World>) {
     use avatar::sim::{scenario::Scenario, world::World};
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let spec = pipeline::load(&root.join("pipelines/meeting.toml"), avatar::actors::KINDS)
+    let spec = REGISTRY
+        .load(&root.join("pipelines/meeting.toml"))
         .unwrap_or_else(|e| panic!("{e}"));
     let scenario = Scenario::load(&root.join("fixtures/scenarios").join(scenario))
         .unwrap_or_else(|e| panic!("{e}"));
     let geometry = ArrayGeometry::preset("respeaker4").unwrap();
     let world = Arc::new(World::build(scenario, &geometry, 1.0).unwrap());
-    let env = Arc::new(Env::new());
-    world.install(&env);
+    let env = world.env();
     (Run::start_in(spec, faults, env), world)
 }
 

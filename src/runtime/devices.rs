@@ -1,0 +1,54 @@
+//! Devices a run's environment provides in place of hardware, behind one typed interface.
+//!
+//! An actor whose file says `source = "sim"` (or `port = "sim"`) asks the [`Env`](super::Env)
+//! for the provided device of its role: the microphones, the camera, the base's serial port.
+//! Whoever starts the run installs a [`ProvidedDevices`] (the simulated meeting does), so robot
+//! code never knows what provides them, as ros2_control's controllers never know whether their
+//! hardware component is real or a mock.
+
+use super::behavior::SourceSender;
+use std::thread::JoinHandle;
+
+/// Why a provided device is not there.
+#[derive(Debug, thiserror::Error)]
+pub enum DeviceError {
+    #[error(
+        "{role} = \"sim\" needs a simulated meeting, and this run has none (give `avatar run` a --scenario, or use `avatar demo` / `avatar eval`)"
+    )]
+    NoneProvided { role: &'static str },
+    #[error("the simulated meeting provides no {role}")]
+    NotProvided { role: &'static str },
+    #[error("the provided {role} failed to start: {message}")]
+    Failed { role: &'static str, message: String },
+}
+
+pub trait ProvidedDevices: Send + Sync {
+    /// Starts a thread that delivers the microphones' audio in blocks of `block_s`, stamped with
+    /// the provided clock, from its current time on.
+    fn spawn_microphones(
+        &self,
+        _block_s: f64,
+        _sender: SourceSender,
+    ) -> Result<JoinHandle<()>, DeviceError> {
+        Err(DeviceError::NotProvided {
+            role: "microphones",
+        })
+    }
+
+    /// Starts a thread that delivers camera frames at `fps`.
+    fn spawn_camera(
+        &self,
+        _fps: f64,
+        _sender: SourceSender,
+    ) -> Result<JoinHandle<()>, DeviceError> {
+        Err(DeviceError::NotProvided { role: "camera" })
+    }
+
+    /// The path of the serial port the base answers on.
+    fn base_port(&self) -> Result<String, DeviceError> {
+        Err(DeviceError::NotProvided { role: "base" })
+    }
+
+    /// The provided devices' clock, seconds: every capture time of the run is on it.
+    fn now(&self) -> f64;
+}
