@@ -91,6 +91,8 @@ pub struct Edge {
     pub counters: EdgeCounters,
     consumer: Arc<Mailbox>,
     shutdown: Arc<AtomicBool>,
+    /// Replaced by a rewired edge: a sender still waiting here gives up.
+    retired: AtomicBool,
 }
 
 impl Edge {
@@ -111,6 +113,7 @@ impl Edge {
             counters: EdgeCounters::default(),
             consumer,
             shutdown,
+            retired: AtomicBool::new(false),
         }
     }
 
@@ -162,6 +165,7 @@ impl Edge {
                 Err(e)
                     if e.is_timeout()
                         && !self.shutdown.load(Ordering::Acquire)
+                        && !self.retired.load(Ordering::Acquire)
                         && !cancel.load(Ordering::Acquire) =>
                 {
                     // Wake again in case the consumer restarted while we waited.
@@ -194,10 +198,12 @@ impl Edge {
         self.counters.dropped.load(Ordering::Relaxed)
     }
 
-    /// Moves what is queued here into `to` (a rewired replacement), oldest first. Never waits:
-    /// the controller rewires while the consumer may be stopped, so nobody would make room.
-    /// What does not fit a smaller `block` edge is dropped, newest first, and counted.
+    /// Moves what is queued here into `to` (a rewired replacement), oldest first, and retires
+    /// this edge. Never waits: the controller rewires while the consumer may be stopped, so
+    /// nobody would make room. What does not fit a smaller `block` edge is dropped, newest
+    /// first, and counted; a sender still blocked here gives up, its message counted as dropped.
     pub fn transfer_into(&self, to: &Edge) {
+        self.retired.store(true, Ordering::Release);
         while let Some(m) = self.try_pop() {
             match to.policy {
                 OverflowPolicy::Block => {

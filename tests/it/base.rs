@@ -4,7 +4,7 @@
 use crate::support::{Run, command_after, env_with_sim_base, of, parse, stop_reasons};
 use avatar::angles::wrap_delta;
 use avatar::base::drive::DriveConfig;
-use avatar::messages::events::{Event, EventKind};
+use avatar::messages::events::{Event, EventKind, MotorStopCause};
 use avatar::messages::{Message, StopReason, TurnCommand, TurnReason};
 use avatar::pipeline::{FaultKind, FaultSpec};
 use avatar::sim::kobuki::{SimFault, SimKobuki};
@@ -199,4 +199,93 @@ fn garbage_on_the_line_is_skipped_and_the_turn_completes() {
         wrap_delta(heading, 120.0).abs() <= 1.0,
         "ended at {heading}"
     );
+}
+
+/// The robot turning toward the first speaker of a simulated meeting, its driver stalled
+/// mid-turn: the runtime's watchdog, not the driver, stops the base.
+#[test]
+fn a_driver_stalled_mid_turn_is_stopped_by_the_watchdog_within_its_dead_link_time() {
+    let _alone = crate::support::whole_pipeline_alone();
+    let (mut run, world) = crate::support::sim_meeting("one_speaker_behind.toml", Vec::new());
+    world.start();
+    // Until the base turns fast toward ben (the scenario's 200°, 180° from the start heading).
+    run.drive(
+        Duration::from_secs(30),
+        |_, _| {},
+        |ev| {
+            ev.iter().any(
+                |e| matches!(e.kind, EventKind::Heading { rate_dps, .. } if rate_dps.abs() > 40.0),
+            )
+        },
+    );
+    let stall_s = 2.0;
+    assert!(
+        run.rt
+            .inject("base", FaultKind::Stall(Duration::from_secs_f64(stall_s)))
+    );
+    let injected = world.clock.now();
+    // Until the stall is over and the driver has finished the turn.
+    run.drive(
+        Duration::from_secs(30),
+        |_, _| {},
+        |ev| stop_reasons(ev).iter().any(|r| r == "target_reached"),
+    );
+    let events = run.finish();
+    let dead_link_s = DriveConfig::default().dead_link_s;
+    let commands = world.kobuki.commands();
+    // The watchdog's zero speed: the first stop after the fault; the driver's last command
+    // before it is when its stalled handler began (within a 20 ms step of the base's clock).
+    let zero = commands
+        .iter()
+        .position(|(t, c)| *t >= injected && c.speed_mm_s == 0)
+        .expect("a stop while the driver was stalled");
+    let last_moving = commands[..zero]
+        .iter()
+        .rposition(|(_, c)| c.speed_mm_s != 0)
+        .expect("moving before the stall");
+    let (t_zero, t_last) = (commands[zero].0, commands[last_moving].0);
+    assert!(
+        t_zero - t_last <= dead_link_s + 0.02 + 1e-6,
+        "zero speed {:.3} s of simulated time after the driver's last command",
+        t_zero - t_last
+    );
+    assert!(
+        t_zero < injected + stall_s,
+        "the stop came during the stall, not after it"
+    );
+    let watchdog: Vec<&Event> = events
+        .iter()
+        .filter(|e| {
+            e.actor == "base"
+                && e.kind
+                    == EventKind::MotorsStopped {
+                        why: MotorStopCause::Watchdog,
+                    }
+        })
+        .collect();
+    assert_eq!(watchdog.len(), 1, "one watchdog stop");
+    // Stopped within a few degrees of where it was, and the turn ends on its target.
+    let (at_stop, _) = world.kobuki.heading_at(t_zero);
+    let (at_stall_end, _) = world.kobuki.heading_at(injected + stall_s - 0.05);
+    // What braking from the top spin rate at the simulated motors' 6 rad/s² takes, and a little.
+    let braking_deg = 90.0_f64.powi(2) / (2.0 * 6.0_f64.to_degrees()) + 3.0;
+    assert!(
+        wrap_delta(at_stall_end, at_stop).abs() < braking_deg,
+        "drifted from {at_stop:.1}° to {at_stall_end:.1}° while stalled"
+    );
+    let target = events
+        .iter()
+        .rev()
+        .find_map(|e| match e.kind {
+            EventKind::BaseTurn { target_deg, .. } => Some(target_deg),
+            _ => None,
+        })
+        .unwrap();
+    let (end, _) = world.kobuki.heading_at(world.clock.now());
+    assert!(
+        wrap_delta(world.scenario.room_azimuth(end), target).abs() <= 2.0,
+        "ended at {:.1}°, target {target:.1}°",
+        world.scenario.room_azimuth(end)
+    );
+    assert!(of(&events, "base", "crashed").is_empty());
 }

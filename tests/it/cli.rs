@@ -175,3 +175,185 @@ fn run_reloads_an_edited_file_restarting_only_what_changed() {
     assert!((8.0..=11.0).contains(&before), "before: {before}/s");
     assert!((1.0..=3.0).contains(&after), "after: {after}/s");
 }
+
+#[test]
+fn doa_takes_mic_positions_that_start_with_a_minus() {
+    let wav = meeting_wav();
+    // The respeaker4 preset written out: mic 0 sits at negative x.
+    let mics = "-0.0406,0,0;0,0.0406,0;0.0406,0,0;0,-0.0406,0";
+    let explicit = avatar(&["doa", wav.to_str().unwrap(), "--json", "--mics", mics]);
+    assert!(explicit.status.success(), "{}", stderr(&explicit));
+    let preset = avatar(&["doa", wav.to_str().unwrap(), "--json"]);
+    assert_eq!(
+        String::from_utf8_lossy(&explicit.stdout),
+        String::from_utf8_lossy(&preset.stdout),
+        "the preset and its positions written out give the same windows"
+    );
+}
+
+#[test]
+fn a_wav_cut_off_mid_recording_gives_its_windows_and_one_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let cut = dir.path().join("cut.wav");
+    let whole = std::fs::read(meeting_wav()).unwrap();
+    // The header (up to the data chunk's 8-byte head) and 3 s of 4-channel f32 audio, plus
+    // half a frame; the header still promises 12 s.
+    let data = whole.windows(4).position(|w| w == b"data").unwrap() + 8;
+    let keep = data + 3 * 16_000 * 16 + 8;
+    std::fs::write(&cut, &whole[..keep]).unwrap();
+    let o = avatar(&["doa", cut.to_str().unwrap(), "--json", "--window-ms", "500"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let windows = String::from_utf8_lossy(&o.stdout).lines().count();
+    assert_eq!(windows, 6, "3 s in 500 ms windows");
+    let err = stderr(&o);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("warning")
+            && err.contains("cut.wav")
+            && err.contains("promises 192000 frames, it holds 48000"),
+        "{err}"
+    );
+}
+
+#[test]
+fn the_default_pipeline_run_the_plain_way_runs_in_the_demo_meeting() {
+    let dir = tempfile::tempdir().unwrap();
+    let events = dir.path().join("events.jsonl");
+    let o = avatar(&[
+        "run",
+        "pipelines/meeting.toml",
+        "--duration",
+        "4",
+        "--events",
+        events.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = std::fs::read_to_string(&events).unwrap();
+    let heard = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|e| e["event"] == "voice_segment")
+        .count();
+    assert!(heard > 0, "the demo meeting's first speaker was heard");
+}
+
+/// `avatar run` on a copy of the chain pipeline in `dir`; returns the child and its files.
+fn run_chain(
+    dir: &std::path::Path,
+    text: &str,
+    extra: &[&str],
+) -> (std::process::Child, std::path::PathBuf) {
+    let file = dir.join("p.toml");
+    let events = dir.join("events.jsonl");
+    std::fs::write(&file, text).unwrap();
+    let mut args = vec![
+        "run".to_string(),
+        file.display().to_string(),
+        "--events".into(),
+        events.display().to_string(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let child = Command::new(env!("CARGO_BIN_EXE_avatar"))
+        .args(&args)
+        .env("RUST_LOG", "off")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    (child, events)
+}
+
+fn read_log(events: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(events)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+/// Waits (up to 30 s, a bound for a stuck test) until the log holds an event `pred` accepts.
+fn wait_for(events: &std::path::Path, pred: impl Fn(&serde_json::Value) -> bool) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while !read_log(events).iter().any(&pred) {
+        assert!(std::time::Instant::now() < deadline, "gave up waiting");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn a_reload_whose_new_instance_cannot_start_escalates_and_exits_3_with_the_base_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("not-audio.wav");
+    std::fs::write(&junk, b"this file is not a recording").unwrap();
+    let text = chain(
+        &meeting_wav(),
+        "[supervisor]\nmax_restarts = 3\nwithin_s = 10.0",
+    );
+    let (child, events) = run_chain(dir.path(), &text, &["--duration", "30"]);
+    wait_for(&events, |e| e["event"] == "heading");
+    // Valid (the file exists), but the rebuilt microphone cannot read it.
+    let edited = text.replace(
+        &meeting_wav().display().to_string(),
+        &junk.display().to_string(),
+    );
+    std::fs::write(dir.path().join("p.toml"), edited).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let log = read_log(&events);
+    let at = |pred: &dyn Fn(&serde_json::Value) -> bool| log.iter().position(pred);
+    let crashes = log
+        .iter()
+        .filter(|e| {
+            e["event"] == "crashed"
+                && e["actor"] == "mic"
+                && e["reason"].as_str().unwrap().contains("could not start")
+        })
+        .count();
+    assert_eq!(
+        crashes, 4,
+        "each failed rebuild is a crash, the fourth escalates"
+    );
+    let escalated = at(&|e| e["event"] == "escalated").expect("escalated");
+    let stopped =
+        at(&|e| e["event"] == "motors_stopped" && e["why"] == "escalation").expect("base stopped");
+    assert!(
+        stopped < escalated,
+        "the base is stopped before the run ends"
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("escalated"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn sigterm_stops_the_base_and_ends_the_run_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (child, events) = run_chain(
+        dir.path(),
+        &chain(&meeting_wav(), ""),
+        &["--duration", "30"],
+    );
+    // The first speaker, at 60°, is turned to.
+    wait_for(&events, |e| e["event"] == "base_turn");
+    // SAFETY: kill only sends a signal to the child we started.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let log = read_log(&events);
+    assert!(
+        log.iter()
+            .any(|e| e["event"] == "motors_stopped" && e["why"] == "shutdown"),
+        "the base was stopped on the way out"
+    );
+    assert_eq!(log.last().unwrap()["event"], "stopped");
+}

@@ -92,3 +92,36 @@ fn a_slow_consumer_behind_block_loses_nothing() {
         "every block of the file reached the VAD"
     );
 }
+
+#[test]
+fn shrinking_a_block_edge_while_its_consumer_is_down_does_not_hang() {
+    let text = mic_to_vad("realtime", "block", 32)
+        .replace("kind = \"vad\"", "kind = \"vad\"\nrestart = \"temporary\"");
+    let kill = vec![FaultSpec {
+        actor: "vad".into(),
+        at_s: 0.3,
+        kind: FaultKind::Kill,
+    }];
+    let mut run = Run::start(parse(&text), kill);
+    // The VAD stays down; in 2 s its queue fills (32 blocks of 20 ms) and the mic waits on it.
+    run.drive(Duration::from_secs(2), |_, _| {}, |_| false);
+    assert!(!run.rt.is_up("vad"));
+    let edge = run.rt.edge("mic.audio", "vad.audio").unwrap();
+    assert_eq!(edge.len(), 32, "the queue is full");
+    let plan = run
+        .rt
+        .reload(parse(&text.replace("capacity = 32", "capacity = 1")));
+    assert_eq!(
+        plan.edges_rewired,
+        vec!["mic.audio -> vad.audio".to_string()]
+    );
+    let edge = run.rt.edge("mic.audio", "vad.audio").unwrap();
+    assert_eq!(edge.capacity, 1);
+    assert_eq!(
+        edge.dropped(),
+        31,
+        "what did not fit was dropped and counted"
+    );
+    let events = run.finish();
+    assert_eq!(of(&events, "vad", "left_down").len(), 1);
+}

@@ -4,6 +4,7 @@
 mod base;
 mod cli;
 mod files;
+mod layout;
 mod mailboxes;
 mod meeting;
 mod supervision;

@@ -2,8 +2,8 @@
 //! base first and ends the run.
 
 use crate::support::{
-    ACTORS, Run, chain, command_after, env_with_sim_base, meeting_wav, of, parse, sim_meeting,
-    whole_pipeline_alone,
+    ACTORS, Run, chain, command_after, env_with_sim_base, left_still, meeting_wav, of, parse,
+    sim_meeting, whole_pipeline_alone,
 };
 use avatar::messages::events::{Event, EventKind, MotorStopCause};
 use avatar::messages::{Message, TurnCommand, TurnReason};
@@ -229,11 +229,7 @@ fn too_many_crashes_escalate_stop_the_base_first_and_end_the_run() {
         command_after(&sim, last_moving_t, |c| c.speed_mm_s == 0).is_some(),
         "a stop after the last motion"
     );
-    let (_, model) = sim.model();
-    assert_eq!(
-        model.command_dps, 0.0,
-        "the base was left commanded to move"
-    );
+    assert!(left_still(&sim), "the base was left commanded to move");
 }
 
 #[test]
@@ -257,4 +253,131 @@ fn data_never_goes_through_do_send() {
     assert!(
         clippy.contains("actix::Addr::do_send") && clippy.contains("actix::Recipient::do_send")
     );
+}
+
+/// Builds of the `built_once` kind so far: the first succeeds, every rebuild fails.
+static BUILDS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+struct Idle;
+
+impl avatar::runtime::behavior::Behavior for Idle {
+    fn handle(
+        &mut self,
+        _: Message,
+        _: &mut avatar::runtime::behavior::Outbox<'_>,
+    ) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+fn build_once(
+    _: &avatar::pipeline::ActorSpec,
+) -> Result<Box<dyn avatar::runtime::behavior::Behavior>, String> {
+    match BUILDS.fetch_add(1, std::sync::atomic::Ordering::SeqCst) {
+        0 => Ok(Box::new(Idle)),
+        _ => Err("its model file is gone".into()),
+    }
+}
+
+static ONCE_AND_BASE: [avatar::runtime::ActorKind; 2] = [
+    avatar::runtime::ActorKind {
+        spec: avatar::pipeline::KindSpec {
+            name: "built_once",
+            summary: "an actor that cannot be rebuilt",
+            inputs: &[],
+            outputs: &[],
+            rate: None,
+            parse: |_, _| Some(std::sync::Arc::new(())),
+        },
+        build: build_once,
+    },
+    avatar::actors::base_driver::KIND,
+];
+
+#[test]
+fn a_rebuild_that_fails_is_a_crash_and_escalates_with_the_base_stopped() {
+    let registry = avatar::runtime::Registry::new(&ONCE_AND_BASE);
+    let text = "[supervisor]\nmax_restarts = 2\nwithin_s = 10.0\n\n[actor.once]\nkind = \"built_once\"\n\n[actor.base]\nkind = \"base_driver\"\n[actor.base.params]\nport = \"sim\"\n";
+    let spec = registry
+        .parse(&avatar::pipeline::SourceText::new("once.toml", text))
+        .unwrap();
+    let (env, sim) = env_with_sim_base();
+    let mut run = Run::start_with(registry, spec, Vec::new(), env);
+    run.drive(
+        Duration::from_secs(5),
+        |_, _| {},
+        |ev| ev.iter().any(|e| e.name() == "heading"),
+    );
+    assert!(run.rt.deliver(
+        "base",
+        Message::Turn(TurnCommand {
+            t: 0.0,
+            target_room_deg: 180.0,
+            reason: TurnReason::Speaker
+        })
+    ));
+    run.drive(
+        Duration::from_secs(5),
+        |_, _| {},
+        |ev| {
+            ev.iter()
+                .any(|e| matches!(e.kind, EventKind::Heading { rate_dps, .. } if rate_dps > 20.0))
+        },
+    );
+    assert!(run.rt.inject("once", FaultKind::Kill));
+    let outcome = run.drive(Duration::from_secs(10), |_, _| {}, |_| false);
+    assert!(
+        matches!(&outcome, Some(Outcome::Escalated(m)) if m.contains("\"once\"")),
+        "{outcome:?}"
+    );
+    let events = run.finish();
+    let failed_builds = of(&events, "once", "crashed")
+        .iter()
+        .filter(|e| matches!(&e.kind, EventKind::Crashed { reason } if reason.contains("could not start: its model file is gone")))
+        .count();
+    assert_eq!(
+        failed_builds, 2,
+        "the kill, then two rebuilds that fail; the second escalates"
+    );
+    assert!(events.iter().any(|e| e.kind
+        == EventKind::MotorsStopped {
+            why: MotorStopCause::Escalation
+        }));
+    assert!(left_still(&sim), "the base was left commanded to move");
+}
+
+#[test]
+fn command_line_faults_still_fire_after_a_reload() {
+    let text = chain(&meeting_wav(), "");
+    let fault = FaultSpec {
+        actor: "vad".into(),
+        at_s: 2.5,
+        kind: FaultKind::Kill,
+    };
+    let mut run = Run::start(parse(&text), vec![fault]);
+    let edited = parse(&text.replace(
+        "kind = \"rule_gate\"",
+        "kind = \"rule_gate\"\n[actor.rules.params]\ngap_s = 3.0",
+    ));
+    let mut reloaded_at = None;
+    run.drive(
+        Duration::from_secs(15),
+        |e, rt| {
+            if e.t > 1.0 && reloaded_at.is_none() {
+                reloaded_at = Some(e.t);
+                let plan = rt.reload(edited.clone());
+                assert_eq!(plan.changed, vec!["rules".to_string()]);
+            }
+        },
+        |ev| {
+            ev.iter()
+                .any(|e| e.actor == "vad" && e.name() == "restarted")
+        },
+    );
+    let events = run.finish();
+    let reloaded_at = reloaded_at.unwrap();
+    let fault = of(&events, "vad", "fault");
+    assert_eq!(fault.len(), 1, "the --fault fired once");
+    assert!(fault[0].t >= 2.5 && fault[0].t > reloaded_at);
+    assert_eq!(of(&events, "vad", "crashed").len(), 1);
 }

@@ -163,9 +163,19 @@ impl Run {
         faults: Vec<avatar::pipeline::FaultSpec>,
         env: Arc<Env>,
     ) -> Run {
+        Run::start_with(REGISTRY, spec, faults, env)
+    }
+
+    /// As [`Run::start_in`], with the actor kinds of `registry`.
+    pub fn start_with(
+        registry: avatar::runtime::Registry,
+        spec: PipelineSpec,
+        faults: Vec<avatar::pipeline::FaultSpec>,
+        env: Arc<Env>,
+    ) -> Run {
         let rx = env.events.subscribe(100_000);
         let rt =
-            Runtime::start(REGISTRY, spec, env.clone(), faults).unwrap_or_else(|e| panic!("{e}"));
+            Runtime::start(registry, spec, env.clone(), faults).unwrap_or_else(|e| panic!("{e}"));
         Run {
             rt,
             rx,
@@ -223,6 +233,25 @@ pub fn command_after(
             .find(|(at, c)| *at >= t && pred(c));
         if found.is_some() || Instant::now() > deadline {
             return found;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Whether the simulated base ends up told to stand still: its last command read is a zero
+/// speed, and its model took it. Waits up to 5 s of wall time for the base to read its line.
+pub fn left_still(sim: &avatar::sim::kobuki::SimKobuki) -> bool {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let last_is_zero = sim
+            .commands()
+            .last()
+            .is_some_and(|(_, c)| c.speed_mm_s == 0);
+        if last_is_zero && sim.model().1.command_dps == 0.0 {
+            return true;
+        }
+        if Instant::now() > deadline {
+            return false;
         }
         std::thread::sleep(Duration::from_millis(5));
     }
