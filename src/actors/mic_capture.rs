@@ -3,8 +3,10 @@
 //! A capture thread reads blocks of `sample_rate / rate_hz` frames, keeps the channels that are
 //! microphones (in array order), and hands [`AudioFrame`]s to the actor through a bounded source
 //! channel; the actor only forwards them. ALSA overruns are recovered, counted and reported as
-//! `overrun` events, never fatal. Timestamps: a file's are sample counts; a live device's are the
-//! run clock at the end of the read, minus the block and the device's delay.
+//! `overrun` events, never fatal. Timestamps: a file's are sample counts; a live device's are
+//! sample counts too, anchored to the run clock by the first read (the clock at the end of the
+//! read, minus the block and the device's delay), so consecutive blocks abut exactly as the DOA
+//! needs; an overrun, or the two clocks drifting apart, anchors them again ([`SampleClock`]).
 
 use crate::messages::events::EventKind;
 use crate::messages::{AudioFrame, Message, MessageKind};
@@ -361,6 +363,49 @@ fn spawn_wav(
         .map_err(|e| format!("cannot start the capture thread: {e}"))
 }
 
+/// How far a device's sample count may drift from the run clock before it is anchored again.
+const MAX_CLOCK_DRIFT_S: f64 = 0.05;
+
+/// Capture times of a live device's blocks, by sample count from an anchor on the run clock.
+/// Each read's own clock reading jitters by the scheduler's latency; the samples do not.
+#[derive(Debug)]
+struct SampleClock {
+    rate: f64,
+    anchor: Option<f64>,
+    frames: u64,
+}
+
+impl SampleClock {
+    fn new(rate: f64) -> Self {
+        SampleClock {
+            rate,
+            anchor: None,
+            frames: 0,
+        }
+    }
+
+    /// The capture time of a block of `n` frames whose first frame the run clock dates at
+    /// `clock_t`.
+    fn stamp(&mut self, clock_t: f64, n: usize) -> f64 {
+        let counted = self.anchor.map(|a| a + self.frames as f64 / self.rate);
+        let t = match counted {
+            Some(c) if (c - clock_t).abs() <= MAX_CLOCK_DRIFT_S => c,
+            _ => {
+                self.anchor = Some(clock_t);
+                self.frames = 0;
+                clock_t
+            }
+        };
+        self.frames += n as u64;
+        t
+    }
+
+    /// Samples were lost (an overrun): the next block is anchored afresh.
+    fn lost_samples(&mut self) {
+        self.anchor = None;
+    }
+}
+
 fn spawn_alsa(
     cfg: AlsaConfig,
     block_s: f64,
@@ -412,6 +457,7 @@ fn spawn_alsa(
             let mut raw16 = vec![0i16; block * channels];
             let mut raw32 = vec![0i32; block * channels];
             let mut floats = vec![0f32; block * channels];
+            let mut clock = SampleClock::new(rate);
             let mut cpu_mark = thread_cpu_time();
             while !sender.is_closed() {
                 let read = match cfg.format {
@@ -435,7 +481,7 @@ fn spawn_alsa(
                 match read {
                     Ok(n) if n > 0 => {
                         let delay = pcm.delay().unwrap_or(0).max(0) as f64;
-                        let t = env.now() - (n as f64 + delay) / rate;
+                        let t = clock.stamp(env.now() - (n as f64 + delay) / rate, n);
                         let now = thread_cpu_time();
                         sender.add_cpu(now.saturating_sub(cpu_mark));
                         cpu_mark = now;
@@ -455,6 +501,7 @@ fn spawn_alsa(
                         if e.errno() == libc::EPIPE {
                             overruns.fetch_add(1, Ordering::Relaxed);
                         }
+                        clock.lost_samples();
                         if let Err(e) = pcm.try_recover(e, true) {
                             sender.fail(format!("ALSA device \"{}\" failed: {e}", cfg.device));
                             return;
@@ -469,6 +516,28 @@ fn spawn_alsa(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn live_blocks_abut_by_sample_count_whatever_the_clock_readings_jitter() {
+        let mut c = SampleClock::new(16_000.0);
+        // 20 ms blocks read late by 0-9 ms each.
+        let jitter = [0.004, 0.009, 0.0, 0.006, 0.002];
+        let stamps: Vec<f64> = (0..5)
+            .map(|k| c.stamp(10.0 + 0.02 * k as f64 + jitter[k], 320))
+            .collect();
+        for (k, t) in stamps.iter().enumerate() {
+            assert!(
+                (t - (10.004 + 0.02 * k as f64)).abs() < 1e-9,
+                "block {k}: {t}"
+            );
+        }
+        // The device's clock 60 ms away from the run's: anchored again.
+        assert_eq!(c.stamp(10.16 + 0.06, 320), 10.22);
+        // An overrun lost samples: the next block starts a new anchor.
+        c.lost_samples();
+        assert_eq!(c.stamp(11.0, 320), 11.0);
+        assert!((c.stamp(11.02, 320) - 11.02).abs() < 1e-9);
+    }
 
     #[test]
     fn planar_picks_the_mic_channels_in_array_order() {
