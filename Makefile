@@ -15,8 +15,9 @@ lint:
 test: setup lint
 	cargo test --quiet
 
+# The benches print their figures and write them into docs/benchmarks.md.
 bench: setup
-	cargo run --release --quiet -- bench audio
-	cargo run --release --quiet -- bench base
-	cargo run --release --quiet -- bench vision
-	cargo run --release --quiet -- bench pipeline
+	cargo run --release --quiet -- bench --markdown docs/benchmarks.md audio
+	cargo run --release --quiet -- bench --markdown docs/benchmarks.md base
+	cargo run --release --quiet -- bench --markdown docs/benchmarks.md vision
+	cargo run --release --quiet -- bench --markdown docs/benchmarks.md pipeline

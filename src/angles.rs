@@ -1,4 +1,4 @@
-//! Circular arithmetic on degrees (DESIGN.md section 1): angles in [0, 360), rotations as signed
+//! Circular arithmetic on degrees (docs/design.md section 1): angles in [0, 360), rotations as signed
 //! shortest deltas in (-180, 180], means as circular means. Never average raw degrees.
 
 /// An angle in [0, 360).

@@ -105,6 +105,10 @@ enum Command {
     },
     /// Measure: DOA accuracy, VAD rates, CPU and latency (see README for the figures).
     Bench {
+        /// Also write the figures into this markdown file (docs/benchmarks.md), replacing the
+        /// bench's own section and keeping everything else.
+        #[arg(long, global = true)]
+        markdown: Option<PathBuf>,
         #[command(subcommand)]
         what: BenchWhat,
     },
@@ -222,7 +226,7 @@ fn main() -> ExitCode {
         ),
         Command::Check { file } => check(&file),
         Command::Base { port, action } => base(&port, action),
-        Command::Bench { what } => bench(what),
+        Command::Bench { markdown, what } => bench(what, markdown.as_deref()),
         Command::Faces {
             path,
             model,
@@ -500,19 +504,34 @@ fn doa(
     Ok(ExitCode::SUCCESS)
 }
 
-fn bench(what: BenchWhat) -> Result<ExitCode, Failure> {
-    let report = match what {
-        BenchWhat::Audio { placements, seed } => {
-            avatar::bench::audio::run(&avatar::bench::audio::Options { placements, seed })
-        }
-        BenchWhat::Base => avatar::bench::base::run(),
-        BenchWhat::Vision => avatar::bench::vision::run(),
-        BenchWhat::Pipeline { pipeline, scenario } => {
-            avatar::bench::pipeline::run(&pipeline, &scenario)
-        }
-    }
-    .map_err(Failure)?;
+fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> {
+    let (name, report) = match what {
+        BenchWhat::Audio { placements, seed } => (
+            "audio",
+            avatar::bench::audio::run(&avatar::bench::audio::Options { placements, seed }),
+        ),
+        BenchWhat::Base => ("base", avatar::bench::base::run()),
+        BenchWhat::Vision => ("vision", avatar::bench::vision::run()),
+        BenchWhat::Pipeline { pipeline, scenario } => (
+            "pipeline",
+            avatar::bench::pipeline::run(&pipeline, &scenario),
+        ),
+    };
+    let report = report.map_err(Failure)?;
     print!("{report}");
+    if let Some(path) = markdown {
+        let text = match std::fs::read_to_string(path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(Failure(format!("{}: {e}", path.display()))),
+        };
+        let measured = format!(
+            "measured on this machine ({} cores), release build, one run (the git log dates it)",
+            std::thread::available_parallelism().map_or(0, |n| n.get())
+        );
+        let text = avatar::bench::replace_section(&text, name, &measured, &report);
+        std::fs::write(path, text).map_err(|e| Failure(format!("{}: {e}", path.display())))?;
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -53,7 +53,7 @@ pub const KIND: ActorKind = ActorKind {
     build,
 };
 
-/// The spin rate above which the Kobuki's gyro loses accuracy (DESIGN.md section 2).
+/// The spin rate above which the Kobuki's gyro loses accuracy (docs/design.md section 2).
 const GYRO_LIMIT_DPS: f64 = 110.0;
 
 #[derive(Clone, Debug)]

@@ -1,4 +1,4 @@
-//! Online clustering of DOAs in the room frame (Rascon et al. 2015, DESIGN.md section 4).
+//! Online clustering of DOAs in the room frame (Rascon et al. 2015, docs/design.md section 4).
 //!
 //! A new DOA joins the nearest cluster whose circular mean is within `radius_deg`, and the mean
 //! is updated; otherwise it starts a cluster. Members older than `forget_s` fade out, and a

@@ -1,4 +1,4 @@
-//! The state model S(θ1, f1, θ2, f2, θ3, f3, θ4, f4) of the paper's Algorithm 1, as DESIGN.md
+//! The state model S(θ1, f1, θ2, f2, θ3, f3, θ4, f4) of the paper's Algorithm 1, as docs/design.md
 //! section 5 reads it. Pure: inputs carry capture times; outputs are transitions.
 //!
 //! A qualified DOA always wins: a speaker validates θ1 (f1 = 1), a neutral direction or a group

@@ -1,4 +1,4 @@
-//! The paper's four rules, as DESIGN.md section 4 reads them: which DOAs qualify for a turn, and
+//! The paper's four rules, as docs/design.md section 4 reads them: which DOAs qualify for a turn, and
 //! to where. Pure: decisions depend only on the DOAs' capture times and directions.
 //!
 //! For each DOA `d` (room frame), against the last one heard `p` and the current attention

@@ -1,7 +1,7 @@
 //! Microphone array geometry: mic positions in the robot frame (metres, x forward, y left).
 //!
 //! The geometry is data from the pipeline file or the command line, never a constant in the
-//! DSP: [`ArrayGeometry::preset`] knows the ReSpeaker 4-mic layout of DESIGN.md section 2, and
+//! DSP: [`ArrayGeometry::preset`] knows the ReSpeaker 4-mic layout of docs/design.md section 2, and
 //! [`ArrayGeometry::parse_mics`] reads `"x,y,z;x,y,z;..."`.
 
 pub const SPEED_OF_SOUND: f64 = 343.0;

@@ -1,4 +1,4 @@
-//! When to estimate a direction, over which audio, and in which frame (DESIGN.md section 4).
+//! When to estimate a direction, over which audio, and in which frame (docs/design.md section 4).
 //!
 //! [`TdoaCore`] keeps the last seconds of array audio, the VAD's frame verdicts and the base's
 //! headings, all by capture time, so it gives the same estimates whatever order its three inputs

@@ -1,4 +1,4 @@
-//! The Kobuki serial protocol (DESIGN.md section 2), both directions, pure: bytes in, values out.
+//! The Kobuki serial protocol (docs/design.md section 2), both directions, pure: bytes in, values out.
 //!
 //! A frame is `AA 55 LEN payload CS` with CS the XOR of LEN and the payload; a payload is a list
 //! of sub-payloads `[id][len][data]`. [`FrameDecoder`] takes bytes as they come off the wire and
@@ -306,7 +306,7 @@ mod tests {
 
     #[test]
     fn base_control_bytes_match_the_protocol_spec() {
-        // DESIGN.md: a 1 rad/s spin.
+        // docs/design.md section 2: a 1 rad/s spin.
         assert_eq!(
             spin(1.0),
             vec![0xAA, 0x55, 0x06, 0x01, 0x04, 0x73, 0x00, 0x01, 0x00, 0x71]

@@ -1,4 +1,4 @@
-//! p1-p5 and UEI (DESIGN.md section 8), from a run's event log against the scenario's truth.
+//! p1-p5 and UEI (docs/design.md section 8), from a run's event log against the scenario's truth.
 //! Pure: events and a scenario in, scores out.
 //!
 //! Definitions (the README repeats them):

@@ -38,7 +38,7 @@ pub struct VoicedSegment {
     pub start: f64,
     /// Length so far (or final length when the segment has ended).
     pub length_s: f64,
-    /// The segment has lasted longer than `speech_activity_s` (DESIGN.md section 4).
+    /// The segment has lasted longer than `speech_activity_s` (docs/design.md section 4).
     pub speech_activity: bool,
 }
 
@@ -101,7 +101,7 @@ pub struct ClusteredDoa {
     pub cluster: ClusterInfo,
 }
 
-/// Why a DOA qualified for a turn (DESIGN.md section 4).
+/// Why a DOA qualified for a turn (docs/design.md section 4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum QualifiedKind {

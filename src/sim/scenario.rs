@@ -33,7 +33,7 @@
 //! start_s = 10.0
 //! ```
 //!
-//! The scenario frame is fixed to the room; the robot's room frame (DESIGN.md section 1) is it
+//! The scenario frame is fixed to the room; the robot's room frame (docs/design.md section 1) is it
 //! minus the start heading. Errors are reported like pipeline-file errors, file:line:column.
 
 use crate::pipeline::diag::{Diagnostic, Diagnostics, SourceText, did_you_mean};

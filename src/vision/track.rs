@@ -7,7 +7,7 @@
 use super::yunet::iou;
 
 /// Bearing of pixel column `x` in an image `width` wide with horizontal field of view `hfov`:
-/// atan((W/2 − x) / f), f = (W/2) / tan(HFOV/2); positive = left of center (DESIGN.md 2).
+/// atan((W/2 − x) / f), f = (W/2) / tan(HFOV/2); positive = left of center (docs/design.md section 2).
 pub fn bearing_deg(x: f64, width: f64, hfov_deg: f64) -> f64 {
     let f = (width / 2.0) / (hfov_deg.to_radians() / 2.0).tan();
     ((width / 2.0 - x) / f).atan().to_degrees()

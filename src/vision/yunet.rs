@@ -1,7 +1,7 @@
 //! Decoding YuNet's raw outputs into faces: pure arithmetic over the network's tensors.
 //!
 //! OpenCV 4.6's `FaceDetectorYN` cannot load the 2023mar model, so the 12 outputs (`cls`,
-//! `obj`, `bbox`, `kps` at strides 8, 16 and 32) are decoded here, as DESIGN.md section 6 says:
+//! `obj`, `bbox`, `kps` at strides 8, 16 and 32) are decoded here, as docs/design.md section 6 says:
 //! for every cell of each stride's grid, score = sqrt(cls · obj); the box is centred at
 //! (column + dx, row + dy) · stride with size exp(dw, dh) · stride; the five landmarks are
 //! (column + kx, row + ky) · stride. Then non-maximum suppression.

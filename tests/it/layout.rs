@@ -92,3 +92,32 @@ fn pipeline_runtime_actors_base_and_sim_form_no_cycle() {
     assert!(deps["actors"].contains("runtime"));
     assert!(deps["sim"].contains("runtime"));
 }
+
+#[test]
+fn the_code_cites_only_documents_of_this_repository() {
+    for m in [
+        "actors",
+        "angles",
+        "attention",
+        "audio",
+        "base",
+        "bench",
+        "eval",
+        "fixtures",
+        "messages",
+        "pipeline",
+        "runtime",
+        "sim",
+        "vision",
+    ] {
+        for f in files_of(m) {
+            let text = std::fs::read_to_string(&f).unwrap();
+            assert!(
+                !text.contains("DESIGN.md"),
+                "{} cites DESIGN.md, which is not in this repository (cite docs/design.md)",
+                f.display()
+            );
+        }
+    }
+    assert!(Path::new("docs/design.md").is_file());
+}

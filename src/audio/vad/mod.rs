@@ -1,0 +1,358 @@
+//! Voice activity: which frames hold a human voice, and the voiced segments they make.
+//!
+//! A [`VadCore`] mixes the array to mono, cuts it into the engine's frames, asks the engine for
+//! a verdict per frame, and runs the [`Segmenter`]: a segment is confirmed once it holds
+//! `min_segment_s` of voiced frames (clicks never are), goes on at a lower engine score than it
+//! took to start (`continue_threshold`), lasts through gaps shorter than `hangover_s`, and is
+//! speech activity once longer than `speech_activity_s` (docs/design.md section 4).
+//!
+//! Engines, compared in `avatar bench audio` on labelled speech and non-speech sounds:
+//! - `earshot`: a small neural VAD in pure Rust (16 ms frames);
+//! - `webrtc`: the WebRTC VAD (Gaussian mixtures; 10, 20 or 30 ms frames) through `webrtc-vad`;
+//! - either combined with our voicing check ([`VoicingCheck`]): a 70-400 Hz pitch with a
+//!   harmonic series, which beeps, dual tones and chimes (taken for voice by both engines) lack.
+
+mod earshot_model;
+mod segmenter;
+mod voicing;
+
+pub use segmenter::{OnsetFinder, Segmenter};
+use voicing::VOICING_WINDOW;
+pub use voicing::{Voicing, VoicingCheck};
+
+use crate::messages::VoiceActivity;
+use earshot_model::EarshotModel;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VadEngine {
+    Earshot,
+    Webrtc,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct VadConfig {
+    pub engine: VadEngine,
+    pub sample_rate: u32,
+    /// Frame length: 16 ms for earshot; 10, 20 or 30 ms for webrtc.
+    pub frame_s: f64,
+    /// earshot score above which a frame is voiced. 0.45 rather than earshot's suggested 0.5:
+    /// in reverberant rooms at SNR 10 it missed whole quiet stretches of some voices, and the
+    /// voicing check keeps noises out. `bench audio` with the check: scores 0.35 / 0.42 found
+    /// 95.6 / 93.6 % of speech windows (12 placements), 0.45 / 0.5 92.6 / 90.9 % (24); they
+    /// made 1.63 / 1.09 / 0.54 / 0.00 DOAs per minute of non-speech sounds (at most 1 asked).
+    pub threshold: f32,
+    /// earshot score above which a frame is voiced once a segment is confirmed: a voice's
+    /// quieter syllables score lower than its onset, so a segment must start at `threshold`
+    /// but may go on at this (Silero's VAD does the same, at `threshold - 0.15`). `bench
+    /// audio`, RT60 0.6 s, SNR 10: 94.7 % of speech windows got a DOA at 0.45, 96.5 % at 0.3.
+    /// Letting unconfirmed candidates go on at it too found 98.2 %, but confirmed two more
+    /// chimes, each a DOA the robot would turn to (4 on the non-speech sounds instead of 1).
+    pub continue_threshold: f32,
+    /// webrtc aggressiveness, 0 (quality) to 3 (very aggressive).
+    pub webrtc_mode: u8,
+    /// Also require our voicing check on frames the engine calls voice.
+    pub voicing_check: bool,
+    /// Voicing check: least normalised autocorrelation at the pitch period.
+    pub min_periodicity: f32,
+    /// Voicing check: least number of harmonics within 30 dB of the strongest, below 4 kHz.
+    pub min_harmonics: usize,
+    pub hangover_s: f64,
+    pub min_segment_s: f64,
+    pub speech_activity_s: f64,
+    /// A segment starts where its sound rose this far above the noise floor, up to
+    /// `max_pre_roll_s` before its first voiced frame (0 s: at the first voiced frame).
+    pub onset_rise_db: f64,
+    pub max_pre_roll_s: f64,
+    /// Frames at most this far above the noise floor are not voice, and earshot is not asked
+    /// (0 dB: only frames at or below the floor). webrtc always is: it adapts its noise model
+    /// on every frame, and skipping them cost it 4 points of hit rate (`bench audio`, with the
+    /// voicing check: 69.7 % → 65.9 %).
+    pub quiet_margin_db: f64,
+}
+
+impl VadConfig {
+    pub fn new(engine: VadEngine) -> Self {
+        let threshold = 0.45;
+        VadConfig {
+            engine,
+            sample_rate: 16_000,
+            frame_s: match engine {
+                VadEngine::Earshot => 0.016,
+                VadEngine::Webrtc => 0.02,
+            },
+            threshold,
+            continue_threshold: VadConfig::continue_threshold_for(threshold),
+            webrtc_mode: 3,
+            voicing_check: true,
+            min_periodicity: 0.3,
+            min_harmonics: 5,
+            hangover_s: 0.3,
+            min_segment_s: 0.12,
+            speech_activity_s: 1.0,
+            onset_rise_db: 6.0,
+            max_pre_roll_s: 0.2,
+            quiet_margin_db: 3.0,
+        }
+    }
+
+    /// The default `continue_threshold` for a start `threshold`: 0.15 under it, as Silero's.
+    pub fn continue_threshold_for(threshold: f32) -> f32 {
+        (threshold - 0.15).max(0.0)
+    }
+
+    /// Checks the engine's constraints on rate and frame length.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.sample_rate != 16_000 {
+            return Err(format!(
+                "the VAD runs on 16 kHz audio, not {} Hz",
+                self.sample_rate
+            ));
+        }
+        let ms = (self.frame_s * 1000.0).round() as u32;
+        match self.engine {
+            VadEngine::Earshot if ms != 16 => Err(format!(
+                "earshot takes 16 ms frames (rate_hz = 62.5), not {ms} ms"
+            )),
+            VadEngine::Webrtc if ![10, 20, 30].contains(&ms) => Err(format!(
+                "webrtc takes 10, 20 or 30 ms frames (rate_hz = 100, 50 or 33.3), not {ms} ms"
+            )),
+            _ if !(0.0..=self.threshold).contains(&self.continue_threshold) => Err(format!(
+                "continue_threshold {} is not 0 to threshold ({})",
+                self.continue_threshold, self.threshold
+            )),
+            _ if self.webrtc_mode > 3 => {
+                Err(format!("webrtc_mode {} is not 0 to 3", self.webrtc_mode))
+            }
+            _ if !(self.onset_rise_db > 0.0 && self.onset_rise_db.is_finite()) => Err(format!(
+                "onset_rise_db {} is not a positive number of dB",
+                self.onset_rise_db
+            )),
+            _ if !(0.0..=self.onset_rise_db).contains(&self.quiet_margin_db) => Err(format!(
+                "quiet_margin_db {} is not 0 to onset_rise_db ({} dB)",
+                self.quiet_margin_db, self.onset_rise_db
+            )),
+            _ if !(0.0..=1.0).contains(&self.max_pre_roll_s) => Err(format!(
+                "max_pre_roll_s {} is not 0 to 1 s",
+                self.max_pre_roll_s
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The WebRTC VAD handle. The C state has no thread affinity; it is only ever used by one
+/// thread at a time (the actor that owns it), so moving it between threads is sound.
+struct WebrtcVad(webrtc_vad::Vad);
+
+// SAFETY: see the type's comment: exclusive ownership, no thread-local state in libfvad.
+unsafe impl Send for WebrtcVad {}
+
+enum Engine {
+    Earshot(Box<EarshotModel>),
+    Webrtc(WebrtcVad, Vec<i16>),
+}
+
+pub struct VadCore {
+    cfg: VadConfig,
+    engine: Engine,
+    voicing: VoicingCheck,
+    /// The last 32 ms of mono audio, for the voicing check.
+    recent: Vec<f32>,
+    segmenter: Segmenter,
+    onsets: OnsetFinder,
+    frame_len: usize,
+    mono: Vec<f32>,
+    frame: Vec<f32>,
+    /// Capture time of `mono[0]`.
+    mono_t: f64,
+    /// Last frame's engine score (earshot) or 0/1 (webrtc), and our check's verdict.
+    pub last_score: f32,
+    pub last_voicing: Option<Voicing>,
+    /// `quiet_margin_db` as a power ratio, for the engine that skips quiet frames (earshot;
+    /// webrtc sees every frame, see `quiet_margin_db`).
+    quiet_ratio: Option<f32>,
+}
+
+impl VadCore {
+    pub fn new(cfg: VadConfig) -> Result<Self, String> {
+        cfg.validate()?;
+        let frame_len = (cfg.frame_s * cfg.sample_rate as f64).round() as usize;
+        let engine = match cfg.engine {
+            VadEngine::Earshot => Engine::Earshot(Box::new(EarshotModel::new())),
+            VadEngine::Webrtc => {
+                let mode = match cfg.webrtc_mode {
+                    0 => webrtc_vad::VadMode::Quality,
+                    1 => webrtc_vad::VadMode::LowBitrate,
+                    2 => webrtc_vad::VadMode::Aggressive,
+                    _ => webrtc_vad::VadMode::VeryAggressive,
+                };
+                let vad = webrtc_vad::Vad::new_with_rate_and_mode(
+                    webrtc_vad::SampleRate::Rate16kHz,
+                    mode,
+                );
+                Engine::Webrtc(WebrtcVad(vad), vec![0; frame_len])
+            }
+        };
+        Ok(VadCore {
+            voicing: VoicingCheck::new(cfg.sample_rate, cfg.min_periodicity, cfg.min_harmonics),
+            recent: vec![0.0; VOICING_WINDOW],
+            segmenter: Segmenter::new(cfg.hangover_s, cfg.min_segment_s, cfg.speech_activity_s),
+            onsets: OnsetFinder::new(cfg.onset_rise_db, cfg.max_pre_roll_s, cfg.frame_s),
+            engine,
+            frame_len,
+            mono: Vec::with_capacity(frame_len * 4),
+            frame: Vec::with_capacity(frame_len),
+            mono_t: 0.0,
+            last_score: 0.0,
+            last_voicing: None,
+            quiet_ratio: (cfg.engine == VadEngine::Earshot)
+                .then(|| 10f32.powf(cfg.quiet_margin_db as f32 / 10.0)),
+            cfg,
+        })
+    }
+
+    pub fn frame_len(&self) -> usize {
+        self.frame_len
+    }
+
+    /// One frame's verdict, before segmenting.
+    pub fn classify(&mut self, frame: &[f32]) -> bool {
+        let score = match &mut self.engine {
+            Engine::Earshot(model) => model.predict(frame),
+            Engine::Webrtc(v, pcm) => {
+                for (dst, &s) in pcm.iter_mut().zip(frame) {
+                    *dst = (s.clamp(-1.0, 1.0) * 32767.0) as i16;
+                }
+                match v.0.is_voice_segment(pcm) {
+                    Ok(true) => 1.0,
+                    _ => 0.0,
+                }
+            }
+        };
+        self.last_score = score;
+        self.recent.drain(..frame.len().min(VOICING_WINDOW));
+        self.recent
+            .extend_from_slice(&frame[frame.len().saturating_sub(VOICING_WINDOW)..]);
+        let threshold = if self.segmenter.is_confirmed() {
+            self.cfg.continue_threshold
+        } else {
+            self.cfg.threshold
+        };
+        let voiced = score >= threshold;
+        self.last_voicing = None;
+        if voiced && self.cfg.voicing_check {
+            let v = self.voicing.check(&self.recent);
+            self.last_voicing = Some(v);
+            v.voice
+        } else {
+            voiced
+        }
+    }
+
+    /// Takes a block of planar audio (`channels[m][i]`) starting at capture time `t`, and
+    /// appends the verdict of every frame it completes to `out`.
+    pub fn push(&mut self, t: f64, channels: &[&[f32]], out: &mut Vec<VoiceActivity>) {
+        let fs = self.cfg.sample_rate as f64;
+        let expected = self.mono_t + self.mono.len() as f64 / fs;
+        if self.mono.is_empty() || (t - expected).abs() > 0.5 / fs {
+            // First block, or a gap (dropped blocks): start framing afresh at this block.
+            self.mono.clear();
+            self.mono_t = t;
+        }
+        let n = channels.iter().map(|c| c.len()).min().unwrap_or(0);
+        let scale = 1.0 / channels.len().max(1) as f32;
+        let from = self.mono.len();
+        self.mono.resize(from + n, 0.0);
+        // Channel by channel over slices: the per-sample sum across channels did not vectorise
+        // and cost as much as the DOA.
+        for c in channels {
+            for (m, &x) in self.mono[from..].iter_mut().zip(*c) {
+                *m += x;
+            }
+        }
+        self.mono[from..].iter_mut().for_each(|m| *m *= scale);
+        let mut consumed = 0;
+        while self.mono.len() - consumed >= self.frame_len {
+            let frame_t = self.mono_t + consumed as f64 / fs;
+            let mut frame = std::mem::take(&mut self.frame);
+            frame.clear();
+            frame.extend_from_slice(&self.mono[consumed..consumed + self.frame_len]);
+            let power = frame.iter().map(|x| x * x).sum::<f32>() / frame.len() as f32;
+            // No voice stands within a few dB of the noise floor, so earshot is not asked
+            // (about a fifth of the frames of a minute of turn-taking, by instruction counts).
+            // Its recurrent state carries on from the last frame it saw: reset after each
+            // skip instead, it found 69 % of the speech windows of `bench audio`, not 90 %.
+            let quiet = self
+                .quiet_ratio
+                .zip(self.onsets.floor())
+                .is_some_and(|(ratio, floor)| power <= floor * ratio);
+            let voiced = !quiet && self.classify(&frame);
+            let onset = self.onsets.push(frame_t, power);
+            self.frame = frame;
+            out.push(self.segmenter.push(
+                frame_t,
+                frame_t + self.frame_len as f64 / fs,
+                voiced,
+                onset,
+            ));
+            consumed += self.frame_len;
+        }
+        self.mono.drain(..consumed);
+        self.mono_t += consumed as f64 / fs;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn engines_refuse_frame_lengths_they_cannot_take() {
+        let mut c = VadConfig::new(VadEngine::Earshot);
+        c.frame_s = 0.02;
+        assert!(c.validate().unwrap_err().contains("16 ms"));
+        let mut w = VadConfig::new(VadEngine::Webrtc);
+        w.frame_s = 0.016;
+        assert!(w.validate().unwrap_err().contains("10, 20 or 30 ms"));
+    }
+
+    /// Per frame of the fixture voices: (a segment was confirmed before it, its score,
+    /// its verdict).
+    fn verdicts(cfg: VadConfig) -> Vec<(bool, f32, bool)> {
+        let speech = crate::fixtures::clips("speech").expect("speech fixtures");
+        let mut out = Vec::new();
+        for (_, clip) in &speech {
+            let mut vad = VadCore::new(cfg.clone()).expect("valid config");
+            let mut activity = Vec::new();
+            for (i, frame) in clip.chunks_exact(vad.frame_len()).enumerate() {
+                let confirmed = vad.segmenter.is_confirmed();
+                // A frame at the noise floor is not scored; it must not keep the last score.
+                vad.last_score = 0.0;
+                activity.clear();
+                vad.push(i as f64 * cfg.frame_s, &[frame], &mut activity);
+                out.push((confirmed, vad.last_score, activity[0].voiced));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_segment_starts_at_the_threshold_and_goes_on_at_the_lower_one() {
+        let cfg = VadConfig::new(VadEngine::Earshot);
+        let (start, go_on) = (cfg.threshold, cfg.continue_threshold);
+        let frames = verdicts(cfg.clone());
+        let between = |&&(_, score, voiced): &&(bool, f32, bool)| voiced && score < start;
+        // Frames under the threshold are voice only inside a confirmed segment, and never
+        // under the lower threshold.
+        assert!(frames.iter().filter(between).all(|f| f.0 && f.1 >= go_on));
+        let carried = frames.iter().filter(between).count();
+        assert!(carried >= 10, "{carried} frames carried a segment on");
+        // With one threshold, no frame under it is voice.
+        let strict = verdicts(VadConfig {
+            continue_threshold: start,
+            ..cfg
+        });
+        assert_eq!(strict.iter().filter(between).count(), 0);
+    }
+}
