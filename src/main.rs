@@ -342,13 +342,12 @@ fn run(
     };
     let world = scenario.map(|path| build_world(&path, speed)).transpose()?;
     // A simulated base alone needs no meeting: it runs on its own, in real time.
-    let (env, _base) = match (&world, simulated) {
-        (Some(w), _) => (w.env(), None),
+    let env = match (&world, simulated) {
+        (Some(w), _) => w.env(),
         (None, Some(SimulatedDevice::Base)) => {
-            let (env, base) = avatar::sim::kobuki::standalone().map_err(Failure)?;
-            (env, Some(base))
+            avatar::sim::kobuki::standalone().map_err(Failure)?.0
         }
-        (None, _) => (Arc::new(Env::new()), None),
+        (None, _) => Arc::new(Env::new()),
     };
     if let Some(path) = events {
         env.events.write_to(path).map_err(|e| {
@@ -407,11 +406,11 @@ fn base(port: &str, action: BaseAction) -> Result<ExitCode, Failure> {
         let _ = interrupt_tx.try_send(());
     })
     .map_err(|e| Failure(format!("cannot handle Ctrl-C: {e}")))?;
-    let (env, _simulated) = if port == "sim" {
-        let (env, base) = avatar::sim::kobuki::standalone().map_err(Failure)?;
-        (env, Some(base))
+    // The environment of a simulated base keeps it running.
+    let env = if port == "sim" {
+        avatar::sim::kobuki::standalone().map_err(Failure)?.0
     } else {
-        (Arc::new(Env::new()), None)
+        Arc::new(Env::new())
     };
     let report = manual::run(env, port, command, Default::default(), interrupt).map_err(Failure)?;
     println!("{report}");

@@ -9,7 +9,7 @@ pub const TURNS: [f64; 5] = [5.0, 45.0, 90.0, 180.0, -135.0];
 
 pub fn run() -> Result<String, String> {
     let cfg = DriveConfig::default();
-    let (env, _base) = crate::sim::kobuki::standalone()?;
+    let (env, _) = crate::sim::kobuki::standalone()?;
     let outcomes = measure_turns(env, "sim", &TURNS, cfg)?;
     let mut s = format!(
         "Closed-loop turns over the pseudo-terminal (max {}°/s, {:.1} rad/s², stop within ±{}°)\n",

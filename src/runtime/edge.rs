@@ -126,8 +126,13 @@ impl Edge {
     /// As [`Edge::push`], but a `block` wait also gives up when `cancel` is set: a capture thread
     /// whose actor is stopping must not wait for room that nobody will make.
     pub fn push_cancellable(&self, msg: Message, cancel: &AtomicBool) -> bool {
+        self.push_under(self.policy, msg, cancel)
+    }
+
+    /// Queues a message under `policy` (the edge's own, or one that never waits).
+    fn push_under(&self, policy: OverflowPolicy, msg: Message, cancel: &AtomicBool) -> bool {
         self.counters.pushed.fetch_add(1, Ordering::Relaxed);
-        let kept = match self.policy {
+        let kept = match policy {
             OverflowPolicy::DropNewest => match self.tx.try_send(msg) {
                 Ok(()) => true,
                 Err(_) => self.count_drop(),
@@ -204,20 +209,14 @@ impl Edge {
     /// first, and counted; a sender still blocked here gives up, its message counted as dropped.
     pub fn transfer_into(&self, to: &Edge) {
         self.retired.store(true, Ordering::Release);
+        let policy = match to.policy {
+            OverflowPolicy::Block => OverflowPolicy::DropNewest,
+            other => other,
+        };
+        let never = AtomicBool::new(false);
         while let Some(m) = self.try_pop() {
-            match to.policy {
-                OverflowPolicy::Block => {
-                    to.counters.pushed.fetch_add(1, Ordering::Relaxed);
-                    if to.tx.try_send(m).is_err() {
-                        to.count_drop();
-                    }
-                }
-                _ => {
-                    to.push(m);
-                }
-            }
+            to.push_under(policy, m, &never);
         }
-        to.consumer.wake();
     }
 }
 

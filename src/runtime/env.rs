@@ -127,7 +127,8 @@ impl Env {
             .clone()
     }
 
-    fn stop_owner(&self, owner: &MotorOwner, why: MotorStopCause) {
+    /// Stops one base and logs it.
+    pub(super) fn stop_owner(&self, owner: &MotorOwner, why: MotorStopCause) {
         owner.motors.stop(why);
         self.events
             .lifecycle(&owner.actor, EventKind::MotorsStopped { why });
@@ -144,27 +145,6 @@ impl Env {
         if let Some(owner) = self.motor_owners().into_iter().find(|o| o.actor == actor) {
             self.stop_owner(&owner, why);
         }
-    }
-
-    /// The watchdog's round: stops every base whose driver has made no progress for its
-    /// dead-link time while the base may be moving. Returns the actors stopped.
-    pub(super) fn stop_stalled_motors(&self) -> Vec<String> {
-        let now = self.now();
-        self.motor_owners()
-            .into_iter()
-            .filter(|o| {
-                super::watchdog::overdue(
-                    now,
-                    o.stats.progress_at(),
-                    o.dead_link_s,
-                    o.motors.may_be_moving(),
-                )
-            })
-            .map(|o| {
-                self.stop_owner(&o, MotorStopCause::Watchdog);
-                o.actor
-            })
-            .collect()
     }
 }
 

@@ -266,17 +266,15 @@ impl Runtime {
         Ok(())
     }
 
-    /// As [`Runtime::spawn_instance`], but a failed build is queued as the instance's exit, for
-    /// the supervisor to count like any crash.
-    fn spawn_or_report(&mut self, i: usize) {
-        if let Err(e) = self.spawn_instance(i) {
-            let r = &self.actors[i];
-            self.pending.push_back(Lifecycle::Exited {
-                actor: r.spec.name.clone(),
-                instance: r.instance,
-                reason: ExitReason::StartFailed(e),
-            });
-        }
+    /// Queues a failed build or start of actor `i`'s current instance as its exit, for the
+    /// supervisor to count like any crash.
+    fn report_failed_start(&mut self, i: usize, message: String) {
+        let r = &self.actors[i];
+        self.pending.push_back(Lifecycle::Exited {
+            actor: r.spec.name.clone(),
+            instance: r.instance,
+            reason: ExitReason::StartFailed(message),
+        });
     }
 
     fn start_and_wait(&mut self, i: usize) -> Result<(), String> {
@@ -487,7 +485,9 @@ impl Runtime {
                 .stats
                 .restarts
                 .fetch_add(1, Ordering::Relaxed);
-            self.spawn_or_report(i);
+            if let Err(e) = self.spawn_instance(i) {
+                self.report_failed_start(i, e);
+            }
         }
     }
 
@@ -618,11 +618,7 @@ impl Runtime {
             }
             if let Err(e) = self.start_and_wait(i) {
                 // A failed rebuild is a crash: the supervisor counts it and may escalate.
-                self.pending.push_back(Lifecycle::Exited {
-                    actor: name,
-                    instance: self.actors[i].instance,
-                    reason: ExitReason::StartFailed(e),
-                });
+                self.report_failed_start(i, e);
             }
         }
         self.spec = new;

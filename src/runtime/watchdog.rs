@@ -9,6 +9,7 @@
 //! driver takes the turn up again from its next feedback once it runs.
 
 use super::env::Env;
+use crate::messages::events::MotorStopCause;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
@@ -20,6 +21,23 @@ const ROUND: Duration = Duration::from_millis(5);
 /// Whether a driver that last made progress at `progress_at` has stalled by `now`.
 pub fn overdue(now: f64, progress_at: f64, dead_link_s: f64, may_be_moving: bool) -> bool {
     may_be_moving && now - progress_at > dead_link_s
+}
+
+/// One round: stops every base whose driver has made no progress for its dead-link time while
+/// the base may be moving, and says which.
+fn round(env: &Env) {
+    let now = env.now();
+    for o in env.motor_owners() {
+        if overdue(
+            now,
+            o.stats.progress_at(),
+            o.dead_link_s,
+            o.motors.may_be_moving(),
+        ) {
+            env.stop_owner(&o, MotorStopCause::Watchdog);
+            tracing::warn!(actor = %o.actor, "motor watchdog: the driver stalled while the base may move; base stopped");
+        }
+    }
 }
 
 /// The watchdog's thread; it ends when dropped.
@@ -37,9 +55,7 @@ impl Watchdog {
                 let stop = stop.clone();
                 move || {
                     while !stop.load(Ordering::Acquire) {
-                        for actor in env.stop_stalled_motors() {
-                            tracing::warn!(%actor, "motor watchdog: the driver stalled while the base may move; base stopped");
-                        }
+                        round(&env);
                         std::thread::sleep(ROUND);
                     }
                 }
