@@ -5,6 +5,7 @@
 
 use avatar::actors::REGISTRY;
 use avatar::pipeline::{self, FaultSpec};
+use avatar::runtime::simtime::Pace;
 use avatar::runtime::{Env, Outcome, RunLimits, Runtime, stats};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
@@ -48,9 +49,10 @@ enum Command {
         /// pipeline that has them runs in the demo meeting, fixtures/scenarios/demo.toml).
         #[arg(long)]
         scenario: Option<PathBuf>,
-        /// Simulated time per wall second, with --scenario.
-        #[arg(long, default_value_t = 1.0)]
-        speed: f64,
+        /// Simulated seconds per wall second with --scenario, or "max" (as fast as the CPU
+        /// allows).
+        #[arg(long, default_value = "1", value_parser = parse_pace)]
+        speed: Pace,
     },
     /// Validate a pipeline file without opening any device: exit 0, or print every error and exit 2.
     Check { file: PathBuf },
@@ -80,9 +82,9 @@ enum Command {
         scenario: PathBuf,
         #[arg(long, default_value = "pipelines/meeting.toml")]
         pipeline: PathBuf,
-        /// Simulated seconds per wall second.
-        #[arg(long, default_value_t = 1.0)]
-        speed: f64,
+        /// Simulated seconds per wall second, or "max" (as fast as the CPU allows).
+        #[arg(long, default_value = "1", value_parser = parse_pace)]
+        speed: Pace,
         /// Where the report goes.
         #[arg(long, default_value = "reports/demo")]
         report: PathBuf,
@@ -93,9 +95,9 @@ enum Command {
         scenarios: Vec<PathBuf>,
         #[arg(long, default_value = "pipelines/meeting.toml")]
         pipeline: PathBuf,
-        /// Simulated seconds per wall second.
-        #[arg(long, default_value_t = 2.0)]
-        speed: f64,
+        /// Simulated seconds per wall second, or "max" (as fast as the CPU allows).
+        #[arg(long, default_value = "max", value_parser = parse_pace)]
+        speed: Pace,
         /// One JSON object per scenario instead of a table.
         #[arg(long)]
         json: bool,
@@ -308,7 +310,7 @@ fn run(
     faults: Vec<FaultSpec>,
     watch: bool,
     scenario: Option<&Path>,
-    speed: f64,
+    speed: Pace,
 ) -> Result<ExitCode, Failure> {
     let spec = load(file)?;
     for f in &faults {
@@ -364,9 +366,6 @@ fn run(
     .map_err(|e| Failure(format!("cannot handle Ctrl-C: {e}")))?;
     let mut runtime =
         Runtime::start(REGISTRY, spec, env.clone(), faults).map_err(|e| Failure(e.to_string()))?;
-    if let Some(w) = &world {
-        w.start();
-    }
     let outcome = runtime.run(&RunLimits {
         duration_s: duration,
         interrupt: Some(interrupt),
@@ -534,13 +533,8 @@ fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> 
     Ok(ExitCode::SUCCESS)
 }
 
-fn build_world(path: &Path, speed: f64) -> Result<Arc<avatar::sim::world::World>, Failure> {
+fn build_world(path: &Path, speed: Pace) -> Result<Arc<avatar::sim::world::World>, Failure> {
     use avatar::sim::{scenario::Scenario, world::World};
-    if !(speed > 0.0 && speed <= 20.0) {
-        return Err(Failure(format!(
-            "--speed {speed}: expected more than 0 and at most 20"
-        )));
-    }
     let scenario =
         Scenario::load(path).map_err(|e| Failure(e.to_string().replace('\n', "\navatar: ")))?;
     let geometry =
@@ -554,36 +548,46 @@ fn load_scenario(path: &Path) -> Result<avatar::sim::scenario::Scenario, Failure
         .map_err(|e| Failure(e.to_string().replace('\n', "\navatar: ")))
 }
 
-fn check_speed(speed: f64) -> Result<(), Failure> {
-    if speed > 0.0 && speed <= 8.0 {
-        Ok(())
-    } else {
-        Err(Failure(format!(
-            "--speed {speed}: expected more than 0 and at most 8"
-        )))
+/// `--speed`: a positive number of simulated seconds per wall second, or "max".
+fn parse_pace(s: &str) -> Result<Pace, String> {
+    if s == "max" {
+        return Ok(Pace::Max);
+    }
+    match s.parse::<f64>() {
+        Ok(x) if x > 0.0 && x.is_finite() => Ok(Pace::Speed(x)),
+        _ => Err(format!(
+            "expected a positive number of simulated seconds per wall second, or \"max\"; got {s:?}"
+        )),
+    }
+}
+
+fn pace_label(pace: Pace) -> String {
+    match pace {
+        Pace::Max => "as fast as the CPU allows".into(),
+        Pace::Speed(x) => format!("at {x}x"),
     }
 }
 
 fn demo(
     scenario_path: &Path,
     pipeline: &Path,
-    speed: f64,
+    speed: Pace,
     report: &Path,
 ) -> Result<ExitCode, Failure> {
     use avatar::eval::{metrics, plot, run, timeline::Timeline};
-    check_speed(speed)?;
     let scenario = load_scenario(scenario_path)?;
     println!(
-        "avatar demo: {} ({:.0} s, {} people) with {}, at {speed}x; building the room...",
+        "avatar demo: {} ({:.0} s, {} people) with {}, {}; building the room...",
         scenario.name,
         scenario.duration_s,
         scenario.people.len(),
-        pipeline.display()
+        pipeline.display(),
+        pace_label(speed)
     );
     let mut timeline = Timeline::new(&scenario);
     let cfg = run::RunConfig {
         pipeline: pipeline.to_path_buf(),
-        speed,
+        pace: speed,
         faults: Vec::new(),
     };
     let result = run::run_scenario(scenario.clone(), &cfg, &mut |e| {
@@ -610,7 +614,7 @@ fn demo(
         "\n{}",
         metrics::table(std::slice::from_ref(&result.metrics))
     );
-    print!("{}", stats::format_table(&result.report, result.wall_s));
+    print!("{}", stats::format_table(&result.report, result.sim_s));
     println!(
         "report: {} (events.jsonl, metrics.json, timeline.svg)",
         report.display()
@@ -621,19 +625,18 @@ fn demo(
 fn eval(
     paths: &[PathBuf],
     pipeline: &Path,
-    speed: f64,
+    speed: Pace,
     json: bool,
     faults: Vec<FaultSpec>,
 ) -> Result<ExitCode, Failure> {
     use avatar::eval::{metrics, run};
-    check_speed(speed)?;
     let scenarios = paths
         .iter()
         .map(|p| load_scenario(p))
         .collect::<Result<Vec<_>, _>>()?;
     let cfg = run::RunConfig {
         pipeline: pipeline.to_path_buf(),
-        speed,
+        pace: speed,
         faults,
     };
     let mut results = Vec::new();

@@ -11,6 +11,7 @@ use super::kobuki::{self, FrameDecoder};
 use crate::messages::events::MotorStopCause;
 use crate::messages::{BaseFeedback, Message};
 use crate::runtime::behavior::SourceSender;
+use crate::runtime::devices::BasePort;
 use crate::runtime::{Env, Motors};
 use serialport::SerialPort;
 use std::io::{Read, Write};
@@ -40,11 +41,18 @@ impl SerialLink {
     /// Opens a serial device, or, when `port` is `"sim"`, the one the run's devices provide.
     pub fn open(port: &str, env: &Env) -> Result<Self, String> {
         if port == "sim" {
-            let path = env
+            let provided = env
                 .devices("port")
                 .and_then(|d| d.base_port())
                 .map_err(|e| e.to_string())?;
-            return SerialLink::open_device(&path);
+            return match provided {
+                BasePort::Path(path) => SerialLink::open_device(&path),
+                BasePort::Open(mut port) => {
+                    port.set_timeout(READ_TIMEOUT)
+                        .map_err(|e| format!("serial port sim: {e}"))?;
+                    Ok(SerialLink::over(port, "sim".into()))
+                }
+            };
         }
         SerialLink::open_device(port)
     }
@@ -54,13 +62,17 @@ impl SerialLink {
             .timeout(READ_TIMEOUT)
             .open()
             .map_err(|e| format!("cannot open serial port {path}: {e}"))?;
-        Ok(SerialLink {
-            path: path.to_string(),
+        Ok(SerialLink::over(port, path.to_string()))
+    }
+
+    fn over(port: Box<dyn SerialPort>, path: String) -> Self {
+        SerialLink {
+            path,
             port: Mutex::new(port),
             gyro_offset: Mutex::new(None),
             pending_turn: Mutex::new(None),
             moving: AtomicBool::new(false),
-        })
+        }
     }
 
     /// Sends a spin in place at `dps` degrees per second (0 stops).

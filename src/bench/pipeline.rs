@@ -1,10 +1,13 @@
-//! `avatar bench pipeline`: the demo pipeline in the simulated meeting, in real time: CPU per
-//! actor and in total against the 2-core budget, handler latency, drops, and the delay from a
-//! speech onset to the turn command it causes.
+//! `avatar bench pipeline`: the demo pipeline in the simulated meeting, on simulated time as
+//! fast as the CPU allows: CPU per actor and in total per simulated second (what running in real
+//! time costs, against the 2-core budget), handler latency, drops, and the delay from a speech
+//! onset to the turn command it causes (in simulated time: what the pipeline decides, to which
+//! the handlers' latencies add on the robot).
 
 use crate::eval::metrics::episodes;
 use crate::eval::run::{RunConfig, run_scenario};
 use crate::messages::events::EventKind;
+use crate::runtime::simtime::Pace;
 use crate::runtime::stats::format_table;
 use crate::sim::scenario::Scenario;
 use std::fmt::Write as _;
@@ -38,7 +41,7 @@ pub fn run(pipeline: &Path, scenario: &Path) -> Result<String, String> {
     let sc = Scenario::load(scenario).map_err(|e| e.to_string())?;
     let cfg = RunConfig {
         pipeline: pipeline.to_path_buf(),
-        speed: 1.0,
+        pace: Pace::Max,
         faults: Vec::new(),
     };
     let cpu0 = process_cpu_s()?;
@@ -46,16 +49,19 @@ pub fn run(pipeline: &Path, scenario: &Path) -> Result<String, String> {
     let process_cpu = process_cpu_s()? - cpu0;
     let ran_s = r.wall_s - r.started_wall;
     let mut s = format!(
-        "{} on {} in real time ({:.1} s)\n",
+        "{} on {}: {:.1} s of simulated time in {:.1} s ({:.1}x real time)\n",
         pipeline.display(),
         sc.name,
-        ran_s
+        r.sim_s,
+        ran_s,
+        r.sim_s / ran_s
     );
-    s.push_str(&format_table(&r.report, ran_s));
+    s.push_str(&format_table(&r.report, r.sim_s));
     let _ = writeln!(
         s,
-        "process cpu {process_cpu:.2} s ({:.1}% of one core, including the simulated room, camera and base)",
-        100.0 * process_cpu / ran_s
+        "process cpu {process_cpu:.2} s per {:.1} simulated s ({:.1}% of one core in real time, including the simulated room, camera and base)",
+        r.sim_s,
+        100.0 * process_cpu / r.sim_s
     );
     let audio_drops: u64 = r
         .report
@@ -64,13 +70,11 @@ pub fn run(pipeline: &Path, scenario: &Path) -> Result<String, String> {
         .map(|a| a.drops)
         .sum();
     let _ = writeln!(s, "drops on the audio path: {audio_drops}");
-    // Simulated time ran at wall speed from `started_wall`, so a command's wall time says when,
-    // in simulated time, it was sent.
     let commands: Vec<f64> = r
         .events
         .iter()
         .filter(|e| matches!(e.kind, EventKind::TurnCommand { .. }))
-        .map(|e| e.wall - r.started_wall)
+        .map(|e| e.t)
         .collect();
     let mut delays: Vec<f64> = episodes(&sc)
         .iter()

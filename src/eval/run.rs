@@ -4,6 +4,7 @@ use super::metrics::{Metrics, score};
 use crate::actors::REGISTRY;
 use crate::messages::events::Event;
 use crate::pipeline::FaultSpec;
+use crate::runtime::simtime::Pace;
 use crate::runtime::stats::ActorReport;
 use crate::runtime::{Outcome, Runtime};
 use crate::sim::scenario::Scenario;
@@ -12,10 +13,13 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+/// Simulated seconds past the scenario's end after which a run is cut.
+const END_GRACE_S: f64 = 10.0;
+
 pub struct RunConfig {
     pub pipeline: PathBuf,
-    /// Simulated seconds per wall second.
-    pub speed: f64,
+    /// How fast simulated time goes (evaluation: as fast as the CPU allows).
+    pub pace: Pace,
     pub faults: Vec<FaultSpec>,
 }
 
@@ -26,6 +30,8 @@ pub struct ScenarioRun {
     pub wall_s: f64,
     /// Wall time (seconds since the run began, as in events) at which simulated time began.
     pub started_wall: f64,
+    /// Simulated seconds the run lasted.
+    pub sim_s: f64,
     pub outcome: Outcome,
 }
 
@@ -38,14 +44,14 @@ pub fn run_scenario(
     let spec = REGISTRY.load(&cfg.pipeline).map_err(|e| e.to_string())?;
     let geometry =
         crate::audio::geometry::ArrayGeometry::preset("respeaker4").expect("preset exists");
-    let world = Arc::new(World::build(scenario.clone(), &geometry, cfg.speed)?);
+    let world = Arc::new(World::build(scenario.clone(), &geometry, cfg.pace)?);
     let env = world.env();
     let rx = env.events.subscribe(1 << 20);
     let mut rt = Runtime::start(REGISTRY, spec, env.clone(), cfg.faults.clone())
         .map_err(|e| e.to_string())?;
     let started_wall = env.events.wall();
-    world.start();
-    let limit = scenario.duration_s / cfg.speed + 30.0;
+    // The microphones end the run with the scenario; this bounds a pipeline without them.
+    let limit = scenario.duration_s + END_GRACE_S;
     let mut events = Vec::new();
     let outcome = loop {
         if let Some(o) = rt.poll(Duration::from_millis(10)) {
@@ -55,10 +61,11 @@ pub fn run_scenario(
             on_event(&e);
             events.push(e);
         }
-        if env.events.wall() > limit {
+        if env.now() > limit {
             break Outcome::DurationElapsed;
         }
     };
+    let sim_s = env.now();
     let report = rt.report();
     rt.shutdown();
     while let Ok(e) = rx.try_recv() {
@@ -72,6 +79,7 @@ pub fn run_scenario(
         report,
         wall_s: env.events.wall(),
         started_wall,
+        sim_s,
         outcome,
     })
 }

@@ -9,6 +9,7 @@ use super::edge::{Edge, Mailbox};
 use super::env::{Env, MotorOwner, Motors};
 use super::events::EventLog;
 use super::lifecycle::Lifecycle;
+use super::simtime::SimTime;
 use super::stats::ActorStats;
 use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind};
@@ -126,6 +127,7 @@ impl StartContext<'_> {
         };
         SourceSender {
             actor: self.actor.to_string(),
+            sim_time: self.env.sim_time().cloned(),
             edge,
             mailbox: self.mailbox.clone(),
             stats: self.stats.clone(),
@@ -158,6 +160,8 @@ impl CaptureThread {
 #[derive(Clone)]
 pub struct SourceSender {
     actor: String,
+    /// Woken on close, so a capture thread waiting for simulated time sees it.
+    sim_time: Option<Arc<SimTime>>,
     edge: Arc<Edge>,
     mailbox: Arc<Mailbox>,
     stats: Arc<ActorStats>,
@@ -176,6 +180,9 @@ impl SourceSender {
     /// Tells the capture thread to end: its actor is stopping. Called from `Behavior::stop`.
     pub fn close(&self) {
         self.closed.store(true, Ordering::Release);
+        if let Some(time) = &self.sim_time {
+            time.interrupt();
+        }
     }
 
     pub fn is_closed(&self) -> bool {

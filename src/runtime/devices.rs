@@ -7,7 +7,17 @@
 //! hardware component is real or a mock.
 
 use super::behavior::SourceSender;
+use super::simtime::SimTime;
+use std::sync::Arc;
 use std::thread::JoinHandle;
+
+/// The serial port a provided base answers on.
+pub enum BasePort {
+    /// A device path to open like any serial port (a pseudo-terminal).
+    Path(String),
+    /// A port already open, on simulated time.
+    Open(Box<dyn serialport::SerialPort>),
+}
 
 /// Why a provided device is not there.
 #[derive(Debug, thiserror::Error)]
@@ -44,11 +54,16 @@ pub trait ProvidedDevices: Send + Sync {
         Err(DeviceError::NotProvided { role: "camera" })
     }
 
-    /// The path of the serial port the base answers on.
-    fn base_port(&self) -> Result<String, DeviceError> {
+    /// The serial port the base answers on.
+    fn base_port(&self) -> Result<BasePort, DeviceError> {
         Err(DeviceError::NotProvided { role: "base" })
     }
 
     /// The provided devices' clock, seconds: every capture time of the run is on it.
     fn now(&self) -> f64;
+
+    /// The simulated time the devices run on, when the run's controller steps it.
+    fn sim_time(&self) -> Option<Arc<SimTime>> {
+        None
+    }
 }

@@ -7,6 +7,7 @@
 
 use super::devices::{DeviceError, ProvidedDevices};
 use super::events::EventLog;
+use super::simtime::SimTime;
 use super::stats::ActorStats;
 use crate::messages::events::{EventKind, MotorStopCause};
 use std::any::{Any, TypeId};
@@ -74,6 +75,7 @@ pub struct Env {
     pub shutdown: Arc<AtomicBool>,
     pub resources: Resources,
     devices: Option<Arc<dyn ProvidedDevices>>,
+    sim_time: Option<Arc<SimTime>>,
     motors: Mutex<Vec<MotorOwner>>,
 }
 
@@ -85,6 +87,7 @@ impl Env {
             shutdown: Arc::new(AtomicBool::new(false)),
             resources: Resources::default(),
             devices: None,
+            sim_time: None,
             motors: Mutex::new(Vec::new()),
         }
     }
@@ -92,6 +95,7 @@ impl Env {
     /// A run on provided devices (a simulated meeting): capture times are on their clock.
     pub fn with_devices(devices: Arc<dyn ProvidedDevices>) -> Self {
         Env {
+            sim_time: devices.sim_time(),
             devices: Some(devices),
             ..Env::new()
         }
@@ -104,6 +108,11 @@ impl Env {
             Some(d) => d.now(),
             None => self.events.wall(),
         }
+    }
+
+    /// The simulated time the controller steps, when the devices run on one.
+    pub fn sim_time(&self) -> Option<&Arc<SimTime>> {
+        self.sim_time.as_ref()
     }
 
     /// The devices this run provides in place of hardware; `role` names the asker in the error.

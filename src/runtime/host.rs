@@ -29,6 +29,8 @@ pub struct Slot {
     pub sources: Mutex<Vec<Arc<Edge>>>,
     pub routes: RwLock<Routes>,
     pub stats: Arc<ActorStats>,
+    /// On simulated time, a stalled actor handles nothing until this simulated time.
+    pub held_until: Mutex<f64>,
 }
 
 impl Slot {
@@ -62,6 +64,12 @@ pub enum Control {
     Stall(Duration),
     /// Stop normally (shutdown, reload, or a rest_for_one sibling's restart).
     Stop,
+    /// On simulated time: handle the first message waiting (inputs in file order, then capture
+    /// sources), then say so. The controller gives turns in an order fixed by the pipeline.
+    Turn(crossbeam_channel::Sender<()>),
+    /// On simulated time: says that every control message before it has been handled; if one
+    /// stopped the actor, the sender is dropped once the exit is reported.
+    Sync(crossbeam_channel::Sender<()>),
 }
 
 #[derive(Message)]
@@ -89,6 +97,9 @@ pub struct Host {
     reported: bool,
     /// Round-robin position over the queues, so one busy edge cannot starve another.
     next_queue: usize,
+    /// The controller's turn that crashed the actor: answered (dropped) after the exit report,
+    /// so the controller sees the crash before simulated time moves on.
+    turn_ack: Option<crossbeam_channel::Sender<()>>,
 }
 
 impl Host {
@@ -112,6 +123,7 @@ impl Host {
             exit: None,
             reported: false,
             next_queue: 0,
+            turn_ack: None,
         }
     }
 
@@ -170,6 +182,7 @@ impl Host {
             instance: self.instance,
             reason,
         });
+        self.turn_ack = None;
     }
 }
 
@@ -256,6 +269,10 @@ impl Handler<Drain> for Host {
         if let Some(reason) = self.slot.mailbox.take_source_failure() {
             return self.crash(ExitReason::Error(reason), ctx);
         }
+        if self.env.sim_time().is_some() {
+            // Messages wait for the controller's turns.
+            return;
+        }
         let queues = self.slot.queues();
         if queues.is_empty() {
             return;
@@ -289,8 +306,37 @@ impl Handler<Control> for Host {
         match c {
             Control::Kill => self.crash(ExitReason::Killed, ctx),
             Control::Panic => self.panic_next = true,
-            Control::Stall(d) => self.stall_next = Some(d),
+            Control::Stall(d) => match self.env.sim_time() {
+                // A stall on simulated time lasts simulated time: the actor takes no turn.
+                Some(time) => {
+                    *self
+                        .slot
+                        .held_until
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner()) = time.now() + d.as_secs_f64();
+                }
+                None => self.stall_next = Some(d),
+            },
             Control::Stop => self.crash(ExitReason::Shutdown, ctx),
+            Control::Turn(done) => {
+                if let Some(reason) = self.slot.mailbox.take_source_failure() {
+                    self.turn_ack = Some(done);
+                    return self.crash(ExitReason::Error(reason), ctx);
+                }
+                let msg = self.slot.queues().iter().find_map(|q| q.try_pop());
+                match msg.map(|m| self.deliver(m)) {
+                    Some(Err(reason)) => {
+                        self.turn_ack = Some(done);
+                        self.crash(reason, ctx);
+                    }
+                    _ => {
+                        let _ = done.send(());
+                    }
+                }
+            }
+            Control::Sync(done) => {
+                let _ = done.send(());
+            }
         }
     }
 }

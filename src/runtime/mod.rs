@@ -18,7 +18,9 @@ pub mod host;
 pub mod lifecycle;
 pub mod registry;
 pub mod reload;
+pub mod simtime;
 pub mod stats;
+mod stepped;
 pub mod supervisor;
 pub mod watchdog;
 
@@ -130,6 +132,8 @@ pub struct Runtime {
     last_drop_report: f64,
     escalation: Option<String>,
     watchdog: Option<watchdog::Watchdog>,
+    /// On simulated time, each actor's rank in the order of turns (`stepped::ranks`).
+    ranks: Vec<usize>,
     shut_down: bool,
 }
 
@@ -146,11 +150,17 @@ impl Runtime {
         let system = System::new();
         let (lifecycle_tx, lifecycle_rx) = crossbeam_channel::unbounded();
         let supervisor = SupervisorCore::new(spec.groups.clone(), policies(&spec));
-        let watchdog = watchdog::Watchdog::start(env.clone()).map_err(|e| StartError {
-            actor: "runtime".into(),
-            kind: "watchdog",
-            message: e.to_string(),
-        })?;
+        // On simulated time the controller runs the watchdog's rounds itself.
+        let watchdog = match env.sim_time() {
+            Some(_) => None,
+            None => Some(
+                watchdog::Watchdog::start(env.clone()).map_err(|e| StartError {
+                    actor: "runtime".into(),
+                    kind: "watchdog",
+                    message: e.to_string(),
+                })?,
+            ),
+        };
         let mut rt = Runtime {
             _system: system,
             registry,
@@ -169,7 +179,8 @@ impl Runtime {
             reported_drops: HashMap::new(),
             last_drop_report: 0.0,
             escalation: None,
-            watchdog: Some(watchdog),
+            watchdog,
+            ranks: stepped::ranks(&spec),
             shut_down: false,
         };
         rt.rebuild_edges(&spec.edges);
@@ -349,8 +360,12 @@ impl Runtime {
     }
 
     /// One step of the controller: handles lifecycle reports (waiting up to `wait` for one),
-    /// fires due faults, reports drops, and says whether the run is over.
+    /// fires due faults, reports drops, and says whether the run is over. On simulated time,
+    /// one step of the clock (see `stepped`), without waiting.
     pub fn poll(&mut self, wait: Duration) -> Option<Outcome> {
+        if let Some(time) = self.env.sim_time().cloned() {
+            return self.poll_stepped(&time);
+        }
         let first = match self.pending.pop_front() {
             Some(ev) => Some(ev),
             None => self.lifecycle_rx.recv_timeout(wait).ok(),
@@ -504,8 +519,16 @@ impl Runtime {
         self.escalation = Some(message);
     }
 
+    /// The time faults are scheduled on: simulated time, or the latest capture time handled.
+    fn fault_clock(&self) -> f64 {
+        match self.env.sim_time() {
+            Some(time) => time.now(),
+            None => self.env.events.clock.now(),
+        }
+    }
+
     fn fire_due_faults(&mut self) {
-        let now = self.env.events.clock.now();
+        let now = self.fault_clock();
         let due: Vec<FaultSpec> = self
             .file_faults
             .iter_mut()
@@ -523,10 +546,11 @@ impl Runtime {
 
     /// Injects a fault into an actor now (the API behind `--fault` and `[[fault]]`).
     pub fn inject(&mut self, actor: &str, kind: FaultKind) -> bool {
-        let Some(addr) = self.index(actor).and_then(|i| self.actors[i].addr.clone()) else {
+        let Some(i) = self.index(actor).filter(|&i| self.actors[i].addr.is_some()) else {
             tracing::warn!(actor, "fault not injected: the actor is not running");
             return false;
         };
+        let addr = self.actors[i].addr.clone().expect("checked above");
         let (action, control) = match kind {
             FaultKind::Kill => ("kill", Control::Kill),
             FaultKind::Panic => ("panic", Control::Panic),
@@ -538,15 +562,19 @@ impl Runtime {
                 action: action.into(),
             },
         );
-        addr.try_send(control).is_ok()
+        let sent = addr.try_send(control).is_ok();
+        if self.env.sim_time().is_some() {
+            self.sync_control(i);
+        }
+        sent
     }
 
     fn report_drops(&mut self, force: bool) {
-        let wall = self.env.events.wall();
-        if !force && wall - self.last_drop_report < DROP_REPORT_EVERY_S {
+        let now = self.env.now();
+        if !force && now - self.last_drop_report < DROP_REPORT_EVERY_S {
             return;
         }
-        self.last_drop_report = wall;
+        self.last_drop_report = now;
         for r in &self.actors {
             for e in r.slot.queues() {
                 let total = e.dropped();
@@ -599,10 +627,11 @@ impl Runtime {
         }
         self.actors = reordered;
         self.rebuild_edges(&new.edges);
+        self.ranks = stepped::ranks(&new);
         self.supervisor
             .reconfigure(new.groups.clone(), policies(&new));
         // The file's faults are the new file's; those already due count as fired.
-        self.file_faults = pending(&new.faults, self.env.events.clock.now());
+        self.file_faults = pending(&new.faults, self.fault_clock());
         for i in 0..self.actors.len() {
             let name = self.actors[i].spec.name.clone();
             let changed = plan.changed.contains(&name);
@@ -763,6 +792,9 @@ impl Runtime {
         }
         self.env.shutdown.store(true, Ordering::Release);
         self.env.stop_motors(MotorStopCause::Shutdown);
+        if let Some(time) = self.env.sim_time().cloned() {
+            self.end_simulated_time(&time);
+        }
         let stopped: Vec<bool> = (0..self.actors.len())
             .rev()
             .map(|i| self.stop_and_wait(i))

@@ -105,7 +105,10 @@ pub struct ActorReport {
     pub restarts: u64,
 }
 
-pub fn format_table(rows: &[ActorReport], wall_s: f64) -> String {
+/// The figures of every actor; shares are of `over_s` (wall seconds on devices, simulated
+/// seconds in a simulation: what running in real time costs).
+pub fn format_table(rows: &[ActorReport], over_s: f64) -> String {
+    let wall_s = over_s;
     let mut s = format!(
         "{:<12} {:<15} {:>9} {:>9} {:>8} {:>6} {:>9} {:>9} {:>7} {:>8}\n",
         "actor", "kind", "in", "out", "cpu_s", "cpu%", "p50_ms", "p99_ms", "drops", "restarts"
@@ -137,7 +140,7 @@ pub fn format_table(rows: &[ActorReport], wall_s: f64) -> String {
         0.0
     };
     s.push_str(&format!(
-        "total cpu {total:.3} s over {wall_s:.2} s wall ({share:.1}% of one core)\n"
+        "total cpu {total:.3} s over {wall_s:.2} s ({share:.1}% of one core)\n"
     ));
     s
 }

@@ -24,8 +24,9 @@ pub fn overdue(now: f64, progress_at: f64, dead_link_s: f64, may_be_moving: bool
 }
 
 /// One round: stops every base whose driver has made no progress for its dead-link time while
-/// the base may be moving, and says which.
-fn round(env: &Env) {
+/// the base may be moving, and says which. On simulated time the controller calls it at every
+/// step instead of a thread.
+pub(super) fn round(env: &Env) {
     let now = env.now();
     for o in env.motor_owners() {
         if overdue(
@@ -38,6 +39,15 @@ fn round(env: &Env) {
             tracing::warn!(actor = %o.actor, "motor watchdog: the driver stalled while the base may move; base stopped");
         }
     }
+}
+
+/// When the next round could stop a base (simulated time: the controller steps to it).
+pub(super) fn next_due(env: &Env) -> Option<f64> {
+    env.motor_owners()
+        .iter()
+        .filter(|o| o.motors.may_be_moving())
+        .map(|o| o.stats.progress_at() + o.dead_link_s + 1e-6)
+        .min_by(f64::total_cmp)
 }
 
 /// The watchdog's thread; it ends when dropped.

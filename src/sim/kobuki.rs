@@ -1,18 +1,22 @@
-//! A simulated Kobuki on a pseudo-terminal, speaking the protocol from the robot's side.
+//! A simulated Kobuki, speaking the protocol from the robot's side.
 //!
 //! [`BaseModel`] is the physics (pure): the commanded spin rate is reached under an acceleration
 //! limit and the heading integrates it; like the real firmware it keeps the last velocity forever
 //! when no new command comes. [`SimKobuki`] runs it on a thread: it reads Base Control frames from
-//! the pty master, steps the model every 20 ms of simulated time and streams feedback (Basic
-//! Sensor Data + Inertial Sensor) at 50 Hz. The driver opens the pty's slave path like any serial
-//! port. Faults ([`SimFault`]) press the bumper, inject garbage bytes, stall the feedback or
+//! its line, steps the model every 20 ms of simulated time and streams feedback (Basic Sensor
+//! Data + Inertial Sensor) at 50 Hz. Alone ([`standalone`]) the line is a pseudo-terminal whose
+//! slave path the driver opens like any serial port, on the real-time clock; in a simulated
+//! meeting it is an in-process [`SimLine`] on the meeting's simulated time, carrying the same
+//! bytes. Faults ([`SimFault`]) press the bumper, inject garbage bytes, stall the feedback or
 //! unplug the cable; every command received is logged with its time for tests.
 
 use super::clock::SimClock;
+use super::line::SimLine;
 use crate::angles::{wrap_360, wrap_delta};
 use crate::base::kobuki::{self, BaseControl, BasicSensorData, FrameDecoder, InertialSensor};
 use crate::runtime::Env;
-use crate::runtime::devices::{DeviceError, ProvidedDevices};
+use crate::runtime::devices::{BasePort, DeviceError, ProvidedDevices};
+use crate::runtime::simtime::SimTime;
 use serialport::{SerialPort, TTYPort};
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -113,16 +117,120 @@ struct Shared {
     stop: AtomicBool,
 }
 
+impl Shared {
+    fn new(cfg: &SimKobukiConfig, now: f64) -> Arc<Shared> {
+        Arc::new(Shared {
+            model: Mutex::new((
+                now,
+                BaseModel::new(cfg.start_heading_deg, cfg.max_accel_dps2),
+            )),
+            history: Mutex::new(std::collections::VecDeque::new()),
+            faults: Mutex::new(FaultState::default()),
+            commands: Mutex::new(Vec::new()),
+            stop: AtomicBool::new(false),
+        })
+    }
+}
+
+fn spawn(body: impl FnOnce() + Send + 'static) -> Result<JoinHandle<()>, String> {
+    std::thread::Builder::new()
+        .name("sim-kobuki".into())
+        .spawn(body)
+        .map_err(|e| format!("cannot start the simulated base: {e}"))
+}
+
+/// The base's end of its line.
+trait BaseLine {
+    /// Bytes the driver sent since the last call (without waiting).
+    fn received(&mut self, into: &mut FrameDecoder);
+    /// Sends bytes to the driver; false once the line is gone.
+    fn send(&mut self, bytes: &[u8]) -> bool;
+    /// The cable is pulled: the driver's reads and writes fail from now on.
+    fn hang_up(&mut self);
+}
+
+/// The master side; dropping it hangs up the line.
+struct PtyLine(Option<TTYPort>);
+
+impl BaseLine for PtyLine {
+    fn received(&mut self, into: &mut FrameDecoder) {
+        let Some(master) = self.0.as_mut() else {
+            return;
+        };
+        let mut buf = [0u8; 512];
+        loop {
+            match master.bytes_to_read() {
+                Ok(n) if n > 0 => match master.read(&mut buf[..(n as usize).min(512)]) {
+                    Ok(read) => into.feed(&buf[..read]),
+                    Err(_) => return,
+                },
+                _ => return,
+            }
+        }
+    }
+
+    fn send(&mut self, bytes: &[u8]) -> bool {
+        self.0.as_mut().is_some_and(|m| m.write_all(bytes).is_ok())
+    }
+
+    fn hang_up(&mut self) {
+        self.0 = None;
+    }
+}
+
+struct StepLine(Arc<SimLine>);
+
+impl BaseLine for StepLine {
+    fn received(&mut self, into: &mut FrameDecoder) {
+        into.feed(&self.0.take_from_driver());
+    }
+
+    fn send(&mut self, bytes: &[u8]) -> bool {
+        self.0.send_to_driver(bytes);
+        true
+    }
+
+    fn hang_up(&mut self) {
+        self.0.hang_up();
+    }
+}
+
+/// The clock a simulated base runs on.
+#[derive(Clone)]
+pub enum BaseClock {
+    /// Wall time (times a speed-up), beside a real-time driver.
+    Wall(SimClock),
+    /// A simulated meeting's stepped time.
+    Stepped(Arc<SimTime>),
+}
+
+impl BaseClock {
+    pub fn now(&self) -> f64 {
+        match self {
+            BaseClock::Wall(c) => c.now(),
+            BaseClock::Stepped(t) => t.now(),
+        }
+    }
+}
+
+/// Where the driver reaches the base.
+enum Port {
+    /// A pseudo-terminal's slave path; the slave is held open so the master never sees a
+    /// hang-up between driver restarts.
+    Pty { path: String, _slave: TTYPort },
+    /// An in-process line on simulated time.
+    Line(Arc<SimLine>),
+}
+
 pub struct SimKobuki {
-    path: String,
-    clock: SimClock,
+    port: Port,
+    clock: BaseClock,
     shared: Arc<Shared>,
     thread: Option<JoinHandle<()>>,
-    /// Held open so the master never sees a hang-up between driver restarts.
-    _slave: TTYPort,
 }
 
 impl SimKobuki {
+    /// A base on a pseudo-terminal, on a wall clock.
     pub fn start(cfg: SimKobukiConfig, clock: SimClock) -> Result<Self, String> {
         let (mut master, slave) =
             TTYPort::pair().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
@@ -130,41 +238,70 @@ impl SimKobuki {
         master
             .set_timeout(std::time::Duration::from_millis(1))
             .map_err(|e| format!("pseudo-terminal: {e}"))?;
-        let shared = Arc::new(Shared {
-            model: Mutex::new((
-                clock.now(),
-                BaseModel::new(cfg.start_heading_deg, cfg.max_accel_dps2),
-            )),
-            history: Mutex::new(std::collections::VecDeque::new()),
-            faults: Mutex::new(FaultState::default()),
-            commands: Mutex::new(Vec::new()),
-            stop: AtomicBool::new(false),
-        });
+        let shared = Shared::new(&cfg, clock.now());
         let thread = {
-            let shared = shared.clone();
-            std::thread::Builder::new()
-                .name("sim-kobuki".into())
-                .spawn({
-                    let clock = clock.clone();
-                    move || run(master, shared, clock, cfg.battery_v)
-                })
-                .map_err(|e| format!("cannot start the simulated base: {e}"))?
+            let (shared, clock) = (shared.clone(), clock.clone());
+            spawn(move || {
+                run(
+                    &mut PtyLine(Some(master)),
+                    &shared,
+                    &mut |t| {
+                        clock.sleep_until(t);
+                        true
+                    },
+                    cfg.battery_v,
+                )
+            })?
         };
         Ok(SimKobuki {
-            path,
-            clock,
+            port: Port::Pty {
+                path,
+                _slave: slave,
+            },
+            clock: BaseClock::Wall(clock),
             shared,
             thread: Some(thread),
-            _slave: slave,
         })
     }
 
-    /// The serial device path a driver opens.
-    pub fn path(&self) -> &str {
-        &self.path
+    /// A base on an in-process line, on simulated time.
+    pub fn on_sim_time(cfg: SimKobukiConfig, time: &Arc<SimTime>) -> Result<Self, String> {
+        let line = Arc::new(SimLine::new(time.clone()));
+        let shared = Shared::new(&cfg, time.now());
+        let participant = time.join("kobuki");
+        let thread = {
+            let (shared, line) = (shared.clone(), line.clone());
+            spawn(move || {
+                let stop = || shared.stop.load(Ordering::Acquire);
+                let mut wait = |t| participant.wait_until(t, &stop);
+                run(&mut StepLine(line), &shared, &mut wait, cfg.battery_v)
+            })?
+        };
+        Ok(SimKobuki {
+            port: Port::Line(line),
+            clock: BaseClock::Stepped(time.clone()),
+            shared,
+            thread: Some(thread),
+        })
     }
 
-    pub fn clock(&self) -> SimClock {
+    /// The port a driver opens: the pty's path, or a handle of the in-process line.
+    pub fn port(&self) -> BasePort {
+        match &self.port {
+            Port::Pty { path, .. } => BasePort::Path(path.clone()),
+            Port::Line(line) => BasePort::Open(line.driver_end()),
+        }
+    }
+
+    /// The pseudo-terminal's path, for a base on one.
+    pub fn pty_path(&self) -> Option<&str> {
+        match &self.port {
+            Port::Pty { path, .. } => Some(path),
+            Port::Line(_) => None,
+        }
+    }
+
+    pub fn clock(&self) -> BaseClock {
         self.clock.clone()
     }
 
@@ -230,8 +367,9 @@ impl SimKobuki {
     }
 }
 
-/// A simulated base alone, on the real-time clock, and a run environment that provides it as
-/// the base of `port = "sim"` (`avatar base --port sim`, `avatar bench base`, tests).
+/// A simulated base alone, on a pseudo-terminal and the real-time clock, and a run environment
+/// that provides it as the base of `port = "sim"` (`avatar base --port sim`, `avatar bench
+/// base`, tests).
 pub fn standalone() -> Result<(Arc<Env>, Arc<SimKobuki>), String> {
     let base = Arc::new(SimKobuki::start(
         SimKobukiConfig::default(),
@@ -241,8 +379,8 @@ pub fn standalone() -> Result<(Arc<Env>, Arc<SimKobuki>), String> {
 }
 
 impl ProvidedDevices for SimKobuki {
-    fn base_port(&self) -> Result<String, DeviceError> {
-        Ok(self.path.clone())
+    fn base_port(&self) -> Result<BasePort, DeviceError> {
+        Ok(self.port())
     }
 
     fn now(&self) -> f64 {
@@ -253,39 +391,42 @@ impl ProvidedDevices for SimKobuki {
 impl Drop for SimKobuki {
     fn drop(&mut self) {
         self.shared.stop.store(true, Ordering::Release);
+        if let BaseClock::Stepped(time) = &self.clock {
+            time.interrupt();
+        }
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
     }
 }
 
-fn run(mut master: TTYPort, shared: Arc<Shared>, clock: SimClock, battery_v: f64) {
+/// The base's loop: every period, take in the commands, step the model, send feedback.
+/// `wait_until` returns false when the base must stop.
+fn run(
+    line: &mut dyn BaseLine,
+    shared: &Shared,
+    wait_until: &mut dyn FnMut(f64) -> bool,
+    battery_v: f64,
+) {
     let mut decoder = FrameDecoder::new();
-    let mut buf = [0u8; 512];
     let mut noise_state = 0x2545_F491_4F6C_DD1Du64;
-    let mut t = clock.now();
+    let mut t = shared.model.lock().unwrap_or_else(|e| e.into_inner()).0;
     let mut encoder_ticks = 0u16;
     while !shared.stop.load(Ordering::Acquire) {
         t += PERIOD_S;
-        clock.sleep_until(t);
+        if !wait_until(t) {
+            return;
+        }
         if shared
             .faults
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .unplugged
         {
-            // Dropping the master hangs up the line: the driver's reads fail from now on.
+            line.hang_up();
             return;
         }
-        loop {
-            match master.bytes_to_read() {
-                Ok(n) if n > 0 => match master.read(&mut buf[..(n as usize).min(512)]) {
-                    Ok(read) => decoder.feed(&buf[..read]),
-                    Err(_) => break,
-                },
-                _ => break,
-            }
-        }
+        line.received(&mut decoder);
         let mut received = Vec::new();
         while let Some(payload) = decoder.next_payload() {
             if let Ok(cmds) = kobuki::parse_commands(&payload) {
@@ -349,7 +490,7 @@ fn run(mut master: TTYPort, shared: Arc<Shared>, clock: SimClock, battery_v: f64
                 .clamp(i16::MIN as f64, i16::MAX as f64) as i16,
         };
         out.extend(kobuki::encode_feedback(&basic, &inertial));
-        if master.write_all(&out).is_err() {
+        if !line.send(&out) {
             return;
         }
     }

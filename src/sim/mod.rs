@@ -4,6 +4,7 @@
 pub mod audio;
 pub mod clock;
 pub mod kobuki;
+pub mod line;
 pub mod room;
 pub mod scenario;
 pub mod video;

@@ -236,7 +236,16 @@ impl Room {
         let fs = self.sample_rate as f64;
         let mut rng = Rng::new(seed ^ 0x0015_E000);
         let center = mean_position(mics);
-        let mut out = vec![vec![0.0f64; n]; mics.len()];
+        // Each wave reaches each mic early or late by its projection on the wave's direction:
+        // a fractional shift, applied as a phase ramp on the wave's spectrum, and the waves
+        // summed per mic in the frequency domain (one inverse transform per mic).
+        let len = (n + 64).next_power_of_two();
+        let mut planner = realfft::RealFftPlanner::<f64>::new();
+        let forward = planner.plan_fft_forward(len);
+        let inverse = planner.plan_fft_inverse(len);
+        let bins = len / 2 + 1;
+        let mut spectra = vec![vec![Complex::new(0.0, 0.0); bins]; mics.len()];
+        let mut spectrum = forward.make_output_vec();
         let waves = 32;
         for _ in 0..waves {
             let z = rng.uniform() * 2.0 - 1.0;
@@ -245,24 +254,48 @@ impl Room {
             let u = [r * phi.cos(), r * phi.sin(), z];
             // Pink-ish: white noise through a one-pole low-pass.
             let mut y = 0.0;
-            let wave: Vec<f64> = (0..n + 64)
-                .map(|_| {
+            let mut wave: Vec<f64> = (0..len)
+                .map(|i| {
+                    if i >= n + 64 {
+                        return 0.0;
+                    }
                     y = 0.95 * y + rng.normal();
                     y
                 })
                 .collect();
+            forward
+                .process(&mut wave, &mut spectrum)
+                .expect("buffers sized by the plan");
             for (m, mic) in mics.iter().enumerate() {
                 let lead = ((mic[0] - center[0]) * u[0]
                     + (mic[1] - center[1]) * u[1]
                     + (mic[2] - center[2]) * u[2])
                     / SPEED_OF_SOUND
                     * fs;
-                let shifted = delay_signal(&wave, 16.0 - lead);
-                for (o, s) in out[m].iter_mut().zip(&shifted[16..]) {
-                    *o += s;
+                // The ramp by recurrence: one rotation per bin (f64 keeps it exact enough).
+                let rotation =
+                    Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * lead / len as f64);
+                let mut phase = Complex::new(1.0, 0.0);
+                for (acc, x) in spectra[m].iter_mut().zip(&spectrum) {
+                    *acc += x * phase;
+                    phase *= rotation;
                 }
             }
         }
+        let out: Vec<Vec<f64>> = spectra
+            .into_iter()
+            .map(|mut spec| {
+                // A real signal's spectrum is real at 0 and at the Nyquist frequency.
+                spec[0].im = 0.0;
+                spec[bins - 1].im = 0.0;
+                let mut time = inverse.make_output_vec();
+                inverse
+                    .process(&mut spec, &mut time)
+                    .expect("buffers sized by the plan");
+                time.truncate(n);
+                time
+            })
+            .collect();
         out.into_iter()
             .map(|c| {
                 let rms = (c.iter().map(|x| x * x).sum::<f64>() / c.len().max(1) as f64)

@@ -1,14 +1,14 @@
-//! The simulated meeting: one scenario, one clock, and the devices that share them.
+//! The simulated meeting: one scenario, one simulated time, and the devices that share them.
 //!
-//! A [`World`] holds the scenario, its [`SimClock`] (real time or faster), the simulated Kobuki
-//! on a pseudo-terminal, and the microphones' [`AudioScene`]; all are driven by the robot's
-//! current heading, read from the simulated base. [`World::env`] makes a run environment that
-//! provides the world's devices (the runtime's [`ProvidedDevices`]): `mic_capture` and
-//! `camera_capture` with `source = "sim"` and `base_driver` with `port = "sim"` get them, and
-//! every capture time of the run is on the simulation's clock.
+//! A [`World`] holds the scenario, its [`SimTime`] (stepped by the run's controller, paced to
+//! the wall clock or as fast as the CPU allows), the simulated Kobuki on an in-process line, and
+//! the microphones' [`AudioScene`]; all are driven by the robot's current heading, read from the
+//! simulated base. [`World::env`] makes a run environment that provides the world's devices (the
+//! runtime's [`ProvidedDevices`]): `mic_capture` and `camera_capture` with `source = "sim"` and
+//! `base_driver` with `port = "sim"` get them, each device thread a participant of simulated
+//! time, and every capture time of the run is on it.
 
 use super::audio::{AudioScene, SAMPLE_RATE};
-use super::clock::SimClock;
 use super::kobuki::{SimKobuki, SimKobukiConfig};
 use super::scenario::Scenario;
 use super::video::VideoScene;
@@ -16,40 +16,41 @@ use crate::audio::geometry::ArrayGeometry;
 use crate::messages::{AudioFrame, Message};
 use crate::runtime::Env;
 use crate::runtime::behavior::SourceSender;
-use crate::runtime::devices::{DeviceError, ProvidedDevices};
+use crate::runtime::devices::{BasePort, DeviceError, ProvidedDevices};
+use crate::runtime::simtime::{Pace, SimTime};
 use ndarray::Array2;
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
 pub struct World {
     pub scenario: Scenario,
-    pub clock: SimClock,
+    pub time: Arc<SimTime>,
     pub kobuki: Arc<SimKobuki>,
     pub audio: AudioScene,
     pub video: VideoScene,
 }
 
 impl World {
-    /// Renders the scenario's sounds and starts its base; simulated time waits at 0 until
-    /// [`World::start`].
+    /// Renders the scenario's sounds and starts its base; simulated time stays at 0 until the
+    /// run's controller steps it.
     pub fn build(
         scenario: Scenario,
         geometry: &ArrayGeometry,
-        speed: f64,
+        pace: Pace,
     ) -> Result<World, String> {
         let audio = AudioScene::build(&scenario, geometry)?;
         let video = VideoScene::build(&scenario)?;
-        let clock = SimClock::new(speed);
-        let kobuki = Arc::new(SimKobuki::start(
+        let time = SimTime::new(pace);
+        let kobuki = Arc::new(SimKobuki::on_sim_time(
             SimKobukiConfig {
                 start_heading_deg: scenario.start_heading_deg,
                 ..Default::default()
             },
-            clock.clone(),
+            &time,
         )?);
         Ok(World {
             scenario,
-            clock,
+            time,
             kobuki,
             audio,
             video,
@@ -59,11 +60,6 @@ impl World {
     /// A run environment whose devices are this world's.
     pub fn env(self: &Arc<Self>) -> Arc<Env> {
         Arc::new(Env::with_devices(Arc::new(WorldDevices(self.clone()))))
-    }
-
-    /// Simulated time begins: call once the pipeline is up.
-    pub fn start(&self) {
-        self.clock.start();
     }
 
     /// The robot's true heading in its room frame at simulated time `t`.
@@ -83,8 +79,8 @@ fn failed(role: &'static str, e: std::io::Error) -> DeviceError {
 }
 
 impl ProvidedDevices for WorldDevices {
-    /// Blocks of the world's audio at the world's pace, from the simulated time the thread
-    /// starts at (so a restart goes on where time is).
+    /// Blocks of the world's audio, each sent when simulated time reaches its end, from the
+    /// simulated time the thread starts at (so a restart goes on where time is).
     fn spawn_microphones(
         &self,
         block_s: f64,
@@ -92,11 +88,13 @@ impl ProvidedDevices for WorldDevices {
     ) -> Result<JoinHandle<()>, DeviceError> {
         let world = self.0.clone();
         let block = ((block_s * SAMPLE_RATE as f64).round() as usize).max(1);
+        let participant = world.time.join("microphones");
         std::thread::Builder::new()
             .name("mic-sim".into())
             .spawn(move || {
                 let fs = SAMPLE_RATE as f64;
-                let mut k = (world.clock.now() * fs) as usize / block;
+                let closed = || sender.is_closed();
+                let mut k = (participant.now() * fs) as usize / block;
                 let end = (world.scenario.duration_s * fs) as usize;
                 while !sender.is_closed() {
                     let n0 = k * block;
@@ -105,7 +103,9 @@ impl ProvidedDevices for WorldDevices {
                         return;
                     }
                     let (t0, t1) = (n0 as f64 / fs, (n0 + block) as f64 / fs);
-                    world.clock.sleep_until(t1);
+                    if !participant.wait_until(t1, &closed) {
+                        return;
+                    }
                     let (h0, rate) = world.kobuki.heading_at(t0);
                     let (h1, _) = world.kobuki.heading_at(t1);
                     let planar = world.audio.render(n0, block, h0, h1, rate);
@@ -125,17 +125,21 @@ impl ProvidedDevices for WorldDevices {
     /// The world's view at `fps`, rendered at the base's true heading.
     fn spawn_camera(&self, fps: f64, sender: SourceSender) -> Result<JoinHandle<()>, DeviceError> {
         let world = self.0.clone();
+        let participant = world.time.join("camera");
         std::thread::Builder::new()
             .name("camera-sim".into())
             .spawn(move || {
                 let period = 1.0 / fps;
-                let mut k = (world.clock.now() / period).ceil() as u64;
+                let closed = || sender.is_closed();
+                let mut k = (participant.now() / period).ceil() as u64;
                 while !sender.is_closed() {
                     let t = k as f64 * period;
                     if t >= world.scenario.duration_s {
                         return;
                     }
-                    world.clock.sleep_until(t);
+                    if !participant.wait_until(t, &closed) {
+                        return;
+                    }
                     let (heading, _) = world.kobuki.heading_at(t);
                     sender.send(Message::Frame(world.video.render(t, heading, &world.audio)));
                     k += 1;
@@ -144,11 +148,15 @@ impl ProvidedDevices for WorldDevices {
             .map_err(|e| failed("camera", e))
     }
 
-    fn base_port(&self) -> Result<String, DeviceError> {
-        Ok(self.0.kobuki.path().to_string())
+    fn base_port(&self) -> Result<BasePort, DeviceError> {
+        Ok(self.0.kobuki.port())
     }
 
     fn now(&self) -> f64 {
-        self.0.clock.now()
+        self.0.time.now()
+    }
+
+    fn sim_time(&self) -> Option<Arc<SimTime>> {
+        Some(self.0.time.clone())
     }
 }

@@ -205,9 +205,8 @@ fn garbage_on_the_line_is_skipped_and_the_turn_completes() {
 /// mid-turn: the runtime's watchdog, not the driver, stops the base.
 #[test]
 fn a_driver_stalled_mid_turn_is_stopped_by_the_watchdog_within_its_dead_link_time() {
-    let _alone = crate::support::whole_pipeline_alone();
+    let _beside = crate::support::simulated_beside_others();
     let (mut run, world) = crate::support::sim_meeting("one_speaker_behind.toml", Vec::new());
-    world.start();
     // Until the base turns fast toward ben (the scenario's 200°, 180° from the start heading).
     run.drive(
         Duration::from_secs(30),
@@ -223,7 +222,7 @@ fn a_driver_stalled_mid_turn_is_stopped_by_the_watchdog_within_its_dead_link_tim
         run.rt
             .inject("base", FaultKind::Stall(Duration::from_secs_f64(stall_s)))
     );
-    let injected = world.clock.now();
+    let injected = world.time.now();
     // Until the stall is over and the driver has finished the turn.
     run.drive(
         Duration::from_secs(30),
@@ -281,7 +280,7 @@ fn a_driver_stalled_mid_turn_is_stopped_by_the_watchdog_within_its_dead_link_tim
             _ => None,
         })
         .unwrap();
-    let (end, _) = world.kobuki.heading_at(world.clock.now());
+    let (end, _) = world.kobuki.heading_at(world.time.now());
     assert!(
         wrap_delta(world.scenario.room_azimuth(end), target).abs() <= 2.0,
         "ended at {:.1}°, target {target:.1}°",

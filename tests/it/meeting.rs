@@ -1,26 +1,23 @@
 //! The whole robot in simulated meetings: one scenario per situation of the paper (a lone
 //! speaker, a quick exchange, a group, noise), and the same meeting with every actor killed once.
 //! Ground truth is the scenario file (who speaks where and when), not the pipeline.
-//! Runs are serialised (`whole_pipeline_alone`).
+//! Runs are on simulated time, as fast as the CPU allows, side by side.
 
 use avatar::eval::metrics::Metrics;
 use avatar::eval::run::{RunConfig, ScenarioRun, run_scenario};
 use avatar::pipeline::spec::parse_fault_arg;
+use avatar::runtime::simtime::Pace;
 use avatar::sim::scenario::Scenario;
 use std::path::Path;
 
-/// Simulated seconds per wall second: fast enough for a test, slow enough that the test
-/// build keeps up on a shared 2-core machine.
-const SPEED: f64 = 2.0;
-
 fn run(scenario: &str, faults: &[&str]) -> ScenarioRun {
-    let _alone = crate::support::whole_pipeline_alone();
+    let _beside = crate::support::simulated_beside_others();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let scenario = Scenario::load(&root.join("fixtures/scenarios").join(scenario))
         .unwrap_or_else(|e| panic!("{e}"));
     let cfg = RunConfig {
         pipeline: root.join("pipelines/meeting.toml"),
-        speed: SPEED,
+        pace: Pace::Max,
         faults: faults.iter().map(|f| parse_fault_arg(f).unwrap()).collect(),
     };
     run_scenario(scenario, &cfg, &mut |_| {}).unwrap()
@@ -95,4 +92,79 @@ fn killing_each_actor_once_still_follows_the_meeting() {
     }
     assert_eq!(r.metrics.missed, 0, "{:?}", r.metrics);
     assert_eq!(r.metrics.wrong_person, 0, "{:?}", r.metrics);
+}
+
+/// Busy threads on every core until dropped: a loaded machine.
+struct CpuHog {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl CpuHog {
+    fn start() -> CpuHog {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        let threads = (0..cores)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut x = 1u64;
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                })
+            })
+            .collect();
+        CpuHog { stop, threads }
+    }
+}
+
+impl Drop for CpuHog {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Every event of a run as JSON without its wall-clock time.
+fn without_wall(events: &[avatar::messages::events::Event]) -> Vec<serde_json::Value> {
+    events
+        .iter()
+        .map(|e| {
+            let mut v = serde_json::to_value(e).unwrap();
+            v.as_object_mut().unwrap().remove("wall");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn the_same_meeting_gives_the_same_events_on_an_idle_and_a_loaded_machine() {
+    let idle = run("two_speakers_exchange.toml", &["kill:lips@4s"]);
+    let loaded = {
+        let _hog = CpuHog::start();
+        run("two_speakers_exchange.toml", &["kill:lips@4s"])
+    };
+    let (a, b) = (without_wall(&idle.events), without_wall(&loaded.events));
+    assert!(
+        a.iter().filter(|e| e["event"] == "turn_command").count() >= 1,
+        "the meeting made the robot turn"
+    );
+    assert!(
+        a.iter().any(|e| e["event"] == "restarted"),
+        "the fault and its restart are part of what must repeat"
+    );
+    let first_difference = a.iter().zip(&b).position(|(x, y)| x != y);
+    assert!(
+        first_difference.is_none() && a.len() == b.len(),
+        "{} and {} events; first difference at {first_difference:?}: {:?} vs {:?}",
+        a.len(),
+        b.len(),
+        first_difference.map(|i| &a[i]),
+        first_difference.map(|i| &b[i]),
+    );
 }

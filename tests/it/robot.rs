@@ -106,7 +106,7 @@ fn robot_pipeline(video: &Path, port: &str) -> String {
 
 #[test]
 fn robot_toml_runs_a_recorded_meeting_end_to_end_on_alsa_a_video_file_and_a_serial_kobuki() {
-    let _alone = crate::support::whole_pipeline_alone();
+    let _alone = crate::support::real_time_alone();
     let dir = tempfile::tempdir().unwrap();
     let fifo = dir.path().join("mics.raw");
     let c_path = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
@@ -118,7 +118,14 @@ fn robot_toml_runs_a_recorded_meeting_end_to_end_on_alsa_a_video_file_and_a_seri
     let video = face_video(dir.path());
     let (_env, kobuki) = avatar::sim::kobuki::standalone().unwrap();
     let pipeline = dir.path().join("robot.toml");
-    std::fs::write(&pipeline, robot_pipeline(&video, kobuki.path())).unwrap();
+    std::fs::write(
+        &pipeline,
+        robot_pipeline(
+            &video,
+            kobuki.pty_path().expect("a standalone base is on a pty"),
+        ),
+    )
+    .unwrap();
     let events = dir.path().join("events.jsonl");
     let out = Command::new(env!("CARGO_BIN_EXE_avatar"))
         .arg("run")

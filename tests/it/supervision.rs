@@ -3,7 +3,7 @@
 
 use crate::support::{
     ACTORS, Run, chain, command_after, env_with_sim_base, left_still, meeting_wav, of, parse,
-    sim_meeting, whole_pipeline_alone,
+    sim_meeting, simulated_beside_others,
 };
 use avatar::messages::events::{Event, EventKind, MotorStopCause};
 use avatar::messages::{Message, TurnCommand, TurnReason};
@@ -90,11 +90,9 @@ fn audio_chain(kind: FaultKind) -> Run {
 
 const VISION: [&str; 3] = ["camera", "faces", "lips"];
 
-/// The whole meeting pipeline in a simulated meeting, in real time, vision included.
+/// The whole meeting pipeline in a simulated meeting, on simulated time, vision included.
 fn meeting(kind: FaultKind) -> Run {
-    let (run, world) = sim_meeting("group_of_two.toml", staggered(kind, &VISION));
-    world.start();
-    run
+    sim_meeting("group_of_two.toml", staggered(kind, &VISION)).0
 }
 
 #[test]
@@ -104,13 +102,13 @@ fn killed_actors_restart_and_go_on() {
 
 #[test]
 fn killed_vision_actors_restart_and_go_on() {
-    let _alone = whole_pipeline_alone();
+    let _beside = simulated_beside_others();
     every_actor_recovers("killed", meeting(FaultKind::Kill), &VISION);
 }
 
 #[test]
 fn a_panic_in_a_vision_handler_is_a_restart() {
-    let _alone = whole_pipeline_alone();
+    let _beside = simulated_beside_others();
     every_actor_recovers(
         "panic: injected panic fault",
         meeting(FaultKind::Panic),

@@ -5,6 +5,7 @@ use avatar::audio::geometry::ArrayGeometry;
 use avatar::bench::audio::ArrayPose;
 use avatar::messages::events::{Event, EventKind};
 use avatar::pipeline::{PipelineSpec, SourceText};
+use avatar::runtime::simtime::Pace;
 use avatar::runtime::{Env, Outcome, Runtime};
 use avatar::sim::room::Room;
 use std::path::{Path, PathBuf};
@@ -288,7 +289,7 @@ pub fn env_with_sim_base() -> (Arc<Env>, Arc<avatar::sim::kobuki::SimKobuki>) {
 }
 
 /// `pipelines/meeting.toml` started in the simulated meeting of `scenario` (a file of
-/// fixtures/scenarios) at real speed; simulated time begins with `World::start`.
+/// fixtures/scenarios), on simulated time as fast as the CPU allows (each `poll` is a step).
 pub fn sim_meeting(
     scenario: &str,
     faults: Vec<avatar::pipeline::FaultSpec>,
@@ -301,14 +302,21 @@ pub fn sim_meeting(
     let scenario = Scenario::load(&root.join("fixtures/scenarios").join(scenario))
         .unwrap_or_else(|e| panic!("{e}"));
     let geometry = ArrayGeometry::preset("respeaker4").unwrap();
-    let world = Arc::new(World::build(scenario, &geometry, 1.0).unwrap());
+    let world = Arc::new(World::build(scenario, &geometry, Pace::Max).unwrap());
     let env = world.env();
     (Run::start_in(spec, faults, env), world)
 }
 
-/// Whole pipelines, vision included, run one at a time: two at once on a 2-core machine would
-/// starve each other into drops. Hold the guard for the whole run.
-pub fn whole_pipeline_alone() -> std::sync::MutexGuard<'static, ()> {
-    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+static WHOLE_PIPELINES: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+/// A whole pipeline on real time (devices, the wall clock) runs alone: anything beside it on a
+/// 2-core machine could starve it into drops. Hold the guard for the whole run.
+pub fn real_time_alone() -> std::sync::RwLockWriteGuard<'static, ()> {
+    WHOLE_PIPELINES.write().unwrap_or_else(|p| p.into_inner())
+}
+
+/// A whole pipeline on simulated time is immune to the machine's load, so such runs go side by
+/// side, only never beside a real-time one. Hold the guard for the whole run.
+pub fn simulated_beside_others() -> std::sync::RwLockReadGuard<'static, ()> {
+    WHOLE_PIPELINES.read().unwrap_or_else(|p| p.into_inner())
 }
