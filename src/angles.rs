@@ -23,6 +23,22 @@ pub fn circular_mean(angles: impl IntoIterator<Item = f64>) -> Option<f64> {
     (s.hypot(c) > 1e-9).then(|| wrap_360(s.atan2(c).to_degrees()))
 }
 
+/// The narrowest arc that holds every angle, degrees (0 for one angle or none): 360 less the
+/// widest gap between neighbours round the circle.
+pub fn arc_spread(angles: impl IntoIterator<Item = f64>) -> f64 {
+    let mut a: Vec<f64> = angles.into_iter().map(wrap_360).collect();
+    if a.len() < 2 {
+        return 0.0;
+    }
+    a.sort_by(f64::total_cmp);
+    let widest_gap = a
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .chain(std::iter::once(a[0] + 360.0 - a[a.len() - 1]))
+        .fold(0.0, f64::max);
+    360.0 - widest_gap
+}
+
 /// Interpolates between two angles along the short way, `f` in [0, 1].
 pub fn lerp_angle(a: f64, b: f64, f: f64) -> f64 {
     wrap_360(a + wrap_delta(b, a) * f)
@@ -40,6 +56,14 @@ mod tests {
         assert_eq!(wrap_delta(0.0, 180.0), 180.0);
         assert_eq!(wrap_360(-90.0), 270.0);
         assert_eq!(wrap_360(720.0), 0.0);
+    }
+
+    #[test]
+    fn the_spread_is_the_narrowest_arc_holding_every_angle() {
+        assert!((arc_spread([350.0, 20.0]) - 30.0).abs() < 1e-9);
+        assert!((arc_spread([0.0, 120.0, 240.0]) - 240.0).abs() < 1e-9);
+        assert!((arc_spread([10.0, 100.0, 40.0]) - 90.0).abs() < 1e-9);
+        assert_eq!(arc_spread([42.0]), 0.0);
     }
 
     #[test]

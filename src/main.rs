@@ -93,8 +93,16 @@ enum Command {
     Eval {
         #[arg(required = true)]
         scenarios: Vec<PathBuf>,
-        #[arg(long, default_value = "pipelines/meeting.toml")]
-        pipeline: PathBuf,
+        /// A pipeline to score; repeat it to compare several on the same scenarios.
+        #[arg(long = "pipeline", default_value = "pipelines/meeting.toml")]
+        pipelines: Vec<PathBuf>,
+        /// Runs at once (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Write a summary (worst scenarios first) and each run's timeline, events and scores
+        /// into this folder.
+        #[arg(long)]
+        report: Option<PathBuf>,
         /// Simulated seconds per wall second, or "max" (as fast as the CPU allows).
         #[arg(long, default_value = "max", value_parser = parse_pace)]
         speed: Pace,
@@ -244,11 +252,23 @@ fn main() -> ExitCode {
         } => demo(&scenario, &pipeline, speed, &report),
         Command::Eval {
             scenarios,
-            pipeline,
+            pipelines,
+            jobs,
+            report,
             speed,
             json,
             faults,
-        } => eval(&scenarios, &pipeline, speed, json, faults),
+        } => eval(
+            &scenarios,
+            EvalOptions {
+                pipelines,
+                jobs,
+                report,
+                speed,
+                json,
+                faults,
+            },
+        ),
         Command::Doa {
             file,
             array,
@@ -622,49 +642,125 @@ fn demo(
     Ok(ExitCode::SUCCESS)
 }
 
-fn eval(
-    paths: &[PathBuf],
-    pipeline: &Path,
+struct EvalOptions {
+    pipelines: Vec<PathBuf>,
+    jobs: Option<usize>,
+    report: Option<PathBuf>,
     speed: Pace,
     json: bool,
     faults: Vec<FaultSpec>,
-) -> Result<ExitCode, Failure> {
-    use avatar::eval::{metrics, run};
+}
+
+fn eval(paths: &[PathBuf], o: EvalOptions) -> Result<ExitCode, Failure> {
+    use avatar::eval::{batch, metrics, report};
     let scenarios = paths
         .iter()
         .map(|p| load_scenario(p))
         .collect::<Result<Vec<_>, _>>()?;
-    let cfg = run::RunConfig {
-        pipeline: pipeline.to_path_buf(),
-        pace: speed,
-        faults,
+    for p in &o.pipelines {
+        load(p)?;
+    }
+    let jobs = o
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
+    let total_s: f64 =
+        scenarios.iter().map(|s| s.duration_s).sum::<f64>() * o.pipelines.len() as f64;
+    let bar = indicatif::ProgressBar::new(total_s.ceil() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg:<28} [{bar:40}] {pos}/{len} simulated s, {elapsed} ({eta} left)",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    let runs = o.pipelines.len() * scenarios.len();
+    let finished = std::sync::atomic::AtomicUsize::new(0);
+    let started = std::time::Instant::now();
+    let cfg = batch::BatchConfig {
+        pipelines: o.pipelines.clone(),
+        pace: o.speed,
+        faults: o.faults,
+        jobs,
+        keep_events: o.report.is_some(),
     };
-    let mut results = Vec::new();
-    for s in scenarios {
-        let bar = indicatif::ProgressBar::new(s.duration_s.ceil() as u64);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{msg:<24} [{bar:40}] {pos}/{len} s")
-                .expect("a valid template")
-                .progress_chars("=> "),
-        );
-        bar.set_message(s.name.clone());
-        let r = run::run_scenario(s, &cfg, &mut |e| bar.set_position(e.t.max(0.0) as u64))
-            .map_err(Failure)?;
-        bar.finish_and_clear();
-        if json {
+    // Simulated milliseconds done, over all runs: runs advance by fractions of a second.
+    let done_ms = std::sync::atomic::AtomicU64::new(0);
+    let results = batch::run_all(&scenarios, &cfg, &|p| match p {
+        batch::Progress::Advanced(s) => {
+            let ms = done_ms.fetch_add((s * 1e3) as u64, std::sync::atomic::Ordering::Relaxed);
+            bar.set_position((ms + (s * 1e3) as u64) / 1000);
+        }
+        batch::Progress::Finished { scenario, .. } => {
+            let n = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            bar.set_message(format!("{n}/{runs} runs, last {scenario}"));
+        }
+    });
+    bar.finish_and_clear();
+    let wall_s = started.elapsed().as_secs_f64();
+    let mut failed = 0;
+    for r in &results {
+        match &r.result {
+            Ok(run) if o.json => println!(
+                "{}",
+                serde_json::json!({
+                    "pipeline": report::pipeline_name(&o.pipelines[r.pipeline]),
+                    "metrics": run.metrics,
+                })
+            ),
+            Ok(_) => {}
+            Err(e) => {
+                failed += 1;
+                eprintln!(
+                    "avatar: {} through {}: {e}",
+                    scenarios[r.scenario].name,
+                    o.pipelines[r.pipeline].display()
+                );
+            }
+        }
+    }
+    let overall = report::overall_by_pipeline(o.pipelines.len(), &results);
+    let header = format!(
+        "{} scenarios through {} pipeline(s): {:.0} simulated s in {:.0} s on {jobs} job(s) ({:.1}x real time)",
+        scenarios.len(),
+        o.pipelines.len(),
+        total_s,
+        wall_s,
+        total_s / wall_s.max(1e-9)
+    );
+    if o.json {
+        for (p, m) in o.pipelines.iter().zip(&overall) {
             println!(
                 "{}",
-                serde_json::to_string(&r.metrics).expect("plain numbers serialise")
+                serde_json::json!({"pipeline": report::pipeline_name(p), "overall": m})
             );
         }
-        results.push(r.metrics);
+    } else {
+        for (p, path) in o.pipelines.iter().enumerate() {
+            if o.pipelines.len() > 1 {
+                println!("{}:", path.display());
+            }
+            let mut rows: Vec<metrics::Metrics> = results
+                .iter()
+                .filter(|r| r.pipeline == p)
+                .filter_map(|r| r.result.as_ref().ok().map(|r| r.metrics.clone()))
+                .collect();
+            rows.push(overall[p].clone());
+            print!("{}", metrics::table(&rows));
+        }
+        if o.pipelines.len() > 1 {
+            print!("\n{}", report::comparison(&o.pipelines, &overall));
+        }
+        println!("{header}");
     }
-    if !json {
-        let mut rows = results.clone();
-        rows.push(metrics::overall(&results));
-        print!("{}", metrics::table(&rows));
+    if let Some(dir) = &o.report {
+        report::write(dir, &o.pipelines, &scenarios, &results, &header).map_err(Failure)?;
+        eprintln!("report: {}", dir.join("summary.md").display());
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(if failed > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn faces(

@@ -71,6 +71,7 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         settle_rate_dps: p.or("settle_rate_dps", d.settle_rate_dps),
         max_visual_correction_deg: p.or("max_visual_correction_deg", d.max_visual_correction_deg),
         center_window_deg: p.or("center_window_deg", d.center_window_deg),
+        fit_spread_deg: p.or("fit_spread_deg", d.fit_spread_deg),
     }))
 }
 

@@ -36,6 +36,7 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         min_turn_deg: p.or("min_turn_deg", d.min_turn_deg),
         gap_s: p.or("gap_s", d.gap_s),
         min_confidence: p.or("min_confidence", d.min_confidence),
+        fit_spread_deg: p.or("fit_spread_deg", d.fit_spread_deg),
     }))
 }
 

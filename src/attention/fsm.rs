@@ -5,13 +5,16 @@
 //! validates θ3 (f3 = 1, which resets f1 and f2), and the robot turns there. Once the base has
 //! settled and held still for `min_hold_s`, vision refines the aim among the faces near the
 //! audio target: one face in view validates θ2 (center it; f2 = 1 resets f1) until it is within
-//! `deadband_deg`; several faces validate θ4 toward the speaking one, or the middle of several
-//! speaking ones (f4 = 1 resets f1, f2, f3). A target reached holds until the next qualified
-//! DOA, except that in a group a change of who is speaking moves θ4 again. Faces must be stable
+//! `deadband_deg`; several faces validate θ4 once someone among them visibly speaks: toward the
+//! middle of them all when they fit in the view together (spread at most `fit_spread_deg`, the
+//! HFOV less 10°: swinging between people who are all in view is what annoys a remote attendee
+//! most), otherwise toward the speaking one, or the middle of several speaking ones (f4 = 1
+//! resets f1, f2, f3). A target reached holds until the next qualified DOA, except that in a
+//! group a change of who is speaking moves θ4 again (when it changes the aim). Faces must be stable
 //! (seen `stable_frames` frames in a row within `stable_spread_deg`) before they move anything:
 //! a robot that never stops twitching is a bug.
 
-use crate::angles::{circular_mean, lerp_angle, wrap_360, wrap_delta};
+use crate::angles::{arc_spread, circular_mean, lerp_angle, wrap_360, wrap_delta};
 use crate::messages::{
     AttentionState, Heading, QualifiedDoa, QualifiedKind, TurnCommand, TurnReason,
 };
@@ -30,6 +33,8 @@ pub struct FsmConfig {
     /// θ2 only centers a face this close to the audio target (about the DOA's error): a lone
     /// face further off is more likely a bystander than the speaker.
     pub center_window_deg: f64,
+    /// The widest spread of faces θ4 frames together rather than pick the speaking one.
+    pub fit_spread_deg: f64,
 }
 
 impl Default for FsmConfig {
@@ -42,6 +47,7 @@ impl Default for FsmConfig {
             settle_rate_dps: 5.0,
             max_visual_correction_deg: 30.0,
             center_window_deg: 12.0,
+            fit_spread_deg: 50.0,
         }
     }
 }
@@ -276,7 +282,8 @@ impl AttentionFsm {
         }
     }
 
-    /// θ4: the speaking face among several, or the middle of several speaking faces.
+    /// θ4: the middle of the faces when they fit in the view, else the speaking face among
+    /// several, or the middle of several speaking faces.
     fn face_speakers(
         &mut self,
         t: f64,
@@ -294,12 +301,14 @@ impl AttentionFsm {
         if !stable || speakers.is_empty() {
             return None;
         }
-        let ids: BTreeSet<u64> = speakers.iter().map(|s| s.0).collect();
+        let framed = arc_spread(candidates.iter().map(|c| c.1)) <= self.cfg.fit_spread_deg;
+        let aimed: &[(u64, f64)] = if framed { candidates } else { &speakers };
+        let ids: BTreeSet<u64> = aimed.iter().map(|s| s.0).collect();
         // Reached holds until the next qualified DOA, but in a group a new speaker moves θ4.
         if self.reached && (self.mode != Mode::Group || ids == self.aimed_speakers) {
             return None;
         }
-        let dir = circular_mean(speakers.iter().map(|s| s.1))?;
+        let dir = circular_mean(aimed.iter().map(|s| s.1))?;
         let rotation = wrap_delta(dir, heading);
         self.aimed_speakers = ids.clone();
         let who = ids
@@ -311,7 +320,9 @@ impl AttentionFsm {
             self.theta[3] = rotation;
             self.f = [false, false, false, true];
             self.reached = false;
-            let reason = if ids.len() == 1 {
+            let reason = if framed {
+                format!("middle of faces {who}, who all fit in view")
+            } else if ids.len() == 1 {
                 format!("speaking face {who}")
             } else {
                 format!("middle of speaking faces {who}")
@@ -323,7 +334,7 @@ impl AttentionFsm {
             Some(self.transition(
                 t,
                 None,
-                format!("speaking face {who} centered: target state reached"),
+                format!("faces {who} centered: target state reached"),
             ))
         }
     }
@@ -469,15 +480,54 @@ mod tests {
                 (Qualified(q(1.0, Speaker, 60.0)), ([1, 0, 0, 0], Some(60.0))),
                 (Qualified(q(2.0, Neutral, 80.0)), ([0, 0, 1, 0], Some(80.0))),
                 (Turned(3.0, 80.0), ([0, 0, 1, 0], None)),
-                // Two faces, nobody visibly speaking: θ4 stays invalid.
+                // Two faces too far apart to frame together, nobody visibly speaking: θ4 stays
+                // invalid.
                 (
-                    Frames(3.0, 5, vec![(1, 62.0, Some(false)), (2, 99.0, Some(false))]),
+                    Frames(
+                        3.0,
+                        5,
+                        vec![(1, 55.0, Some(false)), (2, 110.0, Some(false))],
+                    ),
                     ([0, 0, 1, 0], None),
                 ),
                 // The right one speaks: θ4 to it (resets f3).
                 (
-                    Frames(3.5, 5, vec![(1, 62.0, Some(false)), (2, 99.0, Some(true))]),
-                    ([0, 0, 0, 1], Some(99.0)),
+                    Frames(3.5, 5, vec![(1, 55.0, Some(false)), (2, 110.0, Some(true))]),
+                    ([0, 0, 0, 1], Some(110.0)),
+                ),
+            ],
+        );
+    }
+
+    #[test]
+    fn faces_that_fit_in_view_are_framed_not_swung_between() {
+        run(
+            "a pair in view",
+            vec![
+                (Qualified(q(1.0, Group, 86.0)), ([0, 0, 1, 0], Some(86.0))),
+                (Turned(2.0, 86.0), ([0, 0, 1, 0], None)),
+                // One speaks: θ4 frames both (their middle, 90°), not the speaker (78°).
+                (
+                    Frames(2.0, 4, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]),
+                    ([0, 0, 0, 1], Some(90.0)),
+                ),
+                (Turned(3.0, 90.0), ([0, 0, 0, 1], None)),
+                (
+                    Frames(
+                        3.0,
+                        10,
+                        vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))],
+                    ),
+                    ([0, 0, 0, 0], None),
+                ),
+                // The other one takes over: both are still in view, nothing moves.
+                (
+                    Frames(
+                        4.0,
+                        10,
+                        vec![(1, 78.0, Some(false)), (2, 102.0, Some(true))],
+                    ),
+                    ([0, 0, 0, 0], None),
                 ),
             ],
         );
@@ -513,22 +563,23 @@ mod tests {
             vec![
                 (Qualified(q(1.0, Group, 90.0)), ([0, 0, 1, 0], Some(90.0))),
                 (Turned(2.0, 90.0), ([0, 0, 1, 0], None)),
+                // 56° apart: more than a view can frame together.
                 (
-                    Frames(2.0, 4, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]),
-                    ([0, 0, 0, 1], Some(78.0)),
+                    Frames(2.0, 4, vec![(1, 62.0, Some(true)), (2, 118.0, Some(false))]),
+                    ([0, 0, 0, 1], Some(62.0)),
                 ),
-                (Turned(3.0, 78.0), ([0, 0, 0, 1], None)),
+                (Turned(3.0, 62.0), ([0, 0, 0, 1], None)),
                 (
                     Frames(
                         3.0,
                         10,
-                        vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))],
+                        vec![(1, 62.0, Some(true)), (2, 118.0, Some(false))],
                     ),
                     ([0, 0, 0, 0], None),
                 ),
                 (
-                    Frames(4.0, 4, vec![(1, 78.0, Some(false)), (2, 102.0, Some(true))]),
-                    ([0, 0, 0, 1], Some(102.0)),
+                    Frames(4.0, 4, vec![(1, 62.0, Some(false)), (2, 118.0, Some(true))]),
+                    ([0, 0, 0, 1], Some(118.0)),
                 ),
             ],
         );

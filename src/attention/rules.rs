@@ -10,10 +10,14 @@
 //! `gap_s` since `p`, or the same segment continuing) aims at `d`; Rule 2 (a different segment
 //! within `gap_s`) aims at the neutral direction: the circular mean of the last `gap_s` seconds
 //! of DOAs, taken per cluster first so that a talker who speaks twice does not pull the middle
-//! toward them (A, B, A looks between A and B, and stays there); Rule 3 then vetoes the turn if
-//! `d`, or the aim, is within `min_turn_deg` of the current target.
+//! toward them (A, B, A looks between A and B, and stays there), but only when everyone involved
+//! fits in the camera's view together (their spread at most `fit_spread_deg`, the HFOV less
+//! 10°): people farther apart cannot be framed together, and then the current speaker is
+//! followed (Rule 1). Rule 4's clusters always fit (their members lie within the clusterer's
+//! radius, 20°, of the mean). Rule 3 then vetoes the turn if `d`, or the aim, is within
+//! `min_turn_deg` of the current target.
 
-use crate::angles::{circular_mean, wrap_delta};
+use crate::angles::{arc_spread, circular_mean, wrap_delta};
 use crate::messages::events::Verdict;
 use crate::messages::{ClusteredDoa, DoaEstimate, QualifiedDoa, QualifiedKind};
 use std::collections::VecDeque;
@@ -23,6 +27,8 @@ pub struct RuleConfig {
     pub min_turn_deg: f64,
     pub gap_s: f64,
     pub min_confidence: f64,
+    /// The widest spread of people a middle aim (Rule 2) still frames: the HFOV less 10°.
+    pub fit_spread_deg: f64,
 }
 
 impl Default for RuleConfig {
@@ -31,6 +37,7 @@ impl Default for RuleConfig {
             min_turn_deg: 5.0,
             gap_s: 2.0,
             min_confidence: 0.0,
+            fit_spread_deg: 50.0,
         }
     }
 }
@@ -69,16 +76,14 @@ impl RuleGate {
         self.target
     }
 
-    /// Circular mean over the clusters heard in the last `gap_s`, each counted once (at its
-    /// latest mean).
-    fn neutral(&self) -> Option<f64> {
+    /// The clusters heard in the last `gap_s`, each once (at its latest mean).
+    fn recent_clusters(&self) -> Vec<f64> {
         let mut ids: Vec<u64> = self.recent.iter().map(|r| r.1).collect();
         ids.sort_unstable();
         ids.dedup();
-        let per_cluster = ids
-            .iter()
-            .filter_map(|&id| self.recent.iter().rev().find(|r| r.1 == id).map(|r| r.2));
-        circular_mean(per_cluster)
+        ids.iter()
+            .filter_map(|&id| self.recent.iter().rev().find(|r| r.1 == id).map(|r| r.2))
+            .collect()
     }
 
     pub fn handle_doa(&mut self, c: &ClusteredDoa) -> RuleDecision {
@@ -118,15 +123,17 @@ impl RuleGate {
                 aim_deg: self.target,
             };
         }
+        let involved = self.recent_clusters();
+        let fits = arc_spread(involved.iter().copied()) <= self.cfg.fit_spread_deg;
         let (verdict, kind, aim) = if d.speech_activity && c.cluster.people >= 2 {
             (Verdict::Rule4, QualifiedKind::Group, c.cluster.mean_deg)
-        } else if lone || continuing {
+        } else if lone || continuing || !fits {
             (Verdict::Rule1, QualifiedKind::Speaker, d.room_azimuth_deg)
         } else {
             (
                 Verdict::Rule2,
                 QualifiedKind::Neutral,
-                self.neutral().unwrap_or(d.room_azimuth_deg),
+                circular_mean(involved).unwrap_or(d.room_azimuth_deg),
             )
         };
         let near = |a: f64| {
@@ -237,25 +244,46 @@ mod tests {
     fn rule2_a_quick_exchange_looks_at_the_middle() {
         check(
             "two speakers 1 s apart",
-            &[lone(1.0, 60.0, 1), lone(2.0, 120.0, 2)],
-            &[(Verdict::Rule1, Some(60.0)), (Verdict::Rule2, Some(90.0))],
+            &[lone(1.0, 70.0, 1), lone(2.0, 110.0, 2)],
+            &[(Verdict::Rule1, Some(70.0)), (Verdict::Rule2, Some(90.0))],
         );
         // Back and forth: the aim stays near the middle, so Rule 3 keeps the robot still.
         check(
             "back and forth",
             &[
-                lone(1.0, 60.0, 1),
-                lone(2.0, 120.0, 2),
-                lone(3.0, 62.0, 3),
-                lone(3.9, 118.0, 4),
+                lone(1.0, 70.0, 1),
+                lone(2.0, 110.0, 2),
+                lone(3.0, 72.0, 7),
+                lone(3.9, 108.0, 11),
             ],
             &[
-                (Verdict::Rule1, Some(60.0)),
+                (Verdict::Rule1, Some(70.0)),
                 (Verdict::Rule2, Some(90.0)),
                 (Verdict::Rule3, None),
                 (Verdict::Rule3, None),
             ],
         );
+    }
+
+    #[test]
+    fn people_too_far_apart_to_frame_together_are_followed_in_turn() {
+        // 95° apart: no middle shows either of them (docs/design.md section 4).
+        check(
+            "95° apart, 1 s between",
+            &[lone(1.0, 40.0, 1), lone(2.0, 135.0, 2), lone(3.0, 41.0, 3)],
+            &[
+                (Verdict::Rule1, Some(40.0)),
+                (Verdict::Rule1, Some(135.0)),
+                (Verdict::Rule1, Some(41.0)),
+            ],
+        );
+        let mut wide = RuleGate::new(RuleConfig {
+            fit_spread_deg: 100.0,
+            ..Default::default()
+        });
+        wide.handle_doa(&lone(1.0, 40.0, 1));
+        let r = wide.handle_doa(&lone(2.0, 135.0, 2));
+        assert_eq!(r.verdict, Verdict::Rule2, "a wider lens frames both");
     }
 
     #[test]
@@ -302,13 +330,13 @@ mod tests {
         check(
             "exchange, then B goes on",
             &[
-                lone(1.0, 60.0, 1),
-                lone(2.0, 120.0, 2),
-                lone(3.0, 121.0, 2),
-                lone(4.0, 119.0, 2),
+                lone(1.0, 70.0, 1),
+                lone(2.0, 110.0, 2),
+                lone(3.0, 111.0, 2),
+                lone(4.0, 109.0, 2),
             ],
             &[
-                (Verdict::Rule1, Some(60.0)),
+                (Verdict::Rule1, Some(70.0)),
                 (Verdict::Rule2, Some(90.0)),
                 (Verdict::Continuing, None),
                 (Verdict::Continuing, None),
@@ -352,20 +380,20 @@ mod tests {
         unsure.doa.confidence = 0.2;
         assert_eq!(g.handle_doa(&unsure).verdict, Verdict::LowConfidence);
         // Both were heard, though: a different talker right after them is an exchange.
-        let r = g.handle_doa(&lone(2.5, 200.0, 3));
+        let r = g.handle_doa(&lone(2.5, 130.0, 3));
         assert_eq!(r.verdict, Verdict::Rule2);
-        assert!(wrap_delta(r.aim_deg.unwrap(), 145.0).abs() < 0.01, "{r:?}");
+        assert!(wrap_delta(r.aim_deg.unwrap(), 110.0).abs() < 0.01, "{r:?}");
     }
 
     #[test]
     fn a_reply_heard_while_the_robot_still_turns_toward_the_first_speaker_is_an_exchange() {
         let mut g = RuleGate::new(RuleConfig::default());
-        assert_eq!(g.handle_doa(&lone(1.0, 60.0, 1)).verdict, Verdict::Rule1);
-        let mut turning = lone(2.0, 61.0, 1);
+        assert_eq!(g.handle_doa(&lone(1.0, 70.0, 7)).verdict, Verdict::Rule1);
+        let mut turning = lone(2.0, 71.0, 7);
         turning.doa.while_turning = true;
         assert_eq!(g.handle_doa(&turning).verdict, Verdict::WhileTurning);
         // 2.6 s after the first accepted DOA, but 0.6 s after the last one heard.
-        let r = g.handle_doa(&lone(2.6, 120.0, 2));
+        let r = g.handle_doa(&lone(2.6, 110.0, 11));
         assert_eq!(r.verdict, Verdict::Rule2);
         assert!(wrap_delta(r.aim_deg.unwrap(), 90.0).abs() < 0.6, "{r:?}");
     }

@@ -4,9 +4,7 @@
 //! onset to the turn command it causes (in simulated time: what the pipeline decides, to which
 //! the handlers' latencies add on the robot).
 
-use crate::eval::metrics::episodes;
 use crate::eval::run::{RunConfig, run_scenario};
-use crate::messages::events::EventKind;
 use crate::runtime::simtime::Pace;
 use crate::runtime::stats::format_table;
 use crate::sim::scenario::Scenario;
@@ -15,8 +13,6 @@ use std::path::Path;
 
 /// Actors on the audio path: a drop on their inputs loses microphone data.
 const AUDIO_PATH: [&str; 5] = ["mic", "vad", "tdoa", "clusterer", "rules"];
-/// A turn command more than this long after an episode's onset is not its reaction.
-const REACTION_WITHIN_S: f64 = 5.0;
 
 /// CPU seconds this process has used (user + system), from /proc (USER_HZ is 100 on Linux).
 fn process_cpu_s() -> Result<f64, String> {
@@ -70,29 +66,17 @@ pub fn run(pipeline: &Path, scenario: &Path) -> Result<String, String> {
         .map(|a| a.drops)
         .sum();
     let _ = writeln!(s, "drops on the audio path: {audio_drops}");
-    let commands: Vec<f64> = r
-        .events
-        .iter()
-        .filter(|e| matches!(e.kind, EventKind::TurnCommand { .. }))
-        .map(|e| e.t)
-        .collect();
-    let mut delays: Vec<f64> = episodes(&sc)
-        .iter()
-        .filter_map(|ep| {
-            commands
-                .iter()
-                .find(|&&c| c >= ep.start && c <= ep.start + REACTION_WITHIN_S)
-                .map(|c| c - ep.start)
-        })
-        .collect();
-    delays.sort_by(f64::total_cmp);
-    match (delays.first(), delays.last()) {
-        (Some(min), Some(max)) => {
+    let reactions = &r.metrics.totals.reactions_s;
+    match (
+        r.metrics.reaction_median_s,
+        reactions.first(),
+        reactions.last(),
+    ) {
+        (Some(median), Some(min), Some(max)) => {
             let _ = writeln!(
                 s,
-                "speech onset to turn command over {} episodes: median {:.2} s, min {min:.2} s, max {max:.2} s",
-                delays.len(),
-                delays[delays.len() / 2]
+                "speech onset to turn command over {} episodes (simulated time): median {median:.2} s, min {min:.2} s, max {max:.2} s",
+                reactions.len(),
             );
         }
         _ => s.push_str("no turn command followed a speech onset\n"),

@@ -1,0 +1,101 @@
+//! Many scenarios through one or more pipelines, on every core: `avatar eval`.
+//!
+//! Each run is a meeting on its own simulated time, so runs side by side do not disturb each
+//! other's results (only how long they take); a fixed number of worker threads take the next
+//! (pipeline, scenario) pair until none is left. Results come back in input order.
+
+use super::run::{RunConfig, ScenarioRun, run_scenario};
+use crate::pipeline::FaultSpec;
+use crate::runtime::simtime::Pace;
+use crate::sim::scenario::Scenario;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+pub struct BatchConfig {
+    pub pipelines: Vec<PathBuf>,
+    pub pace: Pace,
+    pub faults: Vec<FaultSpec>,
+    /// Runs at once (at least 1).
+    pub jobs: usize,
+    /// Keep every run's events (for a report); otherwise only the scores are kept.
+    pub keep_events: bool,
+}
+
+/// One scenario through one pipeline.
+pub struct BatchRun {
+    pub pipeline: usize,
+    pub scenario: usize,
+    pub result: Result<ScenarioRun, String>,
+}
+
+/// Runs every scenario through every pipeline; `progress` is told the simulated seconds each
+/// run advances by, and when a run ends (with its pipeline, its scenario's name and its UEI).
+pub fn run_all(
+    scenarios: &[Scenario],
+    cfg: &BatchConfig,
+    progress: &(dyn Fn(Progress<'_>) + Sync),
+) -> Vec<BatchRun> {
+    let work: Vec<(usize, usize)> = (0..cfg.pipelines.len())
+        .flat_map(|p| (0..scenarios.len()).map(move |s| (p, s)))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let done: Mutex<Vec<BatchRun>> = Mutex::new(Vec::with_capacity(work.len()));
+    std::thread::scope(|scope| {
+        for _ in 0..cfg.jobs.max(1).min(work.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(p, s)) = work.get(i) else {
+                        return;
+                    };
+                    let run_cfg = RunConfig {
+                        pipeline: cfg.pipelines[p].clone(),
+                        pace: cfg.pace,
+                        faults: cfg.faults.clone(),
+                    };
+                    let mut reached = 0.0_f64;
+                    let mut result = run_scenario(scenarios[s].clone(), &run_cfg, &mut |e| {
+                        if e.t > reached {
+                            progress(Progress::Advanced(e.t - reached));
+                            reached = e.t;
+                        }
+                    });
+                    progress(Progress::Advanced(
+                        (scenarios[s].duration_s - reached).max(0.0),
+                    ));
+                    if let Ok(r) = &mut result {
+                        progress(Progress::Finished {
+                            pipeline: p,
+                            scenario: &scenarios[s].name,
+                            uei: r.metrics.uei,
+                        });
+                        if !cfg.keep_events {
+                            r.events = Vec::new();
+                        }
+                    }
+                    done.lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .push(BatchRun {
+                            pipeline: p,
+                            scenario: s,
+                            result,
+                        });
+                }
+            });
+        }
+    });
+    let mut all = done.into_inner().unwrap_or_else(|e| e.into_inner());
+    all.sort_by_key(|r| (r.pipeline, r.scenario));
+    all
+}
+
+pub enum Progress<'a> {
+    /// Simulated seconds one run moved on by.
+    Advanced(f64),
+    Finished {
+        pipeline: usize,
+        scenario: &'a str,
+        uei: f64,
+    },
+}
