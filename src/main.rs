@@ -113,6 +113,11 @@ enum Command {
         #[arg(long = "fault", value_parser = pipeline::spec::parse_fault_arg)]
         faults: Vec<FaultSpec>,
     },
+    /// Scenario files: `generate` writes meetings from a model of meetings.
+    Scenarios {
+        #[command(subcommand)]
+        what: ScenariosWhat,
+    },
     /// Measure: DOA accuracy, VAD rates, CPU and latency (see README for the figures).
     Bench {
         /// Also write the figures into this markdown file (docs/benchmarks.md), replacing the
@@ -133,6 +138,9 @@ enum Command {
         /// One JSON object per frame instead of a summary.
         #[arg(long)]
         json: bool,
+        /// Shrink each frame by this before detection (the pipeline's default; 1 = full size).
+        #[arg(long, default_value_t = avatar::actors::face_detector::DEFAULT_INPUT_SCALE)]
+        input_scale: f32,
         /// Write every frame with its faces drawn into this folder.
         #[arg(long)]
         annotate: Option<PathBuf>,
@@ -144,6 +152,20 @@ enum Command {
         port: String,
         #[command(subcommand)]
         action: BaseAction,
+    },
+}
+
+#[derive(Subcommand)]
+enum ScenariosWhat {
+    /// Write COUNT generated meetings (generated_0000.toml, ...) into OUT; the same seed gives
+    /// the same files.
+    Generate {
+        #[arg(long)]
+        count: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -170,6 +192,22 @@ enum BenchWhat {
     /// Vision: detection time per frame (YuNet, Haar), detection on the fixture photos, and
     /// speaking-face identification per 1-s window in simulated meetings and composites.
     Vision,
+    /// The closed loop at scale: generated meetings (held-out seed 2, development seed 1)
+    /// through our pipeline and the paper's, every metric side by side, and the time taken.
+    Eval {
+        /// Held-out meetings through our pipeline.
+        #[arg(long, default_value_t = 200)]
+        count: usize,
+        /// How many of them also go through the paper's pipeline (default: all).
+        #[arg(long)]
+        paper_count: Option<usize>,
+        /// Development meetings through our pipeline.
+        #[arg(long, default_value_t = 20)]
+        development: usize,
+        /// Runs at once (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -237,13 +275,17 @@ fn main() -> ExitCode {
         Command::Check { file } => check(&file),
         Command::Base { port, action } => base(&port, action),
         Command::Bench { markdown, what } => bench(what, markdown.as_deref()),
+        Command::Scenarios {
+            what: ScenariosWhat::Generate { count, seed, out },
+        } => generate(count, seed, &out),
         Command::Faces {
             path,
             model,
             hfov,
             json,
+            input_scale,
             annotate,
-        } => faces(&path, model, hfov, json, annotate),
+        } => faces(&path, model, hfov, json, input_scale, annotate),
         Command::Demo {
             scenario,
             pipeline,
@@ -522,6 +564,23 @@ fn doa(
     Ok(ExitCode::SUCCESS)
 }
 
+fn generate(count: usize, seed: u64, out: &Path) -> Result<ExitCode, Failure> {
+    use avatar::pipeline::diag::SourceText;
+    std::fs::create_dir_all(out).map_err(|e| Failure(format!("{}: {e}", out.display())))?;
+    for (name, text) in avatar::sim::generate::meetings(count, seed) {
+        let path = out.join(&name);
+        // Every file must be valid input to `avatar eval`: checked before it is written.
+        avatar::sim::scenario::Scenario::parse(&SourceText::new(
+            &path.display().to_string(),
+            &text,
+        ))
+        .map_err(|e| Failure(format!("generated an invalid scenario: {e}")))?;
+        std::fs::write(&path, text).map_err(|e| Failure(format!("{}: {e}", path.display())))?;
+    }
+    println!("{count} meetings (seed {seed}) in {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
 fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> {
     let (name, report) = match what {
         BenchWhat::Audio { placements, seed } => (
@@ -530,6 +589,21 @@ fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> 
         ),
         BenchWhat::Base => ("base", avatar::bench::base::run()),
         BenchWhat::Vision => ("vision", avatar::bench::vision::run()),
+        BenchWhat::Eval {
+            count,
+            paper_count,
+            development,
+            jobs,
+        } => (
+            "eval",
+            avatar::bench::eval::run(&avatar::bench::eval::Options {
+                count,
+                paper_count: paper_count.unwrap_or(count),
+                development,
+                jobs: jobs
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get())),
+            }),
+        ),
         BenchWhat::Pipeline { pipeline, scenario } => (
             "pipeline",
             avatar::bench::pipeline::run(&pipeline, &scenario),
@@ -768,12 +842,18 @@ fn faces(
     model: ModelArg,
     hfov: f64,
     json: bool,
+    input_scale: f32,
     annotate: Option<PathBuf>,
 ) -> Result<ExitCode, Failure> {
     use avatar::vision::{detect::FaceModel, offline};
     if !(hfov > 1.0 && hfov < 179.0) {
         return Err(Failure(format!(
             "--hfov {hfov}: expected a field of view between 1 and 179 degrees"
+        )));
+    }
+    if !(input_scale > 0.05 && input_scale <= 1.0) {
+        return Err(Failure(format!(
+            "--input-scale {input_scale}: expected more than 0.05 and at most 1"
         )));
     }
     let (model, file) = match model {
@@ -788,6 +868,7 @@ fn faces(
         model_path: avatar::fixtures::path(file).map_err(Failure)?,
         hfov_deg: hfov,
         score_threshold: 0.8,
+        input_scale,
         annotate,
     };
     let mut total = 0usize;

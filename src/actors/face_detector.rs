@@ -37,6 +37,10 @@ pub const KIND: ActorKind = ActorKind {
     build,
 };
 
+/// How much a frame is shrunk before detection unless the file says otherwise (`avatar faces`
+/// uses the same by default).
+pub const DEFAULT_INPUT_SCALE: f32 = 0.5;
+
 #[derive(Clone, Debug)]
 pub struct DetectorConfig {
     pub model: FaceModel,
@@ -73,7 +77,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         model_path,
         hfov_deg,
         score_threshold: p.or("score_threshold", 0.8),
-        input_scale: p.or("input_scale", 0.5),
+        input_scale: p.or("input_scale", DEFAULT_INPUT_SCALE),
         period_s: 1.0 / ctx.rate_hz,
     }))
 }

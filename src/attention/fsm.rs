@@ -202,6 +202,18 @@ impl AttentionFsm {
         self.reached = false;
         self.aimed_speakers.clear();
         self.speaking_history.clear();
+        // The rules measure Rule 3 against their own last aim; a visual correction may have
+        // moved the robot's since. An aim within the deadband of where it looks now is no turn.
+        if self
+            .target
+            .is_some_and(|now| wrap_delta(q.target_room_deg, now).abs() <= self.cfg.deadband_deg)
+        {
+            return self.transition(
+                q.t,
+                None,
+                format!("qualified DOA: {why}, within the deadband of the current aim"),
+            );
+        }
         self.transition(
             q.t,
             Some((wrap_360(q.target_room_deg), reason)),
@@ -495,6 +507,24 @@ mod tests {
                     Frames(3.5, 5, vec![(1, 55.0, Some(false)), (2, 110.0, Some(true))]),
                     ([0, 0, 0, 1], Some(110.0)),
                 ),
+            ],
+        );
+    }
+
+    #[test]
+    fn a_qualified_aim_within_the_deadband_of_a_visual_correction_moves_nothing() {
+        run(
+            "neutral next to a framed pair",
+            vec![
+                (Qualified(q(1.0, Speaker, 78.0)), ([1, 0, 0, 0], Some(78.0))),
+                (Turned(2.0, 78.0), ([1, 0, 0, 0], None)),
+                (
+                    Frames(2.0, 4, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]),
+                    ([0, 0, 0, 1], Some(90.0)),
+                ),
+                (Turned(3.0, 90.0), ([0, 0, 0, 1], None)),
+                // Rule 2's middle, 2° from where vision put the robot: no turn.
+                (Qualified(q(4.0, Neutral, 88.0)), ([0, 0, 1, 0], None)),
             ],
         );
     }

@@ -15,7 +15,9 @@
 //! 10°): people farther apart cannot be framed together, and then the current speaker is
 //! followed (Rule 1). Rule 4's clusters always fit (their members lie within the clusterer's
 //! radius, 20°, of the mean). Rule 3 then vetoes the turn if `d`, or the aim, is within
-//! `min_turn_deg` of the current target.
+//! `min_turn_deg` of the current target, or if `d` comes from the cluster that set the target
+//! while that cluster's mean is still within `min_turn_deg` of it (two people close together
+//! in one cluster are both in view from there: turning between them is fidgeting).
 
 use crate::angles::{arc_spread, circular_mean, wrap_delta};
 use crate::messages::events::Verdict;
@@ -59,6 +61,8 @@ pub struct RuleGate {
     target: Option<f64>,
     /// What kind of aim the current target is.
     target_kind: Option<QualifiedKind>,
+    /// The cluster of the DOA that set the current target.
+    target_cluster: Option<u64>,
 }
 
 impl RuleGate {
@@ -69,6 +73,7 @@ impl RuleGate {
             recent: VecDeque::new(),
             target: None,
             target_kind: None,
+            target_cluster: None,
         }
     }
 
@@ -140,7 +145,11 @@ impl RuleGate {
             self.target
                 .is_some_and(|t| wrap_delta(a, t).abs() <= self.cfg.min_turn_deg)
         };
-        if near(d.room_azimuth_deg) || near(aim) {
+        // The robot already looks at this DOA's cluster (whose mean is near the target): its
+        // members jitter within the cluster's radius, or are people sitting close together,
+        // all in view from here.
+        let same_cluster = self.target_cluster == Some(c.cluster.id) && near(c.cluster.mean_deg);
+        if near(d.room_azimuth_deg) || near(aim) || same_cluster {
             return RuleDecision {
                 verdict: Verdict::Rule3,
                 qualified: None,
@@ -149,6 +158,7 @@ impl RuleGate {
         }
         self.target = Some(aim);
         self.target_kind = Some(kind);
+        self.target_cluster = Some(c.cluster.id);
         RuleDecision {
             verdict,
             qualified: Some(QualifiedDoa {
@@ -293,6 +303,25 @@ mod tests {
             &[lone(1.0, 90.0, 1), lone(5.0, 93.0, 2), lone(9.0, 86.0, 3)],
             &[
                 (Verdict::Rule1, Some(90.0)),
+                (Verdict::Rule3, None),
+                (Verdict::Rule3, None),
+            ],
+        );
+    }
+
+    #[test]
+    fn rule3_holds_on_a_cluster_already_looked_at() {
+        // Two people 16° apart in one cluster (mean 183°): the robot looks at the first, and the
+        // second's DOAs, 10° from the target but from the same cluster, do not swing it.
+        check(
+            "close pair",
+            &[
+                person(1.0, 186.0, 1, false, 1, 185.0, 1),
+                person(5.0, 175.0, 2, false, 2, 183.0, 1),
+                person(9.0, 191.0, 3, false, 2, 183.0, 1),
+            ],
+            &[
+                (Verdict::Rule1, Some(186.0)),
                 (Verdict::Rule3, None),
                 (Verdict::Rule3, None),
             ],

@@ -3,6 +3,7 @@
 
 pub mod audio;
 pub mod base;
+pub mod eval;
 pub mod pipeline;
 pub mod vision;
 

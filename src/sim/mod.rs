@@ -3,6 +3,7 @@
 
 pub mod audio;
 pub mod clock;
+pub mod generate;
 pub mod kobuki;
 pub mod line;
 pub mod room;

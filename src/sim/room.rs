@@ -200,8 +200,13 @@ impl Room {
             let phi = rng.uniform() * 2.0 * std::f64::consts::PI;
             let r = (1.0 - z * z).sqrt();
             let u = [r * phi.cos(), r * phi.sin(), z];
+            let mut gain = level / (TAIL_WAVES as f64).sqrt();
             let noise: Vec<f64> = (0..len - start)
-                .map(|i| rng.normal() * level * decay.powi(i as i32) / (TAIL_WAVES as f64).sqrt())
+                .map(|_| {
+                    let x = rng.normal() * gain;
+                    gain *= decay;
+                    x
+                })
                 .collect();
             for (m, mic) in mics.iter().enumerate() {
                 // A plane wave from direction u reaches mic m earlier by (r_m - center) · u / c.

@@ -88,6 +88,8 @@ pub struct Options {
     pub model_path: PathBuf,
     pub hfov_deg: f64,
     pub score_threshold: f32,
+    /// The frame is shrunk by this before detection (the pipeline's default: 0.5).
+    pub input_scale: f32,
     pub annotate: Option<PathBuf>,
 }
 
@@ -140,7 +142,12 @@ pub fn analyse(
     opts: &Options,
     mut each: impl FnMut(&FrameReport),
 ) -> Result<usize, String> {
-    let detector = FaceDetector::open(opts.model, &opts.model_path, opts.score_threshold, 1.0)?;
+    let detector = FaceDetector::open(
+        opts.model,
+        &opts.model_path,
+        opts.score_threshold,
+        opts.input_scale,
+    )?;
     let mut judge = FaceJudge::new(detector, opts.hfov_deg, LipConfig::motion_only());
     if let Some(dir) = &opts.annotate {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
