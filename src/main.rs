@@ -570,11 +570,8 @@ fn generate(count: usize, seed: u64, out: &Path) -> Result<ExitCode, Failure> {
     for (name, text) in avatar::sim::generate::meetings(count, seed) {
         let path = out.join(&name);
         // Every file must be valid input to `avatar eval`: checked before it is written.
-        avatar::sim::scenario::Scenario::parse(&SourceText::new(
-            &path.display().to_string(),
-            &text,
-        ))
-        .map_err(|e| Failure(format!("generated an invalid scenario: {e}")))?;
+        avatar::sim::scenario::Scenario::parse(&SourceText::new(path.display().to_string(), &text))
+            .map_err(|e| Failure(format!("generated an invalid scenario: {e}")))?;
         std::fs::write(&path, text).map_err(|e| Failure(format!("{}: {e}", path.display())))?;
     }
     println!("{count} meetings (seed {seed}) in {}", out.display());
