@@ -7,8 +7,8 @@
 //! the Haar cascade and costs what it costs: its time is reported apart.
 
 use crate::eval::batch::{BatchConfig, Progress, run_all};
-use crate::eval::metrics::table;
-use crate::eval::report::{comparison, overall_by_pipeline};
+use crate::eval::metrics::{Metrics, overall, table};
+use crate::eval::report::comparison;
 use crate::pipeline::diag::SourceText;
 use crate::runtime::simtime::Pace;
 use crate::sim::generate::meetings;
@@ -38,13 +38,14 @@ fn generated(count: usize, seed: u64) -> Result<Vec<Scenario>, String> {
         .collect()
 }
 
-/// One pipeline over a set: its overall figures, its worst five meetings, and the wall time.
+/// One pipeline over a set: each meeting's figures (in order), its worst five meetings as a
+/// table, and the wall time.
 fn through(
     label: &str,
     pipeline: &str,
     scenarios: &[Scenario],
     jobs: usize,
-) -> Result<(crate::eval::metrics::Metrics, String, f64), String> {
+) -> Result<(Vec<Metrics>, String, f64), String> {
     let cfg = BatchConfig {
         pipelines: vec![PathBuf::from(pipeline)],
         pace: Pace::Max,
@@ -66,14 +67,14 @@ fn through(
     if let Some(failed) = runs.iter().find_map(|r| r.result.as_ref().err()) {
         return Err(format!("{label}: a meeting failed: {failed}"));
     }
-    let overall = overall_by_pipeline(1, &runs).remove(0);
-    let mut rows: Vec<_> = runs
+    let each: Vec<Metrics> = runs
         .iter()
         .filter_map(|r| r.result.as_ref().ok().map(|r| r.metrics.clone()))
         .collect();
-    rows.sort_by(|a, b| a.uei.total_cmp(&b.uei));
-    rows.truncate(5);
-    Ok((overall, table(&rows), wall_s))
+    let mut worst = each.clone();
+    worst.sort_by(|a, b| a.uei.total_cmp(&b.uei));
+    worst.truncate(5);
+    Ok((each, table(&worst), wall_s))
 }
 
 pub fn run(o: &Options) -> Result<String, String> {
@@ -81,31 +82,23 @@ pub fn run(o: &Options) -> Result<String, String> {
     let development = generated(o.development, DEVELOPMENT_SEED)?;
     let simulated = |set: &[Scenario]| set.iter().map(|s| s.duration_s).sum::<f64>();
     let mut s = String::new();
-    let (ours, ours_worst, ours_wall) = through(
+    let (ours_each, ours_worst, ours_wall) = through(
         "ours, held out",
         "pipelines/meeting.toml",
         &held_out,
         o.jobs,
     )?;
     let paper_set = &held_out[..o.paper_count.min(held_out.len())];
-    let (paper, _, paper_wall) =
+    let (paper_each, _, paper_wall) =
         through("paper, held out", "pipelines/paper.toml", paper_set, o.jobs)?;
-    let (ours_on_paper_set, _, _) = if paper_set.len() == held_out.len() {
-        (ours.clone(), String::new(), 0.0)
-    } else {
-        through(
-            "ours, paper's subset",
-            "pipelines/meeting.toml",
-            paper_set,
-            o.jobs,
-        )?
-    };
-    let (dev, _, _) = through(
+    let (dev_each, _, _) = through(
         "ours, development",
         "pipelines/meeting.toml",
         &development,
         o.jobs,
     )?;
+    // The paper's set is the first meetings of ours, in the same order.
+    let ours_on_paper_set = overall(&ours_each[..paper_set.len().min(ours_each.len())]);
     let _ = writeln!(
         s,
         "held-out set (seed {HELD_OUT_SEED}): {} meetings, {:.0} simulated s; ours took {ours_wall:.0} s on {} jobs ({:.1}x real time, {:.1}x per core)",
@@ -130,7 +123,12 @@ pub fn run(o: &Options) -> Result<String, String> {
     ];
     s.push_str(&comparison(
         &pipelines,
-        &[ours, ours_on_paper_set, paper, dev],
+        &[
+            overall(&ours_each),
+            ours_on_paper_set,
+            overall(&paper_each),
+            overall(&dev_each),
+        ],
     ));
     let _ = writeln!(
         s,

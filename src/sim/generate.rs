@@ -90,6 +90,16 @@ struct Utterance {
     duration_s: f64,
 }
 
+impl Utterance {
+    fn new(who: usize, start_s: f64, duration_s: f64) -> Self {
+        Utterance {
+            who,
+            start_s,
+            duration_s,
+        }
+    }
+}
+
 struct Sound {
     sound: &'static str,
     azimuth_deg: f64,
@@ -176,11 +186,7 @@ pub fn meeting(index: usize, seed: u64) -> String {
                 let mut at = t;
                 for _ in 0..d.int(1, 3) {
                     let len = d.range(1.5, 5.0);
-                    talk.push(Utterance {
-                        who,
-                        start_s: at,
-                        duration_s: len,
-                    });
+                    talk.push(Utterance::new(who, at, len));
                     at += len + d.range(0.2, 0.7);
                 }
                 at
@@ -207,11 +213,7 @@ pub fn meeting(index: usize, seed: u64) -> String {
                 let mut who = a;
                 for _ in 0..d.int(2, 5) {
                     let len = d.range(1.0, 4.0);
-                    talk.push(Utterance {
-                        who,
-                        start_s: at,
-                        duration_s: len,
-                    });
+                    talk.push(Utterance::new(who, at, len));
                     at += len
                         + if d.chance(0.25) {
                             -d.range(0.2, 0.8).min(len / 2.0)
@@ -234,11 +236,7 @@ pub fn meeting(index: usize, seed: u64) -> String {
                     }
                     last = who;
                     let len = d.range(1.0, 3.5);
-                    talk.push(Utterance {
-                        who,
-                        start_s: at,
-                        duration_s: len,
-                    });
+                    talk.push(Utterance::new(who, at, len));
                     at += len + d.range(0.1, 1.2);
                 }
                 at
