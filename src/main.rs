@@ -810,11 +810,7 @@ fn eval(paths: &[PathBuf], o: EvalOptions) -> Result<ExitCode, Failure> {
             if o.pipelines.len() > 1 {
                 println!("{}:", path.display());
             }
-            let mut rows: Vec<metrics::Metrics> = results
-                .iter()
-                .filter(|r| r.pipeline == p)
-                .filter_map(|r| r.result.as_ref().ok().map(|r| r.metrics.clone()))
-                .collect();
+            let mut rows = batch::metrics_of(&results, p);
             rows.push(overall[p].clone());
             print!("{}", metrics::table(&rows));
         }

@@ -6,7 +6,7 @@
 //! policy; the held-out set (seed 2) is what the figures are quoted on. The paper's pipeline runs
 //! the Haar cascade and costs what it costs: its time is reported apart.
 
-use crate::eval::batch::{BatchConfig, Progress, run_all};
+use crate::eval::batch::{BatchConfig, Progress, metrics_of, run_all};
 use crate::eval::metrics::{Metrics, overall, table};
 use crate::eval::report::comparison;
 use crate::pipeline::diag::SourceText;
@@ -67,10 +67,7 @@ fn through(
     if let Some(failed) = runs.iter().find_map(|r| r.result.as_ref().err()) {
         return Err(format!("{label}: a meeting failed: {failed}"));
     }
-    let each: Vec<Metrics> = runs
-        .iter()
-        .filter_map(|r| r.result.as_ref().ok().map(|r| r.metrics.clone()))
-        .collect();
+    let each = metrics_of(&runs, 0);
     let mut worst = each.clone();
     worst.sort_by(|a, b| a.uei.total_cmp(&b.uei));
     worst.truncate(5);

@@ -90,6 +90,14 @@ pub fn run_all(
     all
 }
 
+/// The scores of pipeline `p`'s runs that finished, in scenario order.
+pub fn metrics_of(runs: &[BatchRun], p: usize) -> Vec<crate::eval::metrics::Metrics> {
+    runs.iter()
+        .filter(|r| r.pipeline == p)
+        .filter_map(|r| r.result.as_ref().ok().map(|r| r.metrics.clone()))
+        .collect()
+}
+
 pub enum Progress<'a> {
     /// Simulated seconds one run moved on by.
     Advanced(f64),

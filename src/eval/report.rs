@@ -1,7 +1,7 @@
 //! `avatar eval --report DIR`: a summary of every pipeline's scores, worst scenarios first, and
 //! each run's timeline, events and scores in a folder of its own.
 
-use super::batch::BatchRun;
+use super::batch::{BatchRun, metrics_of};
 use super::metrics::{Metrics, overall, table};
 use super::plot::timeline_svg;
 use crate::sim::scenario::Scenario;
@@ -70,14 +70,7 @@ pub fn comparison(pipelines: &[PathBuf], overall_by_pipeline: &[Metrics]) -> Str
 /// The overall scores of each pipeline, from the runs that finished.
 pub fn overall_by_pipeline(pipelines: usize, runs: &[BatchRun]) -> Vec<Metrics> {
     (0..pipelines)
-        .map(|p| {
-            let mine: Vec<Metrics> = runs
-                .iter()
-                .filter(|r| r.pipeline == p)
-                .filter_map(|r| r.result.as_ref().ok().map(|r| r.metrics.clone()))
-                .collect();
-            overall(&mine)
-        })
+        .map(|p| overall(&metrics_of(runs, p)))
         .collect()
 }
 
