@@ -58,6 +58,9 @@ while IFS=$'\t' read -r dest source sha conversion; do
     wav16k)
       ffmpeg -nostdin -loglevel error -y -i "$tmp" -ac 1 -ar 16000 -sample_fmt s16 "$out.tmp.wav"
       mv "$out.tmp.wav" "$out"; rm -f "$tmp" ;;
+    wav16k-10s) # the first 10 s: music and loops play for minutes
+      ffmpeg -nostdin -loglevel error -y -i "$tmp" -t 10 -ac 1 -ar 16000 -sample_fmt s16 "$out.tmp.wav"
+      mv "$out.tmp.wav" "$out"; rm -f "$tmp" ;;
     *) echo "fetch-fixtures: unknown conversion $conversion" >&2; exit 1 ;;
   esac
 done < fixtures/manifest.tsv

@@ -12,6 +12,12 @@ packages=(
   espeak-ng                            # synthetic voices (fixtures)
   facedetect                           # a face photo (fixtures)
   ffmpeg                               # fixture conversion, and video files for CameraCapture
+  # The hearing corpus (scripts/corpus-manifest.sh): telephone prompts of five speakers, and
+  # desktop, game, instrument and music recordings.
+  asterisk-core-sounds-en-wav asterisk-core-sounds-es-wav asterisk-core-sounds-fr-wav
+  asterisk-core-sounds-it-wav asterisk-core-sounds-ru-wav asterisk-moh-opsound-wav
+  lmms-common sound-icons tuxpaint-data frozen-bubble-data deepin-sound-theme
+  yaru-theme-sound oxygen-sounds
 )
 missing=()
 for p in "${packages[@]}"; do
