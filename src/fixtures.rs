@@ -100,3 +100,53 @@ pub fn voice_clips(voice: &str) -> Result<Vec<Vec<f32>>, String> {
         Ok(clips)
     }
 }
+
+/// Which part of the hearing corpus a recording belongs to. Nothing is tuned on the held-out
+/// part: its figures are quoted beside the development part's, never chosen by them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Part {
+    Development,
+    HeldOut,
+}
+
+impl Part {
+    pub fn label(self) -> &'static str {
+        match self {
+            Part::Development => "development",
+            Part::HeldOut => "held-out",
+        }
+    }
+}
+
+/// The speakers of the speech corpus held out whole: one man and one woman, in two languages
+/// the development part does not have.
+const HELD_OUT_SPEAKERS: [&str; 2] = ["it_IT_m_Carlo", "ru_RU_f_IvrvoiceRU"];
+
+/// The part of the hearing corpus (`corpus/speech` or `corpus/nonspeech`) a clip is in:
+/// speech by speaker, non-speech by a hash of the name (two in five held out), so that a new
+/// recording does not move the others.
+pub fn part_of(set: &str, name: &str) -> Part {
+    let held_out = if set.ends_with("speech") && !set.ends_with("nonspeech") {
+        HELD_OUT_SPEAKERS.iter().any(|s| name.starts_with(s))
+    } else {
+        // FNV-1a: stable across Rust versions, unlike the standard library's hasher.
+        let hash = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+        });
+        hash % 5 < 2
+    };
+    if held_out {
+        Part::HeldOut
+    } else {
+        Part::Development
+    }
+}
+
+/// The clips of one part of a hearing-corpus set (`corpus/speech`, `corpus/nonspeech`), with
+/// their names, sorted by name.
+pub fn corpus(set: &str, part: Part) -> Result<Vec<(String, Vec<f32>)>, String> {
+    Ok(clips(set)?
+        .into_iter()
+        .filter(|(name, _)| part_of(set, name) == part)
+        .collect())
+}

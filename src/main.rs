@@ -178,6 +178,10 @@ enum BenchWhat {
         placements: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Only the hearing corpus (non-speech played four ways, real voices); printed, not
+        /// written with --markdown (the section holds every part).
+        #[arg(long)]
+        corpus_only: bool,
     },
     /// The base: turns of 5°, 45°, 90°, 180°, -135° over the simulated Kobuki, real time.
     Base,
@@ -580,9 +584,24 @@ fn generate(count: usize, seed: u64, out: &Path) -> Result<ExitCode, Failure> {
 
 fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> {
     let (name, report) = match what {
-        BenchWhat::Audio { placements, seed } => (
+        BenchWhat::Audio {
+            corpus_only: true, ..
+        } if markdown.is_some() => {
+            return Err(Failure(
+                "bench audio --corpus-only prints its part; --markdown writes the whole audio section, run it without --corpus-only".into(),
+            ));
+        }
+        BenchWhat::Audio {
+            placements,
+            seed,
+            corpus_only,
+        } => (
             "audio",
-            avatar::bench::audio::run(&avatar::bench::audio::Options { placements, seed }),
+            avatar::bench::audio::run(&avatar::bench::audio::Options {
+                placements,
+                seed,
+                corpus_only,
+            }),
         ),
         BenchWhat::Base => ("base", avatar::bench::base::run()),
         BenchWhat::Vision => ("vision", avatar::bench::vision::run()),

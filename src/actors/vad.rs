@@ -55,6 +55,8 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         voicing_check: p.or("voicing_check", d.voicing_check),
         min_periodicity: p.or("min_periodicity", d.min_periodicity),
         min_harmonics: p.or("min_harmonics", d.min_harmonics),
+        min_contrast_db: p.or("min_contrast_db", d.min_contrast_db),
+        min_motion_db: p.or("min_motion_db", d.min_motion_db),
         hangover_s: p.or("hangover_s", d.hangover_s),
         min_segment_s: p.or("min_segment_s", d.min_segment_s),
         speech_activity_s: p.or("speech_activity_s", d.speech_activity_s),

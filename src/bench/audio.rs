@@ -10,7 +10,7 @@
 use crate::angles::wrap_delta;
 use crate::audio::doa::{DoaConfig, DoaMethod};
 use crate::audio::geometry::ArrayGeometry;
-use crate::audio::offline::{OfflineDoa, voice_activity};
+use crate::audio::offline::{OfflineDoa, WindowDoa, voice_activity};
 use crate::audio::tdoa::{TdoaConfig, TdoaCore};
 use crate::audio::vad::{VadConfig, VadCore, VadEngine};
 use crate::messages::{AudioFrame, VoiceActivity};
@@ -27,6 +27,8 @@ pub struct Options {
     /// Talker placements per condition.
     pub placements: usize,
     pub seed: u64,
+    /// Only the hearing corpus part (`bench::hearing`).
+    pub corpus_only: bool,
 }
 
 /// Where the robot's array sits in the room and which way it faces.
@@ -64,7 +66,7 @@ impl ArrayPose {
 }
 
 /// Per-frame (16 ms) activity of a clean signal: within 30 dB of its loudest frame.
-fn active_frames(x: &[f32]) -> Vec<bool> {
+pub(super) fn active_frames(x: &[f32]) -> Vec<bool> {
     let e: Vec<f32> = x
         .chunks(256)
         .map(|f| f.iter().map(|v| v * v).sum::<f32>() / f.len() as f32)
@@ -96,7 +98,7 @@ fn utterance(clips: &[(String, Vec<f32>)], rng: &mut Rng, n: usize) -> Vec<f32> 
     out
 }
 
-fn power(x: &[f32], mask: Option<&[bool]>) -> f64 {
+pub(super) fn power(x: &[f32], mask: Option<&[bool]>) -> f64 {
     let mut s = 0.0;
     let mut n = 0usize;
     for (i, v) in x.iter().enumerate() {
@@ -109,7 +111,7 @@ fn power(x: &[f32], mask: Option<&[bool]>) -> f64 {
 }
 
 /// Adds diffuse noise so that speech power / noise power = `snr_db`.
-fn add_noise(
+pub(super) fn add_noise(
     room: &Room,
     mix: &mut [Vec<f32>],
     mics: &[[f64; 3]],
@@ -128,13 +130,27 @@ fn add_noise(
 }
 
 #[derive(Default, Clone)]
-struct Errors {
+pub(super) struct Errors {
     errors: Vec<f64>,
     speech_windows: usize,
 }
 
 impl Errors {
-    fn summary(&self) -> (f64, f64, f64, f64) {
+    /// Scores the windows of one talker at `truth_deg`: those in which they speak count, and
+    /// the error of each one's DOA.
+    pub(super) fn add(&mut self, windows: &[WindowDoa], speaking: &[bool], truth_deg: f64) {
+        for (w, &is_speech) in windows.iter().zip(speaking) {
+            if !is_speech {
+                continue;
+            }
+            self.speech_windows += 1;
+            if let Some(az) = w.azimuth_deg {
+                self.errors.push(wrap_delta(az, truth_deg).abs());
+            }
+        }
+    }
+
+    pub(super) fn summary(&self) -> (f64, f64, f64, f64) {
         let mut e = self.errors.clone();
         e.sort_by(f64::total_cmp);
         let n = e.len().max(1) as f64;
@@ -209,6 +225,9 @@ fn vad_config(engine: VadEngine, check: bool) -> VadConfig {
 }
 
 pub fn run(opts: &Options) -> Result<String, String> {
+    if opts.corpus_only {
+        return super::hearing::run(opts.seed);
+    }
     let speech = crate::fixtures::clips("speech")?;
     let noises = crate::fixtures::clips("noise")?;
     let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
@@ -294,15 +313,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
                     (&mut ungated, &ungated_w),
                     (&mut gcc, &gcc_w),
                 ] {
-                    for (w, &is_speech) in windows.iter().zip(&truth) {
-                        if !is_speech {
-                            continue;
-                        }
-                        acc.speech_windows += 1;
-                        if let Some(az) = w.azimuth_deg {
-                            acc.errors.push(wrap_delta(az, sc.truth[0].1).abs());
-                        }
-                    }
+                    acc.add(windows, &truth, sc.truth[0].1);
                 }
                 // VAD hit rate per engine on the same scene's speech windows.
                 for (k, v) in voices.iter().enumerate() {
@@ -449,6 +460,8 @@ pub fn run(opts: &Options) -> Result<String, String> {
         "latency from speech onset to the first DOA (capture time, RT60 0.6 s, SNR 20 dB): median {:.3} s, max {:.3} s (min_voiced_s = 0.3)",
         latency.0, latency.1
     );
+    let _ = writeln!(report);
+    report.push_str(&super::hearing::run(opts.seed)?);
     Ok(report)
 }
 

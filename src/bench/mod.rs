@@ -4,6 +4,7 @@
 pub mod audio;
 pub mod base;
 pub mod eval;
+pub mod hearing;
 pub mod pipeline;
 pub mod vision;
 

@@ -8,5 +8,6 @@ pub mod kobuki;
 pub mod line;
 pub mod room;
 pub mod scenario;
+pub mod sounds;
 pub mod video;
 pub mod world;

@@ -27,10 +27,12 @@
 //! duration_s = 3.0
 //!
 //! [[noise]]
-//! sound = "phone_incoming_call"   # fixtures/cache/noise/<sound>.wav
-//! azimuth_deg = 200.0
-//! distance_m = 2.0
+//! sound = "phone_incoming_call"   # fixtures/cache/noise/<sound>.wav, or corpus/<name> (a
+//! azimuth_deg = 200.0             # recording of fixtures/cache/corpus/nonspeech), or
+//! distance_m = 2.0                # synth-<kind>-<seed> (sim::sounds)
 //! start_s = 10.0
+//! repeat_s = 2.5                  # optional: again every 2.5 s from start_s ...
+//! until_s = 18.0                  # ... until here (default: the end)
 //! ```
 //!
 //! The scenario frame is fixed to the room; the robot's room frame (docs/design.md section 1) is it
@@ -109,6 +111,8 @@ struct NoiseSection {
     start_s: Spanned<f64>,
     #[serde(default = "default_gain")]
     gain_db: f64,
+    repeat_s: Option<Spanned<f64>>,
+    until_s: Option<Spanned<f64>>,
 }
 
 fn default_gain() -> f64 {
@@ -141,6 +145,9 @@ pub struct Noise {
     pub distance_m: f64,
     pub start_s: f64,
     pub gain_db: f64,
+    /// Played again every `repeat_s` from `start_s` while it starts before `until_s`.
+    pub repeat_s: Option<f64>,
+    pub until_s: f64,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -296,17 +303,25 @@ impl Scenario {
         let mut noises = Vec::new();
         for n in &f.noise {
             let s = n.get_ref();
-            if !cache
-                .join("noise")
-                .join(format!("{}.wav", s.sound.get_ref()))
-                .is_file()
+            if let Err(e) = crate::sim::sounds::find(s.sound.get_ref()) {
+                errors.push(source.error(s.sound.span(), e));
+            }
+            let repeat = s.repeat_s.as_ref().map(|r| (*r.get_ref(), r.span()));
+            if let Some((r, span)) = &repeat
+                && !(*r >= 0.1 && r.is_finite())
             {
                 errors.push(source.error(
-                    s.sound.span(),
-                    format!(
-                        "no sound fixtures/cache/noise/{}.wav (run scripts/fetch-fixtures.sh)",
-                        s.sound.get_ref()
-                    ),
+                    span.clone(),
+                    format!("repeat_s = {r}: expected at least 0.1 seconds"),
+                ));
+            }
+            let until = s.until_s.as_ref().map_or(duration, |u| *u.get_ref());
+            if let Some(u) = &s.until_s
+                && !(until > *s.start_s.get_ref() && until <= duration)
+            {
+                errors.push(source.error(
+                    u.span(),
+                    format!("until_s = {until}: expected after start_s and at most duration_s ({duration})"),
                 ));
             }
             let start = *s.start_s.get_ref();
@@ -322,6 +337,8 @@ impl Scenario {
                 distance_m: *s.distance_m.get_ref(),
                 start_s: start,
                 gain_db: s.gain_db,
+                repeat_s: repeat.map(|(r, _)| r),
+                until_s: until,
             });
         }
         if !errors.is_empty() {
@@ -362,4 +379,54 @@ fn voice_exists(cache: &Path, voice: &str) -> bool {
                 .any(|e| e.file_name().to_string_lossy().starts_with(voice))
         })
         .unwrap_or(false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEAD: &str = "duration_s = 20.0\n[room]\nsize_m = [6.0, 5.0, 3.0]\nrt60_s = 0.4\n[robot]\nposition_m = [3.0, 2.5]\n";
+
+    fn parse(noise: &str) -> Result<Scenario, Diagnostics> {
+        let text = format!("{HEAD}[[noise]]\nazimuth_deg = 90.0\ndistance_m = 1.5\n{noise}");
+        Scenario::parse(&SourceText::new("s.toml", text))
+    }
+
+    #[test]
+    fn a_noise_repeats_from_its_start_until_its_end() {
+        let s =
+            parse("sound = \"synth-pink_burst-1\"\nstart_s = 2.0\nrepeat_s = 2.5\nuntil_s = 9.0\n")
+                .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(s.noises[0].repeat_s, Some(2.5));
+        assert_eq!(s.noises[0].until_s, 9.0);
+        let once = parse("sound = \"synth-pink_burst-1\"\nstart_s = 2.0\n").unwrap();
+        assert_eq!(
+            (once.noises[0].repeat_s, once.noises[0].until_s),
+            (None, 20.0)
+        );
+    }
+
+    #[test]
+    fn an_unknown_sound_or_a_bad_repeat_is_an_error_at_its_place() {
+        let e =
+            parse("sound = \"synth-vacuum-1\"\nstart_s = 2.0\nrepeat_s = 0.0\nuntil_s = 30.0\n")
+                .unwrap_err()
+                .to_string();
+        assert!(
+            e.contains("s.toml:10:9") && e.contains("no synthesised sound"),
+            "{e}"
+        );
+        assert!(
+            e.contains("s.toml:12:12") && e.contains("repeat_s = 0"),
+            "{e}"
+        );
+        assert!(
+            e.contains("s.toml:13:11") && e.contains("until_s = 30"),
+            "{e}"
+        );
+        let e = parse("sound = \"corpus/no-such-sound\"\nstart_s = 2.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("corpus/nonspeech/no-such-sound.wav"), "{e}");
+    }
 }

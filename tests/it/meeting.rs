@@ -62,6 +62,13 @@ fn noises_alone_never_turn_the_robot() {
 }
 
 #[test]
+fn held_out_sounds_alone_never_turn_the_robot() {
+    // Bursts, an organ, a piano chord, a ringtone, percussion, typing: none of them tuned on.
+    let r = run("nonspeech_only.toml", &[]);
+    assert_eq!(r.metrics.turns, 0, "{:?}", r.metrics);
+}
+
+#[test]
 fn killing_each_actor_once_still_follows_the_meeting() {
     let actors = [
         "mic",

@@ -13,9 +13,11 @@
 //!   harmonic series, which beeps, dual tones and chimes (taken for voice by both engines) lack.
 
 mod earshot_model;
+mod motion;
 mod segmenter;
 mod voicing;
 
+pub use motion::SpectralMotion;
 pub use segmenter::{OnsetFinder, Segmenter};
 use voicing::VOICING_WINDOW;
 pub use voicing::{Voicing, VoicingCheck};
@@ -57,6 +59,16 @@ pub struct VadConfig {
     pub min_periodicity: f32,
     /// Voicing check: least number of harmonics within 30 dB of the strongest, below 4 kHz.
     pub min_harmonics: usize,
+    /// Voicing check: least power at the harmonics over power between them, dB: broadband
+    /// noise of any colour has 0, a voice 4-15 (less for a low voice in a reverberant room).
+    pub min_contrast_db: f32,
+    /// Least spectral motion (`SpectralMotion`: band levels against 48 ms before, averaged over
+    /// 160 ms) for a frame to start a segment, dB per band. Held notes, chords and tones move
+    /// under 2; speech 3-6, less in reverberant rooms. 3 on the development part of the hearing
+    /// corpus, in a quick setting (one room and place per sound, repeated bursts): DOAs on
+    /// non-speech 6.1 → 1.8 a minute, voiced speech windows 86 → 80 % (4: 0.4 a minute, 32 %).
+    /// `bench audio` has the figures of both parts (docs/benchmarks.md).
+    pub min_motion_db: f32,
     pub hangover_s: f64,
     pub min_segment_s: f64,
     pub speech_activity_s: f64,
@@ -87,6 +99,8 @@ impl VadConfig {
             voicing_check: true,
             min_periodicity: 0.3,
             min_harmonics: 5,
+            min_motion_db: 3.0,
+            min_contrast_db: 3.0,
             hangover_s: 0.3,
             min_segment_s: 0.12,
             speech_activity_s: 1.0,
@@ -157,6 +171,8 @@ pub struct VadCore {
     cfg: VadConfig,
     engine: Engine,
     voicing: VoicingCheck,
+    motion: SpectralMotion,
+
     /// The last 32 ms of mono audio, for the voicing check.
     recent: Vec<f32>,
     segmenter: Segmenter,
@@ -195,7 +211,14 @@ impl VadCore {
             }
         };
         Ok(VadCore {
-            voicing: VoicingCheck::new(cfg.sample_rate, cfg.min_periodicity, cfg.min_harmonics),
+            voicing: VoicingCheck::new(
+                cfg.sample_rate,
+                cfg.min_periodicity,
+                cfg.min_harmonics,
+                cfg.min_contrast_db,
+            ),
+            motion: SpectralMotion::new(cfg.sample_rate, cfg.frame_s),
+
             recent: vec![0.0; VOICING_WINDOW],
             segmenter: Segmenter::new(cfg.hangover_s, cfg.min_segment_s, cfg.speech_activity_s),
             onsets: OnsetFinder::new(cfg.onset_rise_db, cfg.max_pre_roll_s, cfg.frame_s),
@@ -231,9 +254,6 @@ impl VadCore {
             }
         };
         self.last_score = score;
-        self.recent.drain(..frame.len().min(VOICING_WINDOW));
-        self.recent
-            .extend_from_slice(&frame[frame.len().saturating_sub(VOICING_WINDOW)..]);
         let threshold = if self.segmenter.is_confirmed() {
             self.cfg.continue_threshold
         } else {
@@ -287,7 +307,18 @@ impl VadCore {
                 .quiet_ratio
                 .zip(self.onsets.floor())
                 .is_some_and(|(ratio, floor)| power <= floor * ratio);
-            let voiced = !quiet && self.classify(&frame);
+            self.recent.drain(..frame.len().min(VOICING_WINDOW));
+            self.recent
+                .extend_from_slice(&frame[frame.len().saturating_sub(VOICING_WINDOW)..]);
+            self.motion.push(&self.recent, quiet);
+            // A segment starts only where the spectrum moves as speech does; once it is
+            // confirmed, a voice's held vowels and pauses must not end it.
+            let moving = self.segmenter.is_confirmed()
+                || self
+                    .motion
+                    .recent_db()
+                    .is_some_and(|m| m >= self.cfg.min_motion_db);
+            let voiced = !quiet && self.classify(&frame) && moving;
             let onset = self.onsets.push(frame_t, power);
             self.frame = frame;
             out.push(self.segmenter.push(

@@ -32,6 +32,7 @@ pub struct VoicingCheck {
     sample_rate: f32,
     min_periodicity: f32,
     min_harmonics: usize,
+    min_contrast_db: f32,
 }
 
 /// What [`VoicingCheck::check`] found.
@@ -40,13 +41,20 @@ pub struct Voicing {
     pub f0_hz: Option<f32>,
     pub periodicity: f32,
     pub harmonics: usize,
+    /// Power at the harmonics below 3 kHz over power midway between them, dB.
+    pub contrast_db: f32,
     pub voice: bool,
 }
 
 pub(super) const VOICING_WINDOW: usize = 512;
 
 impl VoicingCheck {
-    pub fn new(sample_rate: u32, min_periodicity: f32, min_harmonics: usize) -> Self {
+    pub fn new(
+        sample_rate: u32,
+        min_periodicity: f32,
+        min_harmonics: usize,
+        min_contrast_db: f32,
+    ) -> Self {
         let n = VOICING_WINDOW * 2;
         let mut planner = RealFftPlanner::<f32>::new();
         let fft = planner.plan_fft_forward(n);
@@ -84,6 +92,7 @@ impl VoicingCheck {
             sample_rate: sample_rate as f32,
             min_periodicity,
             min_harmonics,
+            min_contrast_db,
         }
     }
 
@@ -93,6 +102,7 @@ impl VoicingCheck {
             f0_hz: None,
             periodicity: 0.0,
             harmonics: 0,
+            contrast_db: 0.0,
             voice: false,
         };
         self.input.iter_mut().for_each(|x| *x = 0.0);
@@ -153,7 +163,16 @@ impl VoicingCheck {
                 v >= 0.85 * best && v >= norm[lag.saturating_sub(1).max(lo)] && v >= norm[lag + 1]
             })
             .unwrap_or(best_lag);
-        let f0 = fs / period as f32;
+        // The peak between lags (a parabola through three), so that a held note's pitch reads
+        // the same from frame to frame and a voice's drift shows.
+        let (a, b, c) = (norm[period - 1], norm[period], norm[period + 1]);
+        let curve = a - 2.0 * b + c;
+        let shift = if curve < 0.0 {
+            (0.5 * (a - c) / curve).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        let f0 = fs / (period as f32 + shift);
         let bin_hz = fs / (VOICING_WINDOW * 2) as f32;
         let power = &self.power;
         self.peaks.clear();
@@ -170,13 +189,37 @@ impl VoicingCheck {
         );
         let strongest = self.peaks.iter().copied().fold(0.0, f32::max);
         let harmonics = self.peaks.iter().filter(|&&p| p > strongest * 1e-3).count();
+        let contrast_db = harmonic_contrast_db(power, f0, bin_hz);
         Voicing {
             f0_hz: Some(f0),
             periodicity: best,
             harmonics,
-            voice: harmonics >= self.min_harmonics,
+            contrast_db,
+            voice: harmonics >= self.min_harmonics && contrast_db >= self.min_contrast_db,
         }
     }
+}
+
+/// How far a harmonic series stands out of the spectrum between its partials: the summed power
+/// at the harmonics of `f0` below 3 kHz over the summed power midway between them, in dB. Noise
+/// has as much between as on them (0 dB), whatever its colour, which the autocorrelation alone
+/// does not tell: pink and brown noise correlate strongly at pitch lags.
+fn harmonic_contrast_db(power: &[f32], f0: f32, bin_hz: f32) -> f32 {
+    let at = |f: f32| {
+        let b = (f / bin_hz).round() as usize;
+        let lo = b.saturating_sub(1).max(1);
+        let hi = (b + 1).min(power.len() - 1);
+        power[lo..=hi].iter().copied().fold(0.0, f32::max)
+    };
+    let between = |f: f32| power[((f / bin_hz).round() as usize).min(power.len() - 1)];
+    let (mut on, mut off) = (0.0f32, 0.0f32);
+    let mut k = 1.0;
+    while (k + 0.5) * f0 < 3000.0 {
+        on += at(k * f0);
+        off += between((k + 0.5) * f0);
+        k += 1.0;
+    }
+    10.0 * (on.max(1e-20) / off.max(1e-20)).log10()
 }
 
 #[cfg(test)]
@@ -196,7 +239,7 @@ mod tests {
 
     #[test]
     fn the_voicing_check_passes_a_harmonic_series_in_the_voice_range() {
-        let mut c = VoicingCheck::new(16000, 0.3, 5);
+        let mut c = VoicingCheck::new(16000, 0.3, 5, 3.0);
         // 150 Hz with 12 harmonics falling off like a vowel.
         let vowel: Vec<(f32, f32)> = (1..=12)
             .map(|k| (150.0 * k as f32, 1.0 / k as f32))
@@ -211,7 +254,7 @@ mod tests {
 
     #[test]
     fn the_voicing_check_rejects_tones_chimes_and_noise() {
-        let mut c = VoicingCheck::new(16000, 0.3, 5);
+        let mut c = VoicingCheck::new(16000, 0.3, 5, 3.0);
         // A 1 kHz beep, a 480 + 620 Hz busy tone, a 200 Hz note with one overtone, white noise.
         for (name, x) in [
             ("beep", tone(&[(1000.0, 1.0)])),
