@@ -53,21 +53,26 @@ pub fn clips(set: &str) -> Result<Vec<(String, Vec<f32>)>, String> {
     files
         .into_iter()
         .map(|p| {
-            let crate::audio::wav::Recording {
-                channels,
-                sample_rate: rate,
-                ..
-            } = crate::audio::wav::read_planar(&p).map_err(|e| e.to_string())?;
-            if rate != 16_000 {
-                return Err(format!("{}: {rate} Hz, expected 16000", p.display()));
-            }
             let name = p
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            Ok((name, channels.into_iter().next().unwrap_or_default()))
+            Ok((name, mono_16k(&p)?))
         })
         .collect()
+}
+
+/// The first channel of a 16 kHz WAV file, or an error naming the file.
+pub fn mono_16k(path: &Path) -> Result<Vec<f32>, String> {
+    let crate::audio::wav::Recording {
+        channels,
+        sample_rate: rate,
+        ..
+    } = crate::audio::wav::read_planar(path).map_err(|e| e.to_string())?;
+    if rate != 16_000 {
+        return Err(format!("{}: {rate} Hz, expected 16000", path.display()));
+    }
+    Ok(channels.into_iter().next().unwrap_or_default())
 }
 
 /// A face photo by name (`fixtures/cache/faces/<name>.png` or `.jpg`).

@@ -159,17 +159,7 @@ pub enum Source {
 pub fn load(name: &str) -> Result<Vec<f32>, String> {
     match find(name)? {
         Source::Synthetic => by_name(name).ok_or_else(|| format!("no sound \"{name}\"")),
-        Source::File(path) => {
-            let rec = crate::audio::wav::read_planar(&path).map_err(|e| e.to_string())?;
-            if rec.sample_rate != 16_000 {
-                return Err(format!(
-                    "{}: {} Hz, expected 16000",
-                    path.display(),
-                    rec.sample_rate
-                ));
-            }
-            Ok(rec.channels.into_iter().next().unwrap_or_default())
-        }
+        Source::File(path) => crate::fixtures::mono_16k(&path),
     }
 }
 

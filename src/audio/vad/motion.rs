@@ -101,8 +101,13 @@ impl SpectralMotion {
     /// Mean spectral motion over the frames of the last 160 ms that have one, dB per band;
     /// `None` until a quarter of them do (just after a sound began).
     pub fn recent_db(&self) -> Option<f32> {
-        let known: Vec<f32> = self.motions.iter().flatten().copied().collect();
-        (known.len() * 4 >= self.span).then(|| known.iter().sum::<f32>() / known.len() as f32)
+        // Every frame asks: sum and count in one pass, no allocation.
+        let (sum, n) = self
+            .motions
+            .iter()
+            .flatten()
+            .fold((0.0f32, 0usize), |(s, n), m| (s + m, n + 1));
+        (n * 4 >= self.span).then(|| sum / n as f32)
     }
 
     fn levels(&mut self, recent: &[f32]) -> [f32; BANDS] {
