@@ -16,4 +16,5 @@ pub mod messages;
 pub mod pipeline;
 pub mod runtime;
 pub mod sim;
+pub mod station;
 pub mod vision;

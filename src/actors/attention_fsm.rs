@@ -1,6 +1,7 @@
 //! AttentionFsm: where to look. The shell around [`AttentionFsm`](crate::attention::fsm):
-//! qualified DOAs, faces, speaking faces and headings in; turn commands and the state tuple out,
-//! each transition a `state` event and each turn a `turn_command` event.
+//! qualified DOAs, faces, speaking faces, headings and the remote attendee's commands in; turn
+//! commands and the state tuple out, each transition a `state` event and each turn a
+//! `turn_command` event that says whether autonomy or the remote asked for it.
 //!
 //! Faces from the detector are used as they are (no speaking flags) only while no lip detector
 //! has spoken for a second; with one wired, its speaking faces decide.
@@ -39,6 +40,11 @@ pub const KIND: ActorKind = ActorKind {
                 kind: MessageKind::Heading,
                 required: false,
             },
+            PortSpec {
+                name: "remote",
+                kind: MessageKind::Remote,
+                required: false,
+            },
         ],
         outputs: &[
             PortSpec {
@@ -72,6 +78,7 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         max_visual_correction_deg: p.or("max_visual_correction_deg", d.max_visual_correction_deg),
         center_window_deg: p.or("center_window_deg", d.center_window_deg),
         fit_spread_deg: p.or("fit_spread_deg", d.fit_spread_deg),
+        manual_hold_s: p.or("manual_hold_s", d.manual_hold_s),
     }))
 }
 
@@ -104,6 +111,7 @@ fn publish(tr: Transition, out: &mut Outbox<'_>) {
             EventKind::TurnCommand {
                 target_deg: c.target_room_deg,
                 reason: c.reason,
+                source: c.source,
             },
         );
         out.send(Message::Turn(c));
@@ -119,6 +127,7 @@ impl Behavior for AttentionFsm {
                 None
             }
             Message::QualifiedDoa(q) => Some(self.core.on_qualified(&q)),
+            Message::Remote(r) => Some(self.core.on_remote(&r)),
             Message::SpeakingFaces(s) => {
                 self.last_speaking_t = s.t;
                 let view: Vec<ViewFace> = s

@@ -10,6 +10,7 @@ pub mod clusterer;
 pub mod face_detector;
 pub mod lip_detector;
 pub mod mic_capture;
+pub mod remote_station;
 pub mod rule_gate;
 pub mod tdoa;
 pub mod vad;
@@ -28,4 +29,5 @@ pub static REGISTRY: Registry = Registry::new(&[
     lip_detector::KIND,
     attention_fsm::KIND,
     base_driver::KIND,
+    remote_station::KIND,
 ]);

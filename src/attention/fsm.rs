@@ -13,10 +13,17 @@
 //! group a change of who is speaking moves θ4 again (when it changes the aim). Faces must be stable
 //! (seen `stable_frames` frames in a row within `stable_spread_deg`) before they move anything:
 //! a robot that never stops twitching is a bug.
+//!
+//! The remote attendee outranks all of it (docs/design.md section 10): a look turns the robot at
+//! once and silences autonomy for `manual_hold_s` after the last one; hold silences it until
+//! auto; privacy stops the robot where it is and refuses every turn, the remote's included, until
+//! it ends. Silenced inputs still keep the face tracks current, so autonomy resumes on fresh
+//! evidence rather than on what it saw before.
 
 use crate::angles::{arc_spread, circular_mean, lerp_angle, wrap_360, wrap_delta};
 use crate::messages::{
-    AttentionState, Heading, QualifiedDoa, QualifiedKind, TurnCommand, TurnReason,
+    AttentionState, ControlSide, Heading, QualifiedDoa, QualifiedKind, RemoteCommand,
+    RemoteControl, TurnCommand, TurnReason, TurnSource,
 };
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
@@ -35,6 +42,8 @@ pub struct FsmConfig {
     pub center_window_deg: f64,
     /// The widest spread of faces θ4 frames together rather than pick the speaking one.
     pub fit_spread_deg: f64,
+    /// How long a remote look silences autonomy after it.
+    pub manual_hold_s: f64,
 }
 
 impl Default for FsmConfig {
@@ -48,6 +57,7 @@ impl Default for FsmConfig {
             max_visual_correction_deg: 30.0,
             center_window_deg: 12.0,
             fit_spread_deg: 50.0,
+            manual_hold_s: 10.0,
         }
     }
 }
@@ -95,6 +105,10 @@ pub struct AttentionFsm {
     /// The speaking set the current θ4 aims at.
     aimed_speakers: BTreeSet<u64>,
     reached: bool,
+    /// The remote attendee's hold and privacy, and until when their last look holds.
+    held: bool,
+    privacy: bool,
+    manual_until: f64,
 }
 
 impl AttentionFsm {
@@ -112,6 +126,24 @@ impl AttentionFsm {
             speaking_history: VecDeque::new(),
             aimed_speakers: BTreeSet::new(),
             reached: false,
+            held: false,
+            privacy: false,
+            manual_until: f64::NEG_INFINITY,
+        }
+    }
+
+    /// Who decides at capture time `t`.
+    pub fn control(&self, t: f64) -> ControlSide {
+        if self.privacy {
+            ControlSide::Privacy
+        } else if self.held {
+            ControlSide::Hold
+        } else if t < self.manual_until {
+            ControlSide::Remote {
+                until: self.manual_until,
+            }
+        } else {
+            ControlSide::Auto
         }
     }
 
@@ -170,17 +202,98 @@ impl AttentionFsm {
                 f: self.f,
                 target_room_deg: self.target,
                 reason,
+                control: self.control(t),
             },
             command: turn_to.map(|(target, reason)| TurnCommand {
                 t,
                 target_room_deg: target,
                 reason,
+                source: match reason {
+                    TurnReason::Remote => TurnSource::Remote,
+                    _ => TurnSource::Auto,
+                },
             }),
+        }
+    }
+
+    /// Forgets the autonomous aim: after the remote took over, autonomy starts afresh.
+    fn reset_autonomy(&mut self) {
+        self.theta = [0.0; 4];
+        self.f = [false; 4];
+        self.mode = Mode::Idle;
+        self.audio_target = None;
+        self.reached = false;
+        self.aimed_speakers.clear();
+        self.speaking_history.clear();
+    }
+
+    /// A command of the remote attendee.
+    pub fn on_remote(&mut self, r: &RemoteControl) -> Transition {
+        let (heading, _) = self.now_heading();
+        match r.command {
+            RemoteCommand::Look { .. } if self.privacy => {
+                self.transition(r.t, None, "remote look refused: privacy is on".into())
+            }
+            RemoteCommand::Look { target_room_deg } => {
+                self.reset_autonomy();
+                self.manual_until = r.t + self.cfg.manual_hold_s;
+                let target = wrap_360(target_room_deg);
+                self.transition(
+                    r.t,
+                    Some((target, TurnReason::Remote)),
+                    format!("remote look toward {target:.0}°"),
+                )
+            }
+            RemoteCommand::Hold => {
+                self.held = true;
+                self.reset_autonomy();
+                self.transition(
+                    r.t,
+                    Some((heading, TurnReason::Remote)),
+                    "remote hold: autonomy paused, the robot stays where it looks".into(),
+                )
+            }
+            RemoteCommand::Auto => {
+                self.held = false;
+                self.manual_until = f64::NEG_INFINITY;
+                let why = if self.privacy {
+                    "autonomy will resume when privacy ends"
+                } else {
+                    "autonomy resumed"
+                };
+                self.transition(r.t, None, why.into())
+            }
+            RemoteCommand::Privacy { on: true } => {
+                self.privacy = true;
+                self.reset_autonomy();
+                self.transition(
+                    r.t,
+                    Some((heading, TurnReason::Remote)),
+                    "privacy on: no tracking, the robot stays still".into(),
+                )
+            }
+            RemoteCommand::Privacy { on: false } => {
+                self.privacy = false;
+                self.transition(r.t, None, "privacy off".into())
+            }
+        }
+    }
+
+    /// Why autonomy may not turn the robot at capture time `t`, if it may not.
+    fn silenced(&self, t: f64) -> Option<&'static str> {
+        match self.control(t) {
+            ControlSide::Auto => None,
+            ControlSide::Remote { .. } => Some("the remote attendee's look holds"),
+            ControlSide::Hold => Some("the remote attendee holds"),
+            ControlSide::Privacy => Some("privacy is on"),
         }
     }
 
     /// A qualified DOA: preempts any visual adjustment.
     pub fn on_qualified(&mut self, q: &QualifiedDoa) -> Transition {
+        if let Some(why) = self.silenced(q.t) {
+            return self.transition(q.t, None, format!("qualified DOA ignored: {why}"));
+        }
         let (heading, _) = self.now_heading();
         let rotation = wrap_delta(q.target_room_deg, heading);
         let (index, mode, reason, why) = match q.kind {
@@ -241,6 +354,9 @@ impl AttentionFsm {
         self.speaking_history.push_back(speaking.clone());
         while self.speaking_history.len() > self.cfg.stable_frames {
             self.speaking_history.pop_front();
+        }
+        if self.silenced(t).is_some() {
+            return None;
         }
         let audio_target = self.audio_target?;
         let (heading, rate) = self.now_heading();
@@ -718,5 +834,90 @@ mod tests {
                 "turning: frame {k}"
             );
         }
+    }
+
+    fn remote(t: f64, command: RemoteCommand) -> RemoteControl {
+        RemoteControl { t, command }
+    }
+
+    fn still_at(fsm: &mut AttentionFsm, t: f64, heading_deg: f64) {
+        fsm.on_heading(&crate::messages::Heading {
+            t,
+            heading_deg,
+            rate_dps: 0.0,
+        });
+    }
+
+    #[test]
+    fn a_remote_look_turns_at_once_and_silences_autonomy_for_the_manual_hold() {
+        let mut fsm = AttentionFsm::new(FsmConfig::default());
+        still_at(&mut fsm, 0.0, 0.0);
+        let look = fsm.on_remote(&remote(
+            1.0,
+            RemoteCommand::Look {
+                target_room_deg: -90.0,
+            },
+        ));
+        let c = look.command.expect("a look is a turn");
+        assert_eq!(
+            (c.target_room_deg, c.reason, c.source),
+            (270.0, TurnReason::Remote, TurnSource::Remote)
+        );
+        assert_eq!(look.state.control, ControlSide::Remote { until: 11.0 });
+        // A speaker qualifies during the hold: nothing moves, and the state says why.
+        let during = fsm.on_qualified(&q(5.0, Speaker, 40.0));
+        assert!(during.command.is_none(), "{during:?}");
+        assert!(during.state.reason.contains("ignored"), "{during:?}");
+        // Nor do faces move it.
+        still_at(&mut fsm, 6.0, 270.0);
+        for k in 0..5 {
+            let face = ViewFace {
+                id: 1,
+                bearing_deg: 8.0,
+                speaking: Some(true),
+            };
+            assert!(fsm.on_faces(6.0 + 0.1 * k as f64, &[face]).is_none());
+        }
+        // After manual_hold_s autonomy resumes by itself.
+        let after = fsm.on_qualified(&q(11.5, Speaker, 40.0));
+        let c = after.command.expect("autonomy is back");
+        assert_eq!((c.target_room_deg, c.source), (40.0, TurnSource::Auto));
+        assert_eq!(after.state.control, ControlSide::Auto);
+    }
+
+    #[test]
+    fn hold_stops_where_the_robot_looks_until_auto() {
+        let mut fsm = AttentionFsm::new(FsmConfig::default());
+        still_at(&mut fsm, 0.0, 33.0);
+        let hold = fsm.on_remote(&remote(1.0, RemoteCommand::Hold));
+        let c = hold.command.expect("hold stops the robot where it looks");
+        assert_eq!((c.target_room_deg, c.source), (33.0, TurnSource::Remote));
+        // Held for longer than any manual hold: still silenced.
+        assert!(fsm.on_qualified(&q(60.0, Speaker, 120.0)).command.is_none());
+        assert_eq!(fsm.control(60.0), ControlSide::Hold);
+        fsm.on_remote(&remote(61.0, RemoteCommand::Auto));
+        assert!(fsm.on_qualified(&q(62.0, Speaker, 120.0)).command.is_some());
+    }
+
+    #[test]
+    fn privacy_refuses_every_turn_until_it_ends() {
+        let mut fsm = AttentionFsm::new(FsmConfig::default());
+        still_at(&mut fsm, 0.0, 10.0);
+        let on = fsm.on_remote(&remote(1.0, RemoteCommand::Privacy { on: true }));
+        assert_eq!(on.command.map(|c| c.target_room_deg), Some(10.0));
+        let look = fsm.on_remote(&remote(
+            2.0,
+            RemoteCommand::Look {
+                target_room_deg: 90.0,
+            },
+        ));
+        assert!(look.command.is_none(), "{look:?}");
+        assert!(fsm.on_qualified(&q(3.0, Speaker, 90.0)).command.is_none());
+        // Auto does not end privacy; only privacy off does.
+        fsm.on_remote(&remote(4.0, RemoteCommand::Auto));
+        assert_eq!(fsm.control(4.0), ControlSide::Privacy);
+        fsm.on_remote(&remote(5.0, RemoteCommand::Privacy { on: false }));
+        assert_eq!(fsm.control(5.0), ControlSide::Auto);
+        assert!(fsm.on_qualified(&q(6.0, Speaker, 90.0)).command.is_some());
     }
 }

@@ -666,6 +666,7 @@ start_s = 20.0
                     EventKind::TurnCommand {
                         target_deg: d,
                         reason,
+                        source: crate::messages::TurnSource::Auto,
                     },
                 )
             })

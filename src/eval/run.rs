@@ -41,7 +41,9 @@ pub fn run_scenario(
     cfg: &RunConfig,
     on_event: &mut dyn FnMut(&Event),
 ) -> Result<ScenarioRun, String> {
-    let spec = REGISTRY.load(&cfg.pipeline).map_err(|e| e.to_string())?;
+    let mut spec = REGISTRY.load(&cfg.pipeline).map_err(|e| e.to_string())?;
+    // Nobody attends an evaluation remotely, and many run side by side: no station.
+    spec.without_kind(crate::actors::remote_station::KIND.spec.name);
     let geometry =
         crate::audio::geometry::ArrayGeometry::preset("respeaker4").expect("preset exists");
     let world = Arc::new(World::build(scenario.clone(), &geometry, cfg.pace)?);

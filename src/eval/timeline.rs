@@ -92,9 +92,14 @@ impl Timeline {
                 Some(format!("state    S({}): {reason}", tuple.join(", ")))
             }
             EventKind::Speaking { faces } => self.speaking_changed(faces),
-            EventKind::TurnCommand { target_deg, reason } => Some(format!(
-                "turn     to {target_deg:.1}° ({})",
-                wire_name(reason)
+            EventKind::TurnCommand {
+                target_deg,
+                reason,
+                source,
+            } => Some(format!(
+                "turn     to {target_deg:.1}° ({}, {})",
+                wire_name(reason),
+                wire_name(source)
             )),
             EventKind::BaseStop {
                 reason,

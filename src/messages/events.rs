@@ -5,7 +5,7 @@
 //! On the wire each line is one JSON object: `t` (capture time), `wall` (seconds since the run
 //! started), `actor`, `event` (the variant's snake_case name) and the variant's fields.
 
-use super::{QualifiedKind, SegmentEdge, StopReason, TurnReason};
+use super::{QualifiedKind, SegmentEdge, StopReason, TurnReason, TurnSource};
 use serde::{Deserialize, Serialize};
 
 /// One line of the event log.
@@ -134,6 +134,11 @@ pub enum EventKind {
         bytes: u64,
         total: u64,
     },
+    /// The remote station serves its page and API here (the token is never logged).
+    RemoteListening {
+        address: String,
+        tls: bool,
+    },
 
     // Decisions, from the actors.
     VoiceSegment {
@@ -172,6 +177,9 @@ pub enum EventKind {
     TurnCommand {
         target_deg: f64,
         reason: TurnReason,
+        /// Logs written before the station existed have no source: autonomy made every turn.
+        #[serde(default)]
+        source: TurnSource,
     },
     BaseTurn {
         target_deg: f64,
@@ -216,6 +224,7 @@ impl EventKind {
             EventKind::Overrun { .. } => "overrun",
             EventKind::CameraLost { .. } => "camera_lost",
             EventKind::LineGarbage { .. } => "line_garbage",
+            EventKind::RemoteListening { .. } => "remote_listening",
             EventKind::VoiceSegment { .. } => "voice_segment",
             EventKind::Doa { .. } => "doa",
             EventKind::QualifiedDoa { .. } => "qualified_doa",
@@ -244,14 +253,20 @@ mod tests {
             kind: EventKind::TurnCommand {
                 target_deg: 60.0,
                 reason: TurnReason::Speaker,
+                source: TurnSource::Auto,
             },
         };
         let line = serde_json::to_string(&e).unwrap();
         assert_eq!(
             line,
-            r#"{"t":1.5,"wall":0.25,"actor":"fsm","event":"turn_command","target_deg":60.0,"reason":"speaker"}"#
+            r#"{"t":1.5,"wall":0.25,"actor":"fsm","event":"turn_command","target_deg":60.0,"reason":"speaker","source":"auto"}"#
         );
         assert_eq!(serde_json::from_str::<Event>(&line).unwrap(), e);
+        let before_the_station = line.replace(r#","source":"auto""#, "");
+        assert_eq!(
+            serde_json::from_str::<Event>(&before_the_station).unwrap(),
+            e
+        );
     }
 
     #[test]

@@ -181,6 +181,19 @@ pub enum TurnReason {
     Neutral,
     /// θ4: the speaking face, or the midpoint of several.
     SpeakingFace,
+    /// The remote attendee asked to look there (or to stop where the robot looks now).
+    Remote,
+}
+
+/// Who asked for a turn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TurnSource {
+    /// The state model, by itself.
+    #[default]
+    Auto,
+    /// The remote attendee, through the station.
+    Remote,
 }
 
 /// Turn the base to a room-frame heading.
@@ -189,6 +202,42 @@ pub struct TurnCommand {
     pub t: f64,
     pub target_room_deg: f64,
     pub reason: TurnReason,
+    pub source: TurnSource,
+}
+
+/// What the remote attendee asked of the robot (docs/design.md, "The remote attendee station").
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "command", rename_all = "snake_case")]
+pub enum RemoteCommand {
+    /// Look toward a room-frame direction; autonomy waits `manual_hold_s` after it.
+    Look { target_room_deg: f64 },
+    /// Pause autonomy until `Auto`.
+    Hold,
+    /// Autonomy resumes now.
+    Auto,
+    /// No tracking and no movement while on (the station also stops its media).
+    Privacy { on: bool },
+}
+
+/// A remote command, stamped on the pipeline's clock when the station received it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RemoteControl {
+    pub t: f64,
+    pub command: RemoteCommand,
+}
+
+/// Who decides where the robot looks, as the state model sees it after a transition.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[serde(tag = "side", rename_all = "snake_case")]
+pub enum ControlSide {
+    #[default]
+    Auto,
+    /// A remote look holds until `until` (capture time), then autonomy resumes by itself.
+    Remote {
+        until: f64,
+    },
+    Hold,
+    Privacy,
 }
 
 /// The state tuple S(θ1, f1, θ2, f2, θ3, f3, θ4, f4) after a transition. Each θ is a signed
@@ -201,6 +250,7 @@ pub struct AttentionState {
     /// Room-frame heading the robot is turning to or holding.
     pub target_room_deg: Option<f64>,
     pub reason: String,
+    pub control: ControlSide,
 }
 
 /// Why the base stopped its motors.
@@ -265,6 +315,7 @@ pub enum Message {
     State(AttentionState),
     BaseStatus(BaseStatus),
     BaseFeedback(BaseFeedback),
+    Remote(RemoteControl),
 }
 
 /// The type of a port, as the pipeline file names it.
@@ -283,6 +334,7 @@ pub enum MessageKind {
     State,
     BaseStatus,
     BaseFeedback,
+    Remote,
 }
 
 impl Message {
@@ -301,6 +353,7 @@ impl Message {
             Message::State(_) => MessageKind::State,
             Message::BaseStatus(_) => MessageKind::BaseStatus,
             Message::BaseFeedback(_) => MessageKind::BaseFeedback,
+            Message::Remote(_) => MessageKind::Remote,
         }
     }
 
@@ -322,6 +375,7 @@ impl Message {
             Message::BaseFeedback(
                 BaseFeedback::Sensors { t, .. } | BaseFeedback::Silence { t },
             ) => *t,
+            Message::Remote(m) => m.t,
         }
     }
 }
@@ -342,6 +396,7 @@ impl MessageKind {
             MessageKind::State => "AttentionState",
             MessageKind::BaseStatus => "BaseStatus",
             MessageKind::BaseFeedback => "BaseFeedback",
+            MessageKind::Remote => "RemoteControl",
         }
     }
 }

@@ -275,6 +275,27 @@ impl PipelineSpec {
         self.actors.iter().find(|a| a.name == name)
     }
 
+    /// The same pipeline without the actors of `kind`, their edges, group places and faults;
+    /// their names. Valid as long as no other actor requires an input only they feed.
+    pub fn without_kind(&mut self, kind: &str) -> Vec<String> {
+        let gone: Vec<String> = self
+            .actors
+            .iter()
+            .filter(|a| a.kind.name == kind)
+            .map(|a| a.name.clone())
+            .collect();
+        let kept = |name: &String| !gone.contains(name);
+        self.actors.retain(|a| kept(&a.name));
+        self.edges
+            .retain(|e| kept(&e.from.actor) && kept(&e.to.actor));
+        for g in &mut self.groups {
+            g.members.retain(kept);
+        }
+        self.groups.retain(|g| !g.members.is_empty());
+        self.faults.retain(|f| kept(&f.actor));
+        gone
+    }
+
     /// The simulated device the run needs most: a meeting to capture, or only a base.
     pub fn simulated(&self) -> Option<SimulatedDevice> {
         let needs = |d| self.actors.iter().any(|a| a.simulated == Some(d));

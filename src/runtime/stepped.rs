@@ -263,7 +263,7 @@ mod tests {
     use crate::actors::REGISTRY;
 
     #[test]
-    fn ranks_follow_the_pipeline_and_ignore_the_fed_back_heading() {
+    fn ranks_follow_the_pipeline_and_ignore_what_feeds_back() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
         let spec = REGISTRY
             .load(&root.join("pipelines/meeting.toml"))
@@ -276,8 +276,12 @@ mod tests {
             .collect();
         for e in &spec.edges {
             let (from, to) = (rank[e.from.actor.as_str()], rank[e.to.actor.as_str()]);
-            if e.from.actor == "base" {
-                assert!(from > to, "the heading feeds back: {}", e.name());
+            // The heading feeds back to the hearing and the state model, and the remote
+            // attendee's commands to the state model; the station itself is downstream of all.
+            let fed_back =
+                (e.from.actor == "base" && e.to.actor != "remote") || e.from.actor == "remote";
+            if fed_back {
+                assert!(from > to, "{} feeds back", e.name());
             } else {
                 assert!(from < to, "{} goes down the pipeline", e.name());
             }

@@ -5,7 +5,7 @@ use crate::support::{Run, command_after, env_with_sim_base, of, parse, stop_reas
 use avatar::angles::wrap_delta;
 use avatar::base::drive::DriveConfig;
 use avatar::messages::events::{Event, EventKind, MotorStopCause};
-use avatar::messages::{Message, StopReason, TurnCommand, TurnReason};
+use avatar::messages::{Message, StopReason, TurnCommand, TurnReason, TurnSource};
 use avatar::pipeline::{FaultKind, FaultSpec};
 use avatar::sim::kobuki::{SimFault, SimKobuki};
 use std::sync::Arc;
@@ -23,6 +23,7 @@ fn turn(run: &mut Run, target: f64) {
         t: 0.0,
         target_room_deg: target,
         reason: TurnReason::Speaker,
+        source: TurnSource::Auto,
     };
     assert!(run.rt.deliver("base", Message::Turn(cmd)));
 }

@@ -7,6 +7,7 @@ mod files;
 mod layout;
 mod mailboxes;
 mod meeting;
+mod remote;
 mod robot;
 mod supervision;
 mod support;

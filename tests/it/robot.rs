@@ -151,8 +151,23 @@ fn robot_toml_runs_a_recorded_meeting_end_to_end_on_alsa_a_video_file_and_a_seri
     let named = |name: &'static str| log.iter().filter(move |e| e["event"] == name);
     assert_eq!(
         named("started").count(),
-        10,
+        11,
         "every actor of robot.toml started"
+    );
+    // The station gives out its address and token once, on standard error, and only there.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("remote: "))
+        .collect();
+    assert_eq!(lines.len(), 1, "{stderr}");
+    let token = lines[0]
+        .strip_prefix("remote: http://127.0.0.1:8640/?token=")
+        .unwrap_or_else(|| panic!("{}", lines[0]));
+    assert!(token.len() >= 16, "{token}");
+    assert!(
+        !std::fs::read_to_string(&events).unwrap().contains(token),
+        "the token is in the event log"
     );
     assert_eq!(
         named("crashed").count(),

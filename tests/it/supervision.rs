@@ -6,7 +6,7 @@ use crate::support::{
     sim_meeting, simulated_beside_others,
 };
 use avatar::messages::events::{Event, EventKind, MotorStopCause};
-use avatar::messages::{Message, TurnCommand, TurnReason};
+use avatar::messages::{Message, TurnCommand, TurnReason, TurnSource};
 use avatar::pipeline::{FaultKind, FaultSpec};
 use avatar::runtime::Outcome;
 use std::collections::HashMap;
@@ -183,7 +183,8 @@ fn too_many_crashes_escalate_stop_the_base_first_and_end_the_run() {
         Message::Turn(TurnCommand {
             t: 1.0,
             target_room_deg: 180.0,
-            reason: TurnReason::Speaker
+            reason: TurnReason::Speaker,
+            source: TurnSource::Auto,
         })
     ));
     let outcome = run.drive(Duration::from_secs(10), |_, _| {}, |_| false);
@@ -311,7 +312,8 @@ fn a_rebuild_that_fails_is_a_crash_and_escalates_with_the_base_stopped() {
         Message::Turn(TurnCommand {
             t: 0.0,
             target_room_deg: 180.0,
-            reason: TurnReason::Speaker
+            reason: TurnReason::Speaker,
+            source: TurnSource::Auto,
         })
     ));
     run.drive(

@@ -1,0 +1,323 @@
+//! RemoteStation: the remote attendee's way into the robot (docs/design.md section 10). It serves
+//! a page, a JSON API and the event stream (`station::http`), keeps what the page shows of the
+//! room from its inputs (`station::view`), and turns the attendee's looks, hold, auto and privacy
+//! into `RemoteControl` messages for the state model, stamped on the pipeline's clock.
+//!
+//! Commands come from the server's threads through a bounded source queue (full: refused, the
+//! page is told), and every input edge of the station may drop: a slow viewer never holds up
+//! the pipeline. The access token is made once per run (or read from `token_file`) and outlives
+//! restarts of the station, so an open page keeps working; the one line that gives it out goes
+//! to standard error, never to the event log.
+
+use crate::messages::events::{Event, EventKind};
+use crate::messages::{Message, MessageKind, RemoteCommand, RemoteControl};
+use crate::pipeline::params::Params;
+use crate::pipeline::schema::OverflowPolicy;
+use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
+use crate::runtime::ActorKind;
+use crate::runtime::Env;
+use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
+use crate::station::http::{ServeConfig, Served, StationLink, serve};
+use crate::station::tls::{CertSource, server_config};
+use crate::station::view::{RoomView, Snapshot};
+use std::net::{IpAddr, SocketAddr};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "remote_station",
+        summary: "the remote attendee's page, API and controls (HTTP, token, TLS off loopback)",
+        inputs: &[
+            PortSpec {
+                name: "state",
+                kind: MessageKind::State,
+                required: false,
+            },
+            PortSpec {
+                name: "heading",
+                kind: MessageKind::Heading,
+                required: false,
+            },
+            PortSpec {
+                name: "clustered",
+                kind: MessageKind::ClusteredDoa,
+                required: false,
+            },
+            PortSpec {
+                name: "faces",
+                kind: MessageKind::Faces,
+                required: false,
+            },
+            PortSpec {
+                name: "speaking",
+                kind: MessageKind::SpeakingFaces,
+                required: false,
+            },
+        ],
+        outputs: &[PortSpec {
+            name: "control",
+            kind: MessageKind::Remote,
+            required: false,
+        }],
+        rate: None,
+        parse,
+    },
+    build,
+};
+
+/// Commands waiting for the actor; more than a person can click.
+const COMMAND_QUEUE: usize = 16;
+/// Shorter tokens are guessable.
+const MIN_TOKEN_CHARS: usize = 16;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct StationConfig {
+    pub bind: SocketAddr,
+    pub token_file: Option<PathBuf>,
+    pub tls: Option<CertSource>,
+    pub hfov_deg: f64,
+    pub control_rate_per_s: f64,
+    pub control_burst: u32,
+}
+
+/// Where a self-signed certificate is kept: the XDG state folder.
+fn state_dir() -> PathBuf {
+    std::env::var_os("XDG_STATE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/state")))
+        .unwrap_or_else(|| PathBuf::from("."))
+        .join("avatar")
+}
+
+fn host_name() -> Option<String> {
+    let mut buf = [0u8; 256];
+    // SAFETY: the buffer is valid for its length; gethostname writes at most that much.
+    let rc = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) };
+    if rc != 0 {
+        return None;
+    }
+    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    String::from_utf8(buf[..end].to_vec())
+        .ok()
+        .filter(|h| !h.is_empty())
+}
+
+fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
+    let bind_text: String = p.or("bind", "127.0.0.1:8640".to_string());
+    let bind = match bind_text.parse::<SocketAddr>() {
+        Ok(a) => a,
+        Err(_) => {
+            p.reject(
+                "bind",
+                format!(
+                    "expected an address and port such as \"127.0.0.1:8640\", got {bind_text:?}"
+                ),
+            );
+            return None;
+        }
+    };
+    let token_file = p.optional::<String>("token_file").map(|f| ctx.resolve(&f));
+    if let Some(f) = token_file.as_ref().filter(|f| !f.is_file()) {
+        p.reject("token_file", format!("no such file: {}", f.display()));
+    }
+    let cert = p.optional::<String>("tls_cert").map(|f| ctx.resolve(&f));
+    let key = p.optional::<String>("tls_key").map(|f| ctx.resolve(&f));
+    for (name, file) in [("tls_cert", &cert), ("tls_key", &key)] {
+        if let Some(f) = file.as_ref().filter(|f| !f.is_file()) {
+            p.reject(name, format!("no such file: {}", f.display()));
+        }
+    }
+    let loopback = bind.ip().is_loopback();
+    let tls_wanted = p.optional::<bool>("tls");
+    if tls_wanted == Some(false) && !loopback {
+        p.reject(
+            "tls",
+            format!(
+                "{bind} is not loopback: TLS is required there (browsers give a page the microphone only on https or localhost)"
+            ),
+        );
+    }
+    let tls = match (cert, key) {
+        (Some(cert), Some(key)) => Some(CertSource::Files { cert, key }),
+        (None, None) if tls_wanted.unwrap_or(!loopback) => {
+            let mut names = vec!["localhost".to_string()];
+            if !bind.ip().is_unspecified() {
+                names.push(bind.ip().to_string());
+            }
+            names.extend(host_name());
+            Some(CertSource::SelfSigned {
+                dir: state_dir(),
+                names,
+            })
+        }
+        (None, None) => None,
+        _ => {
+            p.reject(
+                "tls_cert",
+                "tls_cert and tls_key go together: give both or neither",
+            );
+            None
+        }
+    };
+    let control_rate_per_s: f64 = p.or("control_rate_per_s", 5.0);
+    if !(control_rate_per_s > 0.0 && control_rate_per_s.is_finite()) {
+        p.reject(
+            "control_rate_per_s",
+            "expected a positive number of requests a second",
+        );
+    }
+    Some(Arc::new(StationConfig {
+        bind,
+        token_file,
+        tls,
+        hfov_deg: p.or("hfov_deg", 60.0),
+        control_rate_per_s,
+        control_burst: p.or("control_burst", 10),
+    }))
+}
+
+fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
+    let config = spec.config::<StationConfig>().clone();
+    Ok(Box::new(RemoteStation {
+        view: Arc::new(Mutex::new(RoomView::new(config.hfov_deg))),
+        config,
+        served: None,
+    }))
+}
+
+pub struct RemoteStation {
+    config: StationConfig,
+    view: Arc<Mutex<RoomView>>,
+    served: Option<Served>,
+}
+
+/// The run's access token, made once: a restarted station keeps it.
+struct AccessToken(String);
+
+/// The address the start-up line last gave out, so a restart on the same address says nothing.
+#[derive(Default)]
+struct Announced(Mutex<Option<SocketAddr>>);
+
+fn make_token(file: Option<&PathBuf>) -> Result<AccessToken, String> {
+    let token = match file {
+        Some(f) => {
+            let text = std::fs::read_to_string(f).map_err(|e| format!("{}: {e}", f.display()))?;
+            let token = text.lines().next().unwrap_or("").trim().to_string();
+            let printable = token.chars().all(|c| c.is_ascii_graphic());
+            if token.chars().count() < MIN_TOKEN_CHARS || !printable {
+                return Err(format!(
+                    "{}:1: expected a token of at least {MIN_TOKEN_CHARS} printable characters without spaces",
+                    f.display()
+                ));
+            }
+            token
+        }
+        None => {
+            let mut bytes = [0u8; 16];
+            getrandom::fill(&mut bytes).map_err(|e| format!("no randomness for a token: {e}"))?;
+            bytes.iter().map(|b| format!("{b:02x}")).collect()
+        }
+    };
+    Ok(AccessToken(token))
+}
+
+struct Link {
+    view: Arc<Mutex<RoomView>>,
+    commands: SourceSender,
+    env: Arc<Env>,
+}
+
+impl StationLink for Link {
+    fn command(&self, command: RemoteCommand) -> bool {
+        self.commands.send(Message::Remote(RemoteControl {
+            t: self.env.now(),
+            command,
+        }))
+    }
+
+    fn snapshot(&self) -> Snapshot {
+        self.view
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .snapshot(self.env.now())
+    }
+
+    fn events(&self, capacity: usize) -> crossbeam_channel::Receiver<Event> {
+        self.env.events.subscribe(capacity)
+    }
+}
+
+impl Behavior for RemoteStation {
+    fn start(&mut self, ctx: &mut StartContext<'_>) -> Result<(), String> {
+        let env = ctx.env().clone();
+        let name = ctx.actor().to_string();
+        let token = env
+            .resources
+            .get_or_try_insert(&name, || make_token(self.config.token_file.as_ref()))?;
+        let tls = self.config.tls.as_ref().map(server_config).transpose()?;
+        let secure = tls.is_some();
+        let commands = ctx.source("commands", COMMAND_QUEUE, OverflowPolicy::DropNewest);
+        let link = Arc::new(Link {
+            view: self.view.clone(),
+            commands,
+            env: env.clone(),
+        });
+        let served = serve(
+            ServeConfig {
+                bind: self.config.bind,
+                token: token.0.clone(),
+                tls,
+                control_rate_per_s: self.config.control_rate_per_s,
+                control_burst: self.config.control_burst,
+            },
+            link,
+        )?;
+        let address = served.address;
+        let announced = env
+            .resources
+            .get_or_try_insert::<Announced, String>(&name, || Ok(Announced::default()))?;
+        let mut last = announced.0.lock().unwrap_or_else(|e| e.into_inner());
+        if *last != Some(address) {
+            let host = match address.ip() {
+                ip if ip.is_unspecified() => host_name().unwrap_or_else(|| ip.to_string()),
+                IpAddr::V6(ip) => format!("[{ip}]"),
+                ip => ip.to_string(),
+            };
+            let scheme = if secure { "https" } else { "http" };
+            eprintln!(
+                "remote: {scheme}://{host}:{}/?token={}",
+                address.port(),
+                token.0
+            );
+            *last = Some(address);
+        }
+        env.events.emit(
+            env.now(),
+            &name,
+            EventKind::RemoteListening {
+                address: address.to_string(),
+                tls: secure,
+            },
+        );
+        self.served = Some(served);
+        Ok(())
+    }
+
+    fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
+        self.view
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .on_message(&msg);
+        if matches!(msg, Message::Remote(_)) {
+            out.send(msg);
+        }
+        Ok(())
+    }
+
+    fn stop(&mut self) {
+        if let Some(served) = self.served.take() {
+            served.stop();
+        }
+    }
+}

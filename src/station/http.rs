@@ -1,0 +1,334 @@
+//! The station's HTTP shell: the page, the JSON API the page uses, and the event stream, on
+//! actix-web in a thread of its own (its own actix system, one worker: a handful of viewers).
+//! Every route asks for the access token first; control routes are rate-limited and their
+//! bodies capped. It reaches the pipeline only through a [`StationLink`], whose commands go into
+//! a bounded queue, so nothing here can block an actor.
+
+use super::limit::TokenBucket;
+use super::view::Snapshot;
+use crate::messages::RemoteCommand;
+use crate::messages::events::Event;
+use actix_web::body::MessageBody;
+use actix_web::dev::{ServerHandle, ServiceRequest, ServiceResponse};
+use actix_web::error::JsonPayloadError;
+use actix_web::http::StatusCode;
+use actix_web::middleware::{Next, from_fn};
+use actix_web::{App, HttpRequest, HttpResponse, HttpServer, web};
+use serde::Deserialize;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// The page, with its script and style: served from the binary, nothing from a CDN.
+const PAGE: &str = include_str!("page.html");
+/// Control bodies are a few bytes of JSON.
+const MAX_BODY_BYTES: usize = 1024;
+/// How often a WebSocket reader looks for new events; events wait at most this long.
+const EVENT_POLL: Duration = Duration::from_millis(50);
+/// Events a slow viewer may fall behind by before it misses some.
+const EVENT_BACKLOG: usize = 1024;
+
+/// What the HTTP side may ask of the pipeline.
+pub trait StationLink: Send + Sync + 'static {
+    /// Hands a command to the station actor; false if its queue was full and it was dropped.
+    fn command(&self, command: RemoteCommand) -> bool;
+    /// The room as the page shows it now.
+    fn snapshot(&self) -> Snapshot;
+    /// Every event from now on, through a queue of `capacity` that drops when full.
+    fn events(&self, capacity: usize) -> crossbeam_channel::Receiver<Event>;
+}
+
+pub struct ServeConfig {
+    pub bind: SocketAddr,
+    pub token: String,
+    pub tls: Option<rustls::ServerConfig>,
+    pub control_rate_per_s: f64,
+    pub control_burst: u32,
+}
+
+/// A running server; stopping (or dropping) it closes every connection and joins its thread.
+pub struct Served {
+    pub address: SocketAddr,
+    handle: ServerHandle,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Served {
+    pub fn stop(mut self) {
+        self.shut();
+    }
+
+    fn shut(&mut self) {
+        if let Some(thread) = self.thread.take() {
+            // Sends the stop at once; the server's future then ends and its thread with it.
+            drop(self.handle.stop(false));
+            let _ = thread.join();
+        }
+    }
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        self.shut();
+    }
+}
+
+struct Shared {
+    link: Arc<dyn StationLink>,
+    token: String,
+    limiter: Mutex<TokenBucket>,
+    started: Instant,
+}
+
+/// Starts serving; an address that cannot be bound is an error naming it.
+pub fn serve(cfg: ServeConfig, link: Arc<dyn StationLink>) -> Result<Served, String> {
+    let shared = web::Data::new(Shared {
+        link,
+        token: cfg.token,
+        limiter: Mutex::new(TokenBucket::new(cfg.control_rate_per_s, cfg.control_burst)),
+        started: Instant::now(),
+    });
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let bind = cfg.bind;
+    let tls = cfg.tls;
+    let thread = std::thread::Builder::new()
+        .name("remote-http".into())
+        .spawn(move || {
+            actix_web::rt::System::new().block_on(async move {
+                let server = HttpServer::new(move || {
+                    App::new()
+                        .app_data(shared.clone())
+                        .app_data(web::PayloadConfig::new(MAX_BODY_BYTES))
+                        .app_data(
+                            web::JsonConfig::default()
+                                .limit(MAX_BODY_BYTES)
+                                .error_handler(json_refused),
+                        )
+                        .wrap(from_fn(authorize))
+                        .route("/", web::get().to(page))
+                        .route("/api/state", web::get().to(state))
+                        .route("/api/look", web::post().to(look))
+                        .route("/api/hold", web::post().to(hold))
+                        .route("/api/auto", web::post().to(auto))
+                        .route("/api/privacy", web::post().to(privacy))
+                        .route("/api/events", web::get().to(events))
+                })
+                .workers(1)
+                .disable_signals();
+                let bound = match tls {
+                    Some(tls) => server.bind_rustls_0_23(bind, tls),
+                    None => server.bind(bind),
+                };
+                let server = match bound {
+                    Ok(s) => s,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(format!("cannot listen on {bind}: {e}")));
+                        return;
+                    }
+                };
+                let address = server.addrs().first().copied().unwrap_or(bind);
+                let server = server.run();
+                let _ = ready_tx.send(Ok((address, server.handle())));
+                if let Err(e) = server.await {
+                    tracing::error!("the remote station's server ended: {e}");
+                }
+            })
+        })
+        .map_err(|e| format!("cannot start the remote station's server thread: {e}"))?;
+    match ready_rx.recv() {
+        Ok(Ok((address, handle))) => Ok(Served {
+            address,
+            handle,
+            thread: Some(thread),
+        }),
+        Ok(Err(e)) => {
+            let _ = thread.join();
+            Err(e)
+        }
+        Err(_) => {
+            let _ = thread.join();
+            Err("the remote station's server thread ended before listening".into())
+        }
+    }
+}
+
+/// A control body that is not what the route expects: 413 when too long, else 400 with serde's
+/// reason (which names the field and the position).
+fn json_refused(err: JsonPayloadError, _: &HttpRequest) -> actix_web::Error {
+    let status = match err {
+        JsonPayloadError::Overflow { .. } | JsonPayloadError::OverflowKnownLength { .. } => {
+            StatusCode::PAYLOAD_TOO_LARGE
+        }
+        _ => StatusCode::BAD_REQUEST,
+    };
+    let reason = err.to_string();
+    let response = HttpResponse::build(status)
+        .content_type("text/plain")
+        .body(reason);
+    actix_web::error::InternalError::from_response(err, response).into()
+}
+
+/// The token of a request: `Authorization: Bearer T`, or `?token=T` (what a link or a
+/// WebSocket can carry).
+fn token_of(req: &ServiceRequest) -> Option<String> {
+    let header = req
+        .headers()
+        .get(actix_web::http::header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::to_string);
+    header.or_else(|| {
+        req.query_string()
+            .split('&')
+            .find_map(|kv| kv.strip_prefix("token="))
+            .map(str::to_string)
+    })
+}
+
+/// Compares in time independent of where the strings differ, so the token cannot be guessed a
+/// character at a time.
+fn same_secret(a: &str, b: &str) -> bool {
+    a.len() == b.len()
+        && a.bytes()
+            .zip(b.bytes())
+            .fold(0u8, |acc, (x, y)| acc | (x ^ y))
+            == 0
+}
+
+async fn authorize(
+    req: ServiceRequest,
+    next: Next<impl MessageBody + 'static>,
+) -> Result<ServiceResponse<impl MessageBody>, actix_web::Error> {
+    let allowed = match (req.app_data::<web::Data<Shared>>(), token_of(&req)) {
+        (Some(shared), Some(given)) => same_secret(&given, &shared.token),
+        _ => false,
+    };
+    if !allowed {
+        return Ok(req
+            .into_response(HttpResponse::Unauthorized().finish())
+            .map_into_right_body());
+    }
+    Ok(next.call(req).await?.map_into_left_body())
+}
+
+async fn page() -> HttpResponse {
+    HttpResponse::Ok()
+        .content_type("text/html; charset=utf-8")
+        .insert_header(("Cache-Control", "no-store"))
+        .body(PAGE)
+}
+
+async fn state(shared: web::Data<Shared>) -> HttpResponse {
+    HttpResponse::Ok().json(shared.link.snapshot())
+}
+
+/// Passes a command on, within the rate limit and the pipeline's queue.
+fn control(shared: &Shared, command: RemoteCommand) -> HttpResponse {
+    let now = shared.started.elapsed().as_secs_f64();
+    let allowed = shared
+        .limiter
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .allow(now);
+    if !allowed {
+        return HttpResponse::TooManyRequests()
+            .content_type("text/plain")
+            .body("too many control requests: wait a moment");
+    }
+    if shared.link.command(command) {
+        HttpResponse::Accepted().json(command)
+    } else {
+        HttpResponse::ServiceUnavailable()
+            .content_type("text/plain")
+            .body("the robot is busy: the command was dropped, try again")
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Look {
+    /// Room frame, counter-clockwise from the heading at start.
+    azimuth_deg: f64,
+}
+
+async fn look(shared: web::Data<Shared>, body: web::Json<Look>) -> HttpResponse {
+    if !body.azimuth_deg.is_finite() {
+        return HttpResponse::BadRequest()
+            .content_type("text/plain")
+            .body("azimuth_deg: expected a finite number of degrees");
+    }
+    control(
+        &shared,
+        RemoteCommand::Look {
+            target_room_deg: body.azimuth_deg,
+        },
+    )
+}
+
+async fn hold(shared: web::Data<Shared>) -> HttpResponse {
+    control(&shared, RemoteCommand::Hold)
+}
+
+async fn auto(shared: web::Data<Shared>) -> HttpResponse {
+    control(&shared, RemoteCommand::Auto)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Privacy {
+    on: bool,
+}
+
+async fn privacy(shared: web::Data<Shared>, body: web::Json<Privacy>) -> HttpResponse {
+    control(&shared, RemoteCommand::Privacy { on: body.on })
+}
+
+/// The event log as it happens, one JSON line per WebSocket text message.
+async fn events(
+    shared: web::Data<Shared>,
+    req: HttpRequest,
+    body: web::Payload,
+) -> Result<HttpResponse, actix_web::Error> {
+    let (response, mut session, mut incoming) = actix_ws::handle(&req, body)?;
+    let rx = shared.link.events(EVENT_BACKLOG);
+    let mut closer = session.clone();
+    actix_web::rt::spawn(async move {
+        use futures_util::StreamExt;
+        while let Some(Ok(msg)) = incoming.next().await {
+            match msg {
+                actix_ws::Message::Ping(p) if closer.pong(&p).await.is_err() => return,
+                actix_ws::Message::Close(reason) => {
+                    let _ = closer.close(reason).await;
+                    return;
+                }
+                _ => {}
+            }
+        }
+    });
+    actix_web::rt::spawn(async move {
+        loop {
+            while let Ok(e) = rx.try_recv() {
+                let line = serde_json::to_string(&e).expect("events are plain data");
+                if session.text(line).await.is_err() {
+                    return;
+                }
+            }
+            actix_web::rt::time::sleep(EVENT_POLL).await;
+        }
+    });
+    Ok(response)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn secrets_compare_equal_only_when_identical() {
+        assert!(same_secret("abc123", "abc123"));
+        assert!(!same_secret("abc123", "abc124"));
+        assert!(!same_secret("abc123", "abc12"));
+        assert!(!same_secret("", "x"));
+    }
+}
