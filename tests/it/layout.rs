@@ -108,6 +108,7 @@ fn the_code_cites_only_documents_of_this_repository() {
         "pipeline",
         "runtime",
         "sim",
+        "station",
         "vision",
     ] {
         for f in files_of(m) {
