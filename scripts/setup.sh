@@ -18,6 +18,7 @@ packages=(
   asterisk-core-sounds-it-wav asterisk-core-sounds-ru-wav asterisk-moh-opsound-wav
   lmms-common sound-icons tuxpaint-data frozen-bubble-data deepin-sound-theme
   yaru-theme-sound oxygen-sounds
+  chromium                             # the remote station's page in a real browser (tests)
 )
 missing=()
 for p in "${packages[@]}"; do
@@ -29,5 +30,10 @@ if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing ${missing[*]}"
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+# Playwright drives Debian's chromium in the browser test (tests/browser/station.py).
+if ! python3 -c "import playwright" 2>/dev/null; then
+  echo "setup: installing playwright (PyPI)"
+  python3 -m pip install --quiet --disable-pip-version-check playwright==1.66.0
 fi
 bash scripts/fetch-fixtures.sh

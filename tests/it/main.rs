@@ -2,6 +2,7 @@
 //! base over a pseudo-terminal, whole simulated meetings.
 
 mod base;
+mod browser;
 mod cli;
 mod files;
 mod layout;
