@@ -1,7 +1,9 @@
 //! RemoteStation: the remote attendee's way into the robot (docs/design.md section 10). It serves
 //! a page, a JSON API and the event stream (`station::http`), keeps what the page shows of the
-//! room from its inputs (`station::view`), and turns the attendee's looks, hold, auto and privacy
-//! into `RemoteControl` messages for the state model, stamped on the pipeline's clock.
+//! room from its inputs (`station::view`), sends the camera's frames to viewers as H.264 over
+//! WebRTC (`station::media`; encoded only while someone watches, never during privacy), and
+//! turns the attendee's looks, hold, auto and privacy into `RemoteControl` messages for the
+//! state model, stamped on the pipeline's clock.
 //!
 //! Commands come from the server's threads through a bounded source queue (full: refused, the
 //! page is told), and every input edge of the station may drop: a slow viewer never holds up
@@ -18,6 +20,7 @@ use crate::runtime::ActorKind;
 use crate::runtime::Env;
 use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
 use crate::station::http::{ServeConfig, Served, StationLink, serve};
+use crate::station::media::{VideoEncoder, Viewers};
 use crate::station::tls::{CertSource, server_config};
 use crate::station::view::{RoomView, Snapshot};
 use std::net::{IpAddr, SocketAddr};
@@ -29,6 +32,11 @@ pub const KIND: ActorKind = ActorKind {
         name: "remote_station",
         summary: "the remote attendee's page, API and controls (HTTP, token, TLS off loopback)",
         inputs: &[
+            PortSpec {
+                name: "frame",
+                kind: MessageKind::Frame,
+                required: false,
+            },
             PortSpec {
                 name: "state",
                 kind: MessageKind::State,
@@ -68,6 +76,8 @@ pub const KIND: ActorKind = ActorKind {
 
 /// Commands waiting for the actor; more than a person can click.
 const COMMAND_QUEUE: usize = 16;
+/// The encoder's rate control plans for at most the camera's top rate; frames come as they come.
+const CAMERA_MAX_FPS: f32 = 30.0;
 /// Shorter tokens are guessable.
 const MIN_TOKEN_CHARS: usize = 16;
 
@@ -79,6 +89,7 @@ pub struct StationConfig {
     pub hfov_deg: f64,
     pub control_rate_per_s: f64,
     pub control_burst: u32,
+    pub video_bitrate_kbps: u32,
 }
 
 /// Where a self-signed certificate is kept: the XDG state folder.
@@ -174,6 +185,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         hfov_deg: p.or("hfov_deg", 60.0),
         control_rate_per_s,
         control_burst: p.or("control_burst", 10),
+        video_bitrate_kbps: p.or("video_bitrate_kbps", 1000),
     }))
 }
 
@@ -181,6 +193,8 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
     let config = spec.config::<StationConfig>().clone();
     Ok(Box::new(RemoteStation {
         view: Arc::new(Mutex::new(RoomView::new(config.hfov_deg))),
+        encoder: VideoEncoder::new(config.video_bitrate_kbps * 1000, CAMERA_MAX_FPS),
+        viewers: Viewers::new(media_host(config.bind.ip())),
         config,
         served: None,
     }))
@@ -189,7 +203,22 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
 pub struct RemoteStation {
     config: StationConfig,
     view: Arc<Mutex<RoomView>>,
+    encoder: VideoEncoder,
+    viewers: Arc<Viewers>,
     served: Option<Served>,
+}
+
+/// The address viewers reach the media at: the one the station listens on, or for a wildcard
+/// bind the interface of the default route (found by connecting a UDP socket, which sends
+/// nothing), else loopback.
+fn media_host(bind: IpAddr) -> IpAddr {
+    if !bind.is_unspecified() {
+        return bind;
+    }
+    std::net::UdpSocket::bind("0.0.0.0:0")
+        .and_then(|s| s.connect("192.0.2.1:9").and(s.local_addr()))
+        .map(|a| a.ip())
+        .unwrap_or(IpAddr::V4(std::net::Ipv4Addr::LOCALHOST))
 }
 
 /// The run's access token, made once: a restarted station keeps it.
@@ -224,6 +253,7 @@ fn make_token(file: Option<&PathBuf>) -> Result<AccessToken, String> {
 
 struct Link {
     view: Arc<Mutex<RoomView>>,
+    viewers: Arc<Viewers>,
     commands: SourceSender,
     env: Arc<Env>,
 }
@@ -246,6 +276,14 @@ impl StationLink for Link {
     fn events(&self, capacity: usize) -> crossbeam_channel::Receiver<Event> {
         self.env.events.subscribe(capacity)
     }
+
+    fn watch(&self, offer_sdp: &str) -> Result<(String, String), String> {
+        self.viewers.offer(offer_sdp)
+    }
+
+    fn stop_watching(&self, id: &str) -> bool {
+        self.viewers.end(id)
+    }
 }
 
 impl Behavior for RemoteStation {
@@ -260,6 +298,7 @@ impl Behavior for RemoteStation {
         let commands = ctx.source("commands", COMMAND_QUEUE, OverflowPolicy::DropNewest);
         let link = Arc::new(Link {
             view: self.view.clone(),
+            viewers: self.viewers.clone(),
             commands,
             env: env.clone(),
         });
@@ -305,12 +344,20 @@ impl Behavior for RemoteStation {
     }
 
     fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
-        self.view
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .on_message(&msg);
-        if matches!(msg, Message::Remote(_)) {
-            out.send(msg);
+        let privacy = {
+            let mut view = self.view.lock().unwrap_or_else(|e| e.into_inner());
+            view.on_message(&msg);
+            view.privacy()
+        };
+        match msg {
+            Message::Remote(_) => out.send(msg),
+            Message::Frame(f) if !privacy && self.viewers.any() => {
+                let keyframe = self.viewers.take_keyframe_wanted();
+                if let Some(encoded) = self.encoder.encode(&f, keyframe)? {
+                    self.viewers.send(&encoded);
+                }
+            }
+            _ => {}
         }
         Ok(())
     }
@@ -319,5 +366,6 @@ impl Behavior for RemoteStation {
         if let Some(served) = self.served.take() {
             served.stop();
         }
+        self.viewers.end_all();
     }
 }

@@ -1,4 +1,5 @@
-//! The station's HTTP shell: the page, the JSON API the page uses, and the event stream, on
+//! The station's HTTP shell: the page, the JSON API the page uses, the event stream and WHEP
+//! (the video's signaling: an SDP offer POSTed to `/whep`, the answer back, DELETE to end), on
 //! actix-web in a thread of its own (its own actix system, one worker: a handful of viewers).
 //! Every route asks for the access token first; control routes are rate-limited and their
 //! bodies capped. It reaches the pipeline only through a [`StationLink`], whose commands go into
@@ -28,6 +29,8 @@ const MAX_BODY_BYTES: usize = 1024;
 const EVENT_POLL: Duration = Duration::from_millis(50);
 /// Events a slow viewer may fall behind by before it misses some.
 const EVENT_BACKLOG: usize = 1024;
+/// An SDP offer is a few kilobytes.
+const MAX_OFFER_BYTES: usize = 64 * 1024;
 
 /// What the HTTP side may ask of the pipeline.
 pub trait StationLink: Send + Sync + 'static {
@@ -37,6 +40,10 @@ pub trait StationLink: Send + Sync + 'static {
     fn snapshot(&self) -> Snapshot;
     /// Every event from now on, through a queue of `capacity` that drops when full.
     fn events(&self, capacity: usize) -> crossbeam_channel::Receiver<Event>;
+    /// WHEP: a viewer's SDP offer; its session id and the SDP answer.
+    fn watch(&self, offer_sdp: &str) -> Result<(String, String), String>;
+    /// Ends a viewer's session; false if there is none of that id.
+    fn stop_watching(&self, id: &str) -> bool;
 }
 
 pub struct ServeConfig {
@@ -113,6 +120,12 @@ pub fn serve(cfg: ServeConfig, link: Arc<dyn StationLink>) -> Result<Served, Str
                         .route("/api/auto", web::post().to(auto))
                         .route("/api/privacy", web::post().to(privacy))
                         .route("/api/events", web::get().to(events))
+                        .service(
+                            web::resource("/whep")
+                                .app_data(web::PayloadConfig::new(MAX_OFFER_BYTES))
+                                .route(web::post().to(whep_offer)),
+                        )
+                        .route("/whep/{id}", web::delete().to(whep_end))
                 })
                 .workers(1)
                 .disable_signals();
@@ -223,18 +236,25 @@ async fn state(shared: web::Data<Shared>) -> HttpResponse {
     HttpResponse::Ok().json(shared.link.snapshot())
 }
 
-/// Passes a command on, within the rate limit and the pipeline's queue.
-fn control(shared: &Shared, command: RemoteCommand) -> HttpResponse {
+/// 429 when the control routes' token bucket is empty.
+fn over_limit(shared: &Shared) -> Option<HttpResponse> {
     let now = shared.started.elapsed().as_secs_f64();
     let allowed = shared
         .limiter
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .allow(now);
-    if !allowed {
-        return HttpResponse::TooManyRequests()
+    (!allowed).then(|| {
+        HttpResponse::TooManyRequests()
             .content_type("text/plain")
-            .body("too many control requests: wait a moment");
+            .body("too many control requests: wait a moment")
+    })
+}
+
+/// Passes a command on, within the rate limit and the pipeline's queue.
+fn control(shared: &Shared, command: RemoteCommand) -> HttpResponse {
+    if let Some(refused) = over_limit(shared) {
+        return refused;
     }
     if shared.link.command(command) {
         HttpResponse::Accepted().json(command)
@@ -282,6 +302,41 @@ struct Privacy {
 
 async fn privacy(shared: web::Data<Shared>, body: web::Json<Privacy>) -> HttpResponse {
     control(&shared, RemoteCommand::Privacy { on: body.on })
+}
+
+/// WHEP (the IETF's egress twin of WHIP, RFC 9725): `application/sdp` in, 201 with the answer
+/// and the session's address out.
+async fn whep_offer(shared: web::Data<Shared>, req: HttpRequest, offer: String) -> HttpResponse {
+    let is_sdp = req
+        .headers()
+        .get(actix_web::http::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/sdp"));
+    if !is_sdp {
+        return HttpResponse::UnsupportedMediaType()
+            .content_type("text/plain")
+            .body("expected an SDP offer (Content-Type: application/sdp)");
+    }
+    if let Some(refused) = over_limit(&shared) {
+        return refused;
+    }
+    match shared.link.watch(&offer) {
+        Ok((id, answer)) => HttpResponse::Created()
+            .content_type("application/sdp")
+            .insert_header(("Location", format!("/whep/{id}")))
+            .body(answer),
+        Err(why) => HttpResponse::BadRequest()
+            .content_type("text/plain")
+            .body(why),
+    }
+}
+
+async fn whep_end(shared: web::Data<Shared>, id: web::Path<String>) -> HttpResponse {
+    if shared.link.stop_watching(&id) {
+        HttpResponse::Ok().finish()
+    } else {
+        HttpResponse::NotFound().finish()
+    }
 }
 
 /// The event log as it happens, one JSON line per WebSocket text message.

@@ -1,9 +1,11 @@
 //! The remote attendee's station (docs/design.md section 10): what its page shows of the room
-//! (`view`, pure), the rate limit of its control routes (`limit`, pure), its TLS (`tls`) and its
-//! HTTP shell (`http`: the page, the JSON API, the event stream). The actor that wires it into
+//! (`view`, pure), the rate limit of its control routes (`limit`, pure), its TLS (`tls`), its
+//! video to viewers (`media`: H.264 over WebRTC) and its HTTP shell (`http`: the page, the JSON
+//! API, the event stream, WHEP). The actor that wires it into
 //! the pipeline is `actors::remote_station`.
 
 pub mod http;
 pub mod limit;
+pub mod media;
 pub mod tls;
 pub mod view;

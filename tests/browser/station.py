@@ -1,7 +1,7 @@
 """The remote station's page in a real browser (Debian's chromium, headless, driven by
-Playwright): waits for the page to show the robot's heading, clicks the polar plot at a room
-direction, waits for the page to say the remote is in control and the heading to reach it, and
-saves a screenshot. Prints one JSON line of what the page showed; run by tests/it/browser.rs,
+Playwright): waits for the video (WHEP) to decode 100 frames or 15 s to pass, then clicks the
+polar plot at a room direction, waits for the page to say the remote is in control and the
+heading to reach it, and saves a screenshot. Prints one JSON line of what the page showed; run by tests/it/browser.rs,
 which checks the robot's own event log against the click.
 
 usage: station.py URL AZIMUTH_DEG SCREENSHOT
@@ -9,6 +9,7 @@ usage: station.py URL AZIMUTH_DEG SCREENSHOT
 import json
 import math
 import sys
+import time
 
 from playwright.sync_api import sync_playwright
 
@@ -19,7 +20,23 @@ with sync_playwright() as p:
     page = browser.new_page(viewport={"width": 1500, "height": 950})
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
+    opened = time.monotonic()
     page.goto(url)
+    decoded = 0
+    while time.monotonic() - opened < 15 and decoded < 100:
+        page.wait_for_timeout(250)
+        decoded = page.evaluate(
+            """async () => {
+                if (!window.avatarPeer) return 0;
+                let n = 0;
+                (await window.avatarPeer.getStats()).forEach((s) => {
+                    if (s.type === "inbound-rtp" && s.kind === "video") n = s.framesDecoded || 0;
+                });
+                return n;
+            }"""
+        )
+    decoded_after_s = time.monotonic() - opened
+    video_size = page.evaluate("[document.getElementById('video').videoWidth, document.getElementById('video').videoHeight]")
     page.wait_for_function("document.getElementById('heading').textContent !== '-'", timeout=15000)
     # The plot is the room from above: 0° up, counter-clockwise positive, radius 160 of 360.
     plot = page.locator("#polar").bounding_box()
@@ -35,6 +52,9 @@ with sync_playwright() as p:
     page.wait_for_timeout(1500)
     page.screenshot(path=screenshot)
     shown = {
+        "frames_decoded": decoded,
+        "decoded_after_s": round(decoded_after_s, 2),
+        "video_size": video_size,
         "side": page.locator("#side").text_content(),
         "heading": page.locator("#heading").text_content(),
         "decision": page.locator("#decision").text_content(),

@@ -1,8 +1,9 @@
 //! The remote station's page in a real browser: `avatar run` in the demo meeting, paced to the
 //! wall clock as a person would watch it; Debian's chromium, headless, driven by Playwright
 //! (`tests/browser/station.py`, installed by `scripts/setup.sh`), opens the address the run
-//! prints and clicks the polar plot. Ground truth is the click's direction and the run's own
-//! event log: a remote turn command there, and the simulated base stopping within ±2° of it.
+//! prints, watches the video (WHEP, H.264) and clicks the polar plot. Ground truth is the
+//! browser's own decoder count, the click's direction and the run's own event log: a remote
+//! turn command there, and the simulated base stopping within ±2° of it.
 
 use avatar::messages::TurnSource;
 use avatar::messages::events::{Event, EventKind};
@@ -15,7 +16,7 @@ use std::time::Duration;
 const CLICKED_DEG: f64 = 120.0;
 
 #[test]
-fn a_click_on_the_polar_plot_in_chromium_turns_the_simulated_robot_there() {
+fn chromium_shows_the_video_and_a_click_on_the_polar_plot_turns_the_simulated_robot_there() {
     let _beside = crate::support::simulated_beside_others();
     assert!(
         Path::new("/usr/bin/chromium").exists(),
@@ -23,14 +24,24 @@ fn a_click_on_the_polar_plot_in_chromium_turns_the_simulated_robot_there() {
     );
     let dir = tempfile::tempdir().unwrap();
     let events = dir.path().join("events.jsonl");
+    // meeting.toml with its camera at 15 frames a second (10 there): 100 frames must fit in 15 s
+    // with the connection's setup.
+    let pipeline = dir.path().join("meeting.toml");
+    let text = std::fs::read_to_string("pipelines/meeting.toml").unwrap();
+    let camera = "kind = \"camera_capture\"\nrate_hz = 10";
+    assert!(
+        text.contains(camera),
+        "meeting.toml's camera no longer says {camera}"
+    );
+    std::fs::write(
+        &pipeline,
+        text.replace(camera, "kind = \"camera_capture\"\nrate_hz = 15"),
+    )
+    .unwrap();
     let mut run = Command::new(env!("CARGO_BIN_EXE_avatar"))
-        .args([
-            "run",
-            "pipelines/meeting.toml",
-            "--no-reload",
-            "--duration",
-            "45",
-        ])
+        .arg("run")
+        .arg(&pipeline)
+        .args(["--no-reload", "--duration", "45"])
         .arg("--events")
         .arg(&events)
         .env("RUST_LOG", "avatar=warn")
@@ -68,8 +79,19 @@ fn a_click_on_the_polar_plot_in_chromium_turns_the_simulated_robot_there() {
     );
     let shown: serde_json::Value =
         serde_json::from_slice(&browser.stdout).expect("one JSON line from station.py");
+    eprintln!("what the page showed: {shown}");
     assert_eq!(shown["page_errors"], serde_json::json!([]), "{shown}");
     assert_eq!(shown["error"], "", "{shown}");
+    let decoded = shown["frames_decoded"].as_u64().unwrap();
+    assert!(
+        decoded >= 100,
+        "the browser decoded {decoded} frames in 15 s: {shown}"
+    );
+    assert_eq!(
+        shown["video_size"],
+        serde_json::json!([640, 480]),
+        "{shown}"
+    );
     assert!(status, "the run did not end on Ctrl-C");
     assert!(screenshot.is_file());
 

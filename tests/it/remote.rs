@@ -165,7 +165,13 @@ fn every_route_answers_401_and_nothing_else_without_the_right_token() {
     let _beside = simulated_beside_others();
     let s = start("one_speaker_behind.toml");
     let gets = ["/", "/api/state", "/api/events", "/nowhere"];
-    let posts = ["/api/look", "/api/hold", "/api/auto", "/api/privacy"];
+    let posts = [
+        "/api/look",
+        "/api/hold",
+        "/api/auto",
+        "/api/privacy",
+        "/whep",
+    ];
     for token in [None, Some("wrong"), Some(&TOKEN[..TOKEN.len() - 1])] {
         for path in gets {
             assert_eq!(
@@ -191,6 +197,18 @@ fn every_route_answers_401_and_nothing_else_without_the_right_token() {
         "not the station's page"
     );
     assert_eq!(s.get("/nowhere", Some(TOKEN)).0, 404);
+    // WHEP takes SDP only, and says what is wrong with an offer that is not.
+    let (status, why) = s.post("/whep", Some(TOKEN), Some(r#"{"sdp": 1}"#));
+    assert_eq!(status, 415, "{why}");
+    let mut r = agent()
+        .post(format!("{}/whep", s.base_url))
+        .header("Authorization", format!("Bearer {TOKEN}"))
+        .content_type("application/sdp")
+        .send("v=0 nonsense")
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 400);
+    let why = r.body_mut().read_to_string().unwrap();
+    assert!(why.contains("SDP"), "{why}");
     // No turn was asked by any of it.
     assert!(remote_turns(&s.run.finish()).is_empty());
 }
