@@ -21,5 +21,6 @@ bench: setup
 	cargo run --release --quiet -- bench --markdown docs/benchmarks.md base
 	cargo run --release --quiet -- bench --markdown docs/benchmarks.md vision
 	cargo run --release --quiet -- bench --markdown docs/benchmarks.md pipeline
+	cargo run --release --quiet -- bench --markdown docs/benchmarks.md remote
 	# 200 generated meetings through both pipelines: hours on 2 cores.
 	cargo run --release --quiet -- bench --markdown docs/benchmarks.md eval

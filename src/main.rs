@@ -193,6 +193,9 @@ enum BenchWhat {
         #[arg(long, default_value = "fixtures/scenarios/demo.toml")]
         scenario: PathBuf,
     },
+    /// The remote station's video: H.264 encoding time per 640x480 frame, its share of a
+    /// core, the bitrate reached.
+    Remote,
     /// Vision: detection time per frame (YuNet, Haar), detection on the fixture photos, and
     /// speaking-face identification per 1-s window in simulated meetings and composites.
     Vision,
@@ -605,6 +608,7 @@ fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> 
         ),
         BenchWhat::Base => ("base", avatar::bench::base::run()),
         BenchWhat::Vision => ("vision", avatar::bench::vision::run()),
+        BenchWhat::Remote => ("remote", avatar::bench::remote::run()),
         BenchWhat::Eval {
             count,
             paper_count,

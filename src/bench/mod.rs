@@ -6,6 +6,7 @@ pub mod base;
 pub mod eval;
 pub mod hearing;
 pub mod pipeline;
+pub mod remote;
 pub mod vision;
 
 /// `text` (a markdown document) with the section of bench `name` replaced by `report`: the
