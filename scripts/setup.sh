@@ -7,7 +7,8 @@ cd "$(dirname "$0")/.."
 packages=(
   pkg-config clang libclang-dev        # bindgen for the opencv crate
   libopencv-dev opencv-data            # OpenCV 4.6 (dnn, objdetect, videoio) and its Haar cascades
-  libasound2-dev                       # ALSA capture
+  libasound2-dev                       # ALSA capture and playback
+  libopus-dev                          # Opus, the remote station's sound both ways
   alsa-utils sound-theme-freedesktop   # real speech and non-speech sounds (fixtures)
   espeak-ng                            # synthetic voices (fixtures)
   facedetect                           # a face photo (fixtures)

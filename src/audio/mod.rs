@@ -1,6 +1,7 @@
 //! Audio cores: WAV decoding, array geometry, voice activity, direction of arrival. Pure: no
 //! devices, no clock.
 
+pub mod beam;
 pub mod doa;
 pub mod geometry;
 pub mod offline;

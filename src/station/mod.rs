@@ -1,7 +1,8 @@
 //! The remote attendee's station (docs/design.md section 10): what its page shows of the room
 //! (`view`, pure), the rate limit of its control routes (`limit`, pure), its TLS (`tls`), its
-//! video to viewers (`media`: H.264 over WebRTC) and its HTTP shell (`http`: the page, the JSON
-//! API, the event stream, WHEP). The actor that wires it into
+//! video and sound to viewers and the attendee's microphone back (`media`: H.264 and Opus
+//! (`voice`) over WebRTC) and its HTTP shell (`http`: the page, the JSON
+//! API, the event stream, WHEP and WHIP). The actor that wires it into
 //! the pipeline is `actors::remote_station`.
 
 pub mod http;
@@ -9,3 +10,4 @@ pub mod limit;
 pub mod media;
 pub mod tls;
 pub mod view;
+pub mod voice;
