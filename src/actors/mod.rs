@@ -9,6 +9,7 @@ pub mod camera_capture;
 pub mod clusterer;
 pub mod face_detector;
 pub mod lip_detector;
+pub mod loudspeaker;
 pub mod mic_capture;
 pub mod remote_station;
 pub mod rule_gate;
@@ -30,4 +31,5 @@ pub static REGISTRY: Registry = Registry::new(&[
     attention_fsm::KIND,
     base_driver::KIND,
     remote_station::KIND,
+    loudspeaker::KIND,
 ]);

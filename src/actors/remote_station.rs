@@ -1,28 +1,34 @@
 //! RemoteStation: the remote attendee's way into the robot (docs/design.md section 10). It serves
 //! a page, a JSON API and the event stream (`station::http`), keeps what the page shows of the
-//! room from its inputs (`station::view`), sends the camera's frames to viewers as H.264 over
-//! WebRTC (`station::media`; encoded only while someone watches, never during privacy), and
-//! turns the attendee's looks, hold, auto and privacy into `RemoteControl` messages for the
-//! state model, stamped on the pipeline's clock.
+//! room from its inputs (`station::view`), sends the camera's frames as H.264 and the room's
+//! sound, beamed from the mics toward the attention target, as Opus to viewers over WebRTC
+//! (`station::media`; encoded only while someone watches, never during privacy), plays the
+//! attendee's microphone out of its `speaker` port, and turns the attendee's looks, hold, auto
+//! and privacy into `RemoteControl` messages for the state model, stamped on the pipeline's
+//! clock.
 //!
-//! Commands come from the server's threads through a bounded source queue (full: refused, the
-//! page is told), and every input edge of the station may drop: a slow viewer never holds up
+//! Commands and the attendee's voice come from the server's and the media's threads through
+//! bounded source queues (commands full: refused, the page is told), and every input edge of the station may drop: a slow viewer never holds up
 //! the pipeline. The access token is made once per run (or read from `token_file`) and outlives
 //! restarts of the station, so an open page keeps working; the one line that gives it out goes
 //! to standard error, never to the event log.
 
+use crate::actors::tdoa::parse_geometry;
+use crate::audio::beam::Beamformer;
+use crate::audio::geometry::ArrayGeometry;
 use crate::messages::events::{Event, EventKind};
-use crate::messages::{Message, MessageKind, RemoteCommand, RemoteControl};
+use crate::messages::{Message, MessageKind, PlaybackAudio, RemoteCommand, RemoteControl};
 use crate::pipeline::params::Params;
 use crate::pipeline::schema::OverflowPolicy;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
 use crate::runtime::ActorKind;
 use crate::runtime::Env;
 use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
-use crate::station::http::{ServeConfig, Served, StationLink, serve};
-use crate::station::media::{VideoEncoder, Viewers};
+use crate::station::http::{IceServer, ServeConfig, Served, StationLink, serve};
+use crate::station::media::{Peers, VideoEncoder, VoiceSink};
 use crate::station::tls::{CertSource, server_config};
 use crate::station::view::{RoomView, Snapshot};
+use crate::station::voice::VoiceEncoder;
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -35,6 +41,11 @@ pub const KIND: ActorKind = ActorKind {
             PortSpec {
                 name: "frame",
                 kind: MessageKind::Frame,
+                required: false,
+            },
+            PortSpec {
+                name: "audio",
+                kind: MessageKind::Audio,
                 required: false,
             },
             PortSpec {
@@ -63,11 +74,18 @@ pub const KIND: ActorKind = ActorKind {
                 required: false,
             },
         ],
-        outputs: &[PortSpec {
-            name: "control",
-            kind: MessageKind::Remote,
-            required: false,
-        }],
+        outputs: &[
+            PortSpec {
+                name: "control",
+                kind: MessageKind::Remote,
+                required: false,
+            },
+            PortSpec {
+                name: "speaker",
+                kind: MessageKind::Playback,
+                required: false,
+            },
+        ],
         rate: None,
         parse,
     },
@@ -76,6 +94,8 @@ pub const KIND: ActorKind = ActorKind {
 
 /// Commands waiting for the actor; more than a person can click.
 const COMMAND_QUEUE: usize = 16;
+/// The attendee's voice waiting for the actor: a second of 20 ms packets.
+const VOICE_QUEUE: usize = 50;
 /// The encoder's rate control plans for at most the camera's top rate; frames come as they come.
 const CAMERA_MAX_FPS: f32 = 30.0;
 /// Shorter tokens are guessable.
@@ -90,6 +110,13 @@ pub struct StationConfig {
     pub control_rate_per_s: f64,
     pub control_burst: u32,
     pub video_bitrate_kbps: u32,
+    pub audio_bitrate_kbps: u32,
+    /// The mics, for the beam toward the attention target.
+    pub geometry: ArrayGeometry,
+    /// The rate the attendee's voice leaves the `speaker` port at.
+    pub speaker_rate_hz: u32,
+    /// Handed to the page for its peer connections (STUN, TURN).
+    pub ice_servers: Vec<IceServer>,
 }
 
 /// Where a self-signed certificate is kept: the XDG state folder.
@@ -178,6 +205,25 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
             "expected a positive number of requests a second",
         );
     }
+    let geometry = parse_geometry(p);
+    let speaker_rate_hz: u32 = p.or("speaker_rate_hz", 16_000);
+    if ![8000, 12000, 16000, 24000, 48000].contains(&speaker_rate_hz) {
+        p.reject(
+            "speaker_rate_hz",
+            "expected a rate Opus decodes to: 8000, 12000, 16000, 24000 or 48000",
+        );
+    }
+    let ice_servers: Vec<IceServer> = p.or("ice_servers", Vec::new());
+    if let Some(bad) = ice_servers.iter().flat_map(|s| &s.urls).find(|u| {
+        !["stun:", "stuns:", "turn:", "turns:"]
+            .iter()
+            .any(|scheme| u.starts_with(scheme))
+    }) {
+        p.reject(
+            "ice_servers",
+            format!("expected stun:, stuns:, turn: or turns: addresses, got {bad:?}"),
+        );
+    }
     Some(Arc::new(StationConfig {
         bind,
         token_file,
@@ -186,6 +232,10 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         control_rate_per_s,
         control_burst: p.or("control_burst", 10),
         video_bitrate_kbps: p.or("video_bitrate_kbps", 1000),
+        audio_bitrate_kbps: p.or("audio_bitrate_kbps", 32),
+        geometry: geometry?,
+        speaker_rate_hz,
+        ice_servers,
     }))
 }
 
@@ -194,7 +244,9 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
     Ok(Box::new(RemoteStation {
         view: Arc::new(Mutex::new(RoomView::new(config.hfov_deg))),
         encoder: VideoEncoder::new(config.video_bitrate_kbps * 1000, CAMERA_MAX_FPS),
-        viewers: Viewers::new(media_host(config.bind.ip())),
+        beam: Beamformer::new(config.geometry.clone()),
+        voice: VoiceEncoder::new(config.audio_bitrate_kbps as i32 * 1000),
+        peers: Peers::new(media_host(config.bind.ip()), config.speaker_rate_hz),
         config,
         served: None,
     }))
@@ -204,7 +256,9 @@ pub struct RemoteStation {
     config: StationConfig,
     view: Arc<Mutex<RoomView>>,
     encoder: VideoEncoder,
-    viewers: Arc<Viewers>,
+    beam: Beamformer,
+    voice: VoiceEncoder,
+    peers: Arc<Peers>,
     served: Option<Served>,
 }
 
@@ -253,8 +307,9 @@ fn make_token(file: Option<&PathBuf>) -> Result<AccessToken, String> {
 
 struct Link {
     view: Arc<Mutex<RoomView>>,
-    viewers: Arc<Viewers>,
+    peers: Arc<Peers>,
     commands: SourceSender,
+    speaker: VoiceSink,
     env: Arc<Env>,
 }
 
@@ -278,11 +333,15 @@ impl StationLink for Link {
     }
 
     fn watch(&self, offer_sdp: &str) -> Result<(String, String), String> {
-        self.viewers.offer(offer_sdp)
+        self.peers.watch(offer_sdp)
     }
 
-    fn stop_watching(&self, id: &str) -> bool {
-        self.viewers.end(id)
+    fn talk(&self, offer_sdp: &str) -> Result<(String, String), String> {
+        self.peers.listen(offer_sdp, self.speaker.clone())
+    }
+
+    fn end_session(&self, id: &str) -> bool {
+        self.peers.end(id)
     }
 }
 
@@ -296,10 +355,22 @@ impl Behavior for RemoteStation {
         let tls = self.config.tls.as_ref().map(server_config).transpose()?;
         let secure = tls.is_some();
         let commands = ctx.source("commands", COMMAND_QUEUE, OverflowPolicy::DropNewest);
+        // The oldest of the attendee's words go first when the pipeline lags: what plays stays
+        // current.
+        let voice = ctx.source("voice", VOICE_QUEUE, OverflowPolicy::DropOldest);
+        let clock = env.clone();
+        let speaker: VoiceSink = Arc::new(move |samples: Vec<f32>, sample_rate| {
+            voice.send(Message::Playback(PlaybackAudio {
+                t: clock.now(),
+                sample_rate,
+                samples: samples.into(),
+            }));
+        });
         let link = Arc::new(Link {
             view: self.view.clone(),
-            viewers: self.viewers.clone(),
+            peers: self.peers.clone(),
             commands,
+            speaker,
             env: env.clone(),
         });
         let served = serve(
@@ -309,6 +380,7 @@ impl Behavior for RemoteStation {
                 tls,
                 control_rate_per_s: self.config.control_rate_per_s,
                 control_burst: self.config.control_burst,
+                ice_servers: self.config.ice_servers.clone(),
             },
             link,
         )?;
@@ -344,17 +416,23 @@ impl Behavior for RemoteStation {
     }
 
     fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
-        let privacy = {
+        let (privacy, beam_deg) = {
             let mut view = self.view.lock().unwrap_or_else(|e| e.into_inner());
             view.on_message(&msg);
-            view.privacy()
+            (view.privacy(), view.beam_deg())
         };
         match msg {
-            Message::Remote(_) => out.send(msg),
-            Message::Frame(f) if !privacy && self.viewers.any() => {
-                let keyframe = self.viewers.take_keyframe_wanted();
+            Message::Remote(_) | Message::Playback(_) => out.send(msg),
+            Message::Frame(f) if !privacy && self.peers.any_viewer() => {
+                let keyframe = self.peers.take_keyframe_wanted();
                 if let Some(encoded) = self.encoder.encode(&f, keyframe)? {
-                    self.viewers.send(&encoded);
+                    self.peers.send_frame(&encoded);
+                }
+            }
+            Message::Audio(a) if !privacy && self.peers.any_viewer() => {
+                let beamed = self.beam.process(&a.samples, a.sample_rate, beam_deg)?;
+                for packet in self.voice.push(&beamed, a.sample_rate)? {
+                    self.peers.send_voice(&packet);
                 }
             }
             _ => {}
@@ -366,6 +444,6 @@ impl Behavior for RemoteStation {
         if let Some(served) = self.served.take() {
             served.stop();
         }
-        self.viewers.end_all();
+        self.peers.end_all();
     }
 }

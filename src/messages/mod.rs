@@ -22,6 +22,15 @@ pub struct AudioFrame {
     pub samples: Arc<Array2<f32>>,
 }
 
+/// Sound for the robot's loudspeaker: the remote attendee's voice, mono.
+#[derive(Clone, Debug)]
+pub struct PlaybackAudio {
+    /// When it reached the robot (the pipeline's clock): it plays as soon as it can.
+    pub t: f64,
+    pub sample_rate: u32,
+    pub samples: Arc<[f32]>,
+}
+
 /// Where a VAD frame sits in a voiced segment.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -316,6 +325,7 @@ pub enum Message {
     BaseStatus(BaseStatus),
     BaseFeedback(BaseFeedback),
     Remote(RemoteControl),
+    Playback(PlaybackAudio),
 }
 
 /// The type of a port, as the pipeline file names it.
@@ -335,6 +345,7 @@ pub enum MessageKind {
     BaseStatus,
     BaseFeedback,
     Remote,
+    Playback,
 }
 
 impl Message {
@@ -354,6 +365,7 @@ impl Message {
             Message::BaseStatus(_) => MessageKind::BaseStatus,
             Message::BaseFeedback(_) => MessageKind::BaseFeedback,
             Message::Remote(_) => MessageKind::Remote,
+            Message::Playback(_) => MessageKind::Playback,
         }
     }
 
@@ -376,6 +388,7 @@ impl Message {
                 BaseFeedback::Sensors { t, .. } | BaseFeedback::Silence { t },
             ) => *t,
             Message::Remote(m) => m.t,
+            Message::Playback(m) => m.t,
         }
     }
 }
@@ -397,6 +410,7 @@ impl MessageKind {
             MessageKind::BaseStatus => "BaseStatus",
             MessageKind::BaseFeedback => "BaseFeedback",
             MessageKind::Remote => "RemoteControl",
+            MessageKind::Playback => "PlaybackAudio",
         }
     }
 }

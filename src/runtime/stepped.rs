@@ -277,9 +277,10 @@ mod tests {
         for e in &spec.edges {
             let (from, to) = (rank[e.from.actor.as_str()], rank[e.to.actor.as_str()]);
             // The heading feeds back to the hearing and the state model, and the remote
-            // attendee's commands to the state model; the station itself is downstream of all.
-            let fed_back =
-                (e.from.actor == "base" && e.to.actor != "remote") || e.from.actor == "remote";
+            // attendee's commands to the state model; the station itself is downstream of all
+            // but the loudspeaker it feeds.
+            let fed_back = (e.from.actor == "base" && e.to.actor != "remote")
+                || (e.from.actor == "remote" && e.to.actor != "speaker");
             if fed_back {
                 assert!(from > to, "{} feeds back", e.name());
             } else {

@@ -1,5 +1,6 @@
-//! The station's HTTP shell: the page, the JSON API the page uses, the event stream and WHEP
-//! (the video's signaling: an SDP offer POSTed to `/whep`, the answer back, DELETE to end), on
+//! The station's HTTP shell: the page, the JSON API the page uses, the event stream, WHEP (the
+//! robot's video and sound: an SDP offer POSTed to `/whep`, the answer back, DELETE to end) and
+//! WHIP (the attendee's microphone, the same at `/whip`), on
 //! actix-web in a thread of its own (its own actix system, one worker: a handful of viewers).
 //! Every route asks for the access token first; control routes are rate-limited and their
 //! bodies capped. It reaches the pipeline only through a [`StationLink`], whose commands go into
@@ -15,7 +16,7 @@ use actix_web::error::JsonPayloadError;
 use actix_web::http::StatusCode;
 use actix_web::middleware::{Next, from_fn};
 use actix_web::{App, HttpRequest, HttpResponse, HttpServer, web};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -42,8 +43,21 @@ pub trait StationLink: Send + Sync + 'static {
     fn events(&self, capacity: usize) -> crossbeam_channel::Receiver<Event>;
     /// WHEP: a viewer's SDP offer; its session id and the SDP answer.
     fn watch(&self, offer_sdp: &str) -> Result<(String, String), String>;
-    /// Ends a viewer's session; false if there is none of that id.
-    fn stop_watching(&self, id: &str) -> bool;
+    /// WHIP: the attendee's offer of their microphone; its session id and the SDP answer.
+    fn talk(&self, offer_sdp: &str) -> Result<(String, String), String>;
+    /// Ends a WHEP or WHIP session; false if there is none of that id.
+    fn end_session(&self, id: &str) -> bool;
+}
+
+/// A STUN or TURN server the page's peer connections may use, as `RTCIceServer` spells it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IceServer {
+    pub urls: Vec<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub username: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub credential: Option<String>,
 }
 
 pub struct ServeConfig {
@@ -52,6 +66,7 @@ pub struct ServeConfig {
     pub tls: Option<rustls::ServerConfig>,
     pub control_rate_per_s: f64,
     pub control_burst: u32,
+    pub ice_servers: Vec<IceServer>,
 }
 
 /// A running server; stopping (or dropping) it closes every connection and joins its thread.
@@ -86,6 +101,7 @@ struct Shared {
     token: String,
     limiter: Mutex<TokenBucket>,
     started: Instant,
+    ice_servers: Vec<IceServer>,
 }
 
 /// Starts serving; an address that cannot be bound is an error naming it.
@@ -95,6 +111,7 @@ pub fn serve(cfg: ServeConfig, link: Arc<dyn StationLink>) -> Result<Served, Str
         token: cfg.token,
         limiter: Mutex::new(TokenBucket::new(cfg.control_rate_per_s, cfg.control_burst)),
         started: Instant::now(),
+        ice_servers: cfg.ice_servers,
     });
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let bind = cfg.bind;
@@ -120,12 +137,19 @@ pub fn serve(cfg: ServeConfig, link: Arc<dyn StationLink>) -> Result<Served, Str
                         .route("/api/auto", web::post().to(auto))
                         .route("/api/privacy", web::post().to(privacy))
                         .route("/api/events", web::get().to(events))
+                        .route("/api/ice", web::get().to(ice))
                         .service(
                             web::resource("/whep")
                                 .app_data(web::PayloadConfig::new(MAX_OFFER_BYTES))
                                 .route(web::post().to(whep_offer)),
                         )
-                        .route("/whep/{id}", web::delete().to(whep_end))
+                        .route("/whep/{id}", web::delete().to(session_end))
+                        .service(
+                            web::resource("/whip")
+                                .app_data(web::PayloadConfig::new(MAX_OFFER_BYTES))
+                                .route(web::post().to(whip_offer)),
+                        )
+                        .route("/whip/{id}", web::delete().to(session_end))
                 })
                 .workers(1)
                 .disable_signals();
@@ -304,9 +328,30 @@ async fn privacy(shared: web::Data<Shared>, body: web::Json<Privacy>) -> HttpRes
     control(&shared, RemoteCommand::Privacy { on: body.on })
 }
 
-/// WHEP (the IETF's egress twin of WHIP, RFC 9725): `application/sdp` in, 201 with the answer
-/// and the session's address out.
+/// The STUN and TURN servers the pipeline file names, for the page's peer connections.
+async fn ice(shared: web::Data<Shared>) -> HttpResponse {
+    HttpResponse::Ok().json(&shared.ice_servers)
+}
+
+/// WHEP (the IETF draft that mirrors WHIP), the robot's video and sound to a viewer.
 async fn whep_offer(shared: web::Data<Shared>, req: HttpRequest, offer: String) -> HttpResponse {
+    negotiate(&shared, &req, &offer, "whep", |o| shared.link.watch(o))
+}
+
+/// WHIP (RFC 9725), the attendee's microphone to the robot.
+async fn whip_offer(shared: web::Data<Shared>, req: HttpRequest, offer: String) -> HttpResponse {
+    negotiate(&shared, &req, &offer, "whip", |o| shared.link.talk(o))
+}
+
+/// Both protocols alike: `application/sdp` in, 201 with the answer and the session's address
+/// out.
+fn negotiate(
+    shared: &Shared,
+    req: &HttpRequest,
+    offer: &str,
+    route: &str,
+    start: impl FnOnce(&str) -> Result<(String, String), String>,
+) -> HttpResponse {
     let is_sdp = req
         .headers()
         .get(actix_web::http::header::CONTENT_TYPE)
@@ -317,13 +362,13 @@ async fn whep_offer(shared: web::Data<Shared>, req: HttpRequest, offer: String) 
             .content_type("text/plain")
             .body("expected an SDP offer (Content-Type: application/sdp)");
     }
-    if let Some(refused) = over_limit(&shared) {
+    if let Some(refused) = over_limit(shared) {
         return refused;
     }
-    match shared.link.watch(&offer) {
+    match start(offer) {
         Ok((id, answer)) => HttpResponse::Created()
             .content_type("application/sdp")
-            .insert_header(("Location", format!("/whep/{id}")))
+            .insert_header(("Location", format!("/{route}/{id}")))
             .body(answer),
         Err(why) => HttpResponse::BadRequest()
             .content_type("text/plain")
@@ -331,8 +376,8 @@ async fn whep_offer(shared: web::Data<Shared>, req: HttpRequest, offer: String) 
     }
 }
 
-async fn whep_end(shared: web::Data<Shared>, id: web::Path<String>) -> HttpResponse {
-    if shared.link.stop_watching(&id) {
+async fn session_end(shared: web::Data<Shared>, id: web::Path<String>) -> HttpResponse {
+    if shared.link.end_session(&id) {
         HttpResponse::Ok().finish()
     } else {
         HttpResponse::NotFound().finish()

@@ -1,12 +1,16 @@
-//! The station's video to the remote attendee (docs/design.md section 10): the camera's frames
-//! encoded once as H.264 (openh264, Constrained Baseline, what every browser decodes) and sent
-//! to each viewer over WebRTC, negotiated by WHEP (an SDP offer POSTed, the answer returned).
+//! The station's media (docs/design.md section 10): the camera's frames encoded once as H.264
+//! (openh264, Constrained Baseline, what every browser decodes) and the room's beamed sound as
+//! Opus, sent to each viewer over WebRTC negotiated by WHEP (an SDP offer POSTed, the answer
+//! returned); and the remote attendee's microphone, received over WebRTC negotiated by WHIP,
+//! decoded for the robot's loudspeaker.
 //!
-//! WebRTC is str0m, which does no I/O of its own: each viewer gets a UDP socket on the
-//! station's address (its one ICE host candidate) and a thread that moves datagrams, timeouts
-//! and frames in and out of its `Rtc`. Frames reach viewers through one-frame queues that drop
-//! when a viewer is slow, so encoding never waits for the network.
+//! WebRTC is str0m, which does no I/O of its own: each peer gets a UDP socket on the station's
+//! address (its one ICE host candidate, plus any STUN or TURN servers the browser is given) and
+//! a thread that moves datagrams, timeouts and media in and out of its `Rtc`. Media reaches
+//! viewers through short queues that drop when a viewer is slow (a frame at a time, a few
+//! packets of sound), so encoding never waits for the network.
 
+use super::voice::{VoiceDecoder, VoicePacket};
 use crate::messages::Frame;
 use openh264::OpenH264API;
 use openh264::encoder::{BitRate, Encoder, EncoderConfig, FrameRate};
@@ -18,7 +22,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use str0m::change::SdpOffer;
 use str0m::format::Codec;
-use str0m::media::{Frequency, MediaKind, MediaTime, Mid};
+use str0m::media::{Frequency, MediaKind, MediaTime, Mid, Pt};
 use str0m::net::{Protocol, Receive};
 use str0m::{Candidate, Event, IceConnectionState, Input, Output, Rtc, RtcConfig};
 
@@ -26,6 +30,8 @@ use str0m::{Candidate, Event, IceConnectionState, Input, Output, Rtc, RtcConfig}
 const FRAME_POLL: Duration = Duration::from_millis(5);
 /// Viewers at once: each costs a thread, a socket and its share of the uplink.
 pub const MAX_VIEWERS: usize = 4;
+/// Packets of sound a viewer may fall behind by: 200 ms.
+const VOICE_BACKLOG: usize = 10;
 
 /// One encoded frame: H.264 Annex B, with its capture time.
 #[derive(Clone)]
@@ -38,7 +44,7 @@ pub struct EncodedFrame {
 pub struct VideoEncoder {
     bitrate_bps: u32,
     fps: f32,
-    encoder: Option<(Encoder, u32, u32)>,
+    encoder: Option<(Encoder, YUVBuffer, u32, u32)>,
 }
 
 impl VideoEncoder {
@@ -62,21 +68,22 @@ impl VideoEncoder {
                 "cannot encode a {w}x{h} frame: H.264 4:2:0 needs even sides"
             ));
         }
-        if !matches!(&self.encoder, Some((_, ew, eh)) if (*ew, *eh) == (w, h)) {
+        if !matches!(&self.encoder, Some((_, _, ew, eh)) if (*ew, *eh) == (w, h)) {
             let config = EncoderConfig::new()
                 .bitrate(BitRate::from_bps(self.bitrate_bps))
                 .max_frame_rate(FrameRate::from_hz(self.fps));
             let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
                 .map_err(|e| format!("cannot start the H.264 encoder: {e}"))?;
-            self.encoder = Some((encoder, w, h));
+            let yuv = YUVBuffer::new(w as usize, h as usize);
+            self.encoder = Some((encoder, yuv, w, h));
         }
-        let (encoder, _, _) = self.encoder.as_mut().expect("made above");
+        let (encoder, yuv, _, _) = self.encoder.as_mut().expect("made above");
         if keyframe {
             encoder.force_intra_frame();
         }
-        let yuv = YUVBuffer::from_rgb_source(BgrSliceU8::new(&frame.bgr, (w as usize, h as usize)));
+        yuv.read_rgb(BgrSliceU8::new(&frame.bgr, (w as usize, h as usize)));
         let bitstream = encoder
-            .encode(&yuv)
+            .encode(&*yuv)
             .map_err(|e| format!("H.264 encoding failed: {e}"))?;
         let data = bitstream.to_vec();
         Ok((!data.is_empty()).then(|| EncodedFrame {
@@ -86,48 +93,75 @@ impl VideoEncoder {
     }
 }
 
-struct Viewer {
+/// Where the remote attendee's decoded voice goes: mono samples and their rate.
+pub type VoiceSink = Arc<dyn Fn(Vec<f32>, u32) + Send + Sync>;
+
+/// What a peer's session is for.
+enum Role {
+    /// WHEP: receives the robot's video and sound.
+    Viewer {
+        frames: crossbeam_channel::Sender<EncodedFrame>,
+        voice: crossbeam_channel::Sender<VoicePacket>,
+    },
+    /// WHIP: sends the remote attendee's microphone to the robot.
+    Talker,
+}
+
+struct Peer {
     id: String,
-    frames: crossbeam_channel::Sender<EncodedFrame>,
+    role: Role,
     done: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
 
-/// Everyone watching, and the way in for a new viewer.
-pub struct Viewers {
+impl Peer {
+    fn is_viewer(&self) -> bool {
+        matches!(self.role, Role::Viewer { .. })
+    }
+}
+
+/// Everyone watching and the one talking, and the way in for a new one.
+pub struct Peers {
     host: IpAddr,
-    viewers: Mutex<Vec<Viewer>>,
+    crypto: Arc<str0m::crypto::CryptoProvider>,
+    peers: Mutex<Vec<Peer>>,
     /// A viewer connected or lost a picture: the next frame must be a keyframe.
     keyframe_wanted: Arc<AtomicBool>,
     next_id: AtomicU64,
+    /// The remote attendee's voice sample rate, what the loudspeaker takes.
+    voice_rate: u32,
 }
 
-impl Viewers {
-    /// Viewers reach the station's media at `host` (the one host candidate it offers).
-    pub fn new(host: IpAddr) -> Arc<Self> {
-        Arc::new(Viewers {
+impl Peers {
+    /// Peers reach the station's media at `host` (the one host candidate it offers); the
+    /// attendee's voice is decoded at `voice_rate`.
+    pub fn new(host: IpAddr, voice_rate: u32) -> Arc<Self> {
+        Arc::new(Peers {
             host,
-            viewers: Mutex::new(Vec::new()),
+            crypto: Arc::new(str0m::crypto::from_feature_flags()),
+            peers: Mutex::new(Vec::new()),
             keyframe_wanted: Arc::new(AtomicBool::new(false)),
             next_id: AtomicU64::new(1),
+            voice_rate,
         })
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Viewer>> {
-        self.viewers.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
-    /// Whether anyone is watching (viewers that went away are let go here).
-    pub fn any(&self) -> bool {
-        let mut all = self.lock();
-        all.retain_mut(|v| {
-            let alive = !v.done.load(Ordering::Acquire);
-            if !alive && let Some(t) = v.thread.take() {
+    /// Every live peer, those that went away let go of.
+    fn live(&self) -> std::sync::MutexGuard<'_, Vec<Peer>> {
+        let mut all = self.peers.lock().unwrap_or_else(|e| e.into_inner());
+        all.retain_mut(|p| {
+            let alive = !p.done.load(Ordering::Acquire);
+            if !alive && let Some(t) = p.thread.take() {
                 let _ = t.join();
             }
             alive
         });
-        !all.is_empty()
+        all
+    }
+
+    /// Whether anyone is watching.
+    pub fn any_viewer(&self) -> bool {
+        self.live().iter().any(Peer::is_viewer)
     }
 
     /// Whether the next frame must be a keyframe (asking clears it).
@@ -136,25 +170,78 @@ impl Viewers {
     }
 
     /// Hands a frame to every viewer; a viewer still busy with the last one misses it.
-    pub fn send(&self, frame: &EncodedFrame) {
-        for v in self.lock().iter() {
-            let _ = v.frames.try_send(frame.clone());
+    pub fn send_frame(&self, frame: &EncodedFrame) {
+        for p in self.live().iter() {
+            if let Role::Viewer { frames, .. } = &p.role {
+                let _ = frames.try_send(frame.clone());
+            }
         }
     }
 
-    /// WHEP: answers a viewer's SDP offer and starts sending to it; the viewer's id names its
-    /// session (`/whep/<id>`).
-    pub fn offer(&self, offer_sdp: &str) -> Result<(String, String), String> {
-        if self.any() && self.lock().len() >= MAX_VIEWERS {
+    /// Hands a packet of the room's sound to every viewer.
+    pub fn send_voice(&self, packet: &VoicePacket) {
+        for p in self.live().iter() {
+            if let Role::Viewer { voice, .. } = &p.role {
+                let _ = voice.try_send(packet.clone());
+            }
+        }
+    }
+
+    /// WHEP: answers a viewer's SDP offer and starts sending to it; the id names its session
+    /// (`/whep/<id>`).
+    pub fn watch(&self, offer_sdp: &str) -> Result<(String, String), String> {
+        let viewers = self.live().iter().filter(|p| p.is_viewer()).count();
+        if viewers >= MAX_VIEWERS {
             return Err(format!("{MAX_VIEWERS} viewers already watch"));
         }
+        let (frames_tx, frames) = crossbeam_channel::bounded(1);
+        let (voice_tx, voice) = crossbeam_channel::bounded(VOICE_BACKLOG);
+        let sends = Sends {
+            frames,
+            voice,
+            keyframe_wanted: self.keyframe_wanted.clone(),
+            video: None,
+            audio: None,
+        };
+        self.start(
+            offer_sdp,
+            Role::Viewer {
+                frames: frames_tx,
+                voice: voice_tx,
+            },
+            Some(sends),
+            None,
+        )
+    }
+
+    /// WHIP: answers the remote attendee's offer of their microphone and hands what it says to
+    /// `sink`. One attendee talks at a time: a new microphone replaces the one before (a page
+    /// that reloads must not wait for its old session to time out).
+    pub fn listen(&self, offer_sdp: &str, sink: VoiceSink) -> Result<(String, String), String> {
+        for p in self.live().iter().filter(|p| !p.is_viewer()) {
+            p.done.store(true, Ordering::Release);
+        }
+        let hears = Hears {
+            decoder: VoiceDecoder::new(self.voice_rate)?,
+            sink,
+        };
+        self.start(offer_sdp, Role::Talker, None, Some(hears))
+    }
+
+    fn start(
+        &self,
+        offer_sdp: &str,
+        role: Role,
+        sends: Option<Sends>,
+        hears: Option<Hears>,
+    ) -> Result<(String, String), String> {
         let offer = SdpOffer::from_sdp_string(offer_sdp)
             .map_err(|e| format!("the offer is not SDP: {e}"))?;
-        let crypto = Arc::new(str0m::crypto::from_feature_flags());
         let mut rtc = RtcConfig::new()
-            .set_crypto_provider(crypto)
+            .set_crypto_provider(self.crypto.clone())
             .clear_codecs()
             .enable_h264(true)
+            .enable_opus(true, false)
             .build(Instant::now());
         let socket = UdpSocket::bind(SocketAddr::new(self.host, 0))
             .map_err(|e| format!("cannot open a media socket on {}: {e}", self.host))?;
@@ -166,66 +253,81 @@ impl Viewers {
             .accept_offer(offer)
             .map_err(|e| format!("cannot accept the offer: {e}"))?;
         let id = format!("{:x}", self.next_id.fetch_add(1, Ordering::Relaxed));
-        let (tx, rx) = crossbeam_channel::bounded(1);
         let done = Arc::new(AtomicBool::new(false));
         let session = Session {
             rtc,
             socket,
             local,
-            frames: rx,
             done: done.clone(),
-            keyframe_wanted: self.keyframe_wanted.clone(),
-            video: None,
+            sends,
+            hears,
         };
         let thread = std::thread::Builder::new()
-            .name(format!("remote-viewer-{id}"))
+            .name(format!("remote-peer-{id}"))
             .spawn(move || session.run())
-            .map_err(|e| format!("cannot start a viewer thread: {e}"))?;
-        self.lock().push(Viewer {
+            .map_err(|e| format!("cannot start a media thread: {e}"))?;
+        self.live().push(Peer {
             id: id.clone(),
-            frames: tx,
+            role,
             done,
             thread: Some(thread),
         });
         Ok((id, answer.to_sdp_string()))
     }
 
-    /// Ends one viewer's session (WHEP's DELETE); false if there was none of that id.
+    /// Ends one session (WHEP's or WHIP's DELETE); false if there was none of that id.
     pub fn end(&self, id: &str) -> bool {
-        let found = self
-            .lock()
+        self.live()
             .iter()
-            .find(|v| v.id == id)
-            .map(|v| v.done.store(true, Ordering::Release))
-            .is_some();
-        self.any();
-        found
+            .find(|p| p.id == id)
+            .map(|p| p.done.store(true, Ordering::Release))
+            .is_some()
     }
 
     /// Ends every session and waits for their threads.
     pub fn end_all(&self) {
-        for v in self.lock().iter() {
-            v.done.store(true, Ordering::Release);
+        for p in self.live().iter() {
+            p.done.store(true, Ordering::Release);
         }
-        self.any();
+        // Wait for each thread to see it, so nothing outlives the station.
+        while !self.live().is_empty() {
+            std::thread::sleep(FRAME_POLL);
+        }
     }
 }
 
-/// One viewer's WebRTC session, driven by its own thread.
+/// A media line the session writes to, and its payload type once known.
+type Track = Option<(Mid, Option<Pt>)>;
+
+/// What a viewer's session sends.
+struct Sends {
+    frames: crossbeam_channel::Receiver<EncodedFrame>,
+    voice: crossbeam_channel::Receiver<VoicePacket>,
+    keyframe_wanted: Arc<AtomicBool>,
+    video: Track,
+    audio: Track,
+}
+
+/// What a talker's session receives.
+struct Hears {
+    decoder: VoiceDecoder,
+    sink: VoiceSink,
+}
+
+/// One peer's WebRTC session, driven by its own thread.
 struct Session {
     rtc: Rtc,
     socket: UdpSocket,
     local: SocketAddr,
-    frames: crossbeam_channel::Receiver<EncodedFrame>,
     done: Arc<AtomicBool>,
-    keyframe_wanted: Arc<AtomicBool>,
-    video: Option<Mid>,
+    sends: Option<Sends>,
+    hears: Option<Hears>,
 }
 
 impl Session {
     fn run(mut self) {
         if let Err(e) = self.drive() {
-            tracing::info!("a remote viewer left: {e}");
+            tracing::info!("a remote peer left: {e}");
         }
         self.rtc.disconnect();
         self.done.store(true, Ordering::Release);
@@ -243,9 +345,7 @@ impl Session {
                     Output::Event(e) => self.on_event(e)?,
                 }
             };
-            while let Ok(frame) = self.frames.try_recv() {
-                self.write(&frame)?;
-            }
+            self.write_pending()?;
             let now = Instant::now();
             let wait = deadline
                 .saturating_duration_since(now)
@@ -284,9 +384,26 @@ impl Session {
 
     fn on_event(&mut self, e: Event) -> Result<(), String> {
         match e {
-            Event::MediaAdded(m) if m.kind == MediaKind::Video => self.video = Some(m.mid),
+            Event::MediaAdded(m) => {
+                if let Some(sends) = &mut self.sends {
+                    match m.kind {
+                        MediaKind::Video => sends.video = Some((m.mid, None)),
+                        MediaKind::Audio => sends.audio = Some((m.mid, None)),
+                    }
+                }
+            }
             Event::Connected | Event::KeyframeRequest(_) => {
-                self.keyframe_wanted.store(true, Ordering::Release)
+                if let Some(sends) = &self.sends {
+                    sends.keyframe_wanted.store(true, Ordering::Release)
+                }
+            }
+            Event::MediaData(data) => {
+                if let Some(hears) = &mut self.hears
+                    && data.params.spec().codec == Codec::Opus
+                {
+                    let samples = hears.decoder.decode(data.time.numer(), &data.data)?;
+                    (hears.sink)(samples, hears.decoder.sample_rate());
+                }
             }
             Event::IceConnectionStateChange(IceConnectionState::Disconnected) => {
                 return Err("the connection was lost".into());
@@ -296,25 +413,66 @@ impl Session {
         Ok(())
     }
 
-    fn write(&mut self, frame: &EncodedFrame) -> Result<(), String> {
-        let Some(mid) = self.video else {
+    /// Writes every frame and packet waiting for this viewer.
+    fn write_pending(&mut self) -> Result<(), String> {
+        let Some(sends) = &mut self.sends else {
             return Ok(());
         };
-        let Some(writer) = self.rtc.writer(mid) else {
-            return Ok(());
-        };
-        let Some(pt) = writer
-            .payload_params()
-            .find(|p| p.spec().codec == Codec::H264)
-            .map(|p| p.pt())
-        else {
-            return Err("the viewer's browser offered no H.264".into());
-        };
-        let rtp_time = MediaTime::new((frame.t.max(0.0) * 90_000.0) as u64, Frequency::NINETY_KHZ);
-        writer
-            .write(pt, Instant::now(), rtp_time, frame.data.clone())
-            .map_err(|e| e.to_string())
+        while let Ok(frame) = sends.frames.try_recv() {
+            let rtp_time =
+                MediaTime::new((frame.t.max(0.0) * 90_000.0) as u64, Frequency::NINETY_KHZ);
+            write(
+                &mut self.rtc,
+                &mut sends.video,
+                Codec::H264,
+                rtp_time,
+                frame.data,
+            )?;
+        }
+        while let Ok(packet) = sends.voice.try_recv() {
+            let rtp_time = MediaTime::new(packet.rtp_time, Frequency::FORTY_EIGHT_KHZ);
+            write(
+                &mut self.rtc,
+                &mut sends.audio,
+                Codec::Opus,
+                rtp_time,
+                packet.data,
+            )?;
+        }
+        Ok(())
     }
+}
+
+/// Writes one unit of media on a track, finding the codec's payload type the first time; media
+/// before the track is negotiated is dropped.
+fn write(
+    rtc: &mut Rtc,
+    track: &mut Track,
+    codec: Codec,
+    rtp_time: MediaTime,
+    data: Arc<[u8]>,
+) -> Result<(), String> {
+    let Some((mid, pt)) = track else {
+        return Ok(());
+    };
+    let Some(writer) = rtc.writer(*mid) else {
+        return Ok(());
+    };
+    let pt = match pt {
+        Some(pt) => *pt,
+        None => {
+            let found = writer
+                .payload_params()
+                .find(|p| p.spec().codec == codec)
+                .map(|p| p.pt())
+                .ok_or_else(|| format!("the viewer's browser offered no {codec}"))?;
+            *pt = Some(found);
+            found
+        }
+    };
+    writer
+        .write(pt, Instant::now(), rtp_time, data)
+        .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 //! view and who among them speaks, and which side is in control. Pure: every input carries its
 //! capture time and [`RoomView::snapshot`] takes the time to show it at.
 
+use crate::angles::wrap_360;
 use crate::messages::{
     AttentionState, ClusteredDoa, ControlSide, Faces, Heading, Message, RemoteCommand,
     RemoteControl, SpeakingFaces,
@@ -156,6 +157,16 @@ impl RoomView {
                 .is_some_and(|s| s.control == ControlSide::Privacy)
     }
 
+    /// Where the room's sound is beamed from, robot frame: the attention target, or straight
+    /// ahead (where the camera looks) while there is none or no heading yet.
+    pub fn beam_deg(&self) -> f64 {
+        let target = self.state.as_ref().and_then(|s| s.target_room_deg);
+        match (target, self.heading) {
+            (Some(target), Some(h)) => wrap_360(target - h.heading_deg),
+            _ => 0.0,
+        }
+    }
+
     fn side(&self, t: f64) -> (Side, Option<f64>) {
         if self.privacy() {
             return (Side::Privacy, None);
@@ -227,7 +238,7 @@ impl RoomView {
                     y: face.y,
                     w: face.w,
                     h: face.h,
-                    room_deg: heading.map(|h| crate::angles::wrap_360(h + face.bearing_deg)),
+                    room_deg: heading.map(|h| wrap_360(h + face.bearing_deg)),
                     speaking: self.speaking.get(&face.id).copied(),
                 })
                 .collect();
@@ -373,5 +384,20 @@ mod tests {
             command: RemoteCommand::Privacy { on: false },
         }));
         assert_eq!(v.snapshot(1.4).faces.len(), 1);
+    }
+
+    #[test]
+    fn the_beam_points_at_the_target_in_the_robot_frame_else_ahead() {
+        let mut v = RoomView::new(60.0);
+        assert_eq!(v.beam_deg(), 0.0);
+        // Target 30 (room), heading 350: 40 to the left of ahead.
+        v.on_message(&state(1.0, ControlSide::Auto));
+        assert_eq!(v.beam_deg(), 0.0);
+        v.on_message(&Message::Heading(Heading {
+            t: 1.0,
+            heading_deg: 350.0,
+            rate_dps: 0.0,
+        }));
+        assert!((v.beam_deg() - 40.0).abs() < 1e-9);
     }
 }

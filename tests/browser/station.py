@@ -1,10 +1,12 @@
 """The remote station's page in a real browser (Debian's chromium, headless, driven by
-Playwright): waits for the video (WHEP) to decode 100 frames or 15 s to pass, then clicks the
-polar plot at a room direction, waits for the page to say the remote is in control and the
-heading to reach it, and saves a screenshot. Prints one JSON line of what the page showed; run by tests/it/browser.rs,
-which checks the robot's own event log against the click.
+Playwright, its fake microphone playing VOICE_WAV in a loop): waits for the video (WHEP) to
+decode 100 frames or 15 s to pass, turns the microphone on (WHIP), clicks the polar plot at a
+room direction, waits for the page to say the remote is in control and the heading to reach it,
+saves a screenshot, and closes the microphone's connection. Prints one JSON line of what the
+page showed and sent; run by tests/it/browser.rs, which checks the robot's own event log and
+loudspeaker against it.
 
-usage: station.py URL AZIMUTH_DEG SCREENSHOT
+usage: station.py URL AZIMUTH_DEG SCREENSHOT VOICE_WAV
 """
 import json
 import math
@@ -13,11 +15,31 @@ import time
 
 from playwright.sync_api import sync_playwright
 
-url, azimuth, screenshot = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+url, azimuth, screenshot, voice = sys.argv[1], float(sys.argv[2]), sys.argv[3], sys.argv[4]
+
+# One kind of RTP stats of a peer connection of the page, as a dict.
+STATS = """async ([peer, type, kind]) => {
+    if (!window[peer]) return {};
+    let found = {};
+    (await window[peer].getStats()).forEach((s) => {
+        if (s.type === type && s.kind === kind) found = s;
+    });
+    return JSON.parse(JSON.stringify(found));
+}"""
 
 with sync_playwright() as p:
-    browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox"])
-    page = browser.new_page(viewport={"width": 1500, "height": 950})
+    browser = p.chromium.launch(
+        executable_path="/usr/bin/chromium",
+        args=[
+            "--no-sandbox",
+            "--use-fake-ui-for-media-stream",
+            "--use-fake-device-for-media-stream",
+            f"--use-file-for-fake-audio-capture={voice}",
+        ],
+    )
+    context = browser.new_context(viewport={"width": 1500, "height": 950})
+    context.grant_permissions(["microphone"])
+    page = context.new_page()
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     opened = time.monotonic()
@@ -25,17 +47,11 @@ with sync_playwright() as p:
     decoded = 0
     while time.monotonic() - opened < 15 and decoded < 100:
         page.wait_for_timeout(250)
-        decoded = page.evaluate(
-            """async () => {
-                if (!window.avatarPeer) return 0;
-                let n = 0;
-                (await window.avatarPeer.getStats()).forEach((s) => {
-                    if (s.type === "inbound-rtp" && s.kind === "video") n = s.framesDecoded || 0;
-                });
-                return n;
-            }"""
-        )
+        decoded = page.evaluate(STATS, ["avatarPeer", "inbound-rtp", "video"]).get("framesDecoded", 0)
     decoded_after_s = time.monotonic() - opened
+    room_sound = page.evaluate(STATS, ["avatarPeer", "inbound-rtp", "audio"])
+    page.click("#mic")
+    page.wait_for_function("window.avatarMic && window.avatarMic.connectionState === 'connected'", timeout=10000)
     video_size = page.evaluate("[document.getElementById('video').videoWidth, document.getElementById('video').videoHeight]")
     page.wait_for_function("document.getElementById('heading').textContent !== '-'", timeout=15000)
     # The plot is the room from above: 0° up, counter-clockwise positive, radius 160 of 360.
@@ -51,8 +67,14 @@ with sync_playwright() as p:
     )
     page.wait_for_timeout(1500)
     page.screenshot(path=screenshot)
+    # The microphone's connection closed: nothing is sent after these counts.
+    mic = page.evaluate(STATS, ["avatarMic", "outbound-rtp", "audio"])
+    page.evaluate("window.avatarMic.close()")
+    page.wait_for_timeout(1000)
     shown = {
         "frames_decoded": decoded,
+        "room_audio_packets": room_sound.get("packetsReceived", 0),
+        "mic_packets_sent": mic.get("packetsSent", 0),
         "decoded_after_s": round(decoded_after_s, 2),
         "video_size": video_size,
         "side": page.locator("#side").text_content(),

@@ -1,9 +1,11 @@
 //! The remote station's page in a real browser: `avatar run` in the demo meeting, paced to the
 //! wall clock as a person would watch it; Debian's chromium, headless, driven by Playwright
 //! (`tests/browser/station.py`, installed by `scripts/setup.sh`), opens the address the run
-//! prints, watches the video (WHEP, H.264) and clicks the polar plot. Ground truth is the
-//! browser's own decoder count, the click's direction and the run's own event log: a remote
-//! turn command there, and the simulated base stopping within ±2° of it.
+//! prints, watches the video (WHEP, H.264) and hears the room (Opus), talks into its fake
+//! microphone (WHIP: a fixture voice, looped) and clicks the polar plot. Ground truth is the
+//! browser's own counts of what it decoded, received and sent, the fixture voice, the click's
+//! direction and the run's own event log and loudspeaker recording: a remote turn command
+//! there, the simulated base stopping within ±2° of it, and the voice out of the loudspeaker.
 
 use avatar::messages::TurnSource;
 use avatar::messages::events::{Event, EventKind};
@@ -14,6 +16,38 @@ use std::time::Duration;
 
 /// A room direction the demo's robot does not face by itself early on.
 const CLICKED_DEG: f64 = 120.0;
+/// What the fake microphone says: a real voice, 1.4 s, 16 kHz.
+const VOICE: &str = "fixtures/cache/speech/alsa_front_center.wav";
+/// Chromium's Opus packets: 20 ms each.
+const PACKET_S: f64 = 0.02;
+
+/// RMS of each 20 ms of 16 kHz samples.
+fn envelope(samples: &[f32]) -> Vec<f64> {
+    samples
+        .chunks_exact(320)
+        .map(|c| (c.iter().map(|&x| (x as f64).powi(2)).sum::<f64>() / 320.0).sqrt())
+        .collect()
+}
+
+/// The best Pearson correlation of `heard`'s envelope with the looped `said`'s over every
+/// offset of the loop: near 1 when `heard` is `said` over and over, near 0 for other sound.
+fn loop_likeness(heard: &[f32], said: &[f32]) -> f64 {
+    let (h, s) = (envelope(heard), envelope(said));
+    let pearson = |a: &[f64], b: &[f64]| {
+        let n = a.len() as f64;
+        let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+        let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+        let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+        let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+        cov / (va * vb).sqrt().max(1e-12)
+    };
+    (0..s.len())
+        .map(|offset| {
+            let looped: Vec<f64> = (0..h.len()).map(|i| s[(i + offset) % s.len()]).collect();
+            pearson(&h, &looped)
+        })
+        .fold(f64::MIN, f64::max)
+}
 
 #[test]
 fn chromium_shows_the_video_and_a_click_on_the_polar_plot_turns_the_simulated_robot_there() {
@@ -33,9 +67,16 @@ fn chromium_shows_the_video_and_a_click_on_the_polar_plot_turns_the_simulated_ro
         text.contains(camera),
         "meeting.toml's camera no longer says {camera}"
     );
+    let played = dir.path().join("loudspeaker.wav");
+    let speaker = "[actor.speaker.params]\n";
+    assert!(text.contains(speaker), "meeting.toml has no loudspeaker");
     std::fs::write(
         &pipeline,
-        text.replace(camera, "kind = \"camera_capture\"\nrate_hz = 15"),
+        text.replace(camera, "kind = \"camera_capture\"\nrate_hz = 15")
+            .replace(
+                speaker,
+                &format!("{speaker}record = \"{}\"\n", played.display()),
+            ),
     )
     .unwrap();
     let mut run = Command::new(env!("CARGO_BIN_EXE_avatar"))
@@ -65,6 +106,7 @@ fn chromium_shows_the_video_and_a_click_on_the_polar_plot_turns_the_simulated_ro
         .arg(&url)
         .arg(CLICKED_DEG.to_string())
         .arg(&screenshot)
+        .arg(VOICE)
         .output()
         .unwrap();
     // SAFETY: signalling our own child by its pid.
@@ -94,6 +136,32 @@ fn chromium_shows_the_video_and_a_click_on_the_polar_plot_turns_the_simulated_ro
     );
     assert!(status, "the run did not end on Ctrl-C");
     assert!(screenshot.is_file());
+    let room_packets = shown["room_audio_packets"].as_u64().unwrap();
+    assert!(
+        room_packets > 0,
+        "no sound of the room reached the page: {shown}"
+    );
+
+    // The attendee's voice, out of the loudspeaker port: at least 90 % of what the page sent,
+    // and the fixture's voice, not noise.
+    let sent_s = shown["mic_packets_sent"].as_u64().unwrap() as f64 * PACKET_S;
+    let heard = avatar::audio::wav::read_planar(&played).unwrap();
+    let said = avatar::audio::wav::read_planar(Path::new(VOICE)).unwrap();
+    let heard_s = heard.channels[0].len() as f64 / heard.sample_rate as f64;
+    eprintln!(
+        "the page sent {sent_s:.2} s of its microphone, the loudspeaker played {heard_s:.2} s"
+    );
+    assert!(sent_s > 2.0, "the page hardly sent anything: {shown}");
+    assert!(
+        heard_s >= 0.9 * sent_s,
+        "the loudspeaker played {heard_s:.2} s of the {sent_s:.2} s sent"
+    );
+    let likeness = loop_likeness(&heard.channels[0], &said.channels[0]);
+    eprintln!("the loudspeaker's sound against the looped voice: correlation {likeness:.2}");
+    assert!(
+        likeness > 0.5,
+        "the loudspeaker did not play the voice: {likeness:.2}"
+    );
 
     let log: Vec<Event> = std::fs::read_to_string(&events)
         .unwrap()

@@ -80,7 +80,8 @@ fn face_video(dir: &Path) -> std::path::PathBuf {
     out
 }
 
-/// `pipelines/robot.toml` with its three devices replaced by the stand-ins, nothing else.
+/// `pipelines/robot.toml` with its four devices replaced by the stand-ins (the loudspeaker by
+/// ALSA's null device), nothing else.
 fn robot_pipeline(video: &Path, port: &str) -> String {
     let text = std::fs::read_to_string("pipelines/robot.toml").unwrap();
     let replace = |text: String, from: &str, to: &str| {
@@ -96,6 +97,11 @@ fn robot_pipeline(video: &Path, port: &str) -> String {
         text,
         "source = \"v4l2\"\ndevice = \"/dev/video0\"\nwidth = 640\nheight = 480",
         &format!("source = \"file\"\npath = \"{}\"", video.display()),
+    );
+    let text = replace(
+        text,
+        "sink = \"alsa\"\ndevice = \"default\"",
+        "sink = \"alsa\"\ndevice = \"null\"",
     );
     replace(
         text,
@@ -151,7 +157,7 @@ fn robot_toml_runs_a_recorded_meeting_end_to_end_on_alsa_a_video_file_and_a_seri
     let named = |name: &'static str| log.iter().filter(move |e| e["event"] == name);
     assert_eq!(
         named("started").count(),
-        11,
+        12,
         "every actor of robot.toml started"
     );
     // The station gives out its address and token once, on standard error, and only there.

@@ -1,0 +1,213 @@
+//! Loudspeaker: plays the remote attendee's voice on the robot (docs/design.md section 10), on
+//! an ALSA device, and/or records what it played to a WAV file (`record`), which is how a
+//! simulated run keeps what its loudspeaker said.
+//!
+//! The ALSA writes block, so they happen in a thread of their own behind a bounded queue of
+//! half a second: a stalled device drops the attendee's oldest words (counted and reported
+//! as `overrun` events), never holds up the actor; an underrun (nobody talking) is recovered
+//! at the next write.
+
+use crate::messages::events::EventKind;
+use crate::messages::{Message, MessageKind, PlaybackAudio};
+use crate::pipeline::params::Params;
+use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
+use crate::runtime::ActorKind;
+use crate::runtime::behavior::{Behavior, Outbox, StartContext};
+use serde::Deserialize;
+use std::io::BufWriter;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+pub const KIND: ActorKind = ActorKind {
+    spec: KindSpec {
+        name: "loudspeaker",
+        summary: "plays the remote attendee's voice on ALSA, and/or records it to a WAV file",
+        inputs: &[PortSpec {
+            name: "audio",
+            kind: MessageKind::Playback,
+            required: true,
+        }],
+        outputs: &[],
+        rate: None,
+        parse,
+    },
+    build,
+};
+
+/// Chunks (20 ms each) waiting for the device: half a second.
+const PLAY_QUEUE: usize = 25;
+
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+enum SinkKind {
+    Alsa,
+    None,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoudspeakerConfig {
+    /// The ALSA device, or none (record only, as a simulation does).
+    pub alsa: Option<String>,
+    pub sample_rate: u32,
+    pub record: Option<PathBuf>,
+}
+
+fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
+    let sink = p.required::<SinkKind>("sink", "\"alsa\" or \"none\"")?;
+    let alsa = match sink {
+        SinkKind::Alsa => Some(p.or("device", "default".to_string())),
+        SinkKind::None => None,
+    };
+    let record = p.optional::<String>("record").map(|f| ctx.resolve(&f));
+    if let Some(dir) = record.as_ref().and_then(|f| f.parent())
+        && !dir.as_os_str().is_empty()
+        && !dir.is_dir()
+    {
+        p.reject("record", format!("no such folder: {}", dir.display()));
+    }
+    Some(Arc::new(LoudspeakerConfig {
+        alsa,
+        sample_rate: p.or("sample_rate", 16_000),
+        record,
+    }))
+}
+
+fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
+    Ok(Box::new(Loudspeaker {
+        config: spec.config::<LoudspeakerConfig>().clone(),
+        device: None,
+        record: None,
+        dropped: 0,
+    }))
+}
+
+/// The playback thread and the queue into it.
+type Device = (crossbeam_channel::Sender<Arc<[f32]>>, JoinHandle<()>);
+
+pub struct Loudspeaker {
+    config: LoudspeakerConfig,
+    device: Option<Device>,
+    record: Option<hound::WavWriter<BufWriter<std::fs::File>>>,
+    /// Chunks the device had no room for.
+    dropped: u64,
+}
+
+impl Behavior for Loudspeaker {
+    fn start(&mut self, _ctx: &mut StartContext<'_>) -> Result<(), String> {
+        if let Some(device) = &self.config.alsa {
+            self.device = Some(spawn_alsa(device, self.config.sample_rate)?);
+        }
+        if let Some(path) = &self.config.record {
+            let spec = hound::WavSpec {
+                channels: 1,
+                sample_rate: self.config.sample_rate,
+                bits_per_sample: 16,
+                sample_format: hound::SampleFormat::Int,
+            };
+            let writer = hound::WavWriter::create(path, spec)
+                .map_err(|e| format!("cannot record to {}: {e}", path.display()))?;
+            self.record = Some(writer);
+        }
+        Ok(())
+    }
+
+    fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
+        let Message::Playback(PlaybackAudio {
+            t,
+            sample_rate,
+            samples,
+        }) = msg
+        else {
+            return Ok(());
+        };
+        if sample_rate != self.config.sample_rate {
+            return Err(format!(
+                "audio at {sample_rate} Hz reached a loudspeaker set to {} Hz: give the station \
+                 speaker_rate_hz = {} or the loudspeaker sample_rate = {sample_rate}",
+                self.config.sample_rate, self.config.sample_rate
+            ));
+        }
+        if let Some((queue, _)) = &self.device
+            && queue.try_send(samples.clone()).is_err()
+        {
+            self.dropped += 1;
+            // A stalled device drops 50 chunks a second: one event a second says so.
+            if self.dropped % 50 == 1 {
+                out.event(
+                    t,
+                    EventKind::Overrun {
+                        count: 1,
+                        total: self.dropped,
+                    },
+                );
+            }
+        }
+        if let Some(writer) = &mut self.record {
+            for &s in samples.iter() {
+                writer
+                    .write_sample((s.clamp(-1.0, 1.0) * 32767.0) as i16)
+                    .map_err(|e| format!("cannot record what the loudspeaker played: {e}"))?;
+            }
+        }
+        Ok(())
+    }
+
+    fn stop(&mut self) {
+        if let Some((queue, thread)) = self.device.take() {
+            drop(queue);
+            let _ = thread.join();
+        }
+        if let Some(writer) = self.record.take()
+            && let Err(e) = writer.finalize()
+        {
+            tracing::error!("the loudspeaker's recording is incomplete: {e}");
+        }
+    }
+}
+
+fn spawn_alsa(device: &str, sample_rate: u32) -> Result<Device, String> {
+    use alsa::pcm::{Access, Format, HwParams, PCM};
+    use alsa::{Direction, ValueOr};
+    let err = |what: &str, e: alsa::Error| format!("ALSA device \"{device}\": {what}: {e}");
+    let pcm = PCM::new(device, Direction::Playback, false)
+        .map_err(|e| err("cannot open it for playback", e))?;
+    {
+        let hw = HwParams::any(&pcm).map_err(|e| err("no hardware parameters", e))?;
+        hw.set_access(Access::RWInterleaved)
+            .map_err(|e| err("interleaved access refused", e))?;
+        hw.set_format(Format::S16LE)
+            .map_err(|e| err("format S16_LE refused", e))?;
+        hw.set_channels(1).map_err(|e| err("mono refused", e))?;
+        hw.set_rate(sample_rate, ValueOr::Nearest)
+            .map_err(|e| err(&format!("rate {sample_rate} Hz refused"), e))?;
+        // 100 ms of buffer: short enough for conversation, long enough for a busy machine.
+        hw.set_buffer_size_near((sample_rate / 10) as alsa::pcm::Frames)
+            .map_err(|e| err("buffer size refused", e))?;
+        pcm.hw_params(&hw)
+            .map_err(|e| err("cannot apply the hardware parameters", e))?;
+    }
+    pcm.prepare().map_err(|e| err("cannot prepare", e))?;
+    let (tx, rx) = crossbeam_channel::bounded::<Arc<[f32]>>(PLAY_QUEUE);
+    let device = device.to_string();
+    let thread = std::thread::Builder::new()
+        .name("loudspeaker-alsa".into())
+        .spawn(move || {
+            let mut raw = Vec::new();
+            while let Ok(chunk) = rx.recv() {
+                raw.clear();
+                raw.extend(chunk.iter().map(|s| (s.clamp(-1.0, 1.0) * 32767.0) as i16));
+                let written = pcm.io_i16().and_then(|io| io.writei(&raw));
+                if let Err(e) = written {
+                    // An underrun after silence: start the stream again and go on.
+                    if let Err(e) = pcm.try_recover(e, true) {
+                        tracing::error!("ALSA device \"{device}\" failed for playback: {e}");
+                        return;
+                    }
+                }
+            }
+            let _ = pcm.drain();
+        })
+        .map_err(|e| format!("cannot start the loudspeaker thread: {e}"))?;
+    Ok((tx, thread))
+}
