@@ -278,7 +278,7 @@ fn media_host(bind: IpAddr) -> IpAddr {
 /// The run's access token, made once: a restarted station keeps it.
 struct AccessToken(String);
 
-/// The address the start-up line last gave out, so a restart on the same address says nothing.
+/// The address the start-up line last gave out: a restart listens there again and says nothing.
 #[derive(Default)]
 struct Announced(Mutex<Option<SocketAddr>>);
 
@@ -373,9 +373,23 @@ impl Behavior for RemoteStation {
             speaker,
             env: env.clone(),
         });
+        let announced = env
+            .resources
+            .get_or_try_insert::<Announced, String>(&name, || Ok(Announced::default()))?;
+        let mut last = announced.0.lock().unwrap_or_else(|e| e.into_inner());
+        // A restarted station listens where the open pages know it: on the port it was given
+        // the first time, when the file lets the system choose.
+        let bind = match *last {
+            Some(before)
+                if self.config.bind.port() == 0 && before.ip() == self.config.bind.ip() =>
+            {
+                before
+            }
+            _ => self.config.bind,
+        };
         let served = serve(
             ServeConfig {
-                bind: self.config.bind,
+                bind,
                 token: token.0.clone(),
                 tls,
                 control_rate_per_s: self.config.control_rate_per_s,
@@ -385,10 +399,6 @@ impl Behavior for RemoteStation {
             link,
         )?;
         let address = served.address;
-        let announced = env
-            .resources
-            .get_or_try_insert::<Announced, String>(&name, || Ok(Announced::default()))?;
-        let mut last = announced.0.lock().unwrap_or_else(|e| e.into_inner());
         if *last != Some(address) {
             let host = match address.ip() {
                 ip if ip.is_unspecified() => host_name().unwrap_or_else(|| ip.to_string()),

@@ -2,9 +2,10 @@
 Playwright, its fake microphone playing VOICE_WAV in a loop): waits for the video (WHEP) to
 decode 100 frames or 15 s to pass, turns the microphone on (WHIP), clicks the polar plot at a
 room direction, waits for the page to say the remote is in control and the heading to reach it,
-saves a screenshot, and closes the microphone's connection. Prints one JSON line of what the
-page showed and sent; run by tests/it/browser.rs, which checks the robot's own event log and
-loudspeaker against it.
+saves a screenshot, waits for the station to be killed (the run's fault) and the page to play
+again, and closes the microphone's connection. Prints one JSON line of what the page showed and
+sent; run by tests/it/browser.rs, which checks the robot's own event log and loudspeaker
+against it.
 
 usage: station.py URL AZIMUTH_DEG SCREENSHOT VOICE_WAV
 """
@@ -27,6 +28,35 @@ STATS = """async ([peer, type, kind]) => {
     return JSON.parse(JSON.stringify(found));
 }"""
 
+# Watches the page's connections every 100 ms: the longest wait between two decoded frames
+# (across connections, once the first came), how many video connections there were, and the
+# microphone packets every microphone connection sent.
+MONITOR = """() => {
+    const m = { worst_stall_ms: 0, watches: 0, mic_sent: new Map() };
+    window.avatarMonitor = m;
+    let pc = null, frames = 0, last = null;
+    setInterval(async () => { try {
+        const now = performance.now();
+        if (window.avatarMic) {
+            (await window.avatarMic.getStats()).forEach((s) => {
+                if (s.type === "outbound-rtp" && s.kind === "audio") m.mic_sent.set(window.avatarMic, s.packetsSent);
+            });
+        }
+        if (!window.avatarPeer) return;
+        if (window.avatarPeer !== pc) { pc = window.avatarPeer; frames = 0; m.watches += 1; }
+        let n = 0;
+        (await pc.getStats()).forEach((s) => {
+            if (s.type === "inbound-rtp" && s.kind === "video") n = s.framesDecoded || 0;
+        });
+        if (n > frames) {
+            if (last !== null) m.worst_stall_ms = Math.max(m.worst_stall_ms, now - last);
+            last = now;
+            frames = n;
+            m.frames_since_watch = n;
+        }
+    } catch (e) { /* a connection closed under us: the next tick sees the new one */ } }, 100);
+}"""
+
 with sync_playwright() as p:
     browser = p.chromium.launch(
         executable_path="/usr/bin/chromium",
@@ -44,6 +74,7 @@ with sync_playwright() as p:
     page.on("pageerror", lambda e: errors.append(str(e)))
     opened = time.monotonic()
     page.goto(url)
+    page.evaluate(MONITOR)
     decoded = 0
     while time.monotonic() - opened < 15 and decoded < 100:
         page.wait_for_timeout(250)
@@ -67,14 +98,22 @@ with sync_playwright() as p:
     )
     page.wait_for_timeout(1500)
     page.screenshot(path=screenshot)
+    # The run kills the station: the page connects again and frames come.
+    page.wait_for_function(
+        "window.avatarMonitor.watches >= 2 && window.avatarMonitor.frames_since_watch > 30", timeout=60000
+    )
     # The microphone's connection closed: nothing is sent after these counts.
-    mic = page.evaluate(STATS, ["avatarMic", "outbound-rtp", "audio"])
     page.evaluate("window.avatarMic.close()")
+    page.wait_for_timeout(300)
+    mic_sent = page.evaluate("[...window.avatarMonitor.mic_sent.values()].reduce((a, b) => a + b, 0)")
+    monitor = page.evaluate("({ worst_stall_ms: window.avatarMonitor.worst_stall_ms, watches: window.avatarMonitor.watches })")
     page.wait_for_timeout(1000)
     shown = {
         "frames_decoded": decoded,
         "room_audio_packets": room_sound.get("packetsReceived", 0),
-        "mic_packets_sent": mic.get("packetsSent", 0),
+        "mic_packets_sent": mic_sent,
+        "worst_video_stall_s": round(monitor["worst_stall_ms"] / 1000, 2),
+        "video_connections": monitor["watches"],
         "decoded_after_s": round(decoded_after_s, 2),
         "video_size": video_size,
         "side": page.locator("#side").text_content(),

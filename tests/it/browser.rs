@@ -18,6 +18,8 @@ use std::time::Duration;
 const CLICKED_DEG: f64 = 120.0;
 /// What the fake microphone says: a real voice, 1.4 s, 16 kHz.
 const VOICE: &str = "fixtures/cache/speech/alsa_front_center.wav";
+/// When the run kills the station, well after the page has done the rest.
+const KILLED_AT_S: f64 = 40.0;
 /// Chromium's Opus packets: 20 ms each.
 const PACKET_S: f64 = 0.02;
 
@@ -29,9 +31,21 @@ fn envelope(samples: &[f32]) -> Vec<f64> {
         .collect()
 }
 
-/// The best Pearson correlation of `heard`'s envelope with the looped `said`'s over every
-/// offset of the loop: near 1 when `heard` is `said` over and over, near 0 for other sound.
+/// How much `heard` sounds like `said` looped: per 4 s of it, the best Pearson correlation of
+/// its envelope with the looped `said`'s over every offset of the loop (the loop starts again
+/// when the microphone does), and the median of those: near 1 when `heard` is `said` over and
+/// over, near 0 for other sound.
 fn loop_likeness(heard: &[f32], said: &[f32]) -> f64 {
+    let mut each: Vec<f64> = heard
+        .chunks(4 * 16_000)
+        .filter(|c| c.len() == 4 * 16_000)
+        .map(|c| best_loop_correlation(c, said))
+        .collect();
+    each.sort_by(f64::total_cmp);
+    each.get(each.len() / 2).copied().unwrap_or(0.0)
+}
+
+fn best_loop_correlation(heard: &[f32], said: &[f32]) -> f64 {
     let (h, s) = (envelope(heard), envelope(said));
     let pearson = |a: &[f64], b: &[f64]| {
         let n = a.len() as f64;
@@ -82,7 +96,8 @@ fn chromium_shows_the_video_and_a_click_on_the_polar_plot_turns_the_simulated_ro
     let mut run = Command::new(env!("CARGO_BIN_EXE_avatar"))
         .arg("run")
         .arg(&pipeline)
-        .args(["--no-reload", "--duration", "45"])
+        .args(["--no-reload", "--duration", "75"])
+        .args(["--fault", &format!("kill:remote@{KILLED_AT_S}s")])
         .arg("--events")
         .arg(&events)
         .env("RUST_LOG", "avatar=warn")
@@ -136,6 +151,10 @@ fn chromium_shows_the_video_and_a_click_on_the_polar_plot_turns_the_simulated_ro
     );
     assert!(status, "the run did not end on Ctrl-C");
     assert!(screenshot.is_file());
+    // The station killed: the page plays again within 3 s, and nobody else restarted.
+    let stall = shown["worst_video_stall_s"].as_f64().unwrap();
+    assert!(shown["video_connections"].as_u64().unwrap() >= 2, "{shown}");
+    assert!(stall <= 3.0, "the video stopped for {stall} s: {shown}");
     let room_packets = shown["room_audio_packets"].as_u64().unwrap();
     assert!(
         room_packets > 0,
@@ -168,6 +187,12 @@ fn chromium_shows_the_video_and_a_click_on_the_polar_plot_turns_the_simulated_ro
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
+    let restarted: Vec<&str> = log
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::Restarted { .. }))
+        .map(|e| e.actor.as_str())
+        .collect();
+    assert_eq!(restarted, vec!["remote"]);
     let (at, target) = log
         .iter()
         .find_map(|e| match e.kind {

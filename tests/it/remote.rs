@@ -9,9 +9,11 @@
 use crate::support::{Run, simulated_beside_others};
 use avatar::actors::REGISTRY;
 use avatar::audio::geometry::ArrayGeometry;
+use avatar::eval::metrics::score;
 use avatar::messages::events::{Event, EventKind};
 use avatar::messages::{TurnReason, TurnSource};
 use avatar::pipeline::SourceText;
+use avatar::pipeline::spec::parse_fault_arg;
 use avatar::runtime::simtime::Pace;
 use avatar::sim::{scenario::Scenario, world::World};
 use std::path::Path;
@@ -23,6 +25,7 @@ const TOKEN: &str = "test-token-0123456789abcdef";
 struct Station {
     run: Run,
     _world: Arc<World>,
+    scenario: Scenario,
     base_url: String,
     _dir: tempfile::TempDir,
 }
@@ -30,6 +33,11 @@ struct Station {
 /// `pipelines/meeting.toml` with its station reading the test's token, in `scenario`, driven
 /// until the station listens.
 fn start(scenario: &str) -> Station {
+    start_with_faults(scenario, &[])
+}
+
+/// As [`start`], with faults injected (`avatar run --fault` syntax).
+fn start_with_faults(scenario: &str, faults: &[&str]) -> Station {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let token_file = dir.path().join("token");
@@ -53,8 +61,9 @@ fn start(scenario: &str) -> Station {
         .unwrap_or_else(|e| panic!("{e}"));
     let scenario = Scenario::load(&root.join("fixtures/scenarios").join(scenario)).unwrap();
     let geometry = ArrayGeometry::preset("respeaker4").unwrap();
-    let world = Arc::new(World::build(scenario, &geometry, Pace::Max).unwrap());
-    let mut run = Run::start_in(spec, vec![], world.env());
+    let world = Arc::new(World::build(scenario.clone(), &geometry, Pace::Max).unwrap());
+    let faults = faults.iter().map(|f| parse_fault_arg(f).unwrap()).collect();
+    let mut run = Run::start_in(spec, faults, world.env());
     run.drive(
         Duration::from_secs(60),
         |_, _| {},
@@ -64,6 +73,7 @@ fn start(scenario: &str) -> Station {
     Station {
         run,
         _world: world,
+        scenario,
         base_url: format!("http://{address}"),
         _dir: dir,
     }
@@ -338,4 +348,50 @@ fn hold_privacy_the_rate_limit_and_the_event_stream() {
         }
     }
     s.run.finish();
+}
+
+#[test]
+fn the_station_killed_then_panicked_comes_back_where_pages_know_it_and_the_meeting_goes_on() {
+    let _beside = simulated_beside_others();
+    let mut s = start_with_faults(
+        "two_speakers_alternating.toml",
+        &["kill:remote@5s", "panic:remote@12s"],
+    );
+    // To the end of the meeting, when the simulated microphones run out.
+    let outcome = s.run.drive(Duration::from_secs(120), |_, _| {}, |_| false);
+    assert!(outcome.is_some(), "the meeting did not run to its end");
+    // Back after each fault, on the address it was first given (port 0 in the file), and
+    // answering there.
+    let addresses: Vec<String> = s
+        .run
+        .events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::RemoteListening { address, .. } => Some(address.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(addresses.len(), 3, "{addresses:?}");
+    assert!(
+        addresses.iter().all(|a| *a == addresses[0]),
+        "{addresses:?}"
+    );
+    assert_eq!(s.get("/api/state", Some(TOKEN)).0, 200);
+    // one_for_one: nobody else restarted.
+    let restarted: Vec<&str> = s
+        .run
+        .events
+        .iter()
+        .filter(|e| e.name() == "restarted")
+        .map(|e| e.actor.as_str())
+        .collect();
+    assert_eq!(restarted, vec!["remote", "remote"]);
+    let scenario = s.scenario.clone();
+    let events = s.run.finish();
+    let m = score(&scenario, &events);
+    assert_eq!(
+        (m.p2_missed_turns, m.p4_misjudged, m.p5_missed_detections),
+        (10.0, 10.0, 10.0),
+        "{m:?}"
+    );
 }
