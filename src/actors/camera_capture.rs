@@ -15,6 +15,7 @@ use crate::pipeline::spec::{
 use crate::runtime::ActorKind;
 use crate::runtime::Env;
 use crate::runtime::behavior::{Behavior, CaptureThread, Outbox, SourceSender, StartContext};
+use crate::station::stamp;
 use opencv::prelude::*;
 use opencv::videoio;
 use serde::Deserialize;
@@ -72,6 +73,9 @@ pub enum CameraSource {
 pub struct CameraConfig {
     pub source: CameraSource,
     pub fps: f64,
+    /// Draw the wall clock into each frame as it is handed on (`station::stamp`), to measure
+    /// the remote attendee's latency.
+    pub stamp_wall_clock: bool,
 }
 
 fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
@@ -104,6 +108,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     Some(Arc::new(CameraConfig {
         source,
         fps: ctx.rate_hz,
+        stamp_wall_clock: p.or("stamp_wall_clock", false),
     }))
 }
 
@@ -160,8 +165,17 @@ impl Behavior for CameraCapture {
 
     fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
         let t = msg.t();
-        if let Message::Frame(_) = msg {
-            out.send(msg);
+        if let Message::Frame(mut f) = msg {
+            if self.config.stamp_wall_clock {
+                let (w, h) = (f.width as usize, f.height as usize);
+                stamp::draw(
+                    Arc::make_mut(&mut f.bgr).as_mut_slice(),
+                    w,
+                    h,
+                    stamp::now_ms(),
+                );
+            }
+            out.send(Message::Frame(f));
         }
         let lost = self.lost.load(Ordering::Relaxed);
         if lost > self.lost_reported {

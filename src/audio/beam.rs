@@ -20,7 +20,8 @@ pub struct Beamformer {
     geometry: ArrayGeometry,
     /// Per channel: taps, newest sample last.
     taps: Vec<[f32; TAPS]>,
-    history: Vec<[f32; TAPS]>,
+    /// Per channel: the last `TAPS - 1` samples, then room for a frame.
+    history: Vec<Vec<f32>>,
     steered: Option<(f64, u32)>,
 }
 
@@ -30,7 +31,7 @@ impl Beamformer {
         Beamformer {
             geometry,
             taps: vec![[0.0; TAPS]; n],
-            history: vec![[0.0; TAPS]; n],
+            history: vec![vec![0.0; TAPS - 1]; n],
             steered: None,
         }
     }
@@ -86,17 +87,17 @@ impl Beamformer {
         }
         self.steer(azimuth_deg, sample_rate);
         let mut out = vec![0.0f32; samples.ncols()];
-        for ((row, taps), history) in samples
+        for ((row, taps), buf) in samples
             .rows()
             .into_iter()
             .zip(&self.taps)
             .zip(&mut self.history)
         {
-            for (y, &x) in out.iter_mut().zip(row.iter()) {
-                history.copy_within(1.., 0);
-                history[TAPS - 1] = x;
-                *y += history.iter().zip(taps).map(|(h, t)| h * t).sum::<f32>();
+            buf.extend(row.iter());
+            for (y, window) in out.iter_mut().zip(buf.windows(TAPS)) {
+                *y += window.iter().zip(taps).map(|(h, t)| h * t).sum::<f32>();
             }
+            buf.drain(..buf.len() - (TAPS - 1));
         }
         Ok(out)
     }

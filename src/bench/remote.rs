@@ -2,7 +2,8 @@
 //! 640x480 frame of a simulated meeting while the robot turns (the view changes every frame),
 //! its share of one core at 15 and 10 frames a second, the bitrate it reaches; the beam's and
 //! Opus's time per second of sound; and what the beam toward the talker gains over one mic in
-//! simulated rooms. Glass-to-glass latency in a browser is not measured here yet.
+//! simulated rooms; and, with the demo meeting running and a real browser watching, the video's
+//! glass-to-glass latency and the CPU the station and the whole pipeline take.
 
 use crate::audio::beam::Beamformer;
 use crate::audio::geometry::ArrayGeometry;
@@ -65,7 +66,193 @@ pub fn run() -> Result<String, String> {
     );
     let _ = writeln!(s, "  bitrate reached at 15 fps: {kbps:.0} kbit/s");
     s.push_str(&sound(&geometry)?);
+    s.push_str(&watched()?);
     Ok(s)
+}
+
+/// Frames whose latency the browser reads: 20 s at 15 fps.
+const LATENCY_FRAMES: usize = 300;
+
+/// `avatar run` of the demo meeting, its camera at 15 fps stamping the wall clock into each
+/// frame, watched by chromium (`tests/browser/latency.py`); the CPU of the run's threads over
+/// the time the browser reads, by what they belong to.
+fn watched() -> Result<String, String> {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Station watched in chromium (headless, loopback), the demo meeting at 15 fps, {LATENCY_FRAMES} frames:"
+    );
+    if !Path::new("/usr/bin/chromium").exists() {
+        let _ = writeln!(
+            s,
+            "  not measured: no /usr/bin/chromium (scripts/setup.sh installs it)"
+        );
+        return Ok(s);
+    }
+    let text = std::fs::read_to_string(root.join("pipelines/meeting.toml"))
+        .map_err(|e| format!("pipelines/meeting.toml: {e}"))?;
+    let camera = "kind = \"camera_capture\"\nrate_hz = 10\n[actor.camera.params]\n";
+    if !text.contains(camera) {
+        return Err("pipelines/meeting.toml's camera is no longer at 10 fps".into());
+    }
+    let pipeline =
+        std::env::temp_dir().join(format!("avatar-bench-remote-{}.toml", std::process::id()));
+    std::fs::write(
+        &pipeline,
+        text.replace(
+            camera,
+            "kind = \"camera_capture\"\nrate_hz = 15\n[actor.camera.params]\nstamp_wall_clock = true\n",
+        ),
+    )
+    .map_err(|e| e.to_string())?;
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let mut run = Command::new(exe)
+        .arg("run")
+        .arg(&pipeline)
+        .args(["--no-reload", "--duration", "120"])
+        .env("RUST_LOG", "avatar=warn")
+        .current_dir(root)
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .map_err(|e| format!("cannot start avatar run: {e}"))?;
+    let mut stderr = BufReader::new(run.stderr.take().expect("piped"));
+    let mut url = None;
+    let mut line = String::new();
+    while url.is_none() && stderr.read_line(&mut line).unwrap_or(0) > 0 {
+        url = line.trim().strip_prefix("remote: ").map(str::to_string);
+        line.clear();
+    }
+    let drain = std::thread::spawn(move || std::io::copy(&mut stderr, &mut std::io::sink()));
+    let measured = match url {
+        Some(url) => measure_watched(run.id(), &url, root),
+        None => Err("the run printed no remote: line".into()),
+    };
+    let _ = run.kill();
+    let _ = run.wait();
+    let _ = drain.join();
+    let _ = std::fs::remove_file(&pipeline);
+    let (mut latencies, cpu) = measured?;
+    let n = latencies.len();
+    let p95 = {
+        latencies.sort_by(f64::total_cmp);
+        latencies[n * 95 / 100]
+    };
+    let _ = writeln!(
+        s,
+        "  glass-to-glass (camera hand-off to the browser's display): median {:.0} ms, p95 {p95:.0} ms",
+        median(&mut latencies)
+    );
+    for (group, share) in cpu {
+        let _ = writeln!(s, "  CPU, {group}: {share:.1} % of one core");
+    }
+    Ok(s)
+}
+
+type CpuShares = Vec<(&'static str, f64)>;
+
+/// Runs the browser against `url`; the latencies it read and the CPU of process `pid`'s
+/// threads meanwhile.
+fn measure_watched(pid: u32, url: &str, root: &Path) -> Result<(Vec<f64>, CpuShares), String> {
+    let before = thread_ticks(pid);
+    let start = Instant::now();
+    let out = std::process::Command::new("python3")
+        .arg(root.join("tests/browser/latency.py"))
+        .arg(url)
+        .arg(LATENCY_FRAMES.to_string())
+        .output()
+        .map_err(|e| format!("cannot run python3: {e}"))?;
+    let wall = start.elapsed().as_secs_f64();
+    let after = thread_ticks(pid);
+    if !out.status.success() {
+        return Err(format!(
+            "the browser side failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let shown: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| format!("latency.py printed no JSON: {e}"))?;
+    let latencies: Vec<f64> = shown["latencies_ms"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|v| v.as_f64()).collect())
+        .unwrap_or_default();
+    if latencies.is_empty() {
+        return Err("the browser read no stamped frame".into());
+    }
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    let mut groups: Vec<(&'static str, f64)> = Vec::new();
+    for (tid, (name, ticks)) in &after {
+        let used = ticks - before.get(tid).map_or(0, |(_, t)| *t);
+        let group = thread_group(name);
+        match groups.iter_mut().find(|(g, _)| *g == group) {
+            Some((_, total)) => *total += used as f64,
+            None => groups.push((group, used as f64)),
+        }
+    }
+    let mut shares: CpuShares = groups
+        .into_iter()
+        .map(|(g, ticks)| (g, ticks / hz / wall * 100.0))
+        .collect();
+    let pipeline: f64 = shares
+        .iter()
+        .filter(|(g, _)| *g != SIMULATOR)
+        .map(|(_, v)| v)
+        .sum();
+    shares.sort_by(|a, b| a.0.cmp(b.0));
+    shares.push((
+        "the whole pipeline with the station (all but the simulator)",
+        pipeline,
+    ));
+    Ok((latencies, shares))
+}
+
+const SIMULATOR: &str = "the simulated room, camera and base";
+
+/// What a thread of a simulated run belongs to, by the name it was given.
+fn thread_group(name: &str) -> &'static str {
+    if name == "avatar:remote" || name.starts_with("remote-") || name.starts_with("actix-server") {
+        "the station (its actor, HTTP and media threads)"
+    } else if name.ends_with("-sim") || name.starts_with("sim-") {
+        SIMULATOR
+    } else {
+        "the other actors and the runtime"
+    }
+}
+
+/// CPU ticks (user + system) of each thread of `pid`, by thread id, with its name.
+fn thread_ticks(pid: u32) -> std::collections::HashMap<u64, (String, u64)> {
+    let mut out = std::collections::HashMap::new();
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return out;
+    };
+    for task in tasks.flatten() {
+        let Ok(stat) = std::fs::read_to_string(task.path().join("stat")) else {
+            continue;
+        };
+        // "tid (name) state ...": the name may hold spaces, so split after its last ')'.
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        let name = stat[open + 1..close].to_string();
+        let fields: Vec<&str> = stat[close + 2..].split(' ').collect();
+        // utime and stime are fields 14 and 15 of stat, 12 and 13 after the name and state.
+        let ticks = fields
+            .get(11)
+            .and_then(|u| u.parse::<u64>().ok())
+            .unwrap_or(0)
+            + fields
+                .get(12)
+                .and_then(|s| s.parse::<u64>().ok())
+                .unwrap_or(0);
+        if let Ok(tid) = stat[..open].trim().parse::<u64>() {
+            out.insert(tid, (name, ticks));
+        }
+    }
+    out
 }
 
 const FS: u32 = 16_000;
