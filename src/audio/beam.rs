@@ -1,37 +1,73 @@
-//! A delay-and-sum beamformer: the array's channels aligned on a direction and averaged, so the
-//! remote attendee hears the person the robot attends above the room (docs/design.md section 10).
+//! The beam the remote attendee hears (docs/design.md section 10): the array's channels
+//! combined toward one direction so the person the robot attends stands out from the room.
 //!
-//! Each channel goes through a windowed-sinc fractional delay: the mics of the ReSpeaker array
-//! are under two samples apart at 16 kHz for any direction, so whole-sample delays would steer
-//! nowhere. The filters keep their history across frames, so frames join without clicks; a new
-//! direction only swaps the taps.
+//! A superdirective beam (MVDR against a diffuse noise field), in the short-time frequency
+//! domain: the ReSpeaker's mics are 8 cm across, so a delay-and-sum beam is nearly
+//! omnidirectional below 2 kHz, where speech and room noise have most of their power (a
+//! fraction of a dB over one mic in simulated rooms, `avatar bench remote`). Per frequency the
+//! weights pass the steered direction unchanged and minimise what a diffuse field (sound from
+//! every direction at once, as reverberation and room noise are) leaves, with diagonal loading
+//! so the mics' own noise is not blown up at low frequencies. Frames of 32 ms overlap by half
+//! under a square-root Hann window at both ends, which sums back exactly; the beam delays the
+//! sound by one frame.
 
 use crate::angles::wrap_delta;
 use crate::audio::geometry::{ArrayGeometry, SPEED_OF_SOUND, unit};
 use ndarray::Array2;
+use realfft::num_complex::Complex;
+use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 use std::f64::consts::PI;
+use std::sync::Arc;
 
-/// Taps of each channel's delay filter: a group delay of half that, 1 ms at 16 kHz.
-const TAPS: usize = 33;
-/// Steering moves less than this are not worth new taps.
+/// Samples per frame at 16 kHz: 32 ms.
+const FRAME: usize = 512;
+const HOP: usize = FRAME / 2;
+/// Added to the diffuse field's coherence on the diagonal: how much of the mics' own
+/// (uncorrelated) noise the weights must also keep down.
+const LOADING: f64 = 0.01;
+/// Steering moves less than this are not worth new weights.
 const RESTEER_DEG: f64 = 1.0;
 
 pub struct Beamformer {
     geometry: ArrayGeometry,
-    /// Per channel: taps, newest sample last.
-    taps: Vec<[f32; TAPS]>,
-    /// Per channel: the last `TAPS - 1` samples, then room for a frame.
-    history: Vec<Vec<f32>>,
+    forward: Arc<dyn RealToComplex<f32>>,
+    inverse: Arc<dyn ComplexToReal<f32>>,
+    window: Vec<f32>,
+    /// Per bin, per mic: the weights, conjugated, scaled for the inverse transform.
+    weights: Vec<Vec<Complex<f32>>>,
+    /// Per channel: samples not yet past a whole hop.
+    pending: Vec<Vec<f32>>,
+    /// The second half of the last frame out, to add to the next.
+    overlap: Vec<f32>,
     steered: Option<(f64, u32)>,
+    /// Scratch for one frame's transforms.
+    time: Vec<f32>,
+    spectrum: Vec<Complex<f32>>,
+    sum: Vec<Complex<f32>>,
 }
 
 impl Beamformer {
     pub fn new(geometry: ArrayGeometry) -> Self {
         let n = geometry.mics.len();
+        let mut planner = RealFftPlanner::<f32>::new();
+        let forward = planner.plan_fft_forward(FRAME);
+        let inverse = planner.plan_fft_inverse(FRAME);
+        let spectrum = forward.make_output_vec();
+        let window = (0..FRAME)
+            .map(|i| (PI * i as f64 / FRAME as f64).sin() as f32)
+            .collect();
         Beamformer {
             geometry,
-            taps: vec![[0.0; TAPS]; n],
-            history: vec![vec![0.0; TAPS - 1]; n],
+            sum: spectrum.clone(),
+            spectrum,
+            time: vec![0.0; FRAME],
+            forward,
+            inverse,
+            window,
+            weights: Vec::new(),
+            // A hop's worth of silence ahead, so every frame out is whole from the start.
+            pending: vec![vec![0.0; FRAME - HOP]; n],
+            overlap: vec![0.0; HOP],
             steered: None,
         }
     }
@@ -45,33 +81,53 @@ impl Beamformer {
         if close {
             return;
         }
+        let mics = &self.geometry.mics;
         let toward = unit(azimuth_deg, 0.0);
-        let n = self.geometry.mics.len() as f64;
-        let centre = (TAPS / 2) as f64;
-        for (taps, mic) in self.taps.iter_mut().zip(&self.geometry.mics) {
-            // A mic further along `toward` hears the wave earlier by its projection / c: it
-            // waits that much longer to line up with the others.
-            let lead_s: f64 = (0..3).map(|k| mic[k] * toward[k]).sum::<f64>() / SPEED_OF_SOUND;
-            let delay = centre + lead_s * sample_rate as f64;
-            let mut h = [0.0f32; TAPS];
-            for (k, tap) in h.iter_mut().enumerate() {
-                let x = k as f64 - delay;
-                let sinc = if x.abs() < 1e-9 {
-                    1.0
-                } else {
-                    (PI * x).sin() / (PI * x)
-                };
-                let hann = 0.5 - 0.5 * (2.0 * PI * k as f64 / (TAPS - 1) as f64).cos();
-                *tap = (sinc * hann / n) as f32;
-            }
-            // Kept in history order (newest sample last), so filtering is a plain dot product.
-            h.reverse();
-            *taps = h;
-        }
+        // A mic further along `toward` hears the wave earlier by its projection / c.
+        let lead_s: Vec<f64> = mics
+            .iter()
+            .map(|m| (0..3).map(|k| m[k] * toward[k]).sum::<f64>() / SPEED_OF_SOUND)
+            .collect();
+        let bins = FRAME / 2 + 1;
+        self.weights = (0..bins)
+            .map(|k| {
+                let omega = 2.0 * PI * k as f64 * sample_rate as f64 / FRAME as f64;
+                let steering: Vec<Complex<f64>> = lead_s
+                    .iter()
+                    .map(|&lead| Complex::from_polar(1.0, omega * lead))
+                    .collect();
+                let coherence: Vec<Vec<f64>> = mics
+                    .iter()
+                    .enumerate()
+                    .map(|(i, a)| {
+                        mics.iter()
+                            .enumerate()
+                            .map(|(j, b)| {
+                                let x =
+                                    omega * crate::audio::geometry::distance(a, b) / SPEED_OF_SOUND;
+                                let sinc = if x.abs() < 1e-9 { 1.0 } else { x.sin() / x };
+                                sinc + if i == j { LOADING } else { 0.0 }
+                            })
+                            .collect()
+                    })
+                    .collect();
+                let g = solve(coherence, steering.clone());
+                let norm: Complex<f64> = steering.iter().zip(&g).map(|(d, x)| d.conj() * x).sum();
+                // Output = w^H x with w = g / (d^H g): kept conjugated, with the inverse
+                // transform's 1/N folded in.
+                g.iter()
+                    .map(|x| {
+                        let w = x / norm;
+                        Complex::new(w.re as f32, -w.im as f32) / FRAME as f32
+                    })
+                    .collect()
+            })
+            .collect();
         self.steered = Some((azimuth_deg, sample_rate));
     }
 
-    /// One frame of `channels x samples` audio to one channel steered at `azimuth_deg`.
+    /// One frame of `channels x samples` audio to one channel steered at `azimuth_deg`; what
+    /// comes back is the beam's output so far (whole hops), one frame behind the input.
     pub fn process(
         &mut self,
         samples: &Array2<f32>,
@@ -86,78 +142,170 @@ impl Beamformer {
             ));
         }
         self.steer(azimuth_deg, sample_rate);
-        let mut out = vec![0.0f32; samples.ncols()];
-        for ((row, taps), buf) in samples
-            .rows()
-            .into_iter()
-            .zip(&self.taps)
-            .zip(&mut self.history)
-        {
-            buf.extend(row.iter());
-            for (y, window) in out.iter_mut().zip(buf.windows(TAPS)) {
-                *y += window.iter().zip(taps).map(|(h, t)| h * t).sum::<f32>();
+        for (pending, row) in self.pending.iter_mut().zip(samples.rows()) {
+            pending.extend(row.iter());
+        }
+        let mut out = Vec::new();
+        while self.pending[0].len() >= FRAME {
+            self.sum
+                .iter_mut()
+                .for_each(|s| *s = Complex::new(0.0, 0.0));
+            for (m, pending) in self.pending.iter_mut().enumerate() {
+                for ((t, x), w) in self
+                    .time
+                    .iter_mut()
+                    .zip(&pending[..FRAME])
+                    .zip(&self.window)
+                {
+                    *t = x * w;
+                }
+                self.forward
+                    .process(&mut self.time, &mut self.spectrum)
+                    .map_err(|e| e.to_string())?;
+                for ((s, x), w) in self.sum.iter_mut().zip(&self.spectrum).zip(&self.weights) {
+                    *s += w[m] * x;
+                }
+                pending.drain(..HOP);
             }
-            buf.drain(..buf.len() - (TAPS - 1));
+            // A real signal's spectrum has no imaginary part at 0 Hz and at half the rate.
+            self.sum[0].im = 0.0;
+            self.sum[FRAME / 2].im = 0.0;
+            self.inverse
+                .process(&mut self.sum, &mut self.time)
+                .map_err(|e| e.to_string())?;
+            for (t, w) in self.time.iter_mut().zip(&self.window) {
+                *t *= w;
+            }
+            out.extend(
+                self.overlap
+                    .iter()
+                    .zip(&self.time[..HOP])
+                    .map(|(a, b)| a + b),
+            );
+            self.overlap.copy_from_slice(&self.time[HOP..]);
         }
         Ok(out)
     }
+}
+
+/// Solves `a x = b` for a small real matrix and a complex right side (Gaussian elimination
+/// with partial pivoting): four mics make a 4x4 system, not worth a linear algebra crate.
+fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<Complex<f64>>) -> Vec<Complex<f64>> {
+    let n = b.len();
+    for col in 0..n {
+        let pivot = (col..n)
+            .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
+            .expect("rows remain");
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        let (upper, lower) = a.split_at_mut(col + 1);
+        let top = &upper[col];
+        for (offset, row) in lower.iter_mut().enumerate() {
+            let f = row[col] / top[col];
+            for (x, t) in row[col..].iter_mut().zip(&top[col..]) {
+                *x -= f * t;
+            }
+            let above = b[col];
+            b[col + 1 + offset] -= above * f;
+        }
+    }
+    let mut x = vec![Complex::new(0.0, 0.0); n];
+    for row in (0..n).rev() {
+        let known: Complex<f64> = (row + 1..n).map(|k| x[k] * a[row][k]).sum();
+        x[row] = (b[row] - known) / a[row][row];
+    }
+    x
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::audio::testing::{far_field_noise, white_noise};
+    use crate::sim::room::Room;
 
     const FS: u32 = 16_000;
     const N: usize = 16_000;
 
     fn power(x: &[f32]) -> f64 {
-        // The filters' first taps' worth of output is their start-up.
-        let x = &x[TAPS..];
+        // The first frame out is the beam's start-up.
+        let x = &x[FRAME..];
         x.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / x.len() as f64
     }
 
+    fn geometry() -> ArrayGeometry {
+        ArrayGeometry::preset("respeaker4").unwrap()
+    }
+
     fn beam(channels: &[Vec<f32>], azimuth_deg: f64) -> Vec<f32> {
-        let geometry = ArrayGeometry::preset("respeaker4").unwrap();
         let samples = Array2::from_shape_fn((channels.len(), N), |(m, i)| channels[m][i]);
-        let mut b = Beamformer::new(geometry);
-        // In two frames, as the actor hands them over, to include the seam.
-        let (first, second) = samples.view().split_at(ndarray::Axis(1), N / 3);
-        let mut out = b.process(&first.to_owned(), FS, azimuth_deg).unwrap();
-        out.extend(b.process(&second.to_owned(), FS, azimuth_deg).unwrap());
+        let mut b = Beamformer::new(geometry());
+        // In frames of 20 ms, as the actor hands them over: the seams must not show.
+        let mut out = Vec::new();
+        for block in samples.axis_chunks_iter(ndarray::Axis(1), 320) {
+            out.extend(b.process(&block.to_owned(), FS, azimuth_deg).unwrap());
+        }
         out
     }
 
-    /// Ground truth from outside the filter: the wave is delayed exactly in the frequency domain
-    /// (`far_field_noise`), the sensor noise is independent per mic, so four mics can at best
-    /// gain 10 log10(4) = 6.0 dB.
+    fn db(x: f64) -> f64 {
+        10.0 * x.log10()
+    }
+
+    /// Ground truth from outside the beam: the wave is delayed exactly in the frequency domain
+    /// (`far_field_noise`) from the source signal as the array's centre would hear it, and the
+    /// beam must give that signal back, a frame late.
     #[test]
-    fn a_beam_on_the_talker_gains_on_sensor_noise_what_four_mics_can() {
-        let geometry = ArrayGeometry::preset("respeaker4").unwrap();
-        let talker = far_field_noise(&geometry, 60.0, 0.0, FS, N, 7);
+    fn the_steered_direction_passes_unchanged_a_frame_late() {
+        let talker = far_field_noise(&geometry(), 60.0, 0.0, FS, N, 7);
+        let source = white_noise(N, 7);
+        let out = beam(&talker, 60.0);
+        let delay = FRAME - HOP;
+        let range = FRAME..N - FRAME;
+        let err: f64 = range
+            .clone()
+            .map(|i| ((out[i] - source[i - delay]) as f64).powi(2))
+            .sum();
+        let sig: f64 = range.map(|i| (source[i - delay] as f64).powi(2)).sum();
+        assert!(
+            db(sig / err) > 20.0,
+            "reconstruction SNR {:.1} dB",
+            db(sig / err)
+        );
+    }
+
+    /// The room's diffuse noise comes from the simulator's own model (plane waves from every
+    /// direction), not from the coherence the beam assumes.
+    #[test]
+    fn a_beam_on_the_talker_gains_on_diffuse_room_noise() {
+        let g = geometry();
+        let talker = far_field_noise(&g, 60.0, 0.0, FS, N, 9);
+        let room = Room::new([5.0, 4.0, 2.8], 0.5, FS);
+        let noise = room.diffuse_noise(N, &g.mics, 3);
+        let one = power(&talker[0]) / power(&noise[0]);
+        let gain = db(power(&beam(&talker, 60.0)) / power(&beam(&noise, 60.0)) / one);
+        assert!(gain > 3.0, "gain {gain:.2} dB");
+    }
+
+    #[test]
+    fn the_mics_own_noise_is_not_blown_up() {
+        let talker = far_field_noise(&geometry(), 60.0, 0.0, FS, N, 7);
         let noise: Vec<Vec<f32>> = (0..4).map(|m| white_noise(N, 100 + m)).collect();
-        let one_mic_snr = power(&talker[0]) / power(&noise[0]);
-        let beam_snr = power(&beam(&talker, 60.0)) / power(&beam(&noise, 60.0));
-        let gain_db = 10.0 * (beam_snr / one_mic_snr).log10();
-        assert!((5.0..=6.5).contains(&gain_db), "gain {gain_db:.2} dB");
+        let one = power(&talker[0]) / power(&noise[0]);
+        let gain = db(power(&beam(&talker, 60.0)) / power(&beam(&noise, 60.0)) / one);
+        assert!(gain > -3.0, "white noise gain {gain:.2} dB");
     }
 
     #[test]
     fn a_beam_keeps_the_talker_it_points_at_and_loses_one_behind_it() {
-        let geometry = ArrayGeometry::preset("respeaker4").unwrap();
-        let talker = far_field_noise(&geometry, 60.0, 0.0, FS, N, 9);
-        let on = power(&beam(&talker, 60.0)) / power(&talker[0]);
-        let off = power(&beam(&talker, 240.0)) / power(&talker[0]);
-        assert!(10.0 * on.log10() > -1.0, "on the talker: {on:.3}");
-        assert!(
-            10.0 * (on / off).log10() > 2.0,
-            "on {on:.3}, behind {off:.3}"
-        );
+        let talker = far_field_noise(&geometry(), 60.0, 0.0, FS, N, 9);
+        let on = power(&beam(&talker, 60.0));
+        let off = power(&beam(&talker, 240.0));
+        assert!(db(on / off) > 3.0, "on {on:.4}, behind {off:.4}");
     }
 
     #[test]
     fn audio_with_another_number_of_channels_is_refused() {
-        let mut b = Beamformer::new(ArrayGeometry::preset("respeaker4").unwrap());
+        let mut b = Beamformer::new(geometry());
         assert!(b.process(&Array2::zeros((2, 10)), FS, 0.0).is_err());
     }
 }

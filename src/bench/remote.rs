@@ -266,7 +266,7 @@ fn sound(g: &ArrayGeometry) -> Result<String, String> {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "Station sound: delay-and-sum beam toward the talker (4 mics), Opus 32 kbit/s, 20 ms packets"
+        "Station sound: superdirective beam toward the talker (4 mics, MVDR against a diffuse field), Opus 32 kbit/s, 20 ms packets"
     );
     // 10 s of the fixture voices one after another.
     let clip: Vec<f32> = speech
