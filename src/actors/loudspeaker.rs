@@ -146,7 +146,7 @@ impl Behavior for Loudspeaker {
         if let Some(writer) = &mut self.record {
             for &s in samples.iter() {
                 writer
-                    .write_sample((s.clamp(-1.0, 1.0) * 32767.0) as i16)
+                    .write_sample(to_i16(s))
                     .map_err(|e| format!("cannot record what the loudspeaker played: {e}"))?;
             }
         }
@@ -164,6 +164,11 @@ impl Behavior for Loudspeaker {
             tracing::error!("the loudspeaker's recording is incomplete: {e}");
         }
     }
+}
+
+/// A sample as the device and the WAV take it: 16 bits, clipped.
+fn to_i16(s: f32) -> i16 {
+    (s.clamp(-1.0, 1.0) * 32767.0) as i16
 }
 
 fn spawn_alsa(device: &str, sample_rate: u32) -> Result<Device, String> {
@@ -196,7 +201,7 @@ fn spawn_alsa(device: &str, sample_rate: u32) -> Result<Device, String> {
             let mut raw = Vec::new();
             while let Ok(chunk) = rx.recv() {
                 raw.clear();
-                raw.extend(chunk.iter().map(|s| (s.clamp(-1.0, 1.0) * 32767.0) as i16));
+                raw.extend(chunk.iter().copied().map(to_i16));
                 let written = pcm.io_i16().and_then(|io| io.writei(&raw));
                 if let Err(e) = written {
                     // An underrun after silence: start the stream again and go on.

@@ -28,7 +28,7 @@ use crate::station::http::{IceServer, ServeConfig, Served, StationLink, serve};
 use crate::station::media::{Peers, VideoEncoder, VoiceSink};
 use crate::station::tls::{CertSource, server_config};
 use crate::station::view::{RoomView, Snapshot};
-use crate::station::voice::VoiceEncoder;
+use crate::station::voice::{VoiceEncoder, opus_rate};
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -207,11 +207,8 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     }
     let geometry = parse_geometry(p);
     let speaker_rate_hz: u32 = p.or("speaker_rate_hz", 16_000);
-    if ![8000, 12000, 16000, 24000, 48000].contains(&speaker_rate_hz) {
-        p.reject(
-            "speaker_rate_hz",
-            "expected a rate Opus decodes to: 8000, 12000, 16000, 24000 or 48000",
-        );
+    if let Err(why) = opus_rate(speaker_rate_hz) {
+        p.reject("speaker_rate_hz", why);
     }
     let ice_servers: Vec<IceServer> = p.or("ice_servers", Vec::new());
     if let Some(bad) = ice_servers.iter().flat_map(|s| &s.urls).find(|u| {

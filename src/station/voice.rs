@@ -24,7 +24,8 @@ pub struct VoicePacket {
     pub data: Arc<[u8]>,
 }
 
-fn opus_rate(sample_rate: u32) -> Result<u32, String> {
+/// `sample_rate` if Opus takes it, else why not.
+pub fn opus_rate(sample_rate: u32) -> Result<u32, String> {
     match sample_rate {
         8000 | 12000 | 16000 | 24000 | 48000 => Ok(sample_rate),
         _ => Err(format!(
