@@ -11,7 +11,7 @@ use crate::messages::Message;
 use crate::pipeline::schema::OverflowPolicy;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock, RwLock};
 use std::time::Duration;
 
 /// How a blocked sender re-checks whether the run is shutting down.
@@ -91,8 +91,12 @@ pub struct Edge {
     pub counters: EdgeCounters,
     consumer: Arc<Mailbox>,
     shutdown: Arc<AtomicBool>,
-    /// Replaced by a rewired edge: a sender still waiting here gives up.
-    retired: AtomicBool,
+    /// Held shared by each attempt to queue, exclusively by a rewire: the queue is never moved
+    /// out while a message is on its way in, so nothing lands in a retired edge unseen.
+    rewire_gate: RwLock<()>,
+    /// Set when a reload retires this edge: the edge that replaced it, where later pushes go, or
+    /// none when the edge was removed and later pushes are dropped.
+    successor: OnceLock<Option<Arc<Edge>>>,
 }
 
 impl Edge {
@@ -113,7 +117,8 @@ impl Edge {
             counters: EdgeCounters::default(),
             consumer,
             shutdown,
-            retired: AtomicBool::new(false),
+            rewire_gate: RwLock::new(()),
+            successor: OnceLock::new(),
         }
     }
 
@@ -129,22 +134,41 @@ impl Edge {
         self.push_under(self.policy, msg, cancel)
     }
 
-    /// Queues a message under `policy` (the edge's own, or one that never waits).
+    /// Queues a message under `policy` (the edge's own, or one that never waits); a message
+    /// arriving after a rewire goes on to the replacing edge under that edge's policy.
     fn push_under(&self, policy: OverflowPolicy, msg: Message, cancel: &AtomicBool) -> bool {
-        self.counters.pushed.fetch_add(1, Ordering::Relaxed);
-        let kept = match policy {
-            OverflowPolicy::DropNewest => match self.tx.try_send(msg) {
+        let queued = match policy {
+            OverflowPolicy::DropNewest => self.gated(msg, |m| match self.tx.try_send(m) {
                 Ok(()) => true,
                 Err(_) => self.count_drop(),
-            },
-            OverflowPolicy::DropOldest => self.push_evicting(msg),
+            }),
+            OverflowPolicy::DropOldest => self.gated(msg, |m| self.push_evicting(m)),
             OverflowPolicy::Block => self.push_blocking(msg, cancel),
         };
-        self.counters
-            .peak_len
-            .fetch_max(self.rx.len(), Ordering::Relaxed);
-        self.consumer.wake();
-        kept
+        match queued {
+            Ok(kept) => {
+                self.counters.pushed.fetch_add(1, Ordering::Relaxed);
+                self.counters
+                    .peak_len
+                    .fetch_max(self.rx.len(), Ordering::Relaxed);
+                self.consumer.wake();
+                kept
+            }
+            Err(msg) => match self.successor.get() {
+                Some(Some(next)) => next.push_cancellable(msg, cancel),
+                _ => self.count_drop(),
+            },
+        }
+    }
+
+    /// Runs one attempt to queue under the rewire gate; gives the message back if this edge has
+    /// been retired.
+    fn gated<R>(&self, msg: Message, queue: impl FnOnce(Message) -> R) -> Result<R, Message> {
+        let _gate = self.rewire_gate.read().unwrap_or_else(|e| e.into_inner());
+        match self.successor.get() {
+            Some(_) => Err(msg),
+            None => Ok(queue(msg)),
+        }
     }
 
     fn push_evicting(&self, mut msg: Message) -> bool {
@@ -163,21 +187,22 @@ impl Edge {
         }
     }
 
-    fn push_blocking(&self, mut msg: Message, cancel: &AtomicBool) -> bool {
+    /// Waits for room in slices of [`BLOCK_POLL`], leaving the rewire gate between them so a
+    /// rewire can retire this edge while the sender waits.
+    fn push_blocking(&self, mut msg: Message, cancel: &AtomicBool) -> Result<bool, Message> {
         loop {
-            match self.tx.send_timeout(msg, BLOCK_POLL) {
-                Ok(()) => return true,
+            match self.gated(msg, |m| self.tx.send_timeout(m, BLOCK_POLL))? {
+                Ok(()) => return Ok(true),
                 Err(e)
                     if e.is_timeout()
                         && !self.shutdown.load(Ordering::Acquire)
-                        && !self.retired.load(Ordering::Acquire)
                         && !cancel.load(Ordering::Acquire) =>
                 {
                     // Wake again in case the consumer restarted while we waited.
                     self.consumer.wake();
                     msg = e.into_inner();
                 }
-                Err(_) => return self.count_drop(),
+                Err(_) => return Ok(self.count_drop()),
             }
         }
     }
@@ -203,12 +228,13 @@ impl Edge {
         self.counters.dropped.load(Ordering::Relaxed)
     }
 
-    /// Moves what is queued here into `to` (a rewired replacement), oldest first, and retires
-    /// this edge. Never waits: the controller rewires while the consumer may be stopped, so
-    /// nobody would make room. What does not fit a smaller `block` edge is dropped, newest
-    /// first, and counted; a sender still blocked here gives up, its message counted as dropped.
-    pub fn transfer_into(&self, to: &Edge) {
-        self.retired.store(true, Ordering::Release);
+    /// Retires this edge in favour of `to` (a rewired replacement) and moves what is queued here
+    /// into it, oldest first. Never waits: the controller rewires while the consumer may be
+    /// stopped, so nobody would make room. What does not fit a smaller `block` edge is dropped,
+    /// newest first, and counted there; a sender still waiting here, and any later push, goes on
+    /// to `to` under its policy.
+    pub fn transfer_into(&self, to: &Arc<Edge>) {
+        self.retire(Some(to.clone()));
         let policy = match to.policy {
             OverflowPolicy::Block => OverflowPolicy::DropNewest,
             other => other,
@@ -217,6 +243,18 @@ impl Edge {
         while let Some(m) = self.try_pop() {
             to.push_under(policy, m, &never);
         }
+    }
+
+    /// Retires an edge that a reload removed: a sender waiting here, and any later push, drops
+    /// its message and counts it.
+    pub fn remove(&self) {
+        self.retire(None);
+    }
+
+    fn retire(&self, successor: Option<Arc<Edge>>) {
+        let _gate = self.rewire_gate.write().unwrap_or_else(|e| e.into_inner());
+        // The runtime forgets a retired edge, so it is never retired twice.
+        let _ = self.successor.set(successor);
     }
 }
 
@@ -299,17 +337,69 @@ mod tests {
             old.push(heading(t as f64));
         }
         // Nobody drains the new edge (its consumer is stopped): the move must not wait.
-        let shrunk = Edge::new(
+        let shrunk = Arc::new(Edge::new(
             "a.x -> b.y".into(),
             1,
             OverflowPolicy::Block,
             Arc::new(Mailbox::default()),
             Arc::new(AtomicBool::new(false)),
-        );
+        ));
         old.transfer_into(&shrunk);
         assert_eq!(drain_times(&shrunk), vec![0.0]);
         assert_eq!(shrunk.dropped(), 2);
         assert!(old.is_empty());
+    }
+
+    /// A full `block` edge and a producer thread pushing `times` into it; the producer waits,
+    /// since nobody drains the edge.
+    fn full_edge_and_waiting_producer(
+        times: std::ops::Range<u32>,
+    ) -> (Arc<Edge>, std::thread::JoinHandle<Vec<bool>>) {
+        let old = Arc::new(edge(OverflowPolicy::Block));
+        for t in 0..3 {
+            old.push(heading(t as f64));
+        }
+        let producer = {
+            let old = old.clone();
+            std::thread::spawn(move || times.map(|t| old.push(heading(t as f64))).collect())
+        };
+        // Whether or not the producer is already waiting when the test goes on, the outcome
+        // asserted is the same; the pause only makes the waiting case the usual one.
+        std::thread::sleep(Duration::from_millis(50));
+        (old, producer)
+    }
+
+    #[test]
+    fn a_sender_waiting_on_a_rewired_edge_goes_on_to_the_replacement() {
+        let (old, producer) = full_edge_and_waiting_producer(3..5);
+        let shrunk = Arc::new(Edge::new(
+            "a.x -> b.y".into(),
+            1,
+            OverflowPolicy::Block,
+            Arc::new(Mailbox::default()),
+            Arc::new(AtomicBool::new(false)),
+        ));
+        old.transfer_into(&shrunk);
+        let mut got = Vec::new();
+        while got.len() < 3 {
+            match shrunk.try_pop() {
+                Some(m) => got.push(m.t()),
+                None => std::thread::yield_now(),
+            }
+        }
+        assert_eq!(producer.join().unwrap(), vec![true, true]);
+        assert_eq!(got, vec![0.0, 3.0, 4.0], "the waiting message was not lost");
+        assert_eq!(shrunk.dropped(), 2, "only what did not fit the move");
+        assert_eq!(old.dropped(), 0);
+        assert!(old.is_empty());
+    }
+
+    #[test]
+    fn a_sender_waiting_on_a_removed_edge_gives_up_and_counts_the_drop() {
+        let (old, producer) = full_edge_and_waiting_producer(3..4);
+        old.remove();
+        assert_eq!(producer.join().unwrap(), vec![false]);
+        assert_eq!(old.dropped(), 1);
     }
 
     #[test]

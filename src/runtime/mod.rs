@@ -239,6 +239,9 @@ impl Runtime {
             };
             self.edges.insert(key, edge);
         }
+        for gone in old.values() {
+            gone.remove();
+        }
         for r in &self.actors {
             let inputs: Vec<Arc<Edge>> = specs
                 .iter()
