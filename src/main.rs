@@ -196,6 +196,9 @@ enum BenchWhat {
     /// The remote station's video: H.264 encoding time per 640x480 frame, its share of a
     /// core, the bitrate reached.
     Remote,
+    /// The robot's own loudspeaker in simulated meetings: the remote attendee talking alone and
+    /// over a local talker, through the meeting pipeline; echo cancellation's CPU.
+    Loudspeaker,
     /// Vision: detection time per frame (YuNet, Haar), detection on the fixture photos, and
     /// speaking-face identification per 1-s window in simulated meetings and composites.
     Vision,
@@ -609,6 +612,7 @@ fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> 
         BenchWhat::Base => ("base", avatar::bench::base::run()),
         BenchWhat::Vision => ("vision", avatar::bench::vision::run()),
         BenchWhat::Remote => ("remote", avatar::bench::remote::run()),
+        BenchWhat::Loudspeaker => ("loudspeaker", avatar::bench::loudspeaker::run()),
         BenchWhat::Eval {
             count,
             paper_count,

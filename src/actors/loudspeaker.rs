@@ -1,6 +1,6 @@
 //! Loudspeaker: plays the remote attendee's voice on the robot (docs/design.md section 10), on
-//! an ALSA device, and/or records what it played to a WAV file (`record`), which is how a
-//! simulated run keeps what its loudspeaker said.
+//! an ALSA device or the simulated room's loudspeaker (`sink = "sim"`, which the robot's own
+//! microphones then hear), and/or records what it played to a WAV file (`record`).
 //!
 //! The ALSA writes block, so they happen in a thread of their own behind a bounded queue of
 //! half a second: a stalled device drops the attendee's oldest words (counted and reported
@@ -10,9 +10,12 @@
 use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind, PlaybackAudio};
 use crate::pipeline::params::Params;
-use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
+use crate::pipeline::spec::{
+    ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec, SimulatedDevice,
+};
 use crate::runtime::ActorKind;
 use crate::runtime::behavior::{Behavior, Outbox, StartContext};
+use crate::runtime::devices::ProvidedSpeaker;
 use serde::Deserialize;
 use std::io::BufWriter;
 use std::path::PathBuf;
@@ -22,7 +25,7 @@ use std::thread::JoinHandle;
 pub const KIND: ActorKind = ActorKind {
     spec: KindSpec {
         name: "loudspeaker",
-        summary: "plays the remote attendee's voice on ALSA, and/or records it to a WAV file",
+        summary: "plays the remote attendee's voice on ALSA or in the simulated room, and/or records it to a WAV file",
         inputs: &[PortSpec {
             name: "audio",
             kind: MessageKind::Playback,
@@ -42,22 +45,35 @@ const PLAY_QUEUE: usize = 25;
 #[serde(rename_all = "snake_case")]
 enum SinkKind {
     Alsa,
+    Sim,
+    None,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Sink {
+    /// An ALSA device.
+    Alsa(String),
+    /// The run's provided loudspeaker.
+    Provided,
+    /// None: record only.
     None,
 }
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct LoudspeakerConfig {
-    /// The ALSA device, or none (record only, as a simulation does).
-    pub alsa: Option<String>,
+    pub sink: Sink,
     pub sample_rate: u32,
     pub record: Option<PathBuf>,
 }
 
 fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
-    let sink = p.required::<SinkKind>("sink", "\"alsa\" or \"none\"")?;
-    let alsa = match sink {
-        SinkKind::Alsa => Some(p.or("device", "default".to_string())),
-        SinkKind::None => None,
+    let sink = match p.required::<SinkKind>("sink", "\"alsa\", \"sim\" or \"none\"")? {
+        SinkKind::Alsa => Sink::Alsa(p.or("device", "default".to_string())),
+        SinkKind::Sim => {
+            ctx.uses_simulated(SimulatedDevice::Capture);
+            Sink::Provided
+        }
+        SinkKind::None => Sink::None,
     };
     let record = p.optional::<String>("record").map(|f| ctx.resolve(&f));
     if let Some(dir) = record.as_ref().and_then(|f| f.parent())
@@ -67,7 +83,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         p.reject("record", format!("no such folder: {}", dir.display()));
     }
     Some(Arc::new(LoudspeakerConfig {
-        alsa,
+        sink,
         sample_rate: p.or("sample_rate", 16_000),
         record,
     }))
@@ -82,8 +98,12 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
     }))
 }
 
-/// The playback thread and the queue into it.
-type Device = (crossbeam_channel::Sender<Arc<[f32]>>, JoinHandle<()>);
+/// Where the sound goes.
+enum Device {
+    /// The playback thread and the queue into it.
+    Alsa(crossbeam_channel::Sender<Arc<[f32]>>, JoinHandle<()>),
+    Provided(Arc<dyn ProvidedSpeaker>),
+}
 
 pub struct Loudspeaker {
     config: LoudspeakerConfig,
@@ -94,10 +114,17 @@ pub struct Loudspeaker {
 }
 
 impl Behavior for Loudspeaker {
-    fn start(&mut self, _ctx: &mut StartContext<'_>) -> Result<(), String> {
-        if let Some(device) = &self.config.alsa {
-            self.device = Some(spawn_alsa(device, self.config.sample_rate)?);
-        }
+    fn start(&mut self, ctx: &mut StartContext<'_>) -> Result<(), String> {
+        self.device = match &self.config.sink {
+            Sink::Alsa(device) => Some(spawn_alsa(device, self.config.sample_rate)?),
+            Sink::Provided => Some(Device::Provided(
+                ctx.env()
+                    .devices("sink")
+                    .and_then(|d| d.loudspeaker())
+                    .map_err(|e| e.to_string())?,
+            )),
+            Sink::None => None,
+        };
         if let Some(path) = &self.config.record {
             let spec = hound::WavSpec {
                 channels: 1,
@@ -128,7 +155,10 @@ impl Behavior for Loudspeaker {
                 self.config.sample_rate, self.config.sample_rate
             ));
         }
-        if let Some((queue, _)) = &self.device
+        if let Some(Device::Provided(speaker)) = &self.device {
+            speaker.play(&samples, sample_rate)?;
+        }
+        if let Some(Device::Alsa(queue, _)) = &self.device
             && queue.try_send(samples.clone()).is_err()
         {
             self.dropped += 1;
@@ -154,7 +184,7 @@ impl Behavior for Loudspeaker {
     }
 
     fn stop(&mut self) {
-        if let Some((queue, thread)) = self.device.take() {
+        if let Some(Device::Alsa(queue, thread)) = self.device.take() {
             drop(queue);
             let _ = thread.join();
         }
@@ -214,5 +244,5 @@ fn spawn_alsa(device: &str, sample_rate: u32) -> Result<Device, String> {
             let _ = pcm.drain();
         })
         .map_err(|e| format!("cannot start the loudspeaker thread: {e}"))?;
-    Ok((tx, thread))
+    Ok(Device::Alsa(tx, thread))
 }

@@ -2,12 +2,15 @@
 //!
 //! A capture thread reads blocks of `sample_rate / rate_hz` frames, keeps the channels that are
 //! microphones (in array order), and hands [`AudioFrame`]s to the actor through a bounded source
-//! channel; the actor only forwards them. ALSA overruns are recovered, counted and reported as
+//! channel; the actor forwards them, with the echo of the robot's own loudspeaker taken out of
+//! each mic when the device gives what it played (`reference_channel`; `echo_filter_ms`, see
+//! [`EchoCanceller`]). ALSA overruns are recovered, counted and reported as
 //! `overrun` events, never fatal. Timestamps: a file's are sample counts; a live device's are
 //! sample counts too, anchored to the run clock by the first read (the clock at the end of the
 //! read, minus the block and the device's delay), so consecutive blocks abut exactly as the DOA
 //! needs; an overrun, or the two clocks drifting apart, anchors them again ([`SampleClock`]).
 
+use crate::audio::echo::EchoCanceller;
 use crate::messages::events::EventKind;
 use crate::messages::{AudioFrame, Message, MessageKind};
 use crate::pipeline::params::Params;
@@ -90,6 +93,8 @@ pub struct AlsaConfig {
     pub channels: u32,
     pub format: SampleFormat,
     pub mic_channels: Vec<usize>,
+    /// The channel that carries what the robot's loudspeaker played, if the device has one.
+    pub reference_channel: Option<usize>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -107,6 +112,8 @@ pub enum MicSource {
 #[derive(Clone, Debug, PartialEq)]
 pub struct MicConfig {
     pub source: MicSource,
+    /// How much echo of the robot's loudspeaker is cancelled, seconds; 0: none.
+    pub echo_filter_s: f64,
     pub block_s: f64,
     /// Capacity of the channel from the capture thread.
     pub queue: usize,
@@ -118,9 +125,9 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     let source = match source {
         SourceKind::Alsa => {
             let preset = p.or("array", ArrayPreset::Respeaker4Hat);
-            let (channels, format, mics) = match preset {
-                ArrayPreset::Respeaker4Hat => (4, SampleFormat::S32Le, vec![0, 1, 2, 3]),
-                ArrayPreset::RespeakerUsb => (6, SampleFormat::S16Le, vec![1, 2, 3, 4]),
+            let (channels, format, mics, reference) = match preset {
+                ArrayPreset::Respeaker4Hat => (4, SampleFormat::S32Le, vec![0, 1, 2, 3], None),
+                ArrayPreset::RespeakerUsb => (6, SampleFormat::S16Le, vec![1, 2, 3, 4], Some(5)),
             };
             let cfg = AlsaConfig {
                 device: p.or("device", "default".to_string()),
@@ -128,7 +135,17 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
                 channels: p.or("channels", channels),
                 format: p.or("format", format),
                 mic_channels: p.or("mic_channels", mics),
+                reference_channel: p.optional("reference_channel").or(reference),
             };
+            if cfg
+                .reference_channel
+                .is_some_and(|c| c >= cfg.channels as usize)
+            {
+                p.reject(
+                    "reference_channel",
+                    format!("expected a channel of the {}-channel stream", cfg.channels),
+                );
+            }
             if let Some(&c) = cfg
                 .mic_channels
                 .iter()
@@ -160,8 +177,13 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
             MicSource::Sim
         }
     };
+    let echo_filter_s = p.or::<f64>("echo_filter_ms", 64.0) / 1000.0;
+    if !(0.0..=0.5).contains(&echo_filter_s) {
+        p.reject("echo_filter_ms", "expected 0 (off) to 500 ms");
+    }
     Some(Arc::new(MicConfig {
         source,
+        echo_filter_s,
         block_s: 1.0 / ctx.rate_hz,
         queue: queue.max(1),
     }))
@@ -171,6 +193,7 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
     Ok(Box::new(MicCapture {
         config: spec.config::<MicConfig>().clone(),
         capture: None,
+        echo: None,
         overruns: Arc::new(AtomicU64::new(0)),
         overruns_reported: 0,
     }))
@@ -179,6 +202,8 @@ fn build(spec: &ActorSpec) -> Result<Box<dyn Behavior>, String> {
 pub struct MicCapture {
     config: MicConfig,
     capture: Option<CaptureThread>,
+    /// Made at the first block that carries what the loudspeaker played.
+    echo: Option<EchoCanceller>,
     overruns: Arc<AtomicU64>,
     overruns_reported: u64,
 }
@@ -233,8 +258,16 @@ impl Behavior for MicCapture {
 
     fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
         let t = msg.t();
-        if let Message::Audio(_) = msg {
-            out.send(msg);
+        if let Message::Audio(mut a) = msg {
+            if let Some(reference) = a.reference.clone()
+                && self.config.echo_filter_s > 0.0
+            {
+                let echo = self.echo.get_or_insert_with(|| {
+                    EchoCanceller::new(self.config.echo_filter_s, a.sample_rate, a.samples.nrows())
+                });
+                echo.process(Arc::make_mut(&mut a.samples), &reference)?;
+            }
+            out.send(Message::Audio(a));
         }
         let overruns = self.overruns.load(Ordering::Relaxed);
         if overruns > self.overruns_reported {
@@ -357,6 +390,7 @@ fn spawn_wav(
                     t,
                     sample_rate: rate,
                     samples: Arc::new(block),
+                    reference: None,
                 }));
             }
         })
@@ -493,6 +527,14 @@ fn spawn_alsa(
                                 channels,
                                 &cfg.mic_channels,
                             )),
+                            reference: cfg.reference_channel.map(|c| {
+                                floats[..n * channels]
+                                    .iter()
+                                    .skip(c)
+                                    .step_by(channels)
+                                    .copied()
+                                    .collect()
+                            }),
                         }));
                     }
                     Ok(_) => {}

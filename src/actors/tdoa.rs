@@ -1,11 +1,12 @@
 //! Tdoa: direction of arrival of each voiced segment, in the robot and the room frame.
 //!
 //! The shell around [`TdoaCore`]: audio, VAD verdicts and headings go in by capture time, and
-//! every estimate the core completes is sent on `doa` and logged as a `doa` event.
+//! every estimate the core completes is sent on `doa` and logged as a `doa` event; one the core
+//! holds back as the robot's own loudspeaker's is logged as `doa_from_loudspeaker`.
 
 use crate::audio::doa::{DoaConfig, DoaMethod};
 use crate::audio::geometry::ArrayGeometry;
-use crate::audio::tdoa::{TdoaConfig, TdoaCore};
+use crate::audio::tdoa::{LoudspeakerGate, TdoaConfig, TdoaCore};
 use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind};
 use crate::pipeline::params::Params;
@@ -103,6 +104,25 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     tdoa.max_window_s = p.or("max_window_s", tdoa.max_window_s);
     tdoa.max_listen_rate_dps = p.or("max_listen_rate_dps", tdoa.max_listen_rate_dps);
     tdoa.min_voiced_fraction = p.or("min_voiced_fraction", tdoa.min_voiced_fraction);
+    tdoa.loudspeaker = p
+        .optional::<f64>("loudspeaker_azimuth_deg")
+        .map(|azimuth_deg| LoudspeakerGate {
+            azimuth_deg,
+            half_width_deg: p.or("loudspeaker_gate_deg", 20.0),
+            tail_s: p.or("loudspeaker_tail_s", 0.5),
+            min_confidence: p.or("loudspeaker_min_confidence", 0.6),
+        });
+    if let Some(gate) = &tdoa.loudspeaker {
+        if !(0.0..=90.0).contains(&gate.half_width_deg) {
+            p.reject("loudspeaker_gate_deg", "expected 0 to 90 degrees");
+        }
+        if !(0.0..=3.0).contains(&gate.tail_s) {
+            p.reject("loudspeaker_tail_s", "expected 0 to 3 seconds");
+        }
+        if !(0.0..=1.0).contains(&gate.min_confidence) {
+            p.reject("loudspeaker_min_confidence", "expected 0 to 1");
+        }
+    }
     if tdoa.doa.band_hz.0 >= tdoa.doa.band_hz.1 || tdoa.doa.band_hz.0.is_nan() {
         p.reject("band_hz", "expected [low, high] with low < high");
     }
@@ -152,6 +172,16 @@ impl Behavior for Tdoa {
             }
             _ => Vec::new(),
         };
+        for d in self.core.take_from_loudspeaker() {
+            out.event(
+                d.t,
+                EventKind::DoaFromLoudspeaker {
+                    robot_deg: d.robot_azimuth_deg,
+                    room_deg: d.room_azimuth_deg,
+                    segment: d.segment_id,
+                },
+            );
+        }
         for d in estimates {
             out.event(
                 d.t,

@@ -1,8 +1,9 @@
-//! Audio cores: WAV decoding, array geometry, voice activity, direction of arrival. Pure: no
-//! devices, no clock.
+//! Audio cores: WAV decoding, array geometry, echo cancellation, voice activity, direction of
+//! arrival. Pure: no devices, no clock.
 
 pub mod beam;
 pub mod doa;
+pub mod echo;
 pub mod geometry;
 pub mod offline;
 pub mod tdoa;

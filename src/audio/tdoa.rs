@@ -11,6 +11,12 @@
 //! robot-frame azimuth is turned into the room frame with the heading at the window's middle; a
 //! window during which the robot turned faster than `max_listen_rate_dps` is marked
 //! `while_turning`.
+//!
+//! The robot's own loudspeaker is a talker too. When the audio carries what it played (the
+//! array's playback loopback) and [`TdoaConfig::loudspeaker`] says where it is, a DOA within the
+//! gate of its direction while it played, or during the room's decay after, is held back
+//! ([`TdoaCore::take_from_loudspeaker`]) instead of sent on; so is one from elsewhere with too
+//! weak a peak to be a talker rather than the loudspeaker's reverberation (section 11).
 
 use super::doa::{DoaConfig, DoaEstimator};
 use super::geometry::ArrayGeometry;
@@ -32,7 +38,26 @@ pub struct TdoaConfig {
     /// keeps a segment alive on a few voice-like frames bridged by the hangover (about 0.2 of
     /// them voiced); speech is 0.5-0.8 voiced.
     pub min_voiced_fraction: f64,
+    pub loudspeaker: Option<LoudspeakerGate>,
 }
+
+/// Where the robot's loudspeaker is, and which DOAs are its.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoudspeakerGate {
+    /// Robot frame.
+    pub azimuth_deg: f64,
+    /// A DOA this close to it is the loudspeaker's.
+    pub half_width_deg: f64,
+    /// How long after the loudspeaker stops the room still carries its sound.
+    pub tail_s: f64,
+    /// While it plays, a DOA from elsewhere needs this steered response (0-1): what echo
+    /// cancellation leaves of it is the room's reverberation, which points nowhere in
+    /// particular, where a talker in the room gives a sharp peak.
+    pub min_confidence: f64,
+}
+
+/// A reference block louder than this (-50 dBFS RMS) means the loudspeaker is playing.
+const PLAYING_RMS: f32 = 3e-3;
 
 impl TdoaConfig {
     pub fn new(doa: DoaConfig) -> Self {
@@ -44,6 +69,7 @@ impl TdoaConfig {
             max_listen_rate_dps: 20.0,
             history_s: 4.0,
             min_voiced_fraction: 0.35,
+            loudspeaker: None,
         }
     }
 }
@@ -78,6 +104,9 @@ pub struct TdoaCore {
     headings: VecDeque<Heading>,
     track: Option<Track>,
     pending: VecDeque<Request>,
+    /// Capture times of the reference blocks in which the loudspeaker played: (start, end).
+    playing: VecDeque<(f64, f64)>,
+    from_loudspeaker: Vec<DoaEstimate>,
 }
 
 impl TdoaCore {
@@ -91,6 +120,8 @@ impl TdoaCore {
             headings: VecDeque::new(),
             track: None,
             pending: VecDeque::new(),
+            playing: VecDeque::new(),
+            from_loudspeaker: Vec::new(),
             estimator,
             cfg,
         })
@@ -114,6 +145,22 @@ impl TdoaCore {
                 "audio at {} Hz, but DOA is set up for {} Hz",
                 a.sample_rate, self.fs
             ));
+        }
+        if let Some(reference) = &a.reference {
+            let rms = (reference.iter().map(|x| x * x).sum::<f32>()
+                / reference.len().max(1) as f32)
+                .sqrt();
+            if rms > PLAYING_RMS {
+                let end = a.t + reference.len() as f64 / self.fs;
+                self.playing.push_back((a.t, end));
+            }
+            while self
+                .playing
+                .front()
+                .is_some_and(|p| a.t - p.1 > self.cfg.history_s)
+            {
+                self.playing.pop_front();
+            }
         }
         let empty = self.audio[0].is_empty();
         if empty || (a.t - self.audio_end()).abs() > 0.5 / self.fs {
@@ -210,6 +257,25 @@ impl TdoaCore {
         out
     }
 
+    /// The estimates held back since the last call: DOAs of the robot's own loudspeaker.
+    pub fn take_from_loudspeaker(&mut self) -> Vec<DoaEstimate> {
+        std::mem::take(&mut self.from_loudspeaker)
+    }
+
+    /// Whether a DOA over `[t0, t1]` is the loudspeaker's.
+    fn is_the_loudspeakers(&self, t0: f64, t1: f64, doa: &DoaEstimate) -> bool {
+        let Some(gate) = &self.cfg.loudspeaker else {
+            return false;
+        };
+        let playing = self
+            .playing
+            .iter()
+            .any(|&(a, b)| a <= t1 && b + gate.tail_s >= t0);
+        let toward = crate::angles::wrap_delta(doa.robot_azimuth_deg, gate.azimuth_deg).abs()
+            <= gate.half_width_deg;
+        playing && (toward || doa.confidence < gate.min_confidence)
+    }
+
     /// End of the last voiced frame at or before `t`.
     fn last_voiced_before(&self, t: f64) -> Option<f64> {
         self.voice
@@ -286,7 +352,7 @@ impl TdoaCore {
             .accumulate_back_to(&self.audio, earliest, first, last);
         let result = self.estimator.estimate()?;
         let (heading, _) = self.heading_at(0.5 * (r.t0 + r.t1));
-        Some(DoaEstimate {
+        let estimate = DoaEstimate {
             t: r.t1,
             window_start: r.t0,
             robot_azimuth_deg: result.azimuth_deg,
@@ -297,7 +363,12 @@ impl TdoaCore {
             segment_start: r.segment_start,
             speech_activity: r.speech_activity,
             while_turning: self.max_rate_between(r.t0, r.t1) > self.cfg.max_listen_rate_dps,
-        })
+        };
+        if self.is_the_loudspeakers(r.t0, r.t1, &estimate) {
+            self.from_loudspeaker.push(estimate);
+            return None;
+        }
+        Some(estimate)
     }
 }
 
@@ -326,6 +397,7 @@ mod tests {
                 t: b as f64 * 0.02,
                 sample_rate: 16000,
                 samples: Arc::new(Array2::from_shape_fn((4, 320), |(m, i)| s[m][b * 320 + i])),
+                reference: None,
             })
             .collect()
     }
@@ -350,6 +422,57 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    /// A core whose loudspeaker is at `azimuth_deg`, fed `blocks()` with the loudspeaker
+    /// playing over `playing` seconds (a reference of white noise) and `verdicts()`.
+    fn gated_estimates(
+        azimuth_deg: f64,
+        playing: std::ops::Range<f64>,
+    ) -> (Vec<DoaEstimate>, Vec<DoaEstimate>) {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let mut cfg = TdoaConfig::new(DoaConfig::new(DoaMethod::Srp, 16000));
+        cfg.loudspeaker = Some(LoudspeakerGate {
+            azimuth_deg,
+            half_width_deg: 20.0,
+            tail_s: 0.5,
+            min_confidence: 0.0,
+        });
+        let mut c = TdoaCore::new(&g, cfg).unwrap();
+        let played = crate::audio::testing::white_noise(320, 3);
+        let mut out = Vec::new();
+        for mut b in blocks() {
+            b.reference = Some(if playing.contains(&b.t) {
+                played.iter().map(|x| 0.1 * x).collect()
+            } else {
+                vec![0.0; 320].into()
+            });
+            out.extend(c.on_audio(&b).unwrap());
+        }
+        for v in verdicts() {
+            out.extend(c.on_voice(&v));
+        }
+        (out, c.take_from_loudspeaker())
+    }
+
+    #[test]
+    fn a_doa_toward_the_playing_loudspeaker_is_held_back_and_others_go_on() {
+        // The source is at 60°: with the loudspeaker there and playing, both windows are its.
+        let (sent, held) = gated_estimates(70.0, 0.0..3.0);
+        assert!(sent.is_empty(), "{sent:?}");
+        assert_eq!(held.len(), 2);
+        assert!(
+            held.iter()
+                .all(|d| wrap_error(d.robot_azimuth_deg, 60.0) < 1.5)
+        );
+        // With the loudspeaker elsewhere, or playing only after the windows (0.5-0.8, 0.8-1.8 s).
+        assert_eq!(gated_estimates(180.0, 0.0..3.0).0.len(), 2);
+        let (sent, held) = gated_estimates(70.0, 2.0..3.0);
+        assert_eq!((sent.len(), held.len()), (2, 0));
+        // Playing until 0.2 s: its tail (0.5 s) covers the first window, not the second.
+        let (sent, held) = gated_estimates(70.0, 0.0..0.2);
+        assert_eq!((sent.len(), held.len()), (1, 1));
+        assert!(held[0].t < sent[0].t);
     }
 
     fn heading(t: f64, heading_deg: f64, rate_dps: f64) -> Heading {

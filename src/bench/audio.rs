@@ -525,6 +525,7 @@ fn blocks(mix: &[Vec<f32>]) -> impl Iterator<Item = AudioFrame> + '_ {
         samples: Arc::new(Array2::from_shape_fn((mix.len(), block), |(m, i)| {
             mix[m][b * block + i]
         })),
+        reference: None,
     })
 }
 
@@ -624,6 +625,14 @@ fn audio_chain(
         rules.handle_doa(&ClusteredDoa { doa: *d, cluster });
     }
     Ok((estimates, (thread_cpu_time() - cpu0).as_secs_f64()))
+}
+
+/// CPU of the audio chain per second of audio over a minute of turn-taking (median of `runs`).
+pub(super) fn chain_cpu(band_hz: (f64, f64), runs: usize) -> Result<f64, String> {
+    let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
+    let speech = crate::fixtures::clips("speech")?;
+    let (cpu, _) = cpu_and_latency(&g, &speech, &[band_hz], runs, &mut Rng::new(3))?;
+    Ok(cpu[0])
 }
 
 /// CPU of the audio chain per second of audio (median of `runs`), for each band; and latency

@@ -99,6 +99,7 @@ pub fn chain_estimates(
             samples: Arc::new(Array2::from_shape_fn((mix.len(), block), |(m, i)| {
                 mix[m][b * block + i]
             })),
+            reference: None,
         };
         out.extend(tdoa.on_audio(&frame)?);
         let rows: Vec<&[f32]> = mix.iter().map(|c| &c[b * block..(b + 1) * block]).collect();

@@ -5,6 +5,7 @@ pub mod audio;
 pub mod base;
 pub mod eval;
 pub mod hearing;
+pub mod loudspeaker;
 pub mod pipeline;
 pub mod remote;
 pub mod vision;

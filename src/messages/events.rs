@@ -158,6 +158,12 @@ pub enum EventKind {
         while_turning: bool,
         heading_deg: f64,
     },
+    /// A DOA toward the robot's own loudspeaker while it played: not sent on.
+    DoaFromLoudspeaker {
+        robot_deg: f64,
+        room_deg: f64,
+        segment: u64,
+    },
     QualifiedDoa {
         rule: Verdict,
         qualified: bool,
@@ -227,6 +233,7 @@ impl EventKind {
             EventKind::RemoteListening { .. } => "remote_listening",
             EventKind::VoiceSegment { .. } => "voice_segment",
             EventKind::Doa { .. } => "doa",
+            EventKind::DoaFromLoudspeaker { .. } => "doa_from_loudspeaker",
             EventKind::QualifiedDoa { .. } => "qualified_doa",
             EventKind::State { .. } => "state",
             EventKind::TurnCommand { .. } => "turn_command",

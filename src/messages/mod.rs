@@ -20,6 +20,10 @@ pub struct AudioFrame {
     pub t: f64,
     pub sample_rate: u32,
     pub samples: Arc<Array2<f32>>,
+    /// What the robot's loudspeaker played during the block, captured with the mics (the
+    /// ReSpeaker USB array's playback channel; the simulated room's loudspeaker signal), when
+    /// the device gives it: the echo's reference.
+    pub reference: Option<Arc<[f32]>>,
 }
 
 /// Sound for the robot's loudspeaker: the remote attendee's voice, mono.

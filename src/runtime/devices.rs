@@ -1,7 +1,8 @@
 //! Devices a run's environment provides in place of hardware, behind one typed interface.
 //!
 //! An actor whose file says `source = "sim"` (or `port = "sim"`) asks the [`Env`](super::Env)
-//! for the provided device of its role: the microphones, the camera, the base's serial port.
+//! for the provided device of its role: the microphones, the camera, the base's serial port, the
+//! loudspeaker (`sink = "sim"`).
 //! Whoever starts the run installs a [`ProvidedDevices`] (the simulated meeting does), so robot
 //! code never knows what provides them, as ros2_control's controllers never know whether their
 //! hardware component is real or a mock.
@@ -32,6 +33,12 @@ pub enum DeviceError {
     Failed { role: &'static str, message: String },
 }
 
+/// A provided loudspeaker: it plays what it is given from the provided clock's present on, and
+/// never blocks.
+pub trait ProvidedSpeaker: Send + Sync {
+    fn play(&self, samples: &[f32], sample_rate: u32) -> Result<(), String>;
+}
+
 pub trait ProvidedDevices: Send + Sync {
     /// Starts a thread that delivers the microphones' audio in blocks of `block_s`, stamped with
     /// the provided clock, from its current time on.
@@ -57,6 +64,13 @@ pub trait ProvidedDevices: Send + Sync {
     /// The serial port the base answers on.
     fn base_port(&self) -> Result<BasePort, DeviceError> {
         Err(DeviceError::NotProvided { role: "base" })
+    }
+
+    /// The robot's loudspeaker.
+    fn loudspeaker(&self) -> Result<Arc<dyn ProvidedSpeaker>, DeviceError> {
+        Err(DeviceError::NotProvided {
+            role: "loudspeaker",
+        })
     }
 
     /// The provided devices' clock, seconds: every capture time of the run is on it.

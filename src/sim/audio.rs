@@ -8,10 +8,18 @@
 //! (`Room::rirs_beyond`) are convolved ahead of time with the mics where the robot starts: a
 //! diffuse field does not care which way the array faces. Diffuse room noise, sensor noise, and
 //! motor noise while the base turns are added on top.
+//!
+//! The robot's loudspeaker is a source fixed in the robot frame, a hand's width from the array:
+//! its direct sound reaches each mic along its own path (a near-field source is no plane wave),
+//! the same at every heading; its reflections come from the images of where it stands at the
+//! start. It plays the scenario's remote utterances and, live, whatever the pipeline's
+//! loudspeaker actor plays; the live part has no precomputed late tail. Each block also carries
+//! what the loudspeaker played (the array's playback loopback).
 
 use super::room::{Rng, Room, convolve};
 use super::scenario::Scenario;
 use crate::audio::geometry::{ArrayGeometry, SPEED_OF_SOUND};
+use std::sync::Mutex;
 
 pub const SAMPLE_RATE: u32 = 16_000;
 /// Reflections rendered live as the array turns; later ones are precomputed.
@@ -22,6 +30,12 @@ const NOISE_HEIGHT_M: f64 = 0.8;
 /// RMS of a voice at 1 m from the mouth, and of the sensor noise.
 const VOICE_RMS: f32 = 0.1;
 const SENSOR_NOISE_RMS: f32 = 1e-4;
+/// The loudspeaker's voice at 1 m over a person's: +6 dB, a telepresence robot's usual level.
+const SPEAKER_OVER_VOICE: f32 = 2.0;
+/// The digital level of speech the loudspeaker is given (-20 dBFS): played at the usual level.
+const PLAYED_SPEECH_RMS: f32 = 0.1;
+/// How much live loudspeaker signal is kept behind the newest sample.
+const LIVE_KEEP_S: f64 = 2.0;
 /// Motor noise at full spin speed, relative to a voice at the array.
 const MOTOR_NOISE_DB: f64 = -25.0;
 const MAX_SPIN_DPS: f64 = 110.0;
@@ -45,9 +59,44 @@ struct Track {
     images: Vec<Image>,
 }
 
+/// What the pipeline's loudspeaker actor has played, from sample `first` of the scene on.
+#[derive(Default)]
+struct LivePlayback {
+    first: usize,
+    samples: Vec<f32>,
+}
+
+struct Loudspeaker {
+    /// The scenario's remote utterances, on the scene's timeline (room level).
+    scripted: Vec<f32>,
+    live: Mutex<LivePlayback>,
+    /// Per mic: the direct path's delay (samples) and gain.
+    direct: Vec<(f64, f32)>,
+    /// Reflections up to [`LIVE_ORDER`].
+    images: Vec<Image>,
+}
+
+impl Loudspeaker {
+    /// What it plays over samples `[a, b)`, at room level.
+    fn signal(&self, a: usize, b: usize) -> Vec<f32> {
+        let mut out: Vec<f32> = (a..b)
+            .map(|i| self.scripted.get(i).copied().unwrap_or(0.0))
+            .collect();
+        let live = self.live.lock().unwrap_or_else(|e| e.into_inner());
+        let room_level = VOICE_RMS * 0.7 * SPEAKER_OVER_VOICE / PLAYED_SPEECH_RMS;
+        for (i, o) in (a..b).zip(out.iter_mut()) {
+            if let Some(x) = i.checked_sub(live.first).and_then(|k| live.samples.get(k)) {
+                *o += x * room_level;
+            }
+        }
+        out
+    }
+}
+
 pub struct AudioScene {
     geometry: ArrayGeometry,
     tracks: Vec<Track>,
+    speaker: Loudspeaker,
     /// Per mic: the precomputed late reverberation of every source, plus diffuse and sensor noise.
     background: Vec<Vec<f32>>,
     table: Vec<[f32; TAPS]>,
@@ -62,6 +111,7 @@ fn place_speech(
     start_s: f64,
     duration_s: f64,
     first_clip: usize,
+    gain: f32,
 ) {
     let fs = SAMPLE_RATE as f64;
     let (start, len) = ((start_s * fs) as usize, (duration_s * fs) as usize);
@@ -79,7 +129,7 @@ fn place_speech(
             // 20 ms fade at a cut end, so the utterance does not stop on a click.
             let fade = ((len - k) as f32 / (0.02 * fs) as f32).min(1.0);
             if let Some(o) = out.get_mut(start + k) {
-                *o += x * (VOICE_RMS / rms) * 0.7 * fade;
+                *o += x * (VOICE_RMS / rms) * 0.7 * gain * fade;
             }
             k += 1;
         }
@@ -108,7 +158,7 @@ impl AudioScene {
             let clips = crate::fixtures::voice_clips(&p.voice)?;
             let mut dry = vec![0.0f32; len];
             for (ui, u) in s.utterances.iter().enumerate().filter(|(_, u)| u.who == pi) {
-                place_speech(&mut dry, &clips, u.start_s, u.duration_s, ui * 3 + pi);
+                place_speech(&mut dry, &clips, u.start_s, u.duration_s, ui * 3 + pi, 1.0);
             }
             sources.push((
                 dry,
@@ -140,25 +190,8 @@ impl AudioScene {
             ));
         }
         let mut background = vec![vec![0.0f32; len]; geometry.mics.len()];
-        let mut tracks = Vec::new();
-        for (dry, pos) in sources {
-            let images = room
-                .images(pos, LIVE_ORDER)
-                .into_iter()
-                .map(|(img, refl)| {
-                    let d = crate::audio::geometry::distance(&img, &center);
-                    Image {
-                        toward: [
-                            (img[0] - center[0]) / d,
-                            (img[1] - center[1]) / d,
-                            (img[2] - center[2]) / d,
-                        ],
-                        delay: d / SPEED_OF_SOUND * fs,
-                        gain: (beta.powi(refl) / (4.0 * std::f64::consts::PI * d)) as f32,
-                    }
-                })
-                .collect();
-            let span = span_of(&dry);
+        let mut late_tail = |dry: &[f32], pos: [f64; 3]| {
+            let span = span_of(dry);
             if span.0 < span.1 {
                 let late = room.rirs_beyond(pos, &start_mics, rng.next_u64(), Some(LIVE_ORDER));
                 let segment = &dry[span.0..span.1];
@@ -171,8 +204,56 @@ impl AudioScene {
                     }
                 }
             }
+            span
+        };
+        let images_of = |pos: [f64; 3], direct: bool| -> Vec<Image> {
+            room.images(pos, LIVE_ORDER)
+                .into_iter()
+                .filter(|(_, refl)| direct || *refl > 0)
+                .map(|(img, refl)| {
+                    let d = crate::audio::geometry::distance(&img, &center);
+                    Image {
+                        toward: [
+                            (img[0] - center[0]) / d,
+                            (img[1] - center[1]) / d,
+                            (img[2] - center[2]) / d,
+                        ],
+                        delay: d / SPEED_OF_SOUND * fs,
+                        gain: (beta.powi(refl) / (4.0 * std::f64::consts::PI * d)) as f32,
+                    }
+                })
+                .collect()
+        };
+        let mut tracks = Vec::new();
+        for (dry, pos) in sources {
+            let span = late_tail(&dry, pos);
+            let images = images_of(pos, true);
             tracks.push(Track { dry, span, images });
         }
+        let mut scripted = vec![0.0f32; len];
+        for (i, u) in s.remote_utterances.iter().enumerate() {
+            let clips = crate::fixtures::voice_clips(&u.voice)?;
+            let gain = SPEAKER_OVER_VOICE * 10f32.powf(u.gain_db as f32 / 20.0);
+            place_speech(&mut scripted, &clips, u.start_s, u.duration_s, i * 3, gain);
+        }
+        let speaker_pos = robot_point(center, s.speaker_offset_m, s.start_heading_deg);
+        late_tail(&scripted, speaker_pos);
+        let speaker = Loudspeaker {
+            scripted,
+            live: Mutex::default(),
+            direct: geometry
+                .mics
+                .iter()
+                .map(|m| {
+                    let d = crate::audio::geometry::distance(m, &s.speaker_offset_m);
+                    (
+                        d / SPEED_OF_SOUND * fs,
+                        (1.0 / (4.0 * std::f64::consts::PI * d)) as f32,
+                    )
+                })
+                .collect(),
+            images: images_of(speaker_pos, false),
+        };
         // Room noise relative to a voice heard directly from the people's mean distance.
         let mean_d =
             s.people.iter().map(|p| p.distance_m).sum::<f64>() / s.people.len().max(1) as f64;
@@ -205,6 +286,7 @@ impl AudioScene {
         Ok(AudioScene {
             geometry: geometry.clone(),
             tracks,
+            speaker,
             background,
             table,
             motor_rms: (voice_at_array * 10f64.powf(MOTOR_NOISE_DB / 20.0)) as f32,
@@ -255,44 +337,21 @@ impl AudioScene {
                     .collect()
             })
             .collect();
-        let fs = SAMPLE_RATE as f64;
         // Mic offsets at the block's two ends; within 20 ms the rotation is small enough for
         // each delay to move linearly.
-        let offsets = |h: f64| -> Vec<[f64; 3]> {
-            let (s, c) = h.to_radians().sin_cos();
-            self.geometry
-                .mics
-                .iter()
-                .map(|r| [c * r[0] - s * r[1], s * r[0] + c * r[1], r[2]])
-                .collect()
-        };
+        let offsets = |h: f64| mic_positions(&self.geometry, [0.0; 3], h);
         let (o0, o1) = (
             offsets(heading0),
             offsets(heading0 + crate::angles::wrap_delta(heading1, heading0)),
         );
         for track in &self.tracks {
-            let max_delay =
-                track.images.iter().map(|i| i.delay).fold(0.0, f64::max) as usize + TAPS;
+            let max_delay = longest_delay(&track.images);
             if n0 + n < track.span.0 || n0 > track.span.1 + max_delay {
                 continue;
             }
-            for img in &track.images {
-                for m in 0..mics {
-                    // A mic further along the image's direction hears it earlier.
-                    let lead = |o: &[f64; 3]| {
-                        (o[0] * img.toward[0] + o[1] * img.toward[1] + o[2] * img.toward[2])
-                            / SPEED_OF_SOUND
-                            * fs
-                    };
-                    let (l0, l1) = (lead(&o0[m]), lead(&o1[m]));
-                    for (k, y) in out[m].iter_mut().enumerate() {
-                        let l = l0 + (l1 - l0) * k as f64 / n as f64;
-                        let x = (n0 + k) as f64 - (img.delay - l);
-                        *y += img.gain * self.sample(&track.dry, x);
-                    }
-                }
-            }
+            self.add_images(&mut out, &track.images, (&track.dry, 0), n0, (&o0, &o1));
         }
+        self.add_loudspeaker(&mut out, n0, (&o0, &o1));
         let share = (rate_dps.abs() / MAX_SPIN_DPS).min(1.0) as f32;
         if share > 0.01 {
             let mut rng = Rng::new(self.seed ^ (n0 as u64).wrapping_mul(0x9E37));
@@ -306,6 +365,91 @@ impl AudioScene {
             }
         }
         out
+    }
+
+    /// Adds the plane waves of `images` of a dry signal (`dry.0`, which starts at sample
+    /// `dry.1` of the scene) to the block from sample `n0`, the mics moving from `offsets.0` to
+    /// `offsets.1` across it.
+    fn add_images(
+        &self,
+        out: &mut [Vec<f32>],
+        images: &[Image],
+        dry: (&[f32], usize),
+        n0: usize,
+        offsets: (&[[f64; 3]], &[[f64; 3]]),
+    ) {
+        let fs = SAMPLE_RATE as f64;
+        for img in images {
+            for (m, ch) in out.iter_mut().enumerate() {
+                let n = ch.len();
+                // A mic further along the image's direction hears it earlier.
+                let lead = |o: &[f64; 3]| {
+                    (o[0] * img.toward[0] + o[1] * img.toward[1] + o[2] * img.toward[2])
+                        / SPEED_OF_SOUND
+                        * fs
+                };
+                let (l0, l1) = (lead(&offsets.0[m]), lead(&offsets.1[m]));
+                for (k, y) in ch.iter_mut().enumerate() {
+                    let l = l0 + (l1 - l0) * k as f64 / n as f64;
+                    let x = (n0 + k) as f64 - (img.delay - l) - dry.1 as f64;
+                    *y += img.gain * self.sample(dry.0, x);
+                }
+            }
+        }
+    }
+
+    /// Adds what reaches the mics from the loudspeaker during the block from sample `n0`.
+    fn add_loudspeaker(
+        &self,
+        out: &mut [Vec<f32>],
+        n0: usize,
+        offsets: (&[[f64; 3]], &[[f64; 3]]),
+    ) {
+        let n = out.first().map_or(0, Vec::len);
+        let reach = longest_delay(&self.speaker.images);
+        let from = n0.saturating_sub(reach);
+        let signal = self.speaker.signal(from, n0 + n);
+        if signal.iter().all(|x| *x == 0.0) {
+            return;
+        }
+        for (ch, &(delay, gain)) in out.iter_mut().zip(&self.speaker.direct) {
+            for (k, y) in ch.iter_mut().enumerate() {
+                let x = (n0 + k) as f64 - delay - from as f64;
+                *y += gain * self.sample(&signal, x);
+            }
+        }
+        self.add_images(out, &self.speaker.images, (&signal, from), n0, offsets);
+    }
+
+    /// What the loudspeaker played over the block of `n` samples from `n0`, at the digital
+    /// level it was given: the array's playback loopback.
+    pub fn played(&self, n0: usize, n: usize) -> Vec<f32> {
+        let room_level = VOICE_RMS * 0.7 * SPEAKER_OVER_VOICE / PLAYED_SPEECH_RMS;
+        self.speaker
+            .signal(n0, n0 + n)
+            .into_iter()
+            .map(|x| x / room_level)
+            .collect()
+    }
+
+    /// The loudspeaker actor plays `samples` from sample `at` on (or after what it played
+    /// last, if that runs later).
+    pub fn play_live(&self, at: usize, samples: &[f32]) {
+        let mut live = self.speaker.live.lock().unwrap_or_else(|e| e.into_inner());
+        let end = live.first + live.samples.len();
+        if live.samples.is_empty() {
+            live.first = at;
+        } else if at > end {
+            let gap_filled = at - live.first;
+            live.samples.resize(gap_filled, 0.0);
+        }
+        live.samples.extend_from_slice(samples);
+        let keep = (LIVE_KEEP_S * SAMPLE_RATE as f64) as usize;
+        let excess = live.samples.len().saturating_sub(keep);
+        if excess > keep {
+            live.samples.drain(..excess);
+            live.first += excess;
+        }
     }
 
     fn sample(&self, dry: &[f32], x: f64) -> f32 {
@@ -324,18 +468,27 @@ impl AudioScene {
     }
 }
 
+/// The reflections' longest path, samples, with the interpolator's reach.
+fn longest_delay(images: &[Image]) -> usize {
+    images.iter().map(|i| i.delay).fold(0.0, f64::max) as usize + TAPS
+}
+
+/// A point given in the robot frame (`offset` from the array's center), in the room, for a
+/// robot facing `heading_deg` (scenario frame).
+fn robot_point(center: [f64; 3], offset: [f64; 3], heading_deg: f64) -> [f64; 3] {
+    let (s, c) = heading_deg.to_radians().sin_cos();
+    [
+        center[0] + c * offset[0] - s * offset[1],
+        center[1] + s * offset[0] + c * offset[1],
+        center[2] + offset[2],
+    ]
+}
+
 /// Mic positions in the room for an array at `center` facing `heading_deg` (scenario frame).
 pub fn mic_positions(g: &ArrayGeometry, center: [f64; 3], heading_deg: f64) -> Vec<[f64; 3]> {
-    let (s, c) = heading_deg.to_radians().sin_cos();
     g.mics
         .iter()
-        .map(|m| {
-            [
-                center[0] + c * m[0] - s * m[1],
-                center[1] + s * m[0] + c * m[1],
-                center[2] + m[2],
-            ]
-        })
+        .map(|m| robot_point(center, *m, heading_deg))
         .collect()
 }
 
@@ -346,4 +499,66 @@ fn point(center: [f64; 3], azimuth_deg: f64, distance: f64, height: f64) -> [f64
         center[1] + distance * a.sin(),
         height,
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::diag::SourceText;
+
+    fn scene(remote: &str) -> AudioScene {
+        let text = format!(
+            "duration_s = 4.0\nseed = 3\n[room]\nsize_m = [6.0, 5.0, 3.0]\nrt60_s = 0.3\nsnr_db = 40.0\n[robot]\nposition_m = [3.0, 2.5]\nheading_deg = 90.0\n{remote}"
+        );
+        let s = Scenario::parse(&SourceText::new("s.toml", text)).unwrap_or_else(|e| panic!("{e}"));
+        AudioScene::build(&s, &ArrayGeometry::preset("respeaker4").unwrap()).unwrap()
+    }
+
+    fn energy(block: &[Vec<f32>]) -> Vec<f32> {
+        block
+            .iter()
+            .map(|ch| ch.iter().map(|x| x * x).sum())
+            .collect()
+    }
+
+    #[test]
+    fn what_the_loudspeaker_actor_plays_is_heard_and_looped_back_as_given() {
+        let s = scene("");
+        let quiet = energy(&s.render(16_000, 320, 90.0, 90.0, 0.0));
+        let burst: Vec<f32> = (0..3200)
+            .map(|i| 0.1 * ((i * 7919 % 200) as f32 / 100.0 - 1.0))
+            .collect();
+        s.play_live(16_000, &burst);
+        let looped = s.played(16_000, 320);
+        assert!(looped.iter().zip(&burst).all(|(a, b)| (a - b).abs() < 1e-6));
+        assert_eq!(
+            s.played(15_680, 320),
+            vec![0.0; 320],
+            "nothing before it played"
+        );
+        let heard = energy(&s.render(16_000, 320, 90.0, 90.0, 0.0));
+        for (h, q) in heard.iter().zip(&quiet) {
+            assert!(h > &(100.0 * q), "the mics heard {h} over a quiet {q}");
+        }
+    }
+
+    #[test]
+    fn the_mic_nearest_the_loudspeaker_hears_it_loudest_at_any_heading() {
+        // The loudspeaker sits behind the array (-x, robot frame): the mics with the smallest x
+        // are nearest to it whichever way the robot faces.
+        let s =
+            scene("[[remote_utterance]]\nvoice = \"espeak_v2\"\nstart_s = 0.5\nduration_s = 3.0\n");
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let nearest = (0..4)
+            .min_by(|&a, &b| g.mics[a][0].total_cmp(&g.mics[b][0]))
+            .unwrap();
+        let farthest = (0..4)
+            .max_by(|&a, &b| g.mics[a][0].total_cmp(&g.mics[b][0]))
+            .unwrap();
+        for heading in [0.0, 90.0, 225.0] {
+            let e = energy(&s.render(16_000, 16_000, heading, heading, 0.0));
+            assert!(e[nearest] > 1.2 * e[farthest], "heading {heading}: {e:?}");
+        }
+        assert!(s.played(16_000, 16_000).iter().any(|x| *x != 0.0));
+    }
 }

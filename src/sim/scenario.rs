@@ -13,6 +13,8 @@
 //! [robot]
 //! position_m = [3.0, 2.5]  # where the robot stands (it only turns)
 //! heading_deg = 0.0        # its start heading, scenario frame
+//! speaker_offset_m = [-0.12, 0.0, -0.1]  # its loudspeaker, robot frame from the array's
+//!                                        # center (this default: behind it, lower)
 //!
 //! [[person]]
 //! name = "ana"
@@ -33,6 +35,12 @@
 //! start_s = 10.0
 //! repeat_s = 2.5                  # optional: again every 2.5 s from start_s ...
 //! until_s = 18.0                  # ... until here (default: the end)
+//!
+//! [[remote_utterance]]            # the remote attendee, through the robot's loudspeaker
+//! voice = "espeak_v2"
+//! start_s = 12.0
+//! duration_s = 4.0
+//! gain_db = 0.0                   # optional: 0 is a telepresence robot's usual level
 //! ```
 //!
 //! The scenario frame is fixed to the room; the robot's room frame (docs/design.md section 1) is it
@@ -58,6 +66,8 @@ struct File {
     utterance: Vec<Spanned<UtteranceSection>>,
     #[serde(default)]
     noise: Vec<Spanned<NoiseSection>>,
+    #[serde(default)]
+    remote_utterance: Vec<Spanned<RemoteUtteranceSection>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -79,6 +89,25 @@ struct RobotSection {
     position_m: Spanned<[f64; 2]>,
     #[serde(default)]
     heading_deg: f64,
+    #[serde(default = "default_speaker_offset")]
+    speaker_offset_m: Spanned<[f64; 3]>,
+}
+
+/// Behind the array and below it, as on a robot whose screen faces the meeting.
+fn default_speaker_offset() -> Spanned<[f64; 3]> {
+    Spanned::new(0..0, DEFAULT_SPEAKER_OFFSET_M)
+}
+
+pub const DEFAULT_SPEAKER_OFFSET_M: [f64; 3] = [-0.12, 0.0, -0.1];
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RemoteUtteranceSection {
+    voice: Spanned<String>,
+    start_s: Spanned<f64>,
+    duration_s: Spanned<f64>,
+    #[serde(default = "default_gain")]
+    gain_db: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -150,6 +179,15 @@ pub struct Noise {
     pub until_s: f64,
 }
 
+/// The remote attendee speaking through the robot's loudspeaker.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RemoteUtterance {
+    pub voice: String,
+    pub start_s: f64,
+    pub duration_s: f64,
+    pub gain_db: f64,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scenario {
     pub name: String,
@@ -161,9 +199,12 @@ pub struct Scenario {
     pub robot_position_m: [f64; 2],
     /// The robot's heading at the start, scenario frame: the room frame's 0°.
     pub start_heading_deg: f64,
+    /// The loudspeaker's place, robot frame, from the array's center: it turns with the robot.
+    pub speaker_offset_m: [f64; 3],
     pub people: Vec<Person>,
     pub utterances: Vec<Utterance>,
     pub noises: Vec<Noise>,
+    pub remote_utterances: Vec<RemoteUtterance>,
 }
 
 impl Scenario {
@@ -234,14 +275,8 @@ impl Scenario {
                     ),
                 );
             }
-            if !voice_exists(&cache, s.voice.get_ref()) {
-                err(
-                    s.voice.span(),
-                    format!(
-                        "no speech clips fixtures/cache/speech/{}*.wav (run scripts/fetch-fixtures.sh)",
-                        s.voice.get_ref()
-                    ),
-                );
+            if let Some(m) = missing_voice(&cache, s.voice.get_ref()) {
+                err(s.voice.span(), m);
             }
             if let Some(face) = s
                 .face
@@ -280,20 +315,12 @@ impl Scenario {
                 continue;
             };
             let (start, dur) = (*s.start_s.get_ref(), *s.duration_s.get_ref());
-            if !(start >= 0.0 && start < duration) {
-                errors.push(source.error(
-                    s.start_s.span(),
-                    format!("start_s = {start}: expected 0 to duration_s ({duration})"),
-                ));
-            }
-            if !(dur > 0.0 && start + dur <= duration) {
-                errors.push(source.error(
-                    s.duration_s.span(),
-                    format!(
-                        "duration_s = {dur}: the utterance must end by duration_s ({duration})"
-                    ),
-                ));
-            }
+            errors.extend(check_utterance_span(
+                source,
+                &s.start_s,
+                &s.duration_s,
+                duration,
+            ));
             utterances.push(Utterance {
                 who,
                 start_s: start,
@@ -341,6 +368,36 @@ impl Scenario {
                 until_s: until,
             });
         }
+        let offset = *f.robot.speaker_offset_m.get_ref();
+        if offset.iter().any(|c| !(-0.5..=0.5).contains(c)) || offset.iter().all(|c| *c == 0.0) {
+            errors.push(source.error(
+                f.robot.speaker_offset_m.span(),
+                format!(
+                    "speaker_offset_m = {offset:?}: expected a place on the robot, within 0.5 m of \
+                     the array's center and not at it"
+                ),
+            ));
+        }
+        let mut remote_utterances = Vec::new();
+        for u in &f.remote_utterance {
+            let s = u.get_ref();
+            if let Some(m) = missing_voice(&cache, s.voice.get_ref()) {
+                errors.push(source.error(s.voice.span(), m));
+            }
+            let (start, dur) = (*s.start_s.get_ref(), *s.duration_s.get_ref());
+            errors.extend(check_utterance_span(
+                source,
+                &s.start_s,
+                &s.duration_s,
+                duration,
+            ));
+            remote_utterances.push(RemoteUtterance {
+                voice: s.voice.get_ref().clone(),
+                start_s: start,
+                duration_s: dur,
+                gain_db: s.gain_db,
+            });
+        }
         if !errors.is_empty() {
             errors.sort_by_key(|d| d.position);
             return Err(Diagnostics(errors));
@@ -360,9 +417,11 @@ impl Scenario {
             snr_db: f.room.snr_db,
             robot_position_m: pos,
             start_heading_deg: f.robot.heading_deg,
+            speaker_offset_m: offset,
             people,
             utterances,
             noises,
+            remote_utterances,
         })
     }
 
@@ -372,13 +431,43 @@ impl Scenario {
     }
 }
 
-fn voice_exists(cache: &Path, voice: &str) -> bool {
-    std::fs::read_dir(cache.join("speech"))
+/// An utterance must start and end inside the meeting.
+fn check_utterance_span(
+    source: &SourceText,
+    start_s: &Spanned<f64>,
+    duration_s: &Spanned<f64>,
+    meeting_s: f64,
+) -> Vec<Diagnostic> {
+    let (start, dur) = (*start_s.get_ref(), *duration_s.get_ref());
+    let mut errors = Vec::new();
+    if !(start >= 0.0 && start < meeting_s) {
+        errors.push(source.error(
+            start_s.span(),
+            format!("start_s = {start}: expected 0 to duration_s ({meeting_s})"),
+        ));
+    }
+    if !(dur > 0.0 && start + dur <= meeting_s) {
+        errors.push(source.error(
+            duration_s.span(),
+            format!("duration_s = {dur}: the utterance must end by duration_s ({meeting_s})"),
+        ));
+    }
+    errors
+}
+
+/// Why a voice cannot be played, if it cannot.
+fn missing_voice(cache: &Path, voice: &str) -> Option<String> {
+    let exists = std::fs::read_dir(cache.join("speech"))
         .map(|d| {
             d.filter_map(Result::ok)
                 .any(|e| e.file_name().to_string_lossy().starts_with(voice))
         })
-        .unwrap_or(false)
+        .unwrap_or(false);
+    (!exists).then(|| {
+        format!(
+            "no speech clips fixtures/cache/speech/{voice}*.wav (run scripts/fetch-fixtures.sh)"
+        )
+    })
 }
 
 #[cfg(test)]

@@ -16,7 +16,7 @@ use crate::audio::geometry::ArrayGeometry;
 use crate::messages::{AudioFrame, Message};
 use crate::runtime::Env;
 use crate::runtime::behavior::SourceSender;
-use crate::runtime::devices::{BasePort, DeviceError, ProvidedDevices};
+use crate::runtime::devices::{BasePort, DeviceError, ProvidedDevices, ProvidedSpeaker};
 use crate::runtime::simtime::{Pace, SimTime};
 use ndarray::Array2;
 use std::sync::Arc;
@@ -68,6 +68,23 @@ impl World {
     }
 }
 
+/// The robot's loudspeaker in the simulated room: what it is given plays from now on.
+struct WorldSpeaker(Arc<World>);
+
+impl ProvidedSpeaker for WorldSpeaker {
+    fn play(&self, samples: &[f32], sample_rate: u32) -> Result<(), String> {
+        if sample_rate != SAMPLE_RATE {
+            return Err(format!(
+                "the simulated loudspeaker plays {SAMPLE_RATE} Hz, not {sample_rate} Hz: give the \
+                 loudspeaker sample_rate = {SAMPLE_RATE}"
+            ));
+        }
+        let now = (self.0.time.now() * SAMPLE_RATE as f64).ceil() as usize;
+        self.0.audio.play_live(now, samples);
+        Ok(())
+    }
+}
+
 /// The world's devices, as a run sees them.
 struct WorldDevices(Arc<World>);
 
@@ -115,6 +132,7 @@ impl ProvidedDevices for WorldDevices {
                         t: t0,
                         sample_rate: SAMPLE_RATE,
                         samples: Arc::new(samples),
+                        reference: Some(world.audio.played(n0, block).into()),
                     }));
                     k += 1;
                 }
@@ -150,6 +168,10 @@ impl ProvidedDevices for WorldDevices {
 
     fn base_port(&self) -> Result<BasePort, DeviceError> {
         Ok(self.0.kobuki.port())
+    }
+
+    fn loudspeaker(&self) -> Result<Arc<dyn ProvidedSpeaker>, DeviceError> {
+        Ok(Arc::new(WorldSpeaker(self.0.clone())))
     }
 
     fn now(&self) -> f64 {

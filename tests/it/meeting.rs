@@ -1,5 +1,6 @@
 //! The whole robot in simulated meetings: one scenario per situation of the paper (a lone
-//! speaker, a quick exchange, a group, noise), and the same meeting with every actor killed once.
+//! speaker, a quick exchange, a group, noise), the remote attendee talking through the robot's
+//! loudspeaker, and the same meeting with every actor killed once.
 //! Ground truth is the scenario file (who speaks where and when), not the pipeline.
 //! Runs are on simulated time, as fast as the CPU allows, side by side.
 
@@ -174,4 +175,33 @@ fn the_same_meeting_gives_the_same_events_on_an_idle_and_a_loaded_machine() {
         first_difference.map(|i| &a[i]),
         first_difference.map(|i| &b[i]),
     );
+}
+
+#[test]
+fn the_robot_never_turns_toward_its_own_loudspeaker() {
+    // 30 s of the remote attendee through the loudspeaker, nobody in the room speaking.
+    let r = run("loudspeaker/development/remote_attendee_talks.toml", &[]);
+    assert!(
+        !r.events.iter().any(|e| e.name() == "turn_command"),
+        "the loudspeaker turned the robot: {:?}",
+        r.metrics
+    );
+    let held = r
+        .events
+        .iter()
+        .filter(|e| e.name() == "doa_from_loudspeaker")
+        .count();
+    assert!(
+        held >= 10,
+        "the mics hardly heard the loudspeaker: {held} DOAs held back"
+    );
+}
+
+#[test]
+fn a_talker_is_faced_while_the_remote_attendee_talks() {
+    // The loudspeaker plays throughout, 10 dB above the talker at the array.
+    let r = run("loudspeaker/development/double_talk.toml", &[]);
+    assert_followed(&r.metrics);
+    assert!(r.metrics.turns >= 1, "{:?}", r.metrics);
+    assert_eq!(r.metrics.accurate, r.metrics.turns, "{:?}", r.metrics);
 }

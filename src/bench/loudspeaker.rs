@@ -1,0 +1,200 @@
+//! `avatar bench loudspeaker`: the robot's own loudspeaker in simulated meetings
+//! (docs/design.md section 11), through the whole meeting pipeline: the remote attendee talking
+//! through it with nobody else speaking, and over a local talker (double talk); and what echo
+//! cancellation costs beside the audio chain, in the same run.
+//!
+//! The scenarios are `fixtures/scenarios/loudspeaker/development` (what the gate's settings
+//! were chosen on) and `held_out` (never tuned on); both are quoted. The truth is the
+//! scenario: where each person sits and when they and the loudspeaker speak.
+
+use crate::angles::wrap_delta;
+use crate::audio::echo::EchoCanceller;
+use crate::eval::run::{RunConfig, run_scenario};
+use crate::messages::events::{Event, EventKind};
+use crate::runtime::simtime::Pace;
+use crate::runtime::stats::thread_cpu_time;
+use crate::sim::room::Rng;
+use crate::sim::scenario::Scenario;
+use ndarray::Array2;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// A DOA this close to the loudspeaker's direction is toward it.
+const TOWARD_DEG: f64 = 20.0;
+/// A DOA this close to a talker found them.
+const FOUND_DEG: f64 = 10.0;
+/// The room's decay after the loudspeaker stops, counted as its time.
+const TAIL_S: f64 = 0.5;
+
+/// What one scenario came to.
+struct Outcome {
+    name: String,
+    /// DOAs sent on while the loudspeaker played, and those of them toward it.
+    doas_while_playing: usize,
+    toward_loudspeaker: usize,
+    held_back: usize,
+    turns_while_playing: usize,
+    /// One-second slots of local speech while the loudspeaker played, and those with a DOA of
+    /// the talker.
+    talker_slots: usize,
+    talker_found: usize,
+}
+
+fn scenarios(part: &str) -> Result<Vec<PathBuf>, String> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/scenarios/loudspeaker")
+        .join(part);
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    paths.sort();
+    Ok(paths)
+}
+
+fn playing(s: &Scenario, t: f64) -> bool {
+    s.remote_utterances
+        .iter()
+        .any(|u| t >= u.start_s && t <= u.start_s + u.duration_s + TAIL_S)
+}
+
+fn judge(s: &Scenario, events: &[Event]) -> Outcome {
+    let [x, y, _] = s.speaker_offset_m;
+    let loudspeaker_deg = y.atan2(x).to_degrees();
+    let while_playing = |e: &&Event| playing(s, e.t);
+    let doas: Vec<(f64, f64, f64)> = events
+        .iter()
+        .filter(while_playing)
+        .filter_map(|e| match e.kind {
+            EventKind::Doa {
+                robot_deg,
+                room_deg,
+                ..
+            } => Some((e.t, robot_deg, room_deg)),
+            _ => None,
+        })
+        .collect();
+    let count = |name: &str| {
+        events
+            .iter()
+            .filter(while_playing)
+            .filter(|e| e.kind.name() == name)
+            .count()
+    };
+    let (mut talker_slots, mut talker_found) = (0, 0);
+    for u in &s.utterances {
+        let room_deg = s.room_azimuth(s.people[u.who].azimuth_deg);
+        let mut slot = u.start_s;
+        while slot + 1.0 <= u.start_s + u.duration_s + 1e-9 {
+            if playing(s, slot) && playing(s, slot + 1.0) {
+                talker_slots += 1;
+                // An estimate covers the second before it; its middle places it in a slot.
+                let found = doas.iter().any(|&(t, _, az)| {
+                    (slot..slot + 1.0).contains(&(t - 0.5))
+                        && wrap_delta(az, room_deg).abs() <= FOUND_DEG
+                });
+                talker_found += usize::from(found);
+            }
+            slot += 1.0;
+        }
+    }
+    Outcome {
+        name: s.name.clone(),
+        doas_while_playing: doas.len(),
+        toward_loudspeaker: doas
+            .iter()
+            .filter(|d| wrap_delta(d.1, loudspeaker_deg).abs() <= TOWARD_DEG)
+            .count(),
+        held_back: count("doa_from_loudspeaker"),
+        turns_while_playing: count("turn_command"),
+        talker_slots,
+        talker_found,
+    }
+}
+
+/// Echo cancellation's CPU per second of 4-channel audio, the loudspeaker playing throughout
+/// (median of `runs`).
+fn echo_cpu(runs: usize) -> Result<f64, String> {
+    let voice = crate::fixtures::voice_clips("espeak_v2")?.concat();
+    let seconds = 60.0;
+    let len = (seconds * 16_000.0) as usize;
+    let played: Vec<f32> = (0..len).map(|i| voice[i % voice.len()] * 0.3).collect();
+    let mut rng = Rng::new(4);
+    let mics: Vec<Vec<f32>> = (0..4)
+        .map(|_| (0..len).map(|_| 0.01 * rng.normal() as f32).collect())
+        .collect();
+    let mut per_run = Vec::new();
+    for _ in 0..runs {
+        let mut aec = EchoCanceller::new(0.064, 16_000, 4);
+        let cpu0 = thread_cpu_time();
+        for (b, reference) in played.chunks(320).enumerate() {
+            let mut block =
+                Array2::from_shape_fn((4, reference.len()), |(m, i)| mics[m][b * 320 + i]);
+            aec.process(&mut block, reference)?;
+        }
+        per_run.push((thread_cpu_time() - cpu0).as_secs_f64() / seconds);
+    }
+    per_run.sort_by(f64::total_cmp);
+    Ok(per_run[per_run.len() / 2])
+}
+
+pub fn run() -> Result<String, String> {
+    let pipeline = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/meeting.toml");
+    let cfg = RunConfig {
+        pipeline,
+        pace: Pace::Max,
+        faults: Vec::new(),
+    };
+    let mut report = String::new();
+    let _ = writeln!(
+        report,
+        "The remote attendee through the robot's loudspeaker (pipelines/meeting.toml: echo cancellation, 64 ms filters, then DOAs within 20° of the loudspeaker, or under 0.6 confidence, held back while it plays and 0.5 s after)"
+    );
+    let _ = writeln!(
+        report,
+        "{:<10} {:<34} {:>11} {:>14} {:>10} {:>6} {:>18}",
+        "part", "scenario", "DOAs sent", "toward it", "held back", "turns", "talker found"
+    );
+    for part in ["development", "held_out"] {
+        for path in scenarios(part)? {
+            let scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
+            let run = run_scenario(scenario.clone(), &cfg, &mut |_| {})?;
+            let o = judge(&scenario, &run.events);
+            let found = if o.talker_slots == 0 {
+                "-".to_string()
+            } else {
+                format!(
+                    "{}/{} ({:.0} %)",
+                    o.talker_found,
+                    o.talker_slots,
+                    100.0 * o.talker_found as f64 / o.talker_slots as f64
+                )
+            };
+            let _ = writeln!(
+                report,
+                "{:<10} {:<34} {:>11} {:>14} {:>10} {:>6} {:>18}",
+                part,
+                o.name,
+                o.doas_while_playing,
+                o.toward_loudspeaker,
+                o.held_back,
+                o.turns_while_playing,
+                found
+            );
+        }
+    }
+    let _ = writeln!(
+        report,
+        "(while the loudspeaker plays: DOAs that reached the rules, those within {TOWARD_DEG}° of it, DOAs held back as its own, turns; talker found: one-second slots of local speech with a DOA within {FOUND_DEG}° of the talker)"
+    );
+    let chain = super::audio::chain_cpu((300.0, 6000.0), 5)?;
+    let echo = echo_cpu(5)?;
+    let _ = writeln!(
+        report,
+        "\nCPU, one core, per second of 4-channel 16 kHz audio, medians of 5 runs in this run: the audio chain (VAD + DOA 300-6000 Hz + clustering + rules) {chain:.5} s; echo cancellation, the loudspeaker playing throughout, {echo:.5} s; both {:.5} s",
+        chain + echo
+    );
+    Ok(report)
+}
