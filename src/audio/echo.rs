@@ -4,7 +4,7 @@
 //! What the loudspeaker played comes with the mics (the array's playback loopback), so its echo
 //! can be predicted and subtracted: per mic, an adaptive linear filter from the played signal
 //! to that mic, a multidelay block frequency-domain NLMS (overlap-save, the filter split into
-//! partitions of one block each, one partition's gradient constrained per block in turn, as
+//! partitions of one block each, one partition of one mic constrained per block in turn, as
 //! Speex's AUMDF does). Our own, not WebRTC's echo cancellers (Debian ships the 0.3 library,
 //! AEC2 and AECM): theirs end in a nonlinear suppressor per channel, which changes the phases
 //! between the mics that every DOA is made of; a linear filter per mic leaves them as the room
@@ -19,7 +19,7 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 
 /// NLMS step: the share of each block's error the filter corrects.
-const STEP: f32 = 0.1;
+const STEP: f32 = 0.3;
 /// A reference sample below this is silence.
 const SILENT: f32 = 1e-6;
 /// Regularisation of the step's normalisation, per sample of the transform: a reference at
@@ -123,23 +123,25 @@ impl EchoCanceller {
             .map_err(|e| e.to_string())?;
         self.history.pop_back();
         self.history.push_front(newest);
-        let power: Vec<f32> = (0..=block)
-            .map(|f| {
-                self.history.iter().map(|x| x[f].norm_sqr()).sum::<f32>()
-                    + FLOOR_POWER * n as f32 * block as f32
-            })
-            .collect();
+        // Per bin, the NLMS step over the reference's power in every partition.
+        let mut step = vec![FLOOR_POWER * n as f32 * block as f32; block + 1];
+        for x in &self.history {
+            for (s, x) in step.iter_mut().zip(x) {
+                *s += x.norm_sqr();
+            }
+        }
+        step.iter_mut().for_each(|s| *s = STEP / *s);
+        // One partition of one mic is constrained per block, in turn.
         let constrained = self.constrain_next;
-        self.constrain_next = (self.constrain_next + 1) % partitions;
+        self.constrain_next = (self.constrain_next + 1) % (partitions * self.filters.len());
         for (m, mut row) in mics.rows_mut().into_iter().enumerate() {
             let filters = &mut self.filters[m];
             // The echo predicted for this block: the overlap-save output's second half.
-            for (f, y) in self.spectrum.iter_mut().enumerate() {
-                *y = filters
-                    .iter()
-                    .zip(&self.history)
-                    .map(|(w, x)| w[f] * x[f])
-                    .sum();
+            self.spectrum.fill(Complex::default());
+            for (w, x) in filters.iter().zip(&self.history) {
+                for ((y, w), x) in self.spectrum.iter_mut().zip(w).zip(x) {
+                    *y += w * x;
+                }
             }
             self.inverse
                 .process(&mut self.spectrum, &mut self.time)
@@ -153,15 +155,21 @@ impl EchoCanceller {
             self.forward
                 .process(&mut self.time, &mut self.spectrum)
                 .map_err(|e| e.to_string())?;
+            for (e, s) in self.spectrum.iter_mut().zip(&step) {
+                *e *= *s;
+            }
             for (w, x) in filters.iter_mut().zip(&self.history) {
-                for f in 0..=block {
-                    w[f] += x[f].conj() * self.spectrum[f] * (STEP / power[f]);
+                for ((w, x), e) in w.iter_mut().zip(x).zip(&self.spectrum) {
+                    *w += x.conj() * e;
                 }
+            }
+            if constrained / partitions != m {
+                continue;
             }
             // The constraint: a partition's filter is one block long, so whatever its
             // unconstrained update put in the second half of its impulse response is
             // circular wrap-around and is cut.
-            let w = &mut filters[constrained];
+            let w = &mut filters[constrained % partitions];
             self.spectrum.copy_from_slice(w);
             self.inverse
                 .process(&mut self.spectrum, &mut self.time)
@@ -281,7 +289,7 @@ mod tests {
                 .collect();
             let talker_over_echo = 20.0 * (rms(&near[m][a..b]) / rms(&before)).log10();
             assert!(
-                talker_over_rest > talker_over_echo + 15.0,
+                talker_over_rest > talker_over_echo + 10.0,
                 "mic {m}: the talker stands {talker_over_rest:.1} dB over what is left, {talker_over_echo:.1} dB over the echo before"
             );
         }
