@@ -8,6 +8,7 @@
 use crate::audio::beam::Beamformer;
 use crate::audio::geometry::ArrayGeometry;
 use crate::bench::audio::ArrayPose;
+use crate::runtime::stats::thread_cpu_time;
 use crate::sim::audio::AudioScene;
 use crate::sim::room::{Rng, Room};
 use crate::sim::scenario::Scenario;
@@ -15,6 +16,7 @@ use crate::sim::video::VideoScene;
 use crate::station::media::VideoEncoder;
 use crate::station::voice::VoiceEncoder;
 use ndarray::Array2;
+use openh264::encoder::Complexity;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
@@ -33,21 +35,30 @@ pub fn run() -> Result<String, String> {
     let geometry = ArrayGeometry::preset("respeaker4").expect("preset exists");
     let audio = AudioScene::build(&sc, &geometry)?;
     let video = VideoScene::build(&sc)?;
-    let mut encoder = VideoEncoder::new(BITRATE_BPS, FPS as f32);
-    let mut ms = Vec::with_capacity(FRAMES);
-    let mut bytes = 0usize;
+    // The station's encoder and openh264's default, on the same frames in turn, so the
+    // machine's load weighs on both alike; CPU time of this thread, not wall time.
+    let mut encoders = [
+        VideoEncoder::new(BITRATE_BPS, FPS as f32),
+        VideoEncoder::with_complexity(BITRATE_BPS, FPS as f32, Complexity::Medium),
+    ];
+    let mut ms = [Vec::with_capacity(FRAMES), Vec::with_capacity(FRAMES)];
+    let mut bytes = [0usize; 2];
     for i in 0..FRAMES {
         let t = 2.0 + i as f64 / FPS;
         let frame = video.render(t, (t * TURN_DPS) % 360.0, &audio);
-        let start = Instant::now();
-        let encoded = encoder.encode(&frame, i == 0)?;
-        ms.push(start.elapsed().as_secs_f64() * 1e3);
-        bytes += encoded.map_or(0, |e| e.data.len());
+        for (k, encoder) in encoders.iter_mut().enumerate() {
+            let start = thread_cpu_time();
+            let encoded = encoder.encode(&frame, i == 0)?;
+            ms[k].push((thread_cpu_time() - start).as_secs_f64() * 1e3);
+            bytes[k] += encoded.map_or(0, |e| e.data.len());
+        }
     }
-    ms.sort_by(f64::total_cmp);
-    let median = ms[ms.len() / 2];
-    let p95 = ms[ms.len() * 95 / 100];
-    let kbps = bytes as f64 * 8.0 / (FRAMES as f64 / FPS) / 1e3;
+    for m in &mut ms {
+        m.sort_by(f64::total_cmp);
+    }
+    let median = ms[0][FRAMES / 2];
+    let p95 = ms[0][FRAMES * 95 / 100];
+    let kbps = |b: usize| b as f64 * 8.0 / (FRAMES as f64 / FPS) / 1e3;
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -56,7 +67,13 @@ pub fn run() -> Result<String, String> {
     );
     let _ = writeln!(
         s,
-        "  encode per frame: median {median:.2} ms, p95 {p95:.2} ms"
+        "  encode per frame (openh264's low complexity, the station's): median {median:.2} ms CPU, p95 {p95:.2} ms"
+    );
+    let _ = writeln!(
+        s,
+        "  the same frames at its default, medium complexity: median {:.2} ms, {:.0} kbit/s",
+        ms[1][FRAMES / 2],
+        kbps(bytes[1])
     );
     let _ = writeln!(
         s,
@@ -64,7 +81,11 @@ pub fn run() -> Result<String, String> {
         median * 15.0 / 10.0,
         median * 10.0 / 10.0
     );
-    let _ = writeln!(s, "  bitrate reached at 15 fps: {kbps:.0} kbit/s");
+    let _ = writeln!(
+        s,
+        "  bitrate reached at 15 fps: {:.0} kbit/s",
+        kbps(bytes[0])
+    );
     s.push_str(&sound(&geometry)?);
     s.push_str(&watched()?);
     Ok(s)

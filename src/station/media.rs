@@ -13,7 +13,7 @@
 use super::voice::{VoiceDecoder, VoicePacket};
 use crate::messages::Frame;
 use openh264::OpenH264API;
-use openh264::encoder::{BitRate, Encoder, EncoderConfig, FrameRate};
+use openh264::encoder::{BitRate, Complexity, Encoder, EncoderConfig, FrameRate};
 use openh264::formats::{BgrSliceU8, YUVBuffer};
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -44,14 +44,22 @@ pub struct EncodedFrame {
 pub struct VideoEncoder {
     bitrate_bps: u32,
     fps: f32,
+    complexity: Complexity,
     encoder: Option<(Encoder, YUVBuffer, u32, u32)>,
 }
 
 impl VideoEncoder {
+    /// The station's encoder: openh264's fastest mode (`avatar bench remote` compares it with
+    /// the default, medium one).
     pub fn new(bitrate_bps: u32, fps: f32) -> Self {
+        Self::with_complexity(bitrate_bps, fps, Complexity::Low)
+    }
+
+    pub fn with_complexity(bitrate_bps: u32, fps: f32, complexity: Complexity) -> Self {
         VideoEncoder {
             bitrate_bps,
             fps,
+            complexity,
             encoder: None,
         }
     }
@@ -71,7 +79,8 @@ impl VideoEncoder {
         if !matches!(&self.encoder, Some((_, _, ew, eh)) if (*ew, *eh) == (w, h)) {
             let config = EncoderConfig::new()
                 .bitrate(BitRate::from_bps(self.bitrate_bps))
-                .max_frame_rate(FrameRate::from_hz(self.fps));
+                .max_frame_rate(FrameRate::from_hz(self.fps))
+                .complexity(self.complexity);
             let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
                 .map_err(|e| format!("cannot start the H.264 encoder: {e}"))?;
             let yuv = YUVBuffer::new(w as usize, h as usize);
