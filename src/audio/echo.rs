@@ -44,6 +44,8 @@ pub struct EchoCanceller {
     constrain_next: usize,
     time: Vec<f32>,
     spectrum: Vec<Complex<f32>>,
+    /// Per bin: the NLMS step of the current block.
+    step: Vec<f32>,
 }
 
 impl EchoCanceller {
@@ -62,6 +64,7 @@ impl EchoCanceller {
             constrain_next: 0,
             time: Vec::new(),
             spectrum: Vec::new(),
+            step: Vec::new(),
         }
     }
 
@@ -77,6 +80,7 @@ impl EchoCanceller {
         self.inverse = planner.plan_fft_inverse(2 * block);
         self.spectrum = self.forward.make_output_vec();
         self.time = vec![0.0; 2 * block];
+        self.step = vec![0.0; block + 1];
         self.last_reference = vec![0.0; block];
         let zero = vec![Complex::default(); block + 1];
         let partitions = self.partitions();
@@ -117,20 +121,20 @@ impl EchoCanceller {
         self.time[..block].copy_from_slice(&self.last_reference);
         self.time[block..].copy_from_slice(reference);
         self.last_reference.copy_from_slice(reference);
-        let mut newest = self.forward.make_output_vec();
+        // The oldest window's spectrum leaves the filters' reach: its buffer takes the newest.
+        let mut newest = self.history.pop_back().expect("one window per partition");
         self.forward
             .process(&mut self.time, &mut newest)
             .map_err(|e| e.to_string())?;
-        self.history.pop_back();
         self.history.push_front(newest);
         // Per bin, the NLMS step over the reference's power in every partition.
-        let mut step = vec![FLOOR_POWER * n as f32 * block as f32; block + 1];
+        self.step.fill(FLOOR_POWER * n as f32 * block as f32);
         for x in &self.history {
-            for (s, x) in step.iter_mut().zip(x) {
+            for (s, x) in self.step.iter_mut().zip(x) {
                 *s += x.norm_sqr();
             }
         }
-        step.iter_mut().for_each(|s| *s = STEP / *s);
+        self.step.iter_mut().for_each(|s| *s = STEP / *s);
         // One partition of one mic is constrained per block, in turn.
         let constrained = self.constrain_next;
         self.constrain_next = (self.constrain_next + 1) % (partitions * self.filters.len());
@@ -155,7 +159,7 @@ impl EchoCanceller {
             self.forward
                 .process(&mut self.time, &mut self.spectrum)
                 .map_err(|e| e.to_string())?;
-            for (e, s) in self.spectrum.iter_mut().zip(&step) {
+            for (e, s) in self.spectrum.iter_mut().zip(&self.step) {
                 *e *= *s;
             }
             for (w, x) in filters.iter_mut().zip(&self.history) {

@@ -282,6 +282,17 @@ mod tests {
         )
     }
 
+    /// A `block` edge of one message, its consumer stopped.
+    fn one_slot_block_edge() -> Arc<Edge> {
+        Arc::new(Edge::new(
+            "a.x -> b.y".into(),
+            1,
+            OverflowPolicy::Block,
+            Arc::new(Mailbox::default()),
+            Arc::new(AtomicBool::new(false)),
+        ))
+    }
+
     fn drain_times(e: &Edge) -> Vec<f64> {
         std::iter::from_fn(|| e.try_pop()).map(|m| m.t()).collect()
     }
@@ -337,13 +348,7 @@ mod tests {
             old.push(heading(t as f64));
         }
         // Nobody drains the new edge (its consumer is stopped): the move must not wait.
-        let shrunk = Arc::new(Edge::new(
-            "a.x -> b.y".into(),
-            1,
-            OverflowPolicy::Block,
-            Arc::new(Mailbox::default()),
-            Arc::new(AtomicBool::new(false)),
-        ));
+        let shrunk = one_slot_block_edge();
         old.transfer_into(&shrunk);
         assert_eq!(drain_times(&shrunk), vec![0.0]);
         assert_eq!(shrunk.dropped(), 2);
@@ -372,13 +377,7 @@ mod tests {
     #[test]
     fn a_sender_waiting_on_a_rewired_edge_goes_on_to_the_replacement() {
         let (old, producer) = full_edge_and_waiting_producer(3..5);
-        let shrunk = Arc::new(Edge::new(
-            "a.x -> b.y".into(),
-            1,
-            OverflowPolicy::Block,
-            Arc::new(Mailbox::default()),
-            Arc::new(AtomicBool::new(false)),
-        ));
+        let shrunk = one_slot_block_edge();
         old.transfer_into(&shrunk);
         let mut got = Vec::new();
         while got.len() < 3 {

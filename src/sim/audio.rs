@@ -34,6 +34,9 @@ const SENSOR_NOISE_RMS: f32 = 1e-4;
 const SPEAKER_OVER_VOICE: f32 = 2.0;
 /// The digital level of speech the loudspeaker is given (-20 dBFS): played at the usual level.
 const PLAYED_SPEECH_RMS: f32 = 0.1;
+/// A played sample's level in the room: speech at the usual digital level plays at the usual
+/// loudness.
+const PLAYED_TO_ROOM: f32 = VOICE_RMS * 0.7 * SPEAKER_OVER_VOICE / PLAYED_SPEECH_RMS;
 /// How much live loudspeaker signal is kept behind the newest sample.
 const LIVE_KEEP_S: f64 = 2.0;
 /// Motor noise at full spin speed, relative to a voice at the array.
@@ -83,10 +86,9 @@ impl Loudspeaker {
             .map(|i| self.scripted.get(i).copied().unwrap_or(0.0))
             .collect();
         let live = self.live.lock().unwrap_or_else(|e| e.into_inner());
-        let room_level = VOICE_RMS * 0.7 * SPEAKER_OVER_VOICE / PLAYED_SPEECH_RMS;
         for (i, o) in (a..b).zip(out.iter_mut()) {
             if let Some(x) = i.checked_sub(live.first).and_then(|k| live.samples.get(k)) {
-                *o += x * room_level;
+                *o += x * PLAYED_TO_ROOM;
             }
         }
         out
@@ -424,11 +426,10 @@ impl AudioScene {
     /// What the loudspeaker played over the block of `n` samples from `n0`, at the digital
     /// level it was given: the array's playback loopback.
     pub fn played(&self, n0: usize, n: usize) -> Vec<f32> {
-        let room_level = VOICE_RMS * 0.7 * SPEAKER_OVER_VOICE / PLAYED_SPEECH_RMS;
         self.speaker
             .signal(n0, n0 + n)
             .into_iter()
-            .map(|x| x / room_level)
+            .map(|x| x / PLAYED_TO_ROOM)
             .collect()
     }
 
