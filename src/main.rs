@@ -71,7 +71,8 @@ enum Command {
         window_ms: u32,
         #[arg(long, value_enum, default_value_t = MethodArg::Srp)]
         method: MethodArg,
-        /// One JSON object per window: t0, t1, voice, azimuth_deg (robot frame), confidence.
+        /// One JSON object per window: t0, t1, voice, azimuth_deg (robot frame), confidence,
+        /// and sources (every talker heard, strongest first: azimuth_deg, confidence).
         #[arg(long)]
         json: bool,
     },
@@ -178,10 +179,10 @@ enum BenchWhat {
         placements: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Only the hearing corpus (non-speech played four ways, real voices); printed, not
-        /// written with --markdown (the section holds every part).
-        #[arg(long)]
-        corpus_only: bool,
+        /// Only one part, printed (--markdown writes the whole audio section): the hearing
+        /// corpus (non-speech played four ways, real voices), or two people talking at once.
+        #[arg(long, value_enum)]
+        only: Option<AudioPartArg>,
     },
     /// The base: turns of 5°, 45°, 90°, 180°, -135° over the simulated Kobuki, real time.
     Base,
@@ -234,6 +235,14 @@ enum MethodArg {
     Srp,
     /// The paper's integer-lag GCC-PHAT on the two diagonals (baseline).
     Gcc2pair,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum AudioPartArg {
+    /// The hearing corpus.
+    Corpus,
+    /// Two people talking at once.
+    TwoTalkers,
 }
 
 #[derive(Subcommand)]
@@ -561,8 +570,11 @@ fn doa(
         );
         for w in &windows {
             let az = w.azimuth_deg.map_or("-".to_string(), |a| format!("{a:.1}"));
+            let second = w.sources.get(1).map_or(String::new(), |s| {
+                format!("  also {:.1} ({:.2})", s.azimuth_deg, s.confidence)
+            });
             println!(
-                "{:>8.3} {:>8.3} {:>6} {:>9} {:>6.2}",
+                "{:>8.3} {:>8.3} {:>6} {:>9} {:>6.2}{second}",
                 w.t0,
                 w.t1,
                 if w.voice { "yes" } else { "no" },
@@ -590,23 +602,24 @@ fn generate(count: usize, seed: u64, out: &Path) -> Result<ExitCode, Failure> {
 
 fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> {
     let (name, report) = match what {
-        BenchWhat::Audio {
-            corpus_only: true, ..
-        } if markdown.is_some() => {
+        BenchWhat::Audio { only: Some(_), .. } if markdown.is_some() => {
             return Err(Failure(
-                "bench audio --corpus-only prints its part; --markdown writes the whole audio section, run it without --corpus-only".into(),
+                "bench audio --only prints its part; --markdown writes the whole audio section, run it without --only".into(),
             ));
         }
         BenchWhat::Audio {
             placements,
             seed,
-            corpus_only,
+            only,
         } => (
             "audio",
             avatar::bench::audio::run(&avatar::bench::audio::Options {
                 placements,
                 seed,
-                corpus_only,
+                only: only.map(|o| match o {
+                    AudioPartArg::Corpus => avatar::bench::audio::AudioPart::Corpus,
+                    AudioPartArg::TwoTalkers => avatar::bench::audio::AudioPart::TwoTalkers,
+                }),
             }),
         ),
         BenchWhat::Base => ("base", avatar::bench::base::run()),

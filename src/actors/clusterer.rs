@@ -1,7 +1,7 @@
 //! Clusterer: groups DOAs by direction in the room frame, and says who is in each group.
 
 use crate::attention::cluster::{ClusterConfig, Clusterer as Core};
-use crate::messages::{ClusteredDoa, Message, MessageKind};
+use crate::messages::{Message, MessageKind};
 use crate::pipeline::params::Params;
 use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, PortSpec};
 use crate::runtime::ActorKind;
@@ -48,8 +48,7 @@ pub struct Clusterer(Core);
 impl Behavior for Clusterer {
     fn handle(&mut self, msg: Message, out: &mut Outbox<'_>) -> Result<(), String> {
         if let Message::Doa(doa) = msg {
-            let cluster = self.0.add(&doa);
-            out.send(Message::ClusteredDoa(ClusteredDoa { doa, cluster }));
+            out.send(Message::ClusteredDoa(Box::new(self.0.cluster(&doa))));
         }
         Ok(())
     }

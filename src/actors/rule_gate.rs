@@ -66,7 +66,7 @@ impl Behavior for RuleGate {
             },
         );
         if let Some(q) = r.qualified {
-            out.send(Message::QualifiedDoa(q));
+            out.send(Message::QualifiedDoa(Box::new(q)));
         }
         Ok(())
     }

@@ -4,7 +4,7 @@
 //! every estimate the core completes is sent on `doa` and logged as a `doa` event; one the core
 //! holds back as the robot's own loudspeaker's is logged as `doa_from_loudspeaker`.
 
-use crate::audio::doa::{DoaConfig, DoaMethod};
+use crate::audio::doa::{DoaConfig, DoaMethod, SecondSourceConfig};
 use crate::audio::geometry::ArrayGeometry;
 use crate::audio::tdoa::{LoudspeakerGate, TdoaConfig, TdoaCore};
 use crate::messages::events::EventKind;
@@ -98,6 +98,31 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     doa.cdr_smoothing = p.or("cdr_smoothing", doa.cdr_smoothing);
     doa.min_evidence = p.or("min_evidence", doa.min_evidence);
     doa.look_back_s = p.or("look_back_s", doa.look_back_s);
+    let second = doa.second_source.unwrap_or_default();
+    let second = SecondSourceConfig {
+        min_confidence: p.or("second_source_min_confidence", second.min_confidence),
+        min_separation_deg: p.or(
+            "second_source_min_separation_deg",
+            second.min_separation_deg,
+        ),
+    };
+    if !(0.0..=1.0).contains(&second.min_confidence) {
+        p.reject("second_source_min_confidence", "expected 0 to 1");
+    }
+    if !(5.0..=180.0).contains(&second.min_separation_deg) {
+        p.reject(
+            "second_source_min_separation_deg",
+            "expected 5 to 180 degrees",
+        );
+    }
+    let second_source = p.or("second_source", doa.second_source.is_some());
+    if second_source && method != DoaMethod::Srp {
+        p.reject(
+            "second_source",
+            "only method = \"srp\" finds a second source",
+        );
+    }
+    doa.second_source = second_source.then_some(second);
     let mut tdoa = TdoaConfig::new(doa);
     tdoa.update_s = 1.0 / ctx.rate_hz;
     tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);
@@ -194,6 +219,7 @@ impl Behavior for Tdoa {
                     speech_activity: d.speech_activity,
                     while_turning: d.while_turning,
                     heading_deg: d.heading_deg,
+                    second: d.second,
                 },
             );
             out.send(Message::Doa(d));

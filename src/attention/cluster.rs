@@ -8,7 +8,7 @@
 //! 15° or more apart. DOAs heard while the robot turns are labelled but never members.
 
 use crate::angles::{circular_mean, wrap_delta};
-use crate::messages::{ClusterInfo, DoaEstimate};
+use crate::messages::{ClusterInfo, ClusteredDoa, DoaEstimate};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ClusterConfig {
@@ -93,16 +93,8 @@ impl Clusterer {
         if d.while_turning {
             // Heard while turning: its bearing is smeared by the turn (more so the more its
             // estimate leans on a few onset frames), so it says which cluster it is near but
-            // moves no mean and starts none. Id 0: near none.
-            return nearest.map_or(
-                ClusterInfo {
-                    id: 0,
-                    mean_deg: az,
-                    members: 0,
-                    people: 0,
-                },
-                |c| c.info(self.cfg.person_gap_deg),
-            );
+            // moves no mean and starts none.
+            return self.near(az);
         }
         let cluster = match nearest {
             Some(c) => c,
@@ -124,6 +116,38 @@ impl Clusterer {
             .members
             .retain(|&(_, a)| wrap_delta(a, mean).abs() <= radius);
         cluster.info(self.cfg.person_gap_deg)
+    }
+
+    /// The cluster within the radius of `az` nearest to it, as it is; id 0 when none is.
+    fn near(&self, az: f64) -> ClusterInfo {
+        self.clusters
+            .iter()
+            .map(|c| (wrap_delta(az, c.mean_deg).abs(), c))
+            .filter(|(dist, _)| *dist <= self.cfg.radius_deg)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map_or(
+                ClusterInfo {
+                    id: 0,
+                    mean_deg: az,
+                    members: 0,
+                    people: 0,
+                },
+                |(_, c)| c.info(self.cfg.person_gap_deg),
+            )
+    }
+
+    /// Clusters an estimate's strongest source and says which cluster its second, when two
+    /// talked at once, is near. The second moves no mean and starts none: a weaker peak is
+    /// more often a reflection than the strongest is, and as members they split and merged
+    /// people (development meetings: UEI 8.98 with them as members, 9.10 so, 9.03 with no second
+    /// source at all).
+    pub fn cluster(&mut self, d: &DoaEstimate) -> ClusteredDoa {
+        let cluster = self.add(d);
+        ClusteredDoa {
+            doa: *d,
+            cluster,
+            second: d.second.map(|s| self.near(s.room_azimuth_deg)),
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -151,6 +175,7 @@ mod tests {
             segment_start: t - 0.3,
             speech_activity: false,
             while_turning: false,
+            second: None,
         }
     }
 
@@ -202,6 +227,31 @@ mod tests {
                 (1, 85.653, 3, 2),
                 (1, 88.0, 4, 2),
             ],
+        );
+    }
+
+    #[test]
+    fn a_second_talker_heard_at_once_is_placed_in_their_cluster_but_moves_none() {
+        let mut c = Clusterer::new(ClusterConfig::default());
+        let both = |t: f64, second: f64| DoaEstimate {
+            second: Some(crate::messages::SecondDoa {
+                robot_azimuth_deg: second,
+                room_azimuth_deg: second,
+                confidence: 0.3,
+            }),
+            ..doa(t, 30.0)
+        };
+        let first = c.cluster(&both(0.0, 120.0));
+        assert_eq!((first.cluster.id, first.cluster.members), (1, 1));
+        assert_eq!(first.second.map(|s| s.id), Some(0), "near no cluster yet");
+        assert_eq!(c.len(), 1, "the second started none");
+        c.cluster(&doa(1.0, 118.0));
+        let later = c.cluster(&both(2.0, 125.0));
+        let second = later.second.expect("a second source");
+        assert_eq!((second.id, second.members), (2, 1));
+        assert!(
+            wrap_delta(second.mean_deg, 118.0).abs() < 1e-9,
+            "{second:?}"
         );
     }
 

@@ -500,6 +500,7 @@ mod tests {
                 segment_start: t - 0.3,
                 speech_activity: false,
                 while_turning: false,
+                second: None,
             },
         }
     }

@@ -6,7 +6,8 @@
 //! it was still heard: it counts for the timing of the next one and for who took part in the
 //! last `gap_s` seconds (otherwise a turn's own smeared DOAs would make every reply look like a
 //! lone speaker after silence). Rule 4 (speech
-//! activity from a cluster of two or more people) aims at the cluster's mean; Rule 1 (more than
+//! activity from a cluster of two or more people, or from two people heard talking at once
+//! who fit in the view together) aims at the cluster's mean, or the two clusters'; Rule 1 (more than
 //! `gap_s` since `p`, or the same segment continuing) aims at `d`; Rule 2 (a different segment
 //! within `gap_s`) aims at the neutral direction: the circular mean of the last `gap_s` seconds
 //! of DOAs, taken per cluster first so that a talker who speaks twice does not pull the middle
@@ -130,8 +131,20 @@ impl RuleGate {
         }
         let involved = self.recent_clusters();
         let fits = arc_spread(involved.iter().copied()) <= self.cfg.fit_spread_deg;
+        // Two people talking at once, heard in one window, in two clusters.
+        let together = c
+            .second
+            .filter(|s| s.id != 0 && s.id != c.cluster.id)
+            .map(|s| [c.cluster.mean_deg, s.mean_deg])
+            .filter(|two| arc_spread(two.iter().copied()) <= self.cfg.fit_spread_deg);
         let (verdict, kind, aim) = if d.speech_activity && c.cluster.people >= 2 {
             (Verdict::Rule4, QualifiedKind::Group, c.cluster.mean_deg)
+        } else if let Some(two) = together.filter(|_| d.speech_activity) {
+            (
+                Verdict::Rule4,
+                QualifiedKind::Group,
+                circular_mean(two).unwrap_or(d.room_azimuth_deg),
+            )
         } else if lone || continuing || !fits {
             (Verdict::Rule1, QualifiedKind::Speaker, d.room_azimuth_deg)
         } else {
@@ -149,7 +162,14 @@ impl RuleGate {
         // members jitter within the cluster's radius, or are people sitting close together,
         // all in view from here.
         let same_cluster = self.target_cluster == Some(c.cluster.id) && near(c.cluster.mean_deg);
-        if near(d.room_azimuth_deg) || near(aim) || same_cluster {
+        // Two talking at once in one voice segment, the robot already looking at one of them:
+        // turning to the other, then back as their levels cross, would be swinging. (A new
+        // segment over the last talker's end is a new speaker, and turns.)
+        let looks_at_second = continuing
+            && (d.second.is_some_and(|s| near(s.room_azimuth_deg))
+                || c.second
+                    .is_some_and(|s| self.target_cluster == Some(s.id) && near(s.mean_deg)));
+        if near(d.room_azimuth_deg) || near(aim) || same_cluster || looks_at_second {
             return RuleDecision {
                 verdict: Verdict::Rule3,
                 qualified: None,
@@ -203,6 +223,7 @@ mod tests {
                 segment_start: t - 0.3,
                 speech_activity: speech,
                 while_turning: false,
+                second: None,
             },
             cluster: ClusterInfo {
                 id: cluster,
@@ -210,6 +231,7 @@ mod tests {
                 members: people,
                 people,
             },
+            second: None,
         }
     }
 
@@ -393,6 +415,53 @@ mod tests {
             "one person talking long",
             &[doa(1.0, 80.0, 1, true, 1, 80.0)],
             &[(Verdict::Rule1, Some(80.0))],
+        );
+    }
+
+    /// `d` with a second talker heard at once, from their own one-person cluster.
+    fn with_second(mut d: ClusteredDoa, az: f64, cluster: u64) -> ClusteredDoa {
+        d.doa.second = Some(crate::messages::SecondDoa {
+            robot_azimuth_deg: az,
+            room_azimuth_deg: az,
+            confidence: 0.3,
+        });
+        d.second = Some(ClusterInfo {
+            id: cluster,
+            mean_deg: az,
+            members: 1,
+            people: 1,
+        });
+        d
+    }
+
+    #[test]
+    fn rule4_two_people_talking_at_once_are_framed_together_when_they_fit() {
+        check(
+            "two at once, 40° apart",
+            &[with_second(
+                person(1.0, 60.0, 1, true, 1, 60.0, 6),
+                100.0,
+                10,
+            )],
+            &[(Verdict::Rule4, Some(80.0))],
+        );
+        check(
+            "two at once, too far apart to frame: the stronger is followed",
+            &[with_second(
+                person(1.0, 60.0, 1, true, 1, 60.0, 6),
+                150.0,
+                15,
+            )],
+            &[(Verdict::Rule1, Some(60.0))],
+        );
+        check(
+            "two at once before the segment is speech activity",
+            &[with_second(
+                person(1.0, 60.0, 1, false, 1, 60.0, 6),
+                100.0,
+                10,
+            )],
+            &[(Verdict::Rule1, Some(60.0))],
         );
     }
 

@@ -17,6 +17,12 @@
 //! too keeps the azimuth right for voices above the array plane, whose delays shrink by
 //! cos(elevation). Confidence is the steered response at the peak over the number of pairs:
 //! about 1 for one coherent source, near 0 for diffuse noise.
+//!
+//! Two people talking at once: the strongest source's part is taken out of every pair's
+//! accumulated cross-spectrum (its model, a lone source at its delays with the pair's bin
+//! weights, scaled by its share of the pair, fitted jointly with the second once there is one)
+//! and the steered response of what is left is searched again, away from the first
+//! ([`SecondSourceConfig`]).
 
 use super::geometry::{ArrayGeometry, SPEED_OF_SOUND};
 use realfft::num_complex::Complex;
@@ -59,6 +65,30 @@ pub struct DoaConfig {
     /// (`bench audio`, RT60 0.6 s, SNR 20: 99.1 % of 200 ms speech windows get a DOA either
     /// way; ungated 94.3 % of them are within 10°, gated with the look-back 99.4 %).
     pub look_back_s: f64,
+    /// Look for a second talker once the strongest is found (SRP only; `None`: never).
+    pub second_source: Option<SecondSourceConfig>,
+}
+
+/// When a second peak of the steered response, after the strongest source's part is taken out
+/// of every pair's cross-spectrum, counts as a second talker.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SecondSourceConfig {
+    /// Least steered response of the remainder at the second peak (0-1).
+    pub min_confidence: f64,
+    /// Least azimuth between the two: closer, the remainder is what the removal left of the
+    /// first's main lobe.
+    pub min_separation_deg: f64,
+}
+
+impl Default for SecondSourceConfig {
+    /// Chosen on the development voices (`bench audio`, two talkers): at 0.25 the pipeline's
+    /// windows of one talker alone report a second source in 0-4 % of them, at 0.2 in 7-22 %.
+    fn default() -> Self {
+        SecondSourceConfig {
+            min_confidence: 0.25,
+            min_separation_deg: 25.0,
+        }
+    }
 }
 
 impl DoaConfig {
@@ -79,6 +109,7 @@ impl DoaConfig {
             cdr_smoothing: 0.68,
             min_evidence: if method == DoaMethod::Srp { 0.01 } else { 0.0 },
             look_back_s: 1.0,
+            second_source: (method == DoaMethod::Srp).then(SecondSourceConfig::default),
         }
     }
 }
@@ -95,6 +126,17 @@ pub struct DoaResult {
     /// pairs × bins. A frame of one clean plane wave onset counts about 1; a window of
     /// reverberant tail or diffuse noise counts near 0 however long it is.
     pub evidence: f64,
+    /// A second talker heard in the same window, weaker than this one.
+    pub second: Option<Source>,
+}
+
+/// One source of a window: where, and its steered response (0-1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Source {
+    /// Robot frame, [0, 360).
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+    pub confidence: f64,
 }
 
 /// Lag grid resolution, in samples. Over a 300-6000 Hz band a GCC's main lobe is about three
@@ -104,6 +146,17 @@ const LAG_STEP_SAMPLES: f64 = 0.1;
 
 /// Azimuth step of the first, coarse pass of the peak search.
 const COARSE_STEP_DEG: f64 = 4.0;
+
+/// Rounds of taking the strongest source out and searching for a second: the first takes out
+/// as much as the strongest's peak holds, each later one what a joint fit of the two gives it.
+const SECOND_SOURCE_ROUNDS: usize = 3;
+
+/// Which steered-response map: the window's, or what is left once its strongest source is out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Map {
+    Window,
+    Rest,
+}
 
 pub struct DoaEstimator {
     cfg: DoaConfig,
@@ -121,8 +174,13 @@ pub struct DoaEstimator {
     /// apart so that the GCC's dot products vectorise.
     acc_re: Vec<f32>,
     acc_im: Vec<f32>,
-    /// Sum of the magnitudes that went into `acc`, per pair: its GCC's scale.
+    /// Sum of the magnitudes that went into `acc`, per pair: its GCC's scale; and per pair and
+    /// bin, what a single source's cross-spectrum would be made of (for taking one out).
     acc_weight: Vec<f64>,
+    acc_bin_weight: Vec<f32>,
+    /// The cross-spectra with the strongest source taken out, `pairs × bins` (reused).
+    rest_re: Vec<f32>,
+    rest_im: Vec<f32>,
     frames: usize,
     /// Smoothed mic-averaged power per bin of the previous frames, and this frame's weights.
     background: Vec<f32>,
@@ -150,8 +208,10 @@ pub struct DoaEstimator {
     /// `cos(ω_k τ_l)` and `sin(ω_k τ_l)`, `lags × bins`.
     cos: Vec<f32>,
     sin: Vec<f32>,
-    /// GCC per pair on the lag grid, `pairs × lags` (reused).
+    /// GCC per pair on the lag grid, `pairs × lags`, of the window and of what is left of it
+    /// once its strongest source is taken out (both reused).
     gcc: Vec<f64>,
+    rest_gcc: Vec<f64>,
     /// For each elevation row and azimuth column, each pair's fractional lag index.
     grid: Vec<f32>,
     azimuths: usize,
@@ -235,6 +295,9 @@ impl DoaEstimator {
             acc_re: vec![0.0; pairs.len() * bins],
             acc_im: vec![0.0; pairs.len() * bins],
             acc_weight: vec![0.0; pairs.len()],
+            acc_bin_weight: vec![0.0; pairs.len() * bins],
+            rest_re: vec![0.0; pairs.len() * bins],
+            rest_im: vec![0.0; pairs.len() * bins],
             background: vec![0.0; bins],
             weights: vec![1.0; bins],
             observed: 0,
@@ -248,6 +311,7 @@ impl DoaEstimator {
             direct_share: vec![1.0; bins],
             pair_weights: vec![1.0; bins],
             gcc: vec![0.0; pairs.len() * lags],
+            rest_gcc: vec![0.0; pairs.len() * lags],
             pairs,
             baselines,
             first_bin,
@@ -276,6 +340,7 @@ impl DoaEstimator {
         self.acc_re.iter_mut().for_each(|c| *c = 0.0);
         self.acc_im.iter_mut().for_each(|c| *c = 0.0);
         self.acc_weight.iter_mut().for_each(|w| *w = 0.0);
+        self.acc_bin_weight.iter_mut().for_each(|w| *w = 0.0);
         self.background.iter_mut().for_each(|b| *b = 0.0);
         self.frames = 0;
         self.observed = 0;
@@ -467,6 +532,12 @@ impl DoaEstimator {
                 *ar += re * phat;
                 *ai += im * phat;
             }
+            for (total, &w) in self.acc_bin_weight[p * self.bins..(p + 1) * self.bins]
+                .iter_mut()
+                .zip(pair_weights.iter())
+            {
+                *total += w;
+            }
             self.acc_weight[p] += pair_weights.iter().sum::<f32>() as f64;
         }
         if accumulate {
@@ -478,68 +549,166 @@ impl DoaEstimator {
         self.acc_weight.iter().sum::<f64>() / (self.pairs.len() * self.bins) as f64
     }
 
-    /// Each pair's GCC on the lag grid, normalised to [-1, 1].
-    fn compute_gcc(&mut self) {
+    /// Each pair's GCC on the lag grid, normalised to [-1, 1], from the accumulated
+    /// cross-spectra or from what is left of them once the strongest source is out.
+    fn compute_gcc(&mut self, map: Map) {
+        let (re, im, gcc) = match map {
+            Map::Window => (&self.acc_re, &self.acc_im, &mut self.gcc),
+            Map::Rest => (&self.rest_re, &self.rest_im, &mut self.rest_gcc),
+        };
         for p in 0..self.pairs.len() {
             let norm = 1.0 / self.acc_weight[p].max(1e-30);
             let range = p * self.bins..(p + 1) * self.bins;
-            let (re, im) = (&self.acc_re[range.clone()], &self.acc_im[range]);
+            let (re, im) = (&re[range.clone()], &im[range]);
             for l in 0..self.lags {
                 let lag = l * self.bins..(l + 1) * self.bins;
                 let s = real_part_of_product(re, im, &self.cos[lag.clone()], &self.sin[lag]);
-                self.gcc[p * self.lags + l] = s as f64 * norm;
+                gcc[p * self.lags + l] = s as f64 * norm;
             }
         }
     }
 
-    fn gcc_at(&self, p: usize, index: f32) -> f64 {
+    /// Angular frequency of band bin `b`.
+    fn omega(&self, b: usize) -> f64 {
+        2.0 * std::f64::consts::PI * (self.first_bin + b) as f64 * self.cfg.sample_rate as f64
+            / self.cfg.frame_len as f64
+    }
+
+    /// Delay of lag-grid position `index`, in seconds.
+    fn lag_of(&self, index: f32) -> f64 {
+        self.lag0 + index as f64 * self.lag_step
+    }
+
+    /// Takes a source at grid point (row, col) out of every pair's cross-spectrum, into the
+    /// rest: alone at lag τ on pair p, it would have accumulated `W_k e^{-jω_k τ}` (the pair's
+    /// bin weights), and `shares[p]` of that is subtracted. ODAS scans again with the
+    /// correlation zeroed around the found lags instead; on a 6.5 cm array that zeroes most of
+    /// a pair's lags, a second talker's with them.
+    fn take_out(&mut self, row: usize, col: usize, shares: &[f32]) {
+        let base = (row * self.azimuths + col) * self.pairs.len();
+        for (p, &share) in shares.iter().enumerate() {
+            let tau = self.lag_of(self.grid[base + p]);
+            for b in 0..self.bins {
+                let k = p * self.bins + b;
+                let (sin, cos) = (self.omega(b) * tau).sin_cos();
+                let model = share * self.acc_bin_weight[k];
+                self.rest_re[k] = self.acc_re[k] - model * cos as f32;
+                self.rest_im[k] = self.acc_im[k] + model * sin as f32;
+            }
+        }
+    }
+
+    /// Each pair's share of the window held by the source at grid point `first`, fitted
+    /// jointly with one at `second` when given: a pair's GCC is then `β1 m1 + β2 m2`, each
+    /// `m` a lone source's GCC (1 at its own lag, `ρ` at the other's), so its values at the
+    /// two lags give both β. Without the second, the first's GCC peak, which also holds what
+    /// a near second's lobe adds there: too much comes out, and the second's remainder is
+    /// pushed away from the first.
+    fn shares(&self, first: (usize, usize), second: Option<(usize, usize)>) -> Vec<f32> {
+        let n = self.pairs.len();
+        let at =
+            |(row, col): (usize, usize), p: usize| self.grid[(row * self.azimuths + col) * n + p];
+        (0..n)
+            .map(|p| {
+                let g1 = self.gcc_at(Map::Window, p, at(first, p));
+                let Some(second) = second else {
+                    return g1.clamp(0.0, 1.0) as f32;
+                };
+                let g2 = self.gcc_at(Map::Window, p, at(second, p));
+                let apart = self.lag_of(at(first, p)) - self.lag_of(at(second, p));
+                let weights = &self.acc_bin_weight[p * self.bins..(p + 1) * self.bins];
+                let rho = weights
+                    .iter()
+                    .enumerate()
+                    .map(|(b, &w)| w as f64 * (self.omega(b) * apart).cos())
+                    .sum::<f64>()
+                    / self.acc_weight[p].max(1e-30);
+                let det = 1.0 - rho * rho;
+                // A pair that hears both at about the same lag cannot tell them apart: it
+                // gives each half of what it holds there.
+                let share = if det < 0.05 {
+                    g1 / (1.0 + rho)
+                } else {
+                    (g1 - rho * g2) / det
+                };
+                share.clamp(0.0, 1.0) as f32
+            })
+            .collect()
+    }
+
+    /// A second talker beside the strongest source at grid point (row, col): the best peak of
+    /// what is left once the strongest is taken out, at least `min_separation_deg` from it,
+    /// taken out again by the joint fit with each round's second. (Finding the strongest
+    /// again without the second, in turns, moved it off its talker more often than onto:
+    /// development voices, strongest within 10° 89 % → 78 % of the pipeline's windows.)
+    fn second_source(&mut self, c: SecondSourceConfig, row: usize, col: usize) -> Option<Source> {
+        let away = (c.min_separation_deg / self.cfg.az_step_deg).ceil() as usize;
+        let mut found = None;
+        for _ in 0..SECOND_SOURCE_ROUNDS {
+            let shares = self.shares((row, col), found.map(|(_, r, c)| (r, c)));
+            self.take_out(row, col, &shares);
+            self.compute_gcc(Map::Rest);
+            found = Some(self.srp_peak(Map::Rest, Some((col, away))));
+        }
+        found
+            .map(|(source, _, _)| source)
+            .filter(|s| s.confidence >= c.min_confidence)
+    }
+
+    fn gcc_at(&self, map: Map, p: usize, index: f32) -> f64 {
         let i = (index.max(0.0) as usize).min(self.lags - 2);
         let f = (index as f64 - i as f64).clamp(0.0, 1.0);
-        let g = &self.gcc[p * self.lags..(p + 1) * self.lags];
+        let gcc = match map {
+            Map::Window => &self.gcc,
+            Map::Rest => &self.rest_gcc,
+        };
+        let g = &gcc[p * self.lags..(p + 1) * self.lags];
         g[i] * (1.0 - f) + g[i + 1] * f
     }
 
     /// Steered response of grid point (elevation row, azimuth column), averaged over pairs.
-    fn response(&self, row: usize, col: usize) -> f64 {
+    fn response(&self, map: Map, row: usize, col: usize) -> f64 {
         let n = self.pairs.len();
         let base = (row * self.azimuths + col) * n;
         (0..n)
-            .map(|p| self.gcc_at(p, self.grid[base + p]))
+            .map(|p| self.gcc_at(map, p, self.grid[base + p]))
             .sum::<f64>()
             / n as f64
     }
 
     /// The direction the accumulated frames point to, or `None` before any frame or on too
-    /// little evidence.
+    /// little evidence; with [`DoaConfig::second_source`], a second talker's too.
     pub fn estimate(&mut self) -> Option<DoaResult> {
         if self.frames == 0 || self.evidence() < self.cfg.min_evidence {
             return None;
         }
-        self.compute_gcc();
+        self.compute_gcc(Map::Window);
         match self.cfg.method {
-            DoaMethod::Srp => Some(self.srp_peak()),
+            DoaMethod::Srp => {
+                let (first, row, col) = self.srp_peak(Map::Window, None);
+                let second = self
+                    .cfg
+                    .second_source
+                    .and_then(|c| self.second_source(c, row, col));
+                Some(DoaResult {
+                    azimuth_deg: first.azimuth_deg,
+                    elevation_deg: first.elevation_deg,
+                    confidence: first.confidence,
+                    frames: self.frames,
+                    evidence: self.evidence(),
+                    second,
+                })
+            }
             DoaMethod::Gcc2pair => self.gcc2pair(),
         }
     }
 
-    /// The whole azimuth profile (best over elevations) of the last estimate: for finding
-    /// several talkers.
-    pub fn azimuth_profile(&self) -> Vec<f64> {
-        (0..self.azimuths)
-            .map(|c| {
-                (0..self.cfg.elevations_deg.len())
-                    .map(|r| self.response(r, c))
-                    .fold(f64::MIN, f64::max)
-            })
-            .collect()
-    }
-
     /// The best (response, elevation row, azimuth column) over these columns and every row.
-    fn best_of(&self, cols: impl Iterator<Item = usize>) -> (f64, usize, usize) {
+    fn best_of(&self, map: Map, cols: impl Iterator<Item = usize>) -> (f64, usize, usize) {
         let mut best = (f64::MIN, 0, 0);
         for c in cols {
             for r in 0..self.cfg.elevations_deg.len() {
-                let v = self.response(r, c);
+                let v = self.response(map, r, c);
                 if v > best.0 {
                     best = (v, r, c);
                 }
@@ -549,29 +718,42 @@ impl DoaEstimator {
     }
 
     /// The grid's best point, by a search every [`COARSE_STEP_DEG`] then around the best of
-    /// those at full resolution: a small array's steered response has a main lobe tens of
-    /// degrees wide, and the fine grid everywhere cost the estimate twice as much
-    /// (instruction counts).
-    fn srp_peak(&self) -> DoaResult {
+    /// those at full resolution (a small array's steered response has a main lobe tens of
+    /// degrees wide, and the fine grid everywhere cost the estimate twice as much, by
+    /// instruction counts), refined by a parabola; with its grid row and column. `away_from`
+    /// (column, columns) leaves out the columns that near a source already found.
+    fn srp_peak(&self, map: Map, away_from: Option<(usize, usize)>) -> (Source, usize, usize) {
+        let azimuths = self.azimuths;
+        let allowed = |c: usize| {
+            away_from.is_none_or(|(col, away)| {
+                let d = (c + azimuths - col) % azimuths;
+                d.min(azimuths - d) >= away
+            })
+        };
         let coarse = ((COARSE_STEP_DEG / self.cfg.az_step_deg).round() as usize).max(1);
-        let (_, _, coarse_col) = self.best_of((0..self.azimuths).step_by(coarse));
-        let around = coarse_col + self.azimuths - coarse;
-        let (best, row, col) = self.best_of((1..2 * coarse).map(|d| (around + d) % self.azimuths));
-        let left = self.response(row, (col + self.azimuths - 1) % self.azimuths);
-        let right = self.response(row, (col + 1) % self.azimuths);
+        let (_, _, coarse_col) =
+            self.best_of(map, (0..azimuths).step_by(coarse).filter(|&c| allowed(c)));
+        let around = coarse_col + azimuths - coarse;
+        let (best, row, col) = self.best_of(
+            map,
+            (1..2 * coarse)
+                .map(|d| (around + d) % azimuths)
+                .filter(|&c| allowed(c)),
+        );
+        let left = self.response(map, row, (col + azimuths - 1) % azimuths);
+        let right = self.response(map, row, (col + 1) % azimuths);
         let curvature = left - 2.0 * best + right;
         let offset = if curvature < 0.0 {
             (0.5 * (left - right) / curvature).clamp(-0.5, 0.5)
         } else {
             0.0
         };
-        DoaResult {
+        let source = Source {
             azimuth_deg: ((col as f64 + offset) * self.cfg.az_step_deg).rem_euclid(360.0),
             elevation_deg: self.cfg.elevations_deg[row],
             confidence: best.clamp(0.0, 1.0),
-            frames: self.frames,
-            evidence: self.evidence(),
-        }
+        };
+        (source, row, col)
     }
 
     /// Integer-lag peak of each of the two pairs, then the direction whose delays they are.
@@ -610,6 +792,7 @@ impl DoaEstimator {
             confidence: (0.5 * (peaks[0] + peaks[1])).clamp(0.0, 1.0),
             frames: self.frames,
             evidence: self.evidence(),
+            second: None,
         })
     }
 }
@@ -696,6 +879,34 @@ mod tests {
                 r.azimuth_deg
             );
             assert!(r.confidence > 0.8, "az {az}: confidence {}", r.confidence);
+            assert_eq!(r.second, None, "az {az}: one source");
+        }
+    }
+
+    #[test]
+    fn two_sources_at_once_are_both_found() {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let cfg = DoaConfig {
+            band_hz: (300.0, 6000.0),
+            ..DoaConfig::new(DoaMethod::Srp, 16000)
+        };
+        let mut est = DoaEstimator::new(&g, cfg).unwrap();
+        // (stronger azimuth, weaker azimuth, the weaker's amplitude)
+        for (a, b, gain) in [(60.0, 150.0, 1.0), (60.0, 105.0, 0.9), (30.0, 200.0, 0.7)] {
+            let x = far_field_noise(&g, a, 0.0, 16000, 8192, 1);
+            let y = far_field_noise(&g, b, 0.0, 16000, 8192, 2);
+            let mix: Vec<Vec<f32>> = x
+                .iter()
+                .zip(&y)
+                .map(|(p, q)| p.iter().zip(q).map(|(u, v)| u + gain * v).collect())
+                .collect();
+            est.accumulate_span(&mix, 0, 8192);
+            let r = est.estimate().unwrap();
+            let second = r.second.unwrap_or_else(|| panic!("{a}° and {b}°: {r:?}"));
+            let found = [r.azimuth_deg, second.azimuth_deg];
+            let paired =
+                |p: f64, q: f64| wrap_error(found[0], p) < 3.0 && wrap_error(found[1], q) < 3.0;
+            assert!(paired(a, b) || paired(b, a), "{a}° and {b}°: {r:?}");
         }
     }
 

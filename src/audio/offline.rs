@@ -21,6 +21,16 @@ pub struct WindowDoa {
     /// Robot frame, [0, 360); `None` when the window holds no voiced frame.
     pub azimuth_deg: Option<f64>,
     pub confidence: f64,
+    /// Every source heard in the window, strongest first (the first is `azimuth_deg`'s): up to
+    /// two when two people talk at once.
+    pub sources: Vec<WindowSource>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct WindowSource {
+    /// Robot frame, [0, 360).
+    pub azimuth_deg: f64,
+    pub confidence: f64,
 }
 
 /// The span of every VAD segment, start to last voiced frame. Offline, the whole recording is
@@ -161,12 +171,25 @@ impl OfflineDoa {
                 self.estimator.clear();
             }
             let est = self.estimator.estimate();
+            let sources = est.as_ref().map_or(Vec::new(), |e| {
+                let second = e.second.map(|s| WindowSource {
+                    azimuth_deg: s.azimuth_deg,
+                    confidence: s.confidence,
+                });
+                std::iter::once(WindowSource {
+                    azimuth_deg: e.azimuth_deg,
+                    confidence: e.confidence,
+                })
+                .chain(second)
+                .collect()
+            });
             out.push(WindowDoa {
                 t0,
                 t1,
                 voice,
                 azimuth_deg: est.as_ref().map(|e| e.azimuth_deg),
                 confidence: est.map_or(0.0, |e| e.confidence),
+                sources,
             });
             start += win;
         }

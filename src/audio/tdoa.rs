@@ -16,12 +16,14 @@
 //! array's playback loopback) and [`TdoaConfig::loudspeaker`] says where it is, a DOA within the
 //! gate of its direction while it played, or during the room's decay after, is held back
 //! ([`TdoaCore::take_from_loudspeaker`]) instead of sent on; so is one from elsewhere with too
-//! weak a peak to be a talker rather than the loudspeaker's reverberation (section 11).
+//! weak a peak to be a talker rather than the loudspeaker's reverberation (section 11). The
+//! same holds for an estimate's second source; when the gate claims the strongest and not the
+//! second, the second (a talker over the remote attendee's voice) is sent on in its place.
 
 use super::doa::{DoaConfig, DoaEstimator};
 use super::geometry::ArrayGeometry;
 use crate::angles::{lerp_angle, wrap_360};
-use crate::messages::{AudioFrame, DoaEstimate, Heading, VoiceActivity};
+use crate::messages::{AudioFrame, DoaEstimate, Heading, SecondDoa, VoiceActivity};
 use std::collections::VecDeque;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -54,6 +56,14 @@ pub struct LoudspeakerGate {
     /// cancellation leaves of it is the room's reverberation, which points nowhere in
     /// particular, where a talker in the room gives a sharp peak.
     pub min_confidence: f64,
+}
+
+impl LoudspeakerGate {
+    /// Whether a source heard while the loudspeaker played is its.
+    fn claims(&self, robot_azimuth_deg: f64, confidence: f64) -> bool {
+        crate::angles::wrap_delta(robot_azimuth_deg, self.azimuth_deg).abs() <= self.half_width_deg
+            || confidence < self.min_confidence
+    }
 }
 
 /// A reference block louder than this (-50 dBFS RMS) means the loudspeaker is playing.
@@ -262,18 +272,42 @@ impl TdoaCore {
         std::mem::take(&mut self.from_loudspeaker)
     }
 
-    /// Whether a DOA over `[t0, t1]` is the loudspeaker's.
-    fn is_the_loudspeakers(&self, t0: f64, t1: f64, doa: &DoaEstimate) -> bool {
-        let Some(gate) = &self.cfg.loudspeaker else {
-            return false;
+    /// The loudspeaker's gate when it played during `[t0, t1]` or its room's decay after.
+    fn playing_during(&self, t0: f64, t1: f64) -> Option<&LoudspeakerGate> {
+        self.cfg.loudspeaker.as_ref().filter(|gate| {
+            self.playing
+                .iter()
+                .any(|&(a, b)| a <= t1 && b + gate.tail_s >= t0)
+        })
+    }
+
+    /// Drops what the loudspeaker's gate claims of an estimate: its second source, or its
+    /// strongest (then the second, if a talker's, takes its place; else nothing is left).
+    fn without_the_loudspeaker(
+        &mut self,
+        t0: f64,
+        t1: f64,
+        mut d: DoaEstimate,
+    ) -> Option<DoaEstimate> {
+        let Some(gate) = self.playing_during(t0, t1) else {
+            return Some(d);
         };
-        let playing = self
-            .playing
-            .iter()
-            .any(|&(a, b)| a <= t1 && b + gate.tail_s >= t0);
-        let toward = crate::angles::wrap_delta(doa.robot_azimuth_deg, gate.azimuth_deg).abs()
-            <= gate.half_width_deg;
-        playing && (toward || doa.confidence < gate.min_confidence)
+        if d.second
+            .is_some_and(|s| gate.claims(s.robot_azimuth_deg, s.confidence))
+        {
+            d.second = None;
+        }
+        if !gate.claims(d.robot_azimuth_deg, d.confidence) {
+            return Some(d);
+        }
+        self.from_loudspeaker
+            .push(DoaEstimate { second: None, ..d });
+        d.second.take().map(|s| DoaEstimate {
+            robot_azimuth_deg: s.robot_azimuth_deg,
+            room_azimuth_deg: s.room_azimuth_deg,
+            confidence: s.confidence,
+            ..d
+        })
     }
 
     /// End of the last voiced frame at or before `t`.
@@ -363,12 +397,13 @@ impl TdoaCore {
             segment_start: r.segment_start,
             speech_activity: r.speech_activity,
             while_turning: self.max_rate_between(r.t0, r.t1) > self.cfg.max_listen_rate_dps,
+            second: result.second.map(|s| SecondDoa {
+                robot_azimuth_deg: s.azimuth_deg,
+                room_azimuth_deg: wrap_360(s.azimuth_deg + heading),
+                confidence: s.confidence,
+            }),
         };
-        if self.is_the_loudspeakers(r.t0, r.t1, &estimate) {
-            self.from_loudspeaker.push(estimate);
-            return None;
-        }
-        Some(estimate)
+        self.without_the_loudspeaker(r.t0, r.t1, estimate)
     }
 }
 
@@ -390,8 +425,19 @@ mod tests {
 
     /// 3 s of a source at 60° (robot frame), in 20 ms blocks.
     fn blocks() -> Vec<AudioFrame> {
+        blocks_of(&[(60.0, 1.0)])
+    }
+
+    /// 3 s of sources at once, each (robot-frame azimuth, amplitude), in 20 ms blocks.
+    fn blocks_of(sources: &[(f64, f32)]) -> Vec<AudioFrame> {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
-        let s = far_field_noise(&g, 60.0, 0.0, 16000, 48000, 11);
+        let mut s = vec![vec![0.0f32; 48000]; 4];
+        for (k, &(az, gain)) in sources.iter().enumerate() {
+            let x = far_field_noise(&g, az, 0.0, 16000, 48000, 11 + k as u64);
+            for (mix, x) in s.iter_mut().zip(&x) {
+                mix.iter_mut().zip(x).for_each(|(m, v)| *m += gain * v);
+            }
+        }
         (0..150)
             .map(|b| AudioFrame {
                 t: b as f64 * 0.02,
@@ -424,9 +470,10 @@ mod tests {
             .collect()
     }
 
-    /// A core whose loudspeaker is at `azimuth_deg`, fed `blocks()` with the loudspeaker
+    /// A core whose loudspeaker is at `azimuth_deg`, fed `blocks` with the loudspeaker
     /// playing over `playing` seconds (a reference of white noise) and `verdicts()`.
-    fn gated_estimates(
+    fn gated_estimates_of(
+        blocks: Vec<AudioFrame>,
         azimuth_deg: f64,
         playing: std::ops::Range<f64>,
     ) -> (Vec<DoaEstimate>, Vec<DoaEstimate>) {
@@ -441,7 +488,7 @@ mod tests {
         let mut c = TdoaCore::new(&g, cfg).unwrap();
         let played = crate::audio::testing::white_noise(320, 3);
         let mut out = Vec::new();
-        for mut b in blocks() {
+        for mut b in blocks {
             b.reference = Some(if playing.contains(&b.t) {
                 played.iter().map(|x| 0.1 * x).collect()
             } else {
@@ -453,6 +500,37 @@ mod tests {
             out.extend(c.on_voice(&v));
         }
         (out, c.take_from_loudspeaker())
+    }
+
+    fn gated_estimates(
+        azimuth_deg: f64,
+        playing: std::ops::Range<f64>,
+    ) -> (Vec<DoaEstimate>, Vec<DoaEstimate>) {
+        gated_estimates_of(blocks(), azimuth_deg, playing)
+    }
+
+    #[test]
+    fn a_talker_heard_second_under_the_loudspeaker_is_sent_on_in_its_place() {
+        // The loudspeaker at 180° and louder than the talker at 60°.
+        let (sent, held) =
+            gated_estimates_of(blocks_of(&[(180.0, 1.0), (60.0, 0.9)]), 180.0, 0.0..3.0);
+        assert_eq!((sent.len(), held.len()), (2, 2), "{sent:?} {held:?}");
+        for (s, h) in sent.iter().zip(&held) {
+            assert!(wrap_error(s.robot_azimuth_deg, 60.0) < 3.0, "{s:?}");
+            assert_eq!(s.second, None);
+            // The other's lobe pulls the strongest's peak by a few degrees.
+            assert!(wrap_error(h.robot_azimuth_deg, 180.0) < 10.0, "{h:?}");
+        }
+        // Without the gate, the loudspeaker is the strongest and the talker its second.
+        let (sent, _) =
+            gated_estimates_of(blocks_of(&[(180.0, 1.0), (60.0, 0.9)]), 300.0, 0.0..3.0);
+        assert!(
+            sent.iter()
+                .all(|d| wrap_error(d.robot_azimuth_deg, 180.0) < 10.0
+                    && d.second
+                        .is_some_and(|s| wrap_error(s.robot_azimuth_deg, 60.0) < 10.0)),
+            "{sent:?}"
+        );
     }
 
     #[test]

@@ -27,8 +27,16 @@ pub struct Options {
     /// Talker placements per condition.
     pub placements: usize,
     pub seed: u64,
-    /// Only the hearing corpus part (`bench::hearing`).
-    pub corpus_only: bool,
+    /// Only this part of the bench.
+    pub only: Option<AudioPart>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AudioPart {
+    /// The hearing corpus (`bench::hearing`).
+    Corpus,
+    /// Two people talking at once.
+    TwoTalkers,
 }
 
 /// Where the robot's array sits in the room and which way it faces.
@@ -184,7 +192,7 @@ pub fn scene(
     let mut truth = Vec::new();
     let first_az = 360.0 * rng.uniform();
     for k in 0..talkers {
-        let az = (first_az + k as f64 * (60.0 + 120.0 * rng.uniform())).rem_euclid(360.0);
+        let az = (first_az + k as f64 * (40.0 + 140.0 * rng.uniform())).rem_euclid(360.0);
         let dist = 1.0 + rng.uniform();
         let mut clean = utterance(clips, rng, 2);
         clean.truncate((4.0 * FS as f64) as usize);
@@ -224,9 +232,153 @@ fn vad_config(engine: VadEngine, check: bool) -> VadConfig {
     }
 }
 
+/// How often both, one, or a made-up second of two people talking at once are found.
+#[derive(Default)]
+struct TwoTalkerScore {
+    /// Windows in which both speak; those whose strongest source is within 10° of one of
+    /// them; those with some source within 10° of one; those with a source within 10° of each.
+    windows: usize,
+    strongest: usize,
+    one: usize,
+    both: usize,
+    /// One talker alone: windows with a DOA, and those that also report a second source.
+    alone_with_doa: usize,
+    alone_second: usize,
+}
+
+impl TwoTalkerScore {
+    /// A window in which both speak, with its sources' azimuths, strongest first.
+    fn add_both(&mut self, sources: &[f64], truth: [f64; 2]) {
+        self.windows += 1;
+        let near = |az: f64, t: f64| wrap_delta(az, t).abs() <= 10.0;
+        if let Some(&first) = sources.first() {
+            self.strongest += usize::from(truth.iter().any(|&t| near(first, t)));
+        }
+        self.one += usize::from(sources.iter().any(|&s| truth.iter().any(|&t| near(s, t))));
+        if let [a, b] = sources[..] {
+            let paired = |p: f64, q: f64| near(a, p) && near(b, q);
+            self.both += usize::from(paired(truth[0], truth[1]) || paired(truth[1], truth[0]));
+        }
+    }
+
+    /// A window with a DOA in which one talker speaks alone, with its number of sources.
+    fn add_alone(&mut self, sources: usize) {
+        self.alone_with_doa += 1;
+        self.alone_second += usize::from(sources > 1);
+    }
+
+    fn row(&self, label: &str) -> String {
+        let share = |k: usize, n: usize| 100.0 * k as f64 / n.max(1) as f64;
+        format!(
+            "{label:<30} {:>8} {:>9.1}% {:>9.1}% {:>9.1}% {:>21.1}%",
+            self.windows,
+            share(self.strongest, self.windows),
+            share(self.one, self.windows),
+            share(self.both, self.windows),
+            share(self.alone_second, self.alone_with_doa)
+        )
+    }
+}
+
+/// Whether a clean signal is active over at least half of `[t0, t1]`.
+fn active_over(clean: &[f32], t0: f64, t1: f64) -> bool {
+    let act = active_frames(clean);
+    let frame = |t: f64| ((t * FS as f64 / 256.0).max(0.0) as usize).min(act.len());
+    let span = &act[frame(t0)..frame(t1)];
+    !span.is_empty() && 2 * span.iter().filter(|&&a| a).count() >= span.len()
+}
+
+/// Two people talking at once, 40-180° apart, in a room at RT60 0.6 s and SNR 20 dB, with the
+/// pipeline's VAD and DOA settings, scored over the windows in which both speak: 200 ms
+/// windows of `avatar doa`, and the estimates the pipeline's tracker makes (up to 1 s each);
+/// and one of them alone in the same rooms, for how often a second source is made up. On the
+/// fixture voices and on both parts of the hearing corpus's real voices.
+fn two_talkers(
+    g: &ArrayGeometry,
+    fixture_voices: &[(String, Vec<f32>)],
+    placements: usize,
+    seed: u64,
+    report: &mut String,
+) -> Result<(), String> {
+    let (vad, tdoa) = super::hearing::pipeline_chain_configs();
+    let mut offline = OfflineDoa::with_config(g, tdoa.doa.clone(), vad.clone())?;
+    let room = Room::new([6.0, 5.0, 3.0], 0.6, FS);
+    let _ = writeln!(
+        report,
+        "\nDOA, two people talking at once, 40-180° apart (RT60 0.6 s, SNR 20 dB, SRP 300-6000 Hz), {placements} placements; windows in which both speak; alone: one of them alone, windows with a DOA"
+    );
+    let _ = writeln!(
+        report,
+        "{:<30} {:>8} {:>10} {:>10} {:>10} {:>22}",
+        "voices, windows", "windows", "strongest", "≥ 1 found", "both", "alone: second source"
+    );
+    let corpus = |part| crate::fixtures::corpus("corpus/speech", part);
+    let sets = [
+        ("fixture", fixture_voices.to_vec()),
+        (
+            "corpus development",
+            corpus(crate::fixtures::Part::Development)?,
+        ),
+        ("corpus held-out", corpus(crate::fixtures::Part::HeldOut)?),
+    ];
+    for (label, voices) in &sets {
+        let mut rng = Rng::new(seed ^ 0x2_7a1c);
+        let (mut short, mut chain) = (TwoTalkerScore::default(), TwoTalkerScore::default());
+        for _ in 0..placements {
+            let sc = scene(&room, g, voices, 2, 20.0, &mut rng);
+            let truth = [sc.truth[0].1, sc.truth[1].1];
+            let windows = offline.analyse(&sc.mics, WINDOW_S)?;
+            let a = speech_windows(&sc.truth[0].0, windows.len());
+            let b = speech_windows(&sc.truth[1].0, windows.len());
+            for (i, w) in windows.iter().enumerate() {
+                if a[i] && b[i] {
+                    let sources: Vec<f64> = w.sources.iter().map(|s| s.azimuth_deg).collect();
+                    short.add_both(&sources, truth);
+                }
+            }
+            for d in super::hearing::chain_estimates(g, &sc.mics, &vad, &tdoa)? {
+                let both = sc
+                    .truth
+                    .iter()
+                    .all(|t| active_over(&t.0, d.window_start, d.t));
+                if both {
+                    let second = d.second.map(|s| s.robot_azimuth_deg);
+                    let sources: Vec<f64> =
+                        std::iter::once(d.robot_azimuth_deg).chain(second).collect();
+                    chain.add_both(&sources, truth);
+                }
+            }
+            let alone = scene(&room, g, voices, 1, 20.0, &mut rng);
+            let windows = offline.analyse(&alone.mics, WINDOW_S)?;
+            let spoken = speech_windows(&alone.truth[0].0, windows.len());
+            for (w, _) in windows
+                .iter()
+                .zip(&spoken)
+                .filter(|(w, s)| **s && !w.sources.is_empty())
+            {
+                short.add_alone(w.sources.len());
+            }
+            for d in super::hearing::chain_estimates(g, &alone.mics, &vad, &tdoa)? {
+                chain.add_alone(1 + usize::from(d.second.is_some()));
+            }
+        }
+        let _ = writeln!(report, "{}", short.row(&format!("{label}, 200 ms")));
+        let _ = writeln!(report, "{}", chain.row(&format!("{label}, pipeline's")));
+    }
+    Ok(())
+}
+
 pub fn run(opts: &Options) -> Result<String, String> {
-    if opts.corpus_only {
-        return super::hearing::run(opts.seed);
+    match opts.only {
+        Some(AudioPart::Corpus) => return super::hearing::run(opts.seed),
+        Some(AudioPart::TwoTalkers) => {
+            let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
+            let mut report = String::new();
+            let speech = crate::fixtures::clips("speech")?;
+            two_talkers(&g, &speech, opts.placements, opts.seed, &mut report)?;
+            return Ok(report);
+        }
+        None => {}
     }
     let speech = crate::fixtures::clips("speech")?;
     let noises = crate::fixtures::clips("noise")?;
@@ -351,71 +503,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
         }
     }
 
-    let _ = writeln!(
-        report,
-        "\nDOA, two simultaneous talkers (RT60 0.6 s, SNR 20 dB): error of the strongest peak to the nearer talker"
-    );
-    let room = Room::new([6.0, 5.0, 3.0], 0.6, FS);
-    let mut two = [Errors::default(), Errors::default()];
-    let mut both_found = (0usize, 0usize);
-    for _ in 0..opts.placements {
-        let sc = scene(&room, &g, &speech, 2, 20.0, &mut rng);
-        let voice = srp_offline.voice(&sc.mics)?;
-        let a = speech_windows(
-            &sc.truth[0].0,
-            sc.mics[0].len() / (WINDOW_S * FS as f64) as usize,
-        );
-        let b = speech_windows(&sc.truth[1].0, a.len());
-        for (k, offline) in [&mut srp_offline, &mut gcc_offline].into_iter().enumerate() {
-            let windows = offline.analyse_with(&sc.mics, WINDOW_S, &voice)?;
-            for (i, w) in windows.iter().enumerate() {
-                if !(a[i] && b[i]) {
-                    continue;
-                }
-                two[k].speech_windows += 1;
-                let Some(az) = w.azimuth_deg else { continue };
-                let e = sc
-                    .truth
-                    .iter()
-                    .map(|t| wrap_delta(az, t.1).abs())
-                    .fold(f64::MAX, f64::min);
-                two[k].errors.push(e);
-                if k == 0 {
-                    // The second talker: the best peak of the profile away from the first.
-                    let profile = offline.estimator().azimuth_profile();
-                    let second = (0..profile.len())
-                        .filter(|&i| wrap_delta(i as f64, az).abs() > 25.0)
-                        .max_by(|&x, &y| profile[x].total_cmp(&profile[y]))
-                        .map(|i| i as f64);
-                    both_found.1 += 1;
-                    if let Some(s) = second {
-                        let ok = |p: f64, q: f64| {
-                            wrap_delta(az, p).abs() <= 10.0 && wrap_delta(s, q).abs() <= 10.0
-                        };
-                        if ok(sc.truth[0].1, sc.truth[1].1) || ok(sc.truth[1].1, sc.truth[0].1) {
-                            both_found.0 += 1;
-                        }
-                    }
-                }
-            }
-        }
-    }
-    for (name, e) in [("srp", &two[0]), ("gcc2pair", &two[1])] {
-        let (mean, median, within, with) = e.summary();
-        let _ = writeln!(
-            report,
-            "{:>6} {:>5}  {name:<10} {mean:>7.2} {median:>7.2} {:>8.1}% {:>8.1}%",
-            0.6,
-            20,
-            100.0 * within,
-            100.0 * with
-        );
-    }
-    let _ = writeln!(
-        report,
-        "srp: both talkers within 10° (second-best peak 25°+ away) in {:.1}% of overlapped windows",
-        100.0 * both_found.0 as f64 / both_found.1.max(1) as f64
-    );
+    two_talkers(&g, &speech, opts.placements, opts.seed, &mut report)?;
 
     let _ = writeln!(
         report,
@@ -591,7 +679,6 @@ fn audio_chain(
 ) -> Result<(Vec<crate::messages::DoaEstimate>, f64), String> {
     use crate::attention::cluster::{ClusterConfig, Clusterer};
     use crate::attention::rules::{RuleConfig, RuleGate};
-    use crate::messages::ClusteredDoa;
     let mut vad = VadCore::new(VadConfig::new(VadEngine::Earshot))?;
     let mut tdoa = TdoaCore::new(
         g,
@@ -621,8 +708,7 @@ fn audio_chain(
         }
     }
     for d in &estimates {
-        let cluster = clusterer.add(d);
-        rules.handle_doa(&ClusteredDoa { doa: *d, cluster });
+        rules.handle_doa(&clusterer.cluster(d));
     }
     Ok((estimates, (thread_cpu_time() - cpu0).as_secs_f64()))
 }

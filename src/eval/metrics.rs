@@ -703,6 +703,7 @@ start_s = 20.0
                         speech_activity: false,
                         while_turning: false,
                         heading_deg: 0.0,
+                        second: None,
                     },
                 )
             })

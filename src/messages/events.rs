@@ -157,6 +157,9 @@ pub enum EventKind {
         speech_activity: bool,
         while_turning: bool,
         heading_deg: f64,
+        /// A second talker heard in the same window.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        second: Option<super::SecondDoa>,
     },
     /// A DOA toward the robot's own loudspeaker while it played: not sent on.
     DoaFromLoudspeaker {

@@ -96,6 +96,17 @@ pub struct DoaEstimate {
     pub speech_activity: bool,
     /// Captured while the robot turned faster than `max_listen_rate_dps`: never qualifies a turn.
     pub while_turning: bool,
+    /// A second talker heard in the same window, weaker than this one.
+    pub second: Option<SecondDoa>,
+}
+
+/// The weaker of two talkers heard at once: where (both frames, the same heading as the
+/// estimate it comes with), and its steered response.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SecondDoa {
+    pub robot_azimuth_deg: f64,
+    pub room_azimuth_deg: f64,
+    pub confidence: f64,
 }
 
 /// The cluster (room frame) a DOA estimate joined.
@@ -112,6 +123,8 @@ pub struct ClusterInfo {
 pub struct ClusteredDoa {
     pub doa: DoaEstimate,
     pub cluster: ClusterInfo,
+    /// The cluster the estimate's second source joined, when two talked at once.
+    pub second: Option<ClusterInfo>,
 }
 
 /// Why a DOA qualified for a turn (docs/design.md section 4).
@@ -319,8 +332,10 @@ pub enum Message {
     Voice(VoiceActivity),
     Heading(Heading),
     Doa(DoaEstimate),
-    ClusteredDoa(ClusteredDoa),
-    QualifiedDoa(QualifiedDoa),
+    /// Boxed, as the next: a DOA with its second source is the largest message by far, and
+    /// every message is as large as the largest.
+    ClusteredDoa(Box<ClusteredDoa>),
+    QualifiedDoa(Box<QualifiedDoa>),
     Frame(Frame),
     Faces(Faces),
     SpeakingFaces(SpeakingFaces),

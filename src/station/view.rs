@@ -118,7 +118,7 @@ impl RoomView {
             Message::Heading(h) => self.heading = Some(*h),
             Message::State(s) => self.state = Some(s.clone()),
             Message::ClusteredDoa(d) => {
-                self.doas.push_back(*d);
+                self.doas.push_back(**d);
                 while self
                     .doas
                     .front()
@@ -253,7 +253,7 @@ mod tests {
     use crate::messages::{ClusterInfo, DoaEstimate, Face, SpeakingFace};
 
     fn doa(t: f64, room: f64, cluster: u64) -> Message {
-        Message::ClusteredDoa(ClusteredDoa {
+        Message::ClusteredDoa(Box::new(ClusteredDoa {
             doa: DoaEstimate {
                 t,
                 window_start: t - 0.5,
@@ -265,6 +265,7 @@ mod tests {
                 segment_start: t - 1.0,
                 speech_activity: false,
                 while_turning: false,
+                second: None,
             },
             cluster: ClusterInfo {
                 id: cluster,
@@ -272,7 +273,8 @@ mod tests {
                 members: 1,
                 people: 1,
             },
-        })
+            second: None,
+        }))
     }
 
     fn state(t: f64, control: ControlSide) -> Message {
