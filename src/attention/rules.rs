@@ -18,7 +18,9 @@
 //! radius, 20°, of the mean). Rule 3 then vetoes the turn if `d`, or the aim, is within
 //! `min_turn_deg` of the current target, or if `d` comes from the cluster that set the target
 //! while that cluster's mean is still within `min_turn_deg` of it (two people close together
-//! in one cluster are both in view from there: turning between them is fidgeting).
+//! in one cluster are both in view from there: turning between them is fidgeting), or if, while
+//! one voice segment goes on, two talk at once and the robot already looks at the weaker
+//! (turning to the other, then back as their levels cross, would be swinging).
 
 use crate::angles::{arc_spread, circular_mean, wrap_delta};
 use crate::messages::events::Verdict;
