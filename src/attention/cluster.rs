@@ -83,21 +83,14 @@ impl Clusterer {
         }
         self.clusters.retain(|c| !c.members.is_empty());
         let az = d.room_azimuth_deg;
-        let nearest = self
-            .clusters
-            .iter_mut()
-            .map(|c| (wrap_delta(az, c.mean_deg).abs(), c))
-            .filter(|(dist, _)| *dist <= self.cfg.radius_deg)
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|(_, c)| c);
         if d.while_turning {
             // Heard while turning: its bearing is smeared by the turn (more so the more its
             // estimate leans on a few onset frames), so it says which cluster it is near but
             // moves no mean and starts none.
             return self.near(az);
         }
-        let cluster = match nearest {
-            Some(c) => c,
+        let cluster = match self.nearest(az) {
+            Some(i) => &mut self.clusters[i],
             None => {
                 self.clusters.push(Cluster {
                     id: self.next_id,
@@ -118,22 +111,28 @@ impl Clusterer {
         cluster.info(self.cfg.person_gap_deg)
     }
 
-    /// The cluster within the radius of `az` nearest to it, as it is; id 0 when none is.
-    fn near(&self, az: f64) -> ClusterInfo {
+    /// Index of the cluster within the radius of `az` nearest to it.
+    fn nearest(&self, az: f64) -> Option<usize> {
         self.clusters
             .iter()
-            .map(|c| (wrap_delta(az, c.mean_deg).abs(), c))
+            .enumerate()
+            .map(|(i, c)| (wrap_delta(az, c.mean_deg).abs(), i))
             .filter(|(dist, _)| *dist <= self.cfg.radius_deg)
             .min_by(|a, b| a.0.total_cmp(&b.0))
-            .map_or(
-                ClusterInfo {
-                    id: 0,
-                    mean_deg: az,
-                    members: 0,
-                    people: 0,
-                },
-                |(_, c)| c.info(self.cfg.person_gap_deg),
-            )
+            .map(|(_, i)| i)
+    }
+
+    /// The cluster within the radius of `az` nearest to it, as it is; id 0 when none is.
+    fn near(&self, az: f64) -> ClusterInfo {
+        self.nearest(az).map_or(
+            ClusterInfo {
+                id: 0,
+                mean_deg: az,
+                members: 0,
+                people: 0,
+            },
+            |i| self.clusters[i].info(self.cfg.person_gap_deg),
+        )
     }
 
     /// Clusters an estimate's strongest source and says which cluster its second, when two
