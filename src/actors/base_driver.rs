@@ -49,6 +49,7 @@ pub const KIND: ActorKind = ActorKind {
             bounded_by_input: None,
         }),
         parse,
+        sample_rate: None,
     },
     build,
 };

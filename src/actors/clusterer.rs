@@ -24,6 +24,7 @@ pub const KIND: ActorKind = ActorKind {
         }],
         rate: None,
         parse,
+        sample_rate: None,
     },
     build,
 };

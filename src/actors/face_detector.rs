@@ -33,6 +33,7 @@ pub const KIND: ActorKind = ActorKind {
             bounded_by_input: Some("frame"),
         }),
         parse,
+        sample_rate: None,
     },
     build,
 };

@@ -46,6 +46,7 @@ pub const KIND: ActorKind = ActorKind {
             bounded_by_input: Some("faces"),
         }),
         parse,
+        sample_rate: None,
     },
     build,
 };

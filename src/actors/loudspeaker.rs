@@ -34,6 +34,11 @@ pub const KIND: ActorKind = ActorKind {
         outputs: &[],
         rate: None,
         parse,
+        sample_rate: Some(|config, _| {
+            config
+                .downcast_ref::<LoudspeakerConfig>()
+                .map(|c| c.sample_rate)
+        }),
     },
     build,
 };

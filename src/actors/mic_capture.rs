@@ -48,6 +48,13 @@ pub const KIND: ActorKind = ActorKind {
             bounded_by_input: None,
         }),
         parse,
+        // A WAV file or the simulation brings its own rate; ALSA is asked for one.
+        sample_rate: Some(
+            |config, _| match &config.downcast_ref::<MicConfig>()?.source {
+                MicSource::Alsa(alsa) => Some(alsa.sample_rate),
+                MicSource::Wav { .. } | MicSource::Sim => None,
+            },
+        ),
     },
     build,
 };

@@ -88,6 +88,10 @@ pub const KIND: ActorKind = ActorKind {
         ],
         rate: None,
         parse,
+        sample_rate: Some(|config, port| {
+            let c = config.downcast_ref::<StationConfig>()?;
+            (port == "speaker").then_some(c.speaker_rate_hz)
+        }),
     },
     build,
 };

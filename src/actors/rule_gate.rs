@@ -26,6 +26,7 @@ pub const KIND: ActorKind = ActorKind {
         }],
         rate: None,
         parse,
+        sample_rate: None,
     },
     build,
 };

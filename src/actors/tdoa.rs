@@ -4,7 +4,7 @@
 //! every estimate the core completes is sent on `doa` and logged as a `doa` event; one the core
 //! holds back as the robot's own loudspeaker's is logged as `doa_from_loudspeaker`.
 
-use crate::audio::doa::{DoaConfig, DoaMethod, SecondSourceConfig};
+use crate::audio::doa::{DoaConfig, DoaMethod, SecondSourceConfig, VoiceDirectionConfig};
 use crate::audio::geometry::ArrayGeometry;
 use crate::audio::tdoa::{LoudspeakerGate, TdoaConfig, TdoaCore};
 use crate::messages::events::EventKind;
@@ -49,6 +49,10 @@ pub const KIND: ActorKind = ActorKind {
             bounded_by_input: None,
         }),
         parse,
+        sample_rate: Some(|config, port| {
+            let c = config.downcast_ref::<TdoaActorConfig>()?;
+            (port == "audio").then_some(c.tdoa.doa.sample_rate)
+        }),
     },
     build,
 };
@@ -86,6 +90,22 @@ pub fn parse_geometry(p: &mut Params<'_>) -> Option<ArrayGeometry> {
     }
 }
 
+/// A part of the estimator only SRP has, switched by the boolean parameter `name` (default
+/// `on`): `part` when it is on.
+fn srp_only<T>(
+    p: &mut Params<'_>,
+    method: DoaMethod,
+    name: &'static str,
+    on: bool,
+    part: T,
+) -> Option<T> {
+    let on = p.or(name, on);
+    if on && method != DoaMethod::Srp {
+        p.reject(name, "only method = \"srp\" has it");
+    }
+    on.then_some(part)
+}
+
 fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     let geometry = parse_geometry(p);
     let method = p.or("method", DoaMethod::Srp);
@@ -115,14 +135,18 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
             "expected 5 to 180 degrees",
         );
     }
-    let second_source = p.or("second_source", doa.second_source.is_some());
-    if second_source && method != DoaMethod::Srp {
-        p.reject(
-            "second_source",
-            "only method = \"srp\" finds a second source",
-        );
+    let on = doa.second_source.is_some();
+    doa.second_source = srp_only(p, method, "second_source", on, second);
+    let voice = doa.voice_direction.unwrap_or_default();
+    let voice = VoiceDirectionConfig {
+        min_share: p.or("voice_direction_min_share", voice.min_share),
+        ..voice
+    };
+    if !(0.0..=1.0).contains(&voice.min_share) {
+        p.reject("voice_direction_min_share", "expected 0 to 1");
     }
-    doa.second_source = second_source.then_some(second);
+    let on = doa.voice_direction.is_some();
+    doa.voice_direction = srp_only(p, method, "voice_direction", on, voice);
     let mut tdoa = TdoaConfig::new(doa);
     tdoa.update_s = 1.0 / ctx.rate_hz;
     tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);

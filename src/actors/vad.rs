@@ -34,6 +34,7 @@ pub const KIND: ActorKind = ActorKind {
             bounded_by_input: None,
         }),
         parse,
+        sample_rate: Some(|config, _| config.downcast_ref::<VadConfig>().map(|c| c.sample_rate)),
     },
     build,
 };

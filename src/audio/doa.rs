@@ -23,6 +23,10 @@
 //! weights, scaled by its share of the pair, fitted jointly with the second once there is one)
 //! and the steered response of what is left is searched again, away from the first
 //! ([`SecondSourceConfig`]).
+//!
+//! A noise louder than the voice the VAD heard: beside the window's map, a voice map of the
+//! voiced frames' harmonic bins points to the person, and a source must lie where it does
+//! ([`VoiceDirectionConfig`]).
 
 use super::geometry::{ArrayGeometry, SPEED_OF_SOUND};
 use realfft::num_complex::Complex;
@@ -67,6 +71,41 @@ pub struct DoaConfig {
     pub look_back_s: f64,
     /// Look for a second talker once the strongest is found (SRP only; `None`: never).
     pub second_source: Option<SecondSourceConfig>,
+    /// Keep only sources whose direction itself carries voice (SRP only; `None`: every one).
+    pub voice_direction: Option<VoiceDirectionConfig>,
+}
+
+/// When a source's direction carries voice: the steered response of the voice map (the
+/// window's voiced frames, each bin weighted by how near it lies to a harmonic of the frame's
+/// pitch) at the source, against that map's own peak. A voice puts its power on its
+/// harmonics, and broadband noise spreads its power evenly; so where a person speaks while a
+/// noise sounds from elsewhere, the harmonic bins point to the person and the bins between to
+/// the noise, whichever is louder overall. A strongest source without voice gives way to the
+/// voice map's peak; a second without voice is dropped. Chosen on the development part of the
+/// hearing corpus (`bench audio --only corpus`, a sound under a person speaking): estimates
+/// toward the noise 16.9 → 7.9 a minute at 8 dB and 0.8 (6 dB and 0.7: see
+/// docs/benchmarks.md), the talker's windows with an estimate toward them 50 → 64 %; dropping
+/// the strongest instead of giving way, 7.9 a minute and 50 %.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VoiceDirectionConfig {
+    /// Least harmonic contrast of a frame (power on the harmonics of its pitch over power
+    /// midway between, dB) for it to enter the voice map.
+    pub min_contrast_db: f32,
+    /// Least evidence ([`DoaResult::evidence`]) of the voice map for it to judge: with less,
+    /// it cannot tell, and every source is kept.
+    pub min_evidence: f64,
+    /// Least response of the voice map at a source, over the map's peak.
+    pub min_share: f64,
+}
+
+impl Default for VoiceDirectionConfig {
+    fn default() -> Self {
+        VoiceDirectionConfig {
+            min_contrast_db: 8.0,
+            min_evidence: 0.003,
+            min_share: 0.8,
+        }
+    }
 }
 
 /// When a second peak of the steered response, after the strongest source's part is taken out
@@ -110,6 +149,7 @@ impl DoaConfig {
             min_evidence: if method == DoaMethod::Srp { 0.01 } else { 0.0 },
             look_back_s: 1.0,
             second_source: (method == DoaMethod::Srp).then(SecondSourceConfig::default),
+            voice_direction: (method == DoaMethod::Srp).then(VoiceDirectionConfig::default),
         }
     }
 }
@@ -151,11 +191,18 @@ const COARSE_STEP_DEG: f64 = 4.0;
 /// as much as the strongest's peak holds, each later one what a joint fit of the two gives it.
 const SECOND_SOURCE_ROUNDS: usize = 3;
 
-/// Which steered-response map: the window's, or what is left once its strongest source is out.
+/// Pitch range of the voice map's sieve, and the top of the band its harmonics are sought in:
+/// above 3 kHz, a 32 ms frame's bins cannot place a low voice's harmonics.
+const PITCH_HZ: (f32, f32) = (70.0, 400.0);
+const HARMONICS_TOP_HZ: f32 = 3000.0;
+
+/// Which steered-response map: the window's, what is left once its strongest source is out,
+/// or the voice map (harmonic bins of voiced frames, [`VoiceDirectionConfig`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Map {
     Window,
     Rest,
+    Voice,
 }
 
 pub struct DoaEstimator {
@@ -181,6 +228,13 @@ pub struct DoaEstimator {
     /// The cross-spectra with the strongest source taken out, `pairs × bins` (reused).
     rest_re: Vec<f32>,
     rest_im: Vec<f32>,
+    /// The voice map's accumulated cross-spectra (`pairs × bins`) and weights (per pair), and
+    /// this frame's mic-averaged power and harmonic mask (per bin).
+    voice_re: Vec<f32>,
+    voice_im: Vec<f32>,
+    voice_weight: Vec<f64>,
+    frame_power: Vec<f32>,
+    harmonic_mask: Vec<f32>,
     frames: usize,
     /// Smoothed mic-averaged power per bin of the previous frames, and this frame's weights.
     background: Vec<f32>,
@@ -212,6 +266,7 @@ pub struct DoaEstimator {
     /// once its strongest source is taken out (both reused).
     gcc: Vec<f64>,
     rest_gcc: Vec<f64>,
+    voice_gcc: Vec<f64>,
     /// For each elevation row and azimuth column, each pair's fractional lag index.
     grid: Vec<f32>,
     azimuths: usize,
@@ -298,6 +353,11 @@ impl DoaEstimator {
             acc_bin_weight: vec![0.0; pairs.len() * bins],
             rest_re: vec![0.0; pairs.len() * bins],
             rest_im: vec![0.0; pairs.len() * bins],
+            voice_re: vec![0.0; pairs.len() * bins],
+            voice_im: vec![0.0; pairs.len() * bins],
+            voice_weight: vec![0.0; pairs.len()],
+            frame_power: vec![0.0; bins],
+            harmonic_mask: vec![0.0; bins],
             background: vec![0.0; bins],
             weights: vec![1.0; bins],
             observed: 0,
@@ -312,6 +372,7 @@ impl DoaEstimator {
             pair_weights: vec![1.0; bins],
             gcc: vec![0.0; pairs.len() * lags],
             rest_gcc: vec![0.0; pairs.len() * lags],
+            voice_gcc: vec![0.0; pairs.len() * lags],
             pairs,
             baselines,
             first_bin,
@@ -341,6 +402,9 @@ impl DoaEstimator {
         self.acc_im.iter_mut().for_each(|c| *c = 0.0);
         self.acc_weight.iter_mut().for_each(|w| *w = 0.0);
         self.acc_bin_weight.iter_mut().for_each(|w| *w = 0.0);
+        self.voice_re.iter_mut().for_each(|c| *c = 0.0);
+        self.voice_im.iter_mut().for_each(|c| *c = 0.0);
+        self.voice_weight.iter_mut().for_each(|w| *w = 0.0);
         self.background.iter_mut().for_each(|b| *b = 0.0);
         self.frames = 0;
         self.observed = 0;
@@ -411,11 +475,16 @@ impl DoaEstimator {
                 &mut self.scratch,
             );
         }
-        if self.cfg.onset_weighting {
+        if self.cfg.onset_weighting || self.cfg.voice_direction.is_some() {
             let mics = self.spectra.len() as f32;
-            for b in 0..self.bins {
+            for (b, p) in self.frame_power.iter_mut().enumerate() {
                 let k = self.first_bin + b;
-                let p = self.spectra.iter().map(|s| s[k].norm_sqr()).sum::<f32>() / mics;
+                *p = self.spectra.iter().map(|s| s[k].norm_sqr()).sum::<f32>() / mics;
+            }
+        }
+        if self.cfg.onset_weighting {
+            for b in 0..self.bins {
+                let p = self.frame_power[b];
                 let bg = self.background[b];
                 self.weights[b] = if self.observed == 0 || p <= 0.0 {
                     1.0
@@ -446,6 +515,7 @@ impl DoaEstimator {
             // A warm-up frame only feeds the smoothed spectra the pairs would not use.
             return;
         }
+        let voiced = accumulate && self.mask_harmonics();
         let bins = self.first_bin..self.first_bin + self.bins;
         // Plain slices of f32 walked by iterators, one pass per step, so each loop vectorises.
         let (frame_re, frame_im) = (&mut self.frame_re, &mut self.frame_im);
@@ -520,6 +590,27 @@ impl DoaEstimator {
                     share.iter_mut().for_each(|d| *d *= *d);
                 }
             }
+            if voiced {
+                let (voice_re, voice_im) = (
+                    &mut self.voice_re[range.clone()],
+                    &mut self.voice_im[range.clone()],
+                );
+                let mut total = 0.0f32;
+                for ((vr, vi), ((&re, &im), (&w, &m))) in
+                    voice_re.iter_mut().zip(voice_im.iter_mut()).zip(
+                        frame_re
+                            .iter()
+                            .zip(frame_im.iter())
+                            .zip(pair_weights.iter().zip(&self.harmonic_mask)),
+                    )
+                {
+                    let phat = w * m / (re * re + im * im).sqrt().max(1e-20);
+                    *vr += re * phat;
+                    *vi += im * phat;
+                    total += w * m;
+                }
+                self.voice_weight[p] += total as f64;
+            }
             let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
             for ((ar, ai), ((&re, &im), &w)) in acc_re.iter_mut().zip(acc_im.iter_mut()).zip(
                 frame_re
@@ -549,15 +640,53 @@ impl DoaEstimator {
         self.acc_weight.iter().sum::<f64>() / (self.pairs.len() * self.bins) as f64
     }
 
+    fn voice_evidence(&self) -> f64 {
+        self.voice_weight.iter().sum::<f64>() / (self.pairs.len() * self.bins) as f64
+    }
+
+    /// This frame's harmonic mask from its pitch, `max(0, cos(2π f / f0))` below
+    /// [`HARMONICS_TOP_HZ`] (1 on a harmonic, 0 from a quarter of the way to the next); false
+    /// when the frame has no harmonic series that stands out ([`harmonic_sieve`]).
+    fn mask_harmonics(&mut self) -> bool {
+        let Some(v) = self.cfg.voice_direction else {
+            return false;
+        };
+        let bin_hz = self.cfg.sample_rate as f32 / self.cfg.frame_len as f32;
+        let (f0, contrast_db) = harmonic_sieve(&self.frame_power, self.first_bin, bin_hz);
+        if contrast_db < v.min_contrast_db {
+            return false;
+        }
+        for (b, m) in self.harmonic_mask.iter_mut().enumerate() {
+            let f = (self.first_bin + b) as f32 * bin_hz;
+            *m = if f > HARMONICS_TOP_HZ {
+                0.0
+            } else {
+                (2.0 * std::f32::consts::PI * f / f0).cos().max(0.0)
+            };
+        }
+        true
+    }
+
     /// Each pair's GCC on the lag grid, normalised to [-1, 1], from the accumulated
     /// cross-spectra or from what is left of them once the strongest source is out.
     fn compute_gcc(&mut self, map: Map) {
-        let (re, im, gcc) = match map {
-            Map::Window => (&self.acc_re, &self.acc_im, &mut self.gcc),
-            Map::Rest => (&self.rest_re, &self.rest_im, &mut self.rest_gcc),
+        let (re, im, weight, gcc) = match map {
+            Map::Window => (&self.acc_re, &self.acc_im, &self.acc_weight, &mut self.gcc),
+            Map::Rest => (
+                &self.rest_re,
+                &self.rest_im,
+                &self.acc_weight,
+                &mut self.rest_gcc,
+            ),
+            Map::Voice => (
+                &self.voice_re,
+                &self.voice_im,
+                &self.voice_weight,
+                &mut self.voice_gcc,
+            ),
         };
         for p in 0..self.pairs.len() {
-            let norm = 1.0 / self.acc_weight[p].max(1e-30);
+            let norm = 1.0 / weight[p].max(1e-30);
             let range = p * self.bins..(p + 1) * self.bins;
             let (re, im) = (&re[range.clone()], &im[range]);
             for l in 0..self.lags {
@@ -641,7 +770,12 @@ impl DoaEstimator {
     /// taken out again by the joint fit with each round's second. (Finding the strongest
     /// again without the second, in turns, moved it off its talker more often than onto:
     /// development voices, strongest within 10° 89 % → 78 % of the pipeline's windows.)
-    fn second_source(&mut self, c: SecondSourceConfig, row: usize, col: usize) -> Option<Source> {
+    fn second_source(
+        &mut self,
+        c: SecondSourceConfig,
+        row: usize,
+        col: usize,
+    ) -> Option<(Source, usize, usize)> {
         let away = (c.min_separation_deg / self.cfg.az_step_deg).ceil() as usize;
         let mut found = None;
         for _ in 0..SECOND_SOURCE_ROUNDS {
@@ -650,9 +784,7 @@ impl DoaEstimator {
             self.compute_gcc(Map::Rest);
             found = Some(self.srp_peak(Map::Rest, Some((col, away))));
         }
-        found
-            .map(|(source, _, _)| source)
-            .filter(|s| s.confidence >= c.min_confidence)
+        found.filter(|(s, _, _)| s.confidence >= c.min_confidence)
     }
 
     fn gcc_at(&self, map: Map, p: usize, index: f32) -> f64 {
@@ -661,6 +793,7 @@ impl DoaEstimator {
         let gcc = match map {
             Map::Window => &self.gcc,
             Map::Rest => &self.rest_gcc,
+            Map::Voice => &self.voice_gcc,
         };
         let g = &gcc[p * self.lags..(p + 1) * self.lags];
         g[i] * (1.0 - f) + g[i + 1] * f
@@ -686,10 +819,28 @@ impl DoaEstimator {
         match self.cfg.method {
             DoaMethod::Srp => {
                 let (first, row, col) = self.srp_peak(Map::Window, None);
+                let voice = self.voice_peak();
+                let carries_voice = |est: &Self, row: usize, col: usize| {
+                    voice.is_none_or(|(peak, share)| {
+                        est.response(Map::Voice, row, col) >= share * peak
+                    })
+                };
+                let (mut first, mut row, mut col) = (first, row, col);
+                if !carries_voice(self, row, col) {
+                    // A noise louder than the voice: the voice is where the voice map points.
+                    let (voice, r, c) = self.srp_peak(Map::Voice, None);
+                    first = Source {
+                        confidence: self.response(Map::Window, r, c).clamp(0.0, 1.0),
+                        ..voice
+                    };
+                    (row, col) = (r, c);
+                }
                 let second = self
                     .cfg
                     .second_source
-                    .and_then(|c| self.second_source(c, row, col));
+                    .and_then(|c| self.second_source(c, row, col))
+                    .filter(|&(_, r, c)| carries_voice(self, r, c))
+                    .map(|(source, _, _)| source);
                 Some(DoaResult {
                     azimuth_deg: first.azimuth_deg,
                     elevation_deg: first.elevation_deg,
@@ -701,6 +852,18 @@ impl DoaEstimator {
             }
             DoaMethod::Gcc2pair => self.gcc2pair(),
         }
+    }
+
+    /// The voice map's peak response and the share of it a source needs, once the map has the
+    /// evidence to judge ([`VoiceDirectionConfig`]).
+    fn voice_peak(&mut self) -> Option<(f64, f64)> {
+        let v = self.cfg.voice_direction?;
+        if self.voice_evidence() < v.min_evidence {
+            return None;
+        }
+        self.compute_gcc(Map::Voice);
+        let (peak, _, _) = self.srp_peak(Map::Voice, None);
+        Some((peak.confidence, v.min_share))
     }
 
     /// The best (response, elevation row, azimuth column) over these columns and every row.
@@ -833,6 +996,54 @@ fn real_part_of_product(re: &[f32], im: &[f32], cos: &[f32], sin: &[f32]) -> f32
     lanes.iter().sum::<f32>() + rest
 }
 
+/// The pitch of a frame's harmonic series and how far it stands out: a sieve over
+/// [`PITCH_HZ`] on the frame's power spectrum (`power[b]` at bin `first_bin + b`, `bin_hz`
+/// apart), scoring each pitch by the power on its harmonics over the power midway between them
+/// (dB; noise of any colour scores about 0, and half or twice the pitch scores far less than the
+/// pitch itself). Coarse (3 % steps, harmonics below 1.5 kHz), then fine around the best (0.3 %,
+/// up to [`HARMONICS_TOP_HZ`]), so that a frame costs about two thousand look-ups. Ours: the
+/// voicing check's autocorrelation needs its own transforms, and these spectra are at hand.
+fn harmonic_sieve(power: &[f32], first_bin: usize, bin_hz: f32) -> (f32, f32) {
+    let at = |f: f32| power_at(power, first_bin, bin_hz, f);
+    let score = |f0: f32, top: f32| {
+        let (mut on, mut off) = (0.0f32, 0.0f32);
+        let mut k = (first_bin as f32 * bin_hz / f0).ceil().max(1.0);
+        while (k + 0.5) * f0 <= top {
+            match (at(k * f0), at((k + 0.5) * f0)) {
+                (Some(a), Some(b)) => {
+                    on += a;
+                    off += b;
+                }
+                _ => break,
+            }
+            k += 1.0;
+        }
+        10.0 * (on.max(1e-30) / off.max(1e-30)).log10()
+    };
+    let best = |candidates: &mut dyn Iterator<Item = f32>, top: f32| {
+        candidates
+            .map(|f0| (f0, score(f0, top)))
+            .fold((PITCH_HZ.0, f32::MIN), |a, b| if b.1 > a.1 { b } else { a })
+    };
+    let coarse = std::iter::successors(Some(PITCH_HZ.0), |f| Some(f * 1.03))
+        .take_while(|&f| f <= PITCH_HZ.1);
+    let (f0, _) = best(&mut coarse.into_iter(), 1500.0);
+    let fine = (-10..=10).map(|j| f0 * 1.003f32.powi(j));
+    best(&mut fine.into_iter(), HARMONICS_TOP_HZ)
+}
+
+/// `power` (bins `first_bin..`, `bin_hz` apart) at frequency `f`, linearly between bins;
+/// `None` outside them.
+fn power_at(power: &[f32], first_bin: usize, bin_hz: f32, f: f32) -> Option<f32> {
+    let x = f / bin_hz - first_bin as f32;
+    let i = x.floor();
+    if i < 0.0 || i as usize + 1 >= power.len() {
+        return None;
+    }
+    let (i, frac) = (i as usize, x - i);
+    Some(power[i] * (1.0 - frac) + power[i + 1] * frac)
+}
+
 /// The two longest pairs that are not parallel (the diagonals of a square array).
 fn two_longest_pairs(geometry: &ArrayGeometry) -> Result<Vec<(usize, usize)>, String> {
     let mut pairs = geometry.pairs();
@@ -859,7 +1070,7 @@ fn two_longest_pairs(geometry: &ArrayGeometry) -> Result<Vec<(usize, usize)>, St
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::audio::testing::{far_field_noise, wrap_error};
+    use crate::audio::testing::{far_field, far_field_noise, white_noise, wrap_error};
 
     fn run(method: DoaMethod, az: f64, el: f64) -> DoaResult {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
@@ -907,6 +1118,108 @@ mod tests {
             let paired =
                 |p: f64, q: f64| wrap_error(found[0], p) < 3.0 && wrap_error(found[1], q) < 3.0;
             assert!(paired(a, b) || paired(b, a), "{a}° and {b}°: {r:?}");
+        }
+    }
+
+    /// A sung vowel: a 20-harmonic series falling off as 1/k, its pitch gliding 140 → 160 Hz.
+    fn vowel(n: usize) -> Vec<f32> {
+        let mut phase = 0.0f64;
+        (0..n)
+            .map(|i| {
+                let f0 = 140.0 + 20.0 * i as f64 / n as f64;
+                phase += 2.0 * std::f64::consts::PI * f0 / 16000.0;
+                (1..=20)
+                    .map(|k| (k as f64 * phase).sin() / k as f64)
+                    .sum::<f64>() as f32
+                    * 0.3
+            })
+            .collect()
+    }
+
+    fn mix(a: &[Vec<f32>], b: &[Vec<f32>], gain: f32) -> Vec<Vec<f32>> {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| p.iter().zip(q).map(|(u, v)| u + gain * v).collect())
+            .collect()
+    }
+
+    #[test]
+    fn a_louder_noise_beside_a_voice_gives_the_voices_direction() {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let cfg = DoaConfig {
+            band_hz: (300.0, 6000.0),
+            ..DoaConfig::new(DoaMethod::Srp, 16000)
+        };
+        let mut est = DoaEstimator::new(&g, cfg.clone()).unwrap();
+        let n = 8192;
+        for (voice_az, noise_az) in [
+            (70.0, 200.0),
+            (10.0, 300.0),
+            (150.0, 60.0),
+            (250.0, 310.0),
+            (330.0, 90.0),
+        ] {
+            let voice = far_field(&g, voice_az, 0.0, 16000, &vowel(n));
+            let noise = far_field(&g, noise_az, 0.0, 16000, &white_noise(n, 5));
+            est.accumulate_span(&voice, 0, n);
+            let alone = est.estimate().expect("the voice alone");
+            assert!(wrap_error(alone.azimuth_deg, voice_az) < 3.0, "{alone:?}");
+            // The noise alone carries no voice to judge by: it is kept.
+            est.accumulate_span(&noise, 0, n);
+            let alone = est.estimate().expect("the noise alone");
+            assert!(wrap_error(alone.azimuth_deg, noise_az) < 3.0, "{alone:?}");
+            // Together, the noise is the stronger source of the plain steered response.
+            // White noise spreads its power over every bin, the vowel over its harmonics: at
+            // this level the vowel carries more of the band's power, yet the noise holds most of
+            // its bins and wins the plain steered response.
+            let both = mix(&voice, &noise, 0.15);
+            let mut plain = DoaEstimator::new(
+                &g,
+                DoaConfig {
+                    voice_direction: None,
+                    ..cfg.clone()
+                },
+            )
+            .unwrap();
+            plain.accumulate_span(&both, 0, n);
+            let r = plain.estimate().unwrap();
+            assert!(wrap_error(r.azimuth_deg, noise_az) < 10.0, "{r:?}");
+            est.accumulate_span(&both, 0, n);
+            let r = est.estimate().expect("the voice");
+            assert!(wrap_error(r.azimuth_deg, voice_az) < 8.0, "{r:?}");
+            if let Some(s) = r.second {
+                assert!(wrap_error(s.azimuth_deg, noise_az) > 20.0, "{r:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_harmonic_sieve_finds_a_vowels_pitch_and_not_one_in_noise() {
+        let n = 512;
+        let bin_hz = 16000.0 / n as f32;
+        let power = |x: &[f32]| {
+            let fft = RealFftPlanner::<f32>::new().plan_fft_forward(n);
+            let mut input: Vec<f32> = x[..n]
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| {
+                    v * (0.5 - 0.5 * (2.0 * std::f32::consts::PI * i as f32 / n as f32).cos())
+                })
+                .collect();
+            let mut out = fft.make_output_vec();
+            fft.process(&mut input, &mut out).unwrap();
+            out[10..190]
+                .iter()
+                .map(|c| c.norm_sqr())
+                .collect::<Vec<f32>>()
+        };
+        // 140.6 Hz over the first frame.
+        let (f0, contrast) = harmonic_sieve(&power(&vowel(8192)), 10, bin_hz);
+        assert!((f0 - 140.6).abs() < 1.5, "pitch {f0}");
+        assert!(contrast > 10.0, "contrast {contrast}");
+        for seed in 0..20 {
+            let (_, contrast) = harmonic_sieve(&power(&white_noise(n, seed)), 10, bin_hz);
+            assert!(contrast < 8.0, "noise {seed}: contrast {contrast}");
         }
     }
 

@@ -18,9 +18,7 @@ pub fn white_noise(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// One plane wave of white noise from (azimuth, elevation) as each mic hears it: mic k gets
-/// the signal delayed by its arrival time t_k = -(r_k · u) / c, applied exactly in the
-/// frequency domain (a circular delay of the whole buffer).
+/// One plane wave of white noise from (azimuth, elevation) as each mic hears it.
 pub fn far_field_noise(
     g: &ArrayGeometry,
     az_deg: f64,
@@ -29,13 +27,29 @@ pub fn far_field_noise(
     n: usize,
     seed: u64,
 ) -> Vec<Vec<f32>> {
+    far_field(g, az_deg, el_deg, fs, &white_noise(n, seed))
+}
+
+/// One plane wave of `signal` from (azimuth, elevation) as each mic hears it: mic k gets the
+/// signal delayed by its arrival time t_k = -(r_k · u) / c, applied exactly in the frequency
+/// domain (a circular delay of the whole buffer).
+pub fn far_field(
+    g: &ArrayGeometry,
+    az_deg: f64,
+    el_deg: f64,
+    fs: u32,
+    signal: &[f32],
+) -> Vec<Vec<f32>> {
+    let n = signal.len();
     let (az, el) = (az_deg.to_radians(), el_deg.to_radians());
     let u = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
-    let src = white_noise(n, seed);
     let mut planner = FftPlanner::<f64>::new();
     let fwd = planner.plan_fft_forward(n);
     let inv = planner.plan_fft_inverse(n);
-    let mut spec: Vec<Complex<f64>> = src.iter().map(|&x| Complex::new(x as f64, 0.0)).collect();
+    let mut spec: Vec<Complex<f64>> = signal
+        .iter()
+        .map(|&x| Complex::new(x as f64, 0.0))
+        .collect();
     fwd.process(&mut spec);
     g.mics
         .iter()

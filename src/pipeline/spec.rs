@@ -79,6 +79,9 @@ pub struct KindSpec {
     pub rate: Option<RateSpec>,
     /// Reads the `params` table; `None` when an error was reported through `Params`.
     pub parse: fn(&mut Params<'_>, &ParseContext<'_>) -> Option<ActorConfig>,
+    /// The sample rate of the audio a port (by name) takes or makes, where the actor's
+    /// configuration fixes it: the validator checks that the two ends of an edge agree.
+    pub sample_rate: Option<fn(&ActorConfig, &str) -> Option<u32>>,
 }
 
 impl KindSpec {

@@ -47,6 +47,7 @@ pub fn parse(
     let edges = v.edges(&file, &actors);
     v.required_inputs(&file, &actors);
     v.rates_against_inputs(&file, &actors, &edges);
+    v.sample_rates(&actors, &edges);
     v.blocking_cycles(&edges);
     let groups = v.groups(&file, &actors);
     let faults = v.faults(&file, &actors);
@@ -459,6 +460,37 @@ impl Validator<'_> {
                     )
                     .hint = Some(format!("set rate_hz to {upstream} or less"));
                 }
+            }
+        }
+    }
+
+    /// Audio made at one sample rate and taken at another would be played or analysed at the
+    /// wrong speed: both ends of an edge must agree where their configurations fix a rate.
+    fn sample_rates(
+        &mut self,
+        actors: &[(Range<usize>, ActorSpec)],
+        edges: &[(Range<usize>, EdgeSpec)],
+    ) {
+        let rate_of = |r: &PortRef| {
+            let (_, a) = actors.iter().find(|(_, a)| a.name == r.actor)?;
+            a.kind.sample_rate.and_then(|f| f(&a.config, &r.port))
+        };
+        for (span, e) in edges {
+            let (Some(made), Some(taken)) = (rate_of(&e.from), rate_of(&e.to)) else {
+                continue;
+            };
+            if made != taken {
+                self.error(
+                    span.clone(),
+                    format!(
+                        "edge {} -> {} carries {made} Hz audio to an input set to {taken} Hz",
+                        e.from, e.to
+                    ),
+                )
+                .hint = Some(format!(
+                    "give \"{}\" and \"{}\" the same sample rate",
+                    e.from.actor, e.to.actor
+                ));
             }
         }
     }

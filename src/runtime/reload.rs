@@ -79,6 +79,7 @@ mod tests {
         outputs: &[],
         rate: None,
         parse: |_, _| Some(Arc::new(())),
+        sample_rate: None,
     };
 
     fn actor(name: &str, fingerprint: &str) -> ActorSpec {

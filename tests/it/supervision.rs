@@ -287,6 +287,7 @@ static ONCE_AND_BASE: [avatar::runtime::ActorKind; 2] = [
             outputs: &[],
             rate: None,
             parse: |_, _| Some(std::sync::Arc::new(())),
+            sample_rate: None,
         },
         build: build_once,
     },
