@@ -243,6 +243,8 @@ enum AudioPartArg {
     Corpus,
     /// Two people talking at once.
     TwoTalkers,
+    /// CPU of the audio chain and the latency of its first DOA.
+    Cpu,
 }
 
 #[derive(Subcommand)]
@@ -619,6 +621,7 @@ fn bench(what: BenchWhat, markdown: Option<&Path>) -> Result<ExitCode, Failure> 
                 only: only.map(|o| match o {
                     AudioPartArg::Corpus => avatar::bench::audio::AudioPart::Corpus,
                     AudioPartArg::TwoTalkers => avatar::bench::audio::AudioPart::TwoTalkers,
+                    AudioPartArg::Cpu => avatar::bench::audio::AudioPart::Cpu,
                 }),
             }),
         ),

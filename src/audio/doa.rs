@@ -81,11 +81,10 @@ pub struct DoaConfig {
 /// harmonics, and broadband noise spreads its power evenly; so where a person speaks while a
 /// noise sounds from elsewhere, the harmonic bins point to the person and the bins between to
 /// the noise, whichever is louder overall. A strongest source without voice gives way to the
-/// voice map's peak; a second without voice is dropped. Chosen on the development part of the
-/// hearing corpus (`bench audio --only corpus`, a sound under a person speaking): estimates
-/// toward the noise 16.9 → 7.9 a minute at 8 dB and 0.8 (6 dB and 0.7: see
-/// docs/benchmarks.md), the talker's windows with an estimate toward them 50 → 64 %; dropping
-/// the strongest instead of giving way, 7.9 a minute and 50 %.
+/// voice map's peak. A second is not judged: where two people talk at once the voice map
+/// follows the louder one's pitch, and judged, the other was lost in most windows
+/// (docs/benchmarks.md). The defaults were chosen on the
+/// development part of the hearing corpus (docs/benchmarks.md, "A voice's direction").
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VoiceDirectionConfig {
     /// Least harmonic contrast of a frame (power on the harmonics of its pitch over power
@@ -770,12 +769,7 @@ impl DoaEstimator {
     /// taken out again by the joint fit with each round's second. (Finding the strongest
     /// again without the second, in turns, moved it off its talker more often than onto:
     /// development voices, strongest within 10° 89 % → 78 % of the pipeline's windows.)
-    fn second_source(
-        &mut self,
-        c: SecondSourceConfig,
-        row: usize,
-        col: usize,
-    ) -> Option<(Source, usize, usize)> {
+    fn second_source(&mut self, c: SecondSourceConfig, row: usize, col: usize) -> Option<Source> {
         let away = (c.min_separation_deg / self.cfg.az_step_deg).ceil() as usize;
         let mut found = None;
         for _ in 0..SECOND_SOURCE_ROUNDS {
@@ -784,7 +778,9 @@ impl DoaEstimator {
             self.compute_gcc(Map::Rest);
             found = Some(self.srp_peak(Map::Rest, Some((col, away))));
         }
-        found.filter(|(s, _, _)| s.confidence >= c.min_confidence)
+        found
+            .map(|(source, _, _)| source)
+            .filter(|s| s.confidence >= c.min_confidence)
     }
 
     fn gcc_at(&self, map: Map, p: usize, index: f32) -> f64 {
@@ -818,15 +814,11 @@ impl DoaEstimator {
         self.compute_gcc(Map::Window);
         match self.cfg.method {
             DoaMethod::Srp => {
-                let (first, row, col) = self.srp_peak(Map::Window, None);
-                let voice = self.voice_peak();
-                let carries_voice = |est: &Self, row: usize, col: usize| {
-                    voice.is_none_or(|(peak, share)| {
-                        est.response(Map::Voice, row, col) >= share * peak
-                    })
-                };
-                let (mut first, mut row, mut col) = (first, row, col);
-                if !carries_voice(self, row, col) {
+                let (mut first, mut row, mut col) = self.srp_peak(Map::Window, None);
+                let without_voice = self.voice_peak().is_some_and(|(peak, share)| {
+                    self.response(Map::Voice, row, col) < share * peak
+                });
+                if without_voice {
                     // A noise louder than the voice: the voice is where the voice map points.
                     let (voice, r, c) = self.srp_peak(Map::Voice, None);
                     first = Source {
@@ -838,9 +830,7 @@ impl DoaEstimator {
                 let second = self
                     .cfg
                     .second_source
-                    .and_then(|c| self.second_source(c, row, col))
-                    .filter(|&(_, r, c)| carries_voice(self, r, c))
-                    .map(|(source, _, _)| source);
+                    .and_then(|c| self.second_source(c, row, col));
                 Some(DoaResult {
                     azimuth_deg: first.azimuth_deg,
                     elevation_deg: first.elevation_deg,
@@ -1187,9 +1177,6 @@ mod tests {
             est.accumulate_span(&both, 0, n);
             let r = est.estimate().expect("the voice");
             assert!(wrap_error(r.azimuth_deg, voice_az) < 8.0, "{r:?}");
-            if let Some(s) = r.second {
-                assert!(wrap_error(s.azimuth_deg, noise_az) > 20.0, "{r:?}");
-            }
         }
     }
 

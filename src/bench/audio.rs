@@ -37,6 +37,8 @@ pub enum AudioPart {
     Corpus,
     /// Two people talking at once.
     TwoTalkers,
+    /// CPU of the audio chain and the latency of its first DOA.
+    Cpu,
 }
 
 /// Where the robot's array sits in the room and which way it faces.
@@ -378,6 +380,13 @@ pub fn run(opts: &Options) -> Result<String, String> {
             two_talkers(&g, &speech, opts.placements, opts.seed, &mut report)?;
             return Ok(report);
         }
+        Some(AudioPart::Cpu) => {
+            let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
+            let mut report = String::new();
+            let speech = crate::fixtures::clips("speech")?;
+            chain_cost(&g, &speech, opts.seed, &mut report)?;
+            return Ok(report);
+        }
         None => {}
     }
     let speech = crate::fixtures::clips("speech")?;
@@ -530,17 +539,45 @@ pub fn run(opts: &Options) -> Result<String, String> {
         );
     }
 
-    let bands = [(300.0, 6000.0), (300.0, 3500.0)];
-    let (cpu, latency) = cpu_and_latency(&g, &speech, &bands, 5, &mut Rng::new(opts.seed + 2))?;
+    chain_cost(&g, &speech, opts.seed, &mut report)?;
+    let _ = writeln!(report);
+    report.push_str(&super::hearing::run(opts.seed)?);
+    Ok(report)
+}
+
+/// The audio chain's CPU per second of audio, as shipped and without parts of it, all in one
+/// run; and the latency of its first DOA.
+fn chain_cost(
+    g: &ArrayGeometry,
+    speech: &[(String, Vec<f32>)],
+    seed: u64,
+    report: &mut String,
+) -> Result<(), String> {
+    let band = |band_hz| DoaConfig {
+        band_hz,
+        ..DoaConfig::new(DoaMethod::Srp, FS)
+    };
+    let chains = [
+        ("DOA band 300-6000 Hz (shipped)", band((300.0, 6000.0))),
+        ("DOA band 300-3500 Hz", band((300.0, 3500.0))),
+        (
+            "300-6000 Hz, no voice map",
+            DoaConfig {
+                voice_direction: None,
+                ..band((300.0, 6000.0))
+            },
+        ),
+    ];
+    let configs: Vec<DoaConfig> = chains.iter().map(|(_, c)| c.clone()).collect();
+    let (cpu, latency) = cpu_and_latency(g, speech, &configs, 5, &mut Rng::new(seed + 2))?;
     let _ = writeln!(
         report,
         "\nCPU, VAD (earshot + check) + DOA + clustering + rules, one core, median of 5 runs over a minute of turn-taking:"
     );
-    for (band, cpu) in bands.iter().zip(&cpu) {
+    for ((label, _), cpu) in chains.iter().zip(&cpu) {
         let _ = writeln!(
             report,
-            "  DOA band {:.0}-{:.0} Hz: {cpu:.5} s per second of 4-channel 16 kHz audio",
-            band.0, band.1
+            "  {label}: {cpu:.5} s per second of 4-channel 16 kHz audio"
         );
     }
     let _ = writeln!(
@@ -548,9 +585,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
         "latency from speech onset to the first DOA (capture time, RT60 0.6 s, SNR 20 dB): median {:.3} s, max {:.3} s (min_voiced_s = 0.3)",
         latency.0, latency.1
     );
-    let _ = writeln!(report);
-    report.push_str(&super::hearing::run(opts.seed)?);
-    Ok(report)
+    Ok(())
 }
 
 /// Each non-speech sound at a random place in a room with faint diffuse noise: the share of its
@@ -675,18 +710,12 @@ fn turn_taking_minute(
 fn audio_chain(
     g: &ArrayGeometry,
     frames: &[AudioFrame],
-    band_hz: (f64, f64),
+    doa: &DoaConfig,
 ) -> Result<(Vec<crate::messages::DoaEstimate>, f64), String> {
     use crate::attention::cluster::{ClusterConfig, Clusterer};
     use crate::attention::rules::{RuleConfig, RuleGate};
     let mut vad = VadCore::new(VadConfig::new(VadEngine::Earshot))?;
-    let mut tdoa = TdoaCore::new(
-        g,
-        TdoaConfig::new(DoaConfig {
-            band_hz,
-            ..DoaConfig::new(DoaMethod::Srp, FS)
-        }),
-    )?;
+    let mut tdoa = TdoaCore::new(g, TdoaConfig::new(doa.clone()))?;
     let mut clusterer = Clusterer::new(ClusterConfig::default());
     let mut rules = RuleGate::new(RuleConfig::default());
     // Per second of audio: the set-up (FFT plans, lag tables) happens once, before.
@@ -717,16 +746,20 @@ fn audio_chain(
 pub(super) fn chain_cpu(band_hz: (f64, f64), runs: usize) -> Result<f64, String> {
     let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
     let speech = crate::fixtures::clips("speech")?;
-    let (cpu, _) = cpu_and_latency(&g, &speech, &[band_hz], runs, &mut Rng::new(3))?;
+    let doa = DoaConfig {
+        band_hz,
+        ..DoaConfig::new(DoaMethod::Srp, FS)
+    };
+    let (cpu, _) = cpu_and_latency(&g, &speech, &[doa], runs, &mut Rng::new(3))?;
     Ok(cpu[0])
 }
 
-/// CPU of the audio chain per second of audio (median of `runs`), for each band; and latency
-/// from speech onset to the first DOA (median, max) with the first band.
+/// CPU of the audio chain per second of audio (median of `runs`), for each DOA configuration;
+/// and latency from speech onset to the first DOA (median, max) with the first.
 fn cpu_and_latency(
     g: &ArrayGeometry,
     speech: &[(String, Vec<f32>)],
-    bands: &[(f64, f64)],
+    configs: &[DoaConfig],
     runs: usize,
     rng: &mut Rng,
 ) -> Result<(Vec<f64>, (f64, f64)), String> {
@@ -735,10 +768,10 @@ fn cpu_and_latency(
     let frames: Vec<AudioFrame> = blocks(&mix).collect();
     let mut cpu = Vec::new();
     let mut first_estimates = Vec::new();
-    for (b, &band) in bands.iter().enumerate() {
+    for (b, doa) in configs.iter().enumerate() {
         let mut per_run = Vec::new();
         for _ in 0..runs {
-            let (estimates, seconds_cpu) = audio_chain(g, &frames, band)?;
+            let (estimates, seconds_cpu) = audio_chain(g, &frames, doa)?;
             per_run.push(seconds_cpu / seconds);
             if b == 0 {
                 first_estimates = estimates;
