@@ -71,7 +71,8 @@ pub struct DoaConfig {
     pub look_back_s: f64,
     /// Look for a second talker once the strongest is found (SRP only; `None`: never).
     pub second_source: Option<SecondSourceConfig>,
-    /// Keep only sources whose direction itself carries voice (SRP only; `None`: every one).
+    /// The strongest source must come from a direction that itself carries voice (SRP only;
+    /// `None`: any direction).
     pub voice_direction: Option<VoiceDirectionConfig>,
 }
 
@@ -82,9 +83,9 @@ pub struct DoaConfig {
 /// noise sounds from elsewhere, the harmonic bins point to the person and the bins between to
 /// the noise, whichever is louder overall. A strongest source without voice gives way to the
 /// voice map's peak. A second is not judged: where two people talk at once the voice map
-/// follows the louder one's pitch, and judged, the other was lost in most windows
-/// (docs/benchmarks.md). The defaults were chosen on the
-/// development part of the hearing corpus (docs/benchmarks.md, "A voice's direction").
+/// follows the louder one's pitch, and judged, the other was lost in most windows. The defaults
+/// were chosen on the development part of the hearing corpus (docs/benchmarks.md, "A voice's
+/// direction").
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VoiceDirectionConfig {
     /// Least harmonic contrast of a frame (power on the harmonics of its pitch over power
