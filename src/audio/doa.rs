@@ -816,12 +816,11 @@ impl DoaEstimator {
         match self.cfg.method {
             DoaMethod::Srp => {
                 let (mut first, mut row, mut col) = self.srp_peak(Map::Window, None);
-                let without_voice = self.voice_peak().is_some_and(|(peak, share)| {
-                    self.response(Map::Voice, row, col) < share * peak
-                });
-                if without_voice {
+                let share = self.cfg.voice_direction.map_or(0.0, |v| v.min_share);
+                if let Some((voice, r, c)) = self.voice_peak()
+                    && self.response(Map::Voice, row, col) < share * voice.confidence
+                {
                     // A noise louder than the voice: the voice is where the voice map points.
-                    let (voice, r, c) = self.srp_peak(Map::Voice, None);
                     first = Source {
                         confidence: self.response(Map::Window, r, c).clamp(0.0, 1.0),
                         ..voice
@@ -845,16 +844,15 @@ impl DoaEstimator {
         }
     }
 
-    /// The voice map's peak response and the share of it a source needs, once the map has the
-    /// evidence to judge ([`VoiceDirectionConfig`]).
-    fn voice_peak(&mut self) -> Option<(f64, f64)> {
+    /// The voice map's peak, with its grid row and column, once the map has the evidence to
+    /// judge ([`VoiceDirectionConfig`]).
+    fn voice_peak(&mut self) -> Option<(Source, usize, usize)> {
         let v = self.cfg.voice_direction?;
         if self.voice_evidence() < v.min_evidence {
             return None;
         }
         self.compute_gcc(Map::Voice);
-        let (peak, _, _) = self.srp_peak(Map::Voice, None);
-        Some((peak.confidence, v.min_share))
+        Some(self.srp_peak(Map::Voice, None))
     }
 
     /// The best (response, elevation row, azimuth column) over these columns and every row.
@@ -1097,12 +1095,7 @@ mod tests {
         for (a, b, gain) in [(60.0, 150.0, 1.0), (60.0, 105.0, 0.9), (30.0, 200.0, 0.7)] {
             let x = far_field_noise(&g, a, 0.0, 16000, 8192, 1);
             let y = far_field_noise(&g, b, 0.0, 16000, 8192, 2);
-            let mix: Vec<Vec<f32>> = x
-                .iter()
-                .zip(&y)
-                .map(|(p, q)| p.iter().zip(q).map(|(u, v)| u + gain * v).collect())
-                .collect();
-            est.accumulate_span(&mix, 0, 8192);
+            est.accumulate_span(&mix(&x, &y, gain), 0, 8192);
             let r = est.estimate().unwrap();
             let second = r.second.unwrap_or_else(|| panic!("{a}° and {b}°: {r:?}"));
             let found = [r.azimuth_deg, second.azimuth_deg];
