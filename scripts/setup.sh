@@ -16,7 +16,8 @@ packages=(
   # The hearing corpus (scripts/corpus-manifest.sh): telephone prompts of five speakers, and
   # desktop, game, instrument and music recordings.
   asterisk-core-sounds-en-wav asterisk-core-sounds-es-wav asterisk-core-sounds-fr-wav
-  asterisk-core-sounds-it-wav asterisk-core-sounds-ru-wav asterisk-moh-opsound-wav
+  asterisk-core-sounds-it-wav asterisk-prompt-it-menardi-wav asterisk-core-sounds-ru-wav
+  asterisk-moh-opsound-wav
   lmms-common sound-icons tuxpaint-data frozen-bubble-data deepin-sound-theme
   yaru-theme-sound oxygen-sounds
   chromium                             # the remote station's page in a real browser (tests)
