@@ -13,6 +13,7 @@ packages=(
   espeak-ng                            # synthetic voices (fixtures)
   facedetect                           # a face photo (fixtures)
   ffmpeg                               # fixture conversion, and video files for CameraCapture
+  nasm                                 # openh264's vectorised assembly (built from source)
   # The hearing corpus (scripts/corpus-manifest.sh): telephone prompts of five speakers, and
   # desktop, game, instrument and music recordings.
   asterisk-core-sounds-en-wav asterisk-core-sounds-es-wav asterisk-core-sounds-fr-wav

@@ -12,9 +12,12 @@
 
 use super::voice::{VoiceDecoder, VoicePacket};
 use crate::messages::Frame;
+use opencv::core::Mat;
+use opencv::imgproc;
+use opencv::prelude::*;
 use openh264::OpenH264API;
 use openh264::encoder::{BitRate, Complexity, Encoder, EncoderConfig, FrameRate};
-use openh264::formats::{BgrSliceU8, YUVBuffer};
+use openh264::formats::YUVSlices;
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -45,7 +48,9 @@ pub struct VideoEncoder {
     bitrate_bps: u32,
     fps: f32,
     complexity: Complexity,
-    encoder: Option<(Encoder, YUVBuffer, u32, u32)>,
+    encoder: Option<(Encoder, u32, u32)>,
+    /// The frame in I420 (Y, then U, then V, planes one under the other), reused.
+    i420: Mat,
 }
 
 impl VideoEncoder {
@@ -56,11 +61,15 @@ impl VideoEncoder {
     }
 
     pub fn with_complexity(bitrate_bps: u32, fps: f32, complexity: Complexity) -> Self {
+        // The conversion to I420 then runs on the caller's thread, where its CPU is counted,
+        // not on OpenCV's pool competing with the pipeline (the face detector asks the same).
+        let _ = opencv::core::set_num_threads(1);
         VideoEncoder {
             bitrate_bps,
             fps,
             complexity,
             encoder: None,
+            i420: Mat::default(),
         }
     }
 
@@ -76,23 +85,33 @@ impl VideoEncoder {
                 "cannot encode a {w}x{h} frame: H.264 4:2:0 needs even sides"
             ));
         }
-        if !matches!(&self.encoder, Some((_, _, ew, eh)) if (*ew, *eh) == (w, h)) {
+        if !matches!(&self.encoder, Some((_, ew, eh)) if (*ew, *eh) == (w, h)) {
             let config = EncoderConfig::new()
                 .bitrate(BitRate::from_bps(self.bitrate_bps))
                 .max_frame_rate(FrameRate::from_hz(self.fps))
                 .complexity(self.complexity);
             let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
                 .map_err(|e| format!("cannot start the H.264 encoder: {e}"))?;
-            let yuv = YUVBuffer::new(w as usize, h as usize);
-            self.encoder = Some((encoder, yuv, w, h));
+            self.encoder = Some((encoder, w, h));
         }
-        let (encoder, yuv, _, _) = self.encoder.as_mut().expect("made above");
+        // OpenCV's conversion (BT.601, limited range, as openh264's own) is vectorised; the
+        // crate's for BGR goes pixel by pixel in floats, which cost as much as the encoding.
+        let cv = |e: opencv::Error| format!("cannot convert a {w}x{h} frame to I420: {e}");
+        let flat = Mat::new_rows_cols_with_data(h as i32, (w * 3) as i32, frame.bgr.as_slice())
+            .map_err(cv)?;
+        let bgr = flat.reshape(3, h as i32).map_err(cv)?;
+        imgproc::cvt_color(&bgr, &mut self.i420, imgproc::COLOR_BGR2YUV_I420, 0).map_err(cv)?;
+        let planes = self.i420.data_bytes().map_err(cv)?;
+        let (w, h) = (w as usize, h as usize);
+        let (y, chroma) = planes.split_at(w * h);
+        let (u, v) = chroma.split_at(w * h / 4);
+        let yuv = YUVSlices::new((y, u, v), (w, h), (w, w / 2, w / 2));
+        let (encoder, _, _) = self.encoder.as_mut().expect("made above");
         if keyframe {
             encoder.force_intra_frame();
         }
-        yuv.read_rgb(BgrSliceU8::new(&frame.bgr, (w as usize, h as usize)));
         let bitstream = encoder
-            .encode(&*yuv)
+            .encode(&yuv)
             .map_err(|e| format!("H.264 encoding failed: {e}"))?;
         let data = bitstream.to_vec();
         Ok((!data.is_empty()).then(|| EncodedFrame {
