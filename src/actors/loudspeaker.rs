@@ -137,8 +137,26 @@ impl Behavior for Loudspeaker {
                 bits_per_sample: 16,
                 sample_format: hound::SampleFormat::Int,
             };
-            let writer = hound::WavWriter::create(path, spec)
-                .map_err(|e| format!("cannot record to {}: {e}", path.display()))?;
+            let cannot = |e: hound::Error| format!("cannot record to {}: {e}", path.display());
+            // A restarted loudspeaker continues this run's recording: the instance before it
+            // finalised the file when it stopped, which the runtime waits for.
+            let writer = if ctx.is_restart() && path.is_file() {
+                let writer = hound::WavWriter::append(path).map_err(cannot)?;
+                if writer.spec() != spec {
+                    return Err(format!(
+                        "cannot go on recording to {}: it holds {} channel(s) at {} Hz, {} bits, \
+                         and the loudspeaker now plays 1 channel at {} Hz, 16 bits",
+                        path.display(),
+                        writer.spec().channels,
+                        writer.spec().sample_rate,
+                        writer.spec().bits_per_sample,
+                        spec.sample_rate
+                    ));
+                }
+                writer
+            } else {
+                hound::WavWriter::create(path, spec).map_err(cannot)?
+            };
             self.record = Some(writer);
         }
         Ok(())

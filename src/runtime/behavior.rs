@@ -75,6 +75,8 @@ impl Outbox<'_> {
 /// What a behavior may reach while starting.
 pub struct StartContext<'a> {
     pub(super) actor: &'a str,
+    /// 1 for the actor's first instance in this run, then one more per restart or reload.
+    pub(super) instance: u64,
     pub(super) env: &'a Arc<Env>,
     pub(super) mailbox: &'a Arc<Mailbox>,
     pub(super) sources: &'a Mutex<Vec<Arc<Edge>>>,
@@ -89,6 +91,12 @@ impl StartContext<'_> {
 
     pub fn env(&self) -> &Arc<Env> {
         self.env
+    }
+
+    /// Whether an earlier instance of this actor ran in this run (it crashed, was killed or
+    /// reloaded): what it wrote is this run's too, to be continued, not started over.
+    pub fn is_restart(&self) -> bool {
+        self.instance > 1
     }
 
     /// Hands this actor's motors to the runtime: they are stopped on a crash, an escalation and

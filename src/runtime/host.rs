@@ -206,6 +206,7 @@ impl Actor for Host {
             let behavior = self.behavior.as_mut().expect("a behavior until stopped");
             let mut start = StartContext {
                 actor: &self.name,
+                instance: self.instance,
                 env: &self.env,
                 mailbox: &self.slot.mailbox,
                 sources: &self.slot.sources,

@@ -6,7 +6,7 @@ use crate::support::{
     sim_meeting, simulated_beside_others,
 };
 use avatar::messages::events::{Event, EventKind, MotorStopCause};
-use avatar::messages::{Message, TurnCommand, TurnReason, TurnSource};
+use avatar::messages::{Message, PlaybackAudio, TurnCommand, TurnReason, TurnSource};
 use avatar::pipeline::{FaultKind, FaultSpec};
 use avatar::runtime::Outcome;
 use std::collections::HashMap;
@@ -381,4 +381,82 @@ fn command_line_faults_still_fire_after_a_reload() {
     assert_eq!(fault.len(), 1, "the --fault fired once");
     assert!(fault[0].t >= 2.5 && fault[0].t > reloaded_at);
     assert_eq!(of(&events, "vad", "crashed").len(), 1);
+}
+
+#[test]
+fn a_loudspeaker_killed_mid_recording_goes_on_recording_into_the_same_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let wav = dir.path().join("played.wav");
+    // The station is there for the loudspeaker's input to be connected; the chunks are
+    // delivered straight to the loudspeaker.
+    let text = format!(
+        r#"
+[actor.remote]
+kind = "remote_station"
+[actor.remote.params]
+bind = "127.0.0.1:0"
+
+[actor.speaker]
+kind = "loudspeaker"
+[actor.speaker.params]
+sink = "none"
+record = "{}"
+
+[[edge]]
+from = "remote.speaker"
+to = "speaker.audio"
+"#,
+        wav.display()
+    );
+    let mut run = Run::start(parse(&text), Vec::new());
+    // 20 ms chunks, each a constant its own index (1..=20) thousandths of full scale, so the
+    // recording's order and completeness can be read back sample by sample.
+    let chunk = |k: usize| {
+        Message::Playback(PlaybackAudio {
+            t: 0.02 * k as f64,
+            sample_rate: 16_000,
+            samples: vec![k as f32 / 1000.0; 320].into(),
+        })
+    };
+    // Polls until the speaker has handled `n` chunks in all (its count survives restarts); the
+    // bound is for a stuck test, not a measurement.
+    let handle = |run: &mut Run, n: u64| {
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        let handled = |rt: &avatar::runtime::Runtime| {
+            rt.report()
+                .into_iter()
+                .find(|r| r.actor == "speaker")
+                .map_or(0, |r| r.messages_in)
+        };
+        while handled(&run.rt) < n && std::time::Instant::now() < deadline {
+            run.rt.poll(Duration::from_millis(5));
+        }
+    };
+    for k in 1..=10 {
+        assert!(run.rt.deliver("speaker", chunk(k)));
+    }
+    handle(&mut run, 10);
+    assert!(run.rt.inject("speaker", FaultKind::Kill));
+    run.drive(
+        Duration::from_secs(10),
+        |_, _| {},
+        |events| !of(events, "speaker", "restarted").is_empty(),
+    );
+    for k in 11..=20 {
+        assert!(run.rt.deliver("speaker", chunk(k)));
+    }
+    handle(&mut run, 20);
+    let events = run.finish();
+    assert_eq!(of(&events, "speaker", "crashed").len(), 1, "killed once");
+    let mut reader = hound::WavReader::open(&wav).unwrap();
+    let samples: Vec<i16> = reader.samples::<i16>().map(Result::unwrap).collect();
+    let expected: Vec<i16> = (1..=20)
+        .flat_map(|k| std::iter::repeat_n((k as f32 / 1000.0 * 32767.0) as i16, 320))
+        .collect();
+    assert_eq!(
+        samples.len(),
+        expected.len(),
+        "chunks before and after the kill"
+    );
+    assert_eq!(samples, expected);
 }
