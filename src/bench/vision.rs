@@ -43,6 +43,7 @@ pub fn run() -> Result<String, String> {
     detection(&mut s)?;
     meetings(&mut s)?;
     composites(&mut s)?;
+    composite_frames(&mut s)?;
     Ok(s)
 }
 
@@ -342,30 +343,38 @@ fn all_in_view(sc: &Scenario, heading: f64) -> Result<(), String> {
     }
 }
 
+/// Each frame of a composite as `avatar faces` judges it at `scale`, motion alone: (capture
+/// time, (place, score, speaking) per face with a verdict).
+fn judge_composite(c: &composite::Composite, scale: f32) -> Result<Judged, String> {
+    let mut judge = FaceJudge::new(
+        detector(FaceModel::Yunet, scale)?,
+        HFOV_DEG,
+        LipConfig::motion_only(),
+    );
+    let mut judged = Judged::new();
+    for frame in &c.frames {
+        let faces = judge
+            .frame(frame)?
+            .into_iter()
+            .filter_map(|j| {
+                let slot = composite::slot_of(j.face.x + j.face.w / 2.0);
+                let v = j.verdict?;
+                Some((slot, v.score, v.speaking))
+            })
+            .collect();
+        judged.push((frame.t, faces));
+    }
+    Ok(judged)
+}
+
 /// The talking clip beside the two portraits, in each of three places (see
 /// `vision::composite`).
 fn composites(s: &mut String) -> Result<(), String> {
     let mut tally = Tally::default();
     for talker_slot in 0..composite::SLOTS.len() {
-        let c = composite::talking_beside_portraits(talker_slot)?;
-        let mut judge = FaceJudge::new(
-            detector(FaceModel::Yunet, 1.0)?,
-            HFOV_DEG,
-            LipConfig::motion_only(),
-        );
-        let mut judged = Judged::new();
-        for frame in &c.frames {
-            let faces = judge
-                .frame(frame)?
-                .into_iter()
-                .filter_map(|j| {
-                    let slot = composite::slot_of(j.face.x + j.face.w / 2.0);
-                    let v = j.verdict?;
-                    Some((slot, v.score, v.speaking))
-                })
-                .collect();
-            judged.push((frame.t, faces));
-        }
+        let c =
+            composite::talking_beside_portraits(&composite::CompositeSpec::jittered(talker_slot))?;
+        let judged = judge_composite(&c, 1.0)?;
         // The first second fills each face's window; the man talks throughout the clip.
         tally.add(&judged, c.duration_s, true, |k| {
             (k >= 1.0).then_some(c.talker_slot)
@@ -381,5 +390,74 @@ fn composites(s: &mut String) -> Result<(), String> {
         "signals", "correct", "share", "AUC", "speaker_md", "others_md"
     );
     let _ = writeln!(s, "{}", tally.line("mouth motion alone"));
+    Ok(())
+}
+
+/// What `avatar faces` says frame by frame (its default scale, motion alone) about the talking
+/// clip beside still, jittered and blinking portraits, at three sizes, through MJPEG, the
+/// talker in each of the three places: the share of frames after the first second marked
+/// speaking, the talker's lowest and the portraits' highest over the places.
+fn composite_frames(s: &mut String) -> Result<(), String> {
+    use composite::{CompositeSpec, Portraits};
+    let _ = writeln!(
+        s,
+        "\n`avatar faces` frame by frame (YuNet@{PIPELINE_SCALE}, motion alone), MJPEG quality 75: frames after the first second marked speaking"
+    );
+    let _ = writeln!(
+        s,
+        "{:>10} {:>6} {:>16} {:>18} {:>14}",
+        "portraits", "rows", "talker (lowest)", "portraits (most)", "median score"
+    );
+    for portraits in [Portraits::Still, Portraits::Jittered, Portraits::Blinking] {
+        for rows in [150, composite::ROWS, 240] {
+            let (mut talker, mut others) = (1.0f64, 0.0f64);
+            let (mut talker_scores, mut other_scores) = (Vec::new(), Vec::new());
+            for talker_slot in 0..composite::SLOTS.len() {
+                let c = composite::talking_beside_portraits(&CompositeSpec {
+                    talker_slot,
+                    rows,
+                    portraits,
+                    jpeg_quality: Some(75),
+                })?;
+                let judged = judge_composite(&c, PIPELINE_SCALE)?;
+                // Per place: frames judged, frames marked speaking.
+                let mut tally = [(0usize, 0usize); 3];
+                for (_, faces) in judged.iter().filter(|f| f.0 >= 1.0) {
+                    for &(slot, score, speaking) in faces {
+                        tally[slot].0 += 1;
+                        tally[slot].1 += usize::from(speaking);
+                        if slot == talker_slot {
+                            talker_scores.push(score);
+                        } else {
+                            other_scores.push(score);
+                        }
+                    }
+                }
+                for (slot, &(n, speaking)) in tally.iter().enumerate() {
+                    let share = speaking as f64 / n.max(1) as f64;
+                    if n == 0 {
+                        return Err(format!(
+                            "{portraits:?} at {rows} rows: no face found at place {slot}"
+                        ));
+                    }
+                    if slot == talker_slot {
+                        talker = talker.min(share);
+                    } else {
+                        others = others.max(share);
+                    }
+                }
+            }
+            let _ = writeln!(
+                s,
+                "{:>10} {:>6} {:>15.1}% {:>17.1}% {:>6.2} / {:.2}",
+                format!("{portraits:?}").to_lowercase(),
+                rows,
+                100.0 * talker,
+                100.0 * others,
+                median(talker_scores),
+                median(other_scores)
+            );
+        }
+    }
     Ok(())
 }

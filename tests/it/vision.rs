@@ -102,7 +102,8 @@ fn the_talking_clip_is_picked_out_among_jittered_portraits_by_mouth_motion() {
     use avatar::vision::lips::LipConfig;
     use avatar::vision::offline::FaceJudge;
     for talker in 0..SLOTS.len() {
-        let c = composite::talking_beside_portraits(talker).unwrap();
+        let c = composite::talking_beside_portraits(&composite::CompositeSpec::jittered(talker))
+            .unwrap();
         let lips = LipConfig::motion_only();
         let mut judge = FaceJudge::new(
             detector(FaceModel::Yunet, 1.0),
