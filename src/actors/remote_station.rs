@@ -24,7 +24,8 @@ use crate::pipeline::spec::{ActorConfig, ActorSpec, KindSpec, ParseContext, Port
 use crate::runtime::ActorKind;
 use crate::runtime::Env;
 use crate::runtime::behavior::{Behavior, Outbox, SourceSender, StartContext};
-use crate::station::http::{IceServer, ServeConfig, Served, StationLink, serve};
+use crate::station::http::{ServeConfig, Served, StationLink, serve};
+use crate::station::ice::IceServer;
 use crate::station::media::{Peers, VideoEncoder, VoiceSink};
 use crate::station::tls::{CertSource, server_config};
 use crate::station::view::{RoomView, Snapshot};
@@ -215,15 +216,8 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         p.reject("speaker_rate_hz", why);
     }
     let ice_servers: Vec<IceServer> = p.or("ice_servers", Vec::new());
-    if let Some(bad) = ice_servers.iter().flat_map(|s| &s.urls).find(|u| {
-        !["stun:", "stuns:", "turn:", "turns:"]
-            .iter()
-            .any(|scheme| u.starts_with(scheme))
-    }) {
-        p.reject(
-            "ice_servers",
-            format!("expected stun:, stuns:, turn: or turns: addresses, got {bad:?}"),
-        );
+    if let Some(problem) = ice_servers.iter().find_map(IceServer::problem) {
+        p.reject("ice_servers", problem);
     }
     Some(Arc::new(StationConfig {
         bind,

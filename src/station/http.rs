@@ -6,6 +6,7 @@
 //! bodies capped. It reaches the pipeline only through a [`StationLink`], whose commands go into
 //! a bounded queue, so nothing here can block an actor.
 
+use super::ice::{IceServer, PageIceServer};
 use super::limit::TokenBucket;
 use super::view::Snapshot;
 use crate::messages::RemoteCommand;
@@ -16,7 +17,7 @@ use actix_web::error::JsonPayloadError;
 use actix_web::http::StatusCode;
 use actix_web::middleware::{Next, from_fn};
 use actix_web::{App, HttpRequest, HttpResponse, HttpServer, web};
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -47,17 +48,6 @@ pub trait StationLink: Send + Sync + 'static {
     fn talk(&self, offer_sdp: &str) -> Result<(String, String), String>;
     /// Ends a WHEP or WHIP session; false if there is none of that id.
     fn end_session(&self, id: &str) -> bool;
-}
-
-/// A STUN or TURN server the page's peer connections may use, as `RTCIceServer` spells it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct IceServer {
-    pub urls: Vec<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub username: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub credential: Option<String>,
 }
 
 pub struct ServeConfig {
@@ -328,9 +318,14 @@ async fn privacy(shared: web::Data<Shared>, body: web::Json<Privacy>) -> HttpRes
     control(&shared, RemoteCommand::Privacy { on: body.on })
 }
 
-/// The STUN and TURN servers the pipeline file names, for the page's peer connections.
+/// The STUN and TURN servers the pipeline file names, for the page's peer connections, with
+/// credentials made now for those set with a shared secret.
 async fn ice(shared: web::Data<Shared>) -> HttpResponse {
-    HttpResponse::Ok().json(&shared.ice_servers)
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let servers: Vec<PageIceServer> = shared.ice_servers.iter().map(|s| s.for_page(now)).collect();
+    HttpResponse::Ok().json(&servers)
 }
 
 /// WHEP (the IETF draft that mirrors WHIP), the robot's video and sound to a viewer.

@@ -21,6 +21,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 const TOKEN: &str = "test-token-0123456789abcdef";
+/// The TURN server every test station names, with coturn's shared secret.
+const TURN_SECRET: &str = "test-turn-secret";
 
 struct Station {
     run: Run,
@@ -51,7 +53,7 @@ fn start_with_faults(scenario: &str, faults: &[&str]) -> Station {
     let text = text.replacen(
         bind,
         &format!(
-            "{bind}\ntoken_file = {:?}",
+            "{bind}\ntoken_file = {:?}\nice_servers = [{{ urls = [\"turn:turn.example.org:3478\"], secret = {TURN_SECRET:?}, ttl_s = 600 }}]",
             token_file.display().to_string()
         ),
         1,
@@ -174,7 +176,7 @@ fn settled_heading_after_remote_turn(events: &[Event]) -> Option<f64> {
 fn every_route_answers_401_and_nothing_else_without_the_right_token() {
     let _beside = simulated_beside_others();
     let s = start("one_speaker_behind.toml");
-    let gets = ["/", "/api/state", "/api/events", "/nowhere"];
+    let gets = ["/", "/api/state", "/api/events", "/api/ice", "/nowhere"];
     let posts = [
         "/api/look",
         "/api/hold",
@@ -207,6 +209,24 @@ fn every_route_answers_401_and_nothing_else_without_the_right_token() {
         "not the station's page"
     );
     assert_eq!(s.get("/nowhere", Some(TOKEN)).0, 404);
+    // The TURN server reaches the page with a credential made from the secret, expiring 600 s
+    // from now, and without the secret.
+    let (status, ice) = s.get("/api/ice", Some(TOKEN));
+    assert_eq!(status, 200, "{ice}");
+    assert!(!ice.contains(TURN_SECRET), "{ice}");
+    let ice: serde_json::Value = serde_json::from_str(&ice).unwrap();
+    let username = ice[0]["username"].as_str().unwrap();
+    let expiry: u64 = username.strip_suffix(":avatar").unwrap().parse().unwrap();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs();
+    assert!(
+        (now + 590..=now + 600).contains(&expiry),
+        "{username} at {now}"
+    );
+    let (_, credential) = avatar::station::ice::turn_rest_credential(TURN_SECRET, expiry, "avatar");
+    assert_eq!(ice[0]["credential"], credential.as_str());
     // WHEP takes SDP only, and says what is wrong with an offer that is not.
     let (status, why) = s.post("/whep", Some(TOKEN), Some(r#"{"sdp": 1}"#));
     assert_eq!(status, 415, "{why}");
