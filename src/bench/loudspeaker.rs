@@ -7,6 +7,8 @@
 //! were chosen on) and `held_out` (never tuned on); both are quoted. The truth is the
 //! scenario: where each person sits and when they and the loudspeaker speak.
 
+use crate::actors::mic_capture::MicConfig;
+use crate::actors::tdoa::TdoaActorConfig;
 use crate::angles::wrap_delta;
 use crate::audio::echo::EchoCanceller;
 use crate::eval::run::{RunConfig, run_scenario};
@@ -114,9 +116,44 @@ fn judge(s: &Scenario, events: &[Event]) -> Outcome {
     }
 }
 
-/// Echo cancellation's CPU per second of 4-channel audio, the loudspeaker playing throughout
-/// (median of `runs`).
-fn echo_cpu(runs: usize) -> Result<f64, String> {
+/// What the pipeline file sets against its loudspeaker: the echo canceller's filter length
+/// (seconds) and the DOA gate, in the bench's header words.
+fn settings(pipeline: &Path) -> Result<(f64, String), String> {
+    let spec = crate::actors::REGISTRY
+        .load(pipeline)
+        .map_err(|e| e.to_string())?;
+    let of_kind = |kind: &str| {
+        spec.actors
+            .iter()
+            .find(|a| a.kind.name == kind)
+            .ok_or_else(|| format!("{}: no {kind} actor", pipeline.display()))
+    };
+    let filter_s = of_kind("mic_capture")?.config::<MicConfig>().echo_filter_s;
+    let gate = match &of_kind("tdoa")?
+        .config::<TdoaActorConfig>()
+        .tdoa
+        .loudspeaker
+    {
+        Some(g) => format!(
+            "DOAs within {}° of the loudspeaker, or under {} confidence, held back while it plays and {} s after",
+            g.half_width_deg, g.min_confidence, g.tail_s
+        ),
+        None => "no DOA gate".to_string(),
+    };
+    let cancel = if filter_s > 0.0 {
+        format!(
+            "echo cancellation, {} ms filters",
+            (filter_s * 1000.0).round()
+        )
+    } else {
+        "no echo cancellation".to_string()
+    };
+    Ok((filter_s, format!("{cancel}, then {gate}")))
+}
+
+/// Echo cancellation's CPU per second of 4-channel audio with filters of `filter_s`, the
+/// loudspeaker playing throughout (median of `runs`).
+fn echo_cpu(filter_s: f64, runs: usize) -> Result<f64, String> {
     let voice = crate::fixtures::voice_clips("espeak_v2")?.concat();
     let seconds = 60.0;
     let len = (seconds * 16_000.0) as usize;
@@ -127,7 +164,7 @@ fn echo_cpu(runs: usize) -> Result<f64, String> {
         .collect();
     let mut per_run = Vec::new();
     for _ in 0..runs {
-        let mut aec = EchoCanceller::new(0.064, 16_000, 4);
+        let mut aec = EchoCanceller::new(filter_s, 16_000, 4);
         let cpu0 = thread_cpu_time();
         for (b, reference) in played.chunks(320).enumerate() {
             let mut block =
@@ -142,6 +179,7 @@ fn echo_cpu(runs: usize) -> Result<f64, String> {
 
 pub fn run() -> Result<String, String> {
     let pipeline = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/meeting.toml");
+    let (filter_s, against_it) = settings(&pipeline)?;
     let cfg = RunConfig {
         pipeline,
         pace: Pace::Max,
@@ -150,7 +188,7 @@ pub fn run() -> Result<String, String> {
     let mut report = String::new();
     let _ = writeln!(
         report,
-        "The remote attendee through the robot's loudspeaker (pipelines/meeting.toml: echo cancellation, 64 ms filters, then DOAs within 20° of the loudspeaker, or under 0.6 confidence, held back while it plays and 0.5 s after)"
+        "The remote attendee through the robot's loudspeaker (pipelines/meeting.toml: {against_it})"
     );
     let _ = writeln!(
         report,
@@ -190,7 +228,7 @@ pub fn run() -> Result<String, String> {
         "(while the loudspeaker plays: DOAs that reached the rules, those within {TOWARD_DEG}° of it, DOAs held back as its own, turns; talker found: one-second slots of local speech with a DOA within {FOUND_DEG}° of the talker)"
     );
     let chain = super::audio::chain_cpu((300.0, 6000.0), 5)?;
-    let echo = echo_cpu(5)?;
+    let echo = echo_cpu(filter_s, 5)?;
     let _ = writeln!(
         report,
         "\nCPU, one core, per second of 4-channel 16 kHz audio, medians of 5 runs in this run: the audio chain (VAD + DOA 300-6000 Hz + clustering + rules) {chain:.5} s; echo cancellation, the loudspeaker playing throughout, {echo:.5} s; both {:.5} s",
