@@ -249,10 +249,11 @@ pub struct DoaEstimator {
     diffuse_coherence: Vec<f32>,
     /// The least direct share that keeps a weight: its `cdr_sharpness` power is 1e-12.
     direct_floor: f32,
-    /// This frame's cross-spectrum of one pair, its bins' share of direct sound and their
-    /// weights (reused).
+    /// This frame's cross-spectrum of one pair, its magnitude (floored, for PHAT), its bins'
+    /// share of direct sound and their weights (reused).
     frame_re: Vec<f32>,
     frame_im: Vec<f32>,
+    frame_mag: Vec<f32>,
     direct_share: Vec<f32>,
     pair_weights: Vec<f32>,
     /// Lag grid: lag `l` is `lag0 + l·lag_step` seconds.
@@ -368,6 +369,7 @@ impl DoaEstimator {
             direct_floor: 1e-12f32.powf(1.0 / cfg.cdr_sharpness.max(1) as f32),
             frame_re: vec![0.0; bins],
             frame_im: vec![0.0; bins],
+            frame_mag: vec![0.0; bins],
             direct_share: vec![1.0; bins],
             pair_weights: vec![1.0; bins],
             gcc: vec![0.0; pairs.len() * lags],
@@ -519,6 +521,7 @@ impl DoaEstimator {
         let bins = self.first_bin..self.first_bin + self.bins;
         // Plain slices of f32 walked by iterators, one pass per step, so each loop vectorises.
         let (frame_re, frame_im) = (&mut self.frame_re, &mut self.frame_im);
+        let frame_mag = &mut self.frame_mag;
         let (share, pair_weights) = (&mut self.direct_share, &mut self.pair_weights);
         for (p, &(i, j)) in self.pairs.iter().enumerate() {
             let (xi, xj) = (
@@ -590,21 +593,30 @@ impl DoaEstimator {
                     share.iter_mut().for_each(|d| *d *= *d);
                 }
             }
+            // PHAT's magnitude, once for both maps. Not `norm()`: its overflow-safe `hypot`
+            // costs more than this loop.
+            for (mag, (&re, &im)) in frame_mag
+                .iter_mut()
+                .zip(frame_re.iter().zip(frame_im.iter()))
+            {
+                *mag = (re * re + im * im).sqrt().max(1e-20);
+            }
             if voiced {
                 let (voice_re, voice_im) = (
                     &mut self.voice_re[range.clone()],
                     &mut self.voice_im[range.clone()],
                 );
                 let mut total = 0.0f32;
-                for ((vr, vi), ((&re, &im), (&w, &m))) in
+                for ((vr, vi), ((&re, &im), (&mag, (&w, &m)))) in
                     voice_re.iter_mut().zip(voice_im.iter_mut()).zip(
-                        frame_re
-                            .iter()
-                            .zip(frame_im.iter())
-                            .zip(pair_weights.iter().zip(&self.harmonic_mask)),
+                        frame_re.iter().zip(frame_im.iter()).zip(
+                            frame_mag
+                                .iter()
+                                .zip(pair_weights.iter().zip(&self.harmonic_mask)),
+                        ),
                     )
                 {
-                    let phat = w * m / (re * re + im * im).sqrt().max(1e-20);
+                    let phat = w * m / mag;
                     *vr += re * phat;
                     *vi += im * phat;
                     total += w * m;
@@ -612,14 +624,15 @@ impl DoaEstimator {
                 self.voice_weight[p] += total as f64;
             }
             let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
-            for ((ar, ai), ((&re, &im), &w)) in acc_re.iter_mut().zip(acc_im.iter_mut()).zip(
-                frame_re
-                    .iter()
-                    .zip(frame_im.iter())
-                    .zip(pair_weights.iter()),
-            ) {
-                // PHAT. Not `norm()`: its overflow-safe `hypot` costs more than this loop.
-                let phat = w / (re * re + im * im).sqrt().max(1e-20);
+            for ((ar, ai), ((&re, &im), (&mag, &w))) in
+                acc_re.iter_mut().zip(acc_im.iter_mut()).zip(
+                    frame_re
+                        .iter()
+                        .zip(frame_im.iter())
+                        .zip(frame_mag.iter().zip(pair_weights.iter())),
+                )
+            {
+                let phat = w / mag;
                 *ar += re * phat;
                 *ai += im * phat;
             }
