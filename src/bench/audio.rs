@@ -423,10 +423,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
     let mut srp_offline =
         OfflineDoa::new(&g, DoaMethod::Srp, FS, vad_config(VadEngine::Earshot, true))?;
     // The pipeline's band, then the same each window on its own, then also with no gate.
-    let wide = DoaConfig {
-        band_hz: (300.0, 6000.0),
-        ..DoaConfig::new(DoaMethod::Srp, FS)
-    };
+    let wide = srp_in_band((300.0, 6000.0));
     let own = DoaConfig {
         look_back_s: 0.0,
         ..wide.clone()
@@ -553,18 +550,17 @@ fn chain_cost(
     seed: u64,
     report: &mut String,
 ) -> Result<(), String> {
-    let band = |band_hz| DoaConfig {
-        band_hz,
-        ..DoaConfig::new(DoaMethod::Srp, FS)
-    };
     let chains = [
-        ("DOA band 300-6000 Hz (shipped)", band((300.0, 6000.0))),
-        ("DOA band 300-3500 Hz", band((300.0, 3500.0))),
+        (
+            "DOA band 300-6000 Hz (shipped)",
+            srp_in_band((300.0, 6000.0)),
+        ),
+        ("DOA band 300-3500 Hz", srp_in_band((300.0, 3500.0))),
         (
             "300-6000 Hz, no voice map",
             DoaConfig {
                 voice_direction: None,
-                ..band((300.0, 6000.0))
+                ..srp_in_band((300.0, 6000.0))
             },
         ),
     ];
@@ -746,12 +742,16 @@ fn audio_chain(
 pub(super) fn chain_cpu(band_hz: (f64, f64), runs: usize) -> Result<f64, String> {
     let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
     let speech = crate::fixtures::clips("speech")?;
-    let doa = DoaConfig {
+    let (cpu, _) = cpu_and_latency(&g, &speech, &[srp_in_band(band_hz)], runs, &mut Rng::new(3))?;
+    Ok(cpu[0])
+}
+
+/// The shipped SRP estimator, on another band.
+fn srp_in_band(band_hz: (f64, f64)) -> DoaConfig {
+    DoaConfig {
         band_hz,
         ..DoaConfig::new(DoaMethod::Srp, FS)
-    };
-    let (cpu, _) = cpu_and_latency(&g, &speech, &[doa], runs, &mut Rng::new(3))?;
-    Ok(cpu[0])
+    }
 }
 
 /// CPU of the audio chain per second of audio (median of `runs`), for each DOA configuration;
