@@ -3,14 +3,14 @@
 //! A capture thread reads blocks of `sample_rate / rate_hz` frames, keeps the channels that are
 //! microphones (in array order), and hands [`AudioFrame`]s to the actor through a bounded source
 //! channel; the actor forwards them, with the echo of the robot's own loudspeaker taken out of
-//! each mic when the device gives what it played (`reference_channel`; `echo_filter_ms`, see
-//! [`EchoCanceller`]). ALSA overruns are recovered, counted and reported as
+//! each mic when the device gives what it played (`reference_channel`; `echo_canceller`,
+//! `echo_filter_ms`, see [`Canceller`]). ALSA overruns are recovered, counted and reported as
 //! `overrun` events, never fatal. Timestamps: a file's are sample counts; a live device's are
 //! sample counts too, anchored to the run clock by the first read (the clock at the end of the
 //! read, minus the block and the device's delay), so consecutive blocks abut exactly as the DOA
 //! needs; an overrun, or the two clocks drifting apart, anchors them again ([`SampleClock`]).
 
-use crate::audio::echo::EchoCanceller;
+use crate::audio::echo::{Canceller, CancellerKind};
 use crate::messages::events::EventKind;
 use crate::messages::{AudioFrame, Message, MessageKind};
 use crate::pipeline::params::Params;
@@ -121,6 +121,8 @@ pub struct MicConfig {
     pub source: MicSource,
     /// How much echo of the robot's loudspeaker is cancelled, seconds; 0: none.
     pub echo_filter_s: f64,
+    /// Which canceller does it.
+    pub echo_canceller: CancellerKind,
     pub block_s: f64,
     /// Capacity of the channel from the capture thread.
     pub queue: usize,
@@ -188,9 +190,11 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     if !(0.0..=0.5).contains(&echo_filter_s) {
         p.reject("echo_filter_ms", "expected 0 (off) to 500 ms");
     }
+    let echo_canceller = p.or("echo_canceller", CancellerKind::Aec3Linear);
     Some(Arc::new(MicConfig {
         source,
         echo_filter_s,
+        echo_canceller,
         block_s: 1.0 / ctx.rate_hz,
         queue: queue.max(1),
     }))
@@ -210,7 +214,7 @@ pub struct MicCapture {
     config: MicConfig,
     capture: Option<CaptureThread>,
     /// Made at the first block that carries what the loudspeaker played.
-    echo: Option<EchoCanceller>,
+    echo: Option<Canceller>,
     overruns: Arc<AtomicU64>,
     overruns_reported: u64,
 }
@@ -269,10 +273,18 @@ impl Behavior for MicCapture {
             if let Some(reference) = a.reference.clone()
                 && self.config.echo_filter_s > 0.0
             {
-                let echo = self.echo.get_or_insert_with(|| {
-                    EchoCanceller::new(self.config.echo_filter_s, a.sample_rate, a.samples.nrows())
-                });
+                let echo = match &mut self.echo {
+                    Some(echo) => echo,
+                    None => self.echo.insert(Canceller::new(
+                        self.config.echo_canceller,
+                        self.config.echo_filter_s,
+                        a.sample_rate,
+                        a.samples.nrows(),
+                    )?),
+                };
                 echo.process(Arc::make_mut(&mut a.samples), &reference)?;
+                // What comes out was captured that much earlier.
+                a.t -= echo.latency() as f64 / a.sample_rate as f64;
             }
             out.send(Message::Audio(a));
         }

@@ -12,6 +12,7 @@
 //! first fixes it); while the loudspeaker has been silent for longer than the filter, the mics
 //! pass untouched and nothing is computed.
 
+use super::aec3::{Aec3Canceller, Aec3Output};
 use ndarray::Array2;
 use realfft::num_complex::Complex;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
@@ -25,6 +26,76 @@ const SILENT: f32 = 1e-6;
 /// Regularisation of the step's normalisation, per sample of the transform: a reference at
 /// -60 dBFS.
 const FLOOR_POWER: f32 = 1e-6;
+
+/// Which canceller takes the loudspeaker out of the mics (a pipeline's `echo_canceller`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CancellerKind {
+    /// Ours: [`EchoCanceller`].
+    Nlms,
+    /// WebRTC's AEC3, its filters and suppressor.
+    Aec3,
+    /// WebRTC's AEC3, its filters' output alone.
+    Aec3Linear,
+}
+
+impl CancellerKind {
+    pub const ALL: [CancellerKind; 3] = [
+        CancellerKind::Nlms,
+        CancellerKind::Aec3,
+        CancellerKind::Aec3Linear,
+    ];
+
+    /// Its name in a pipeline file.
+    pub fn name(self) -> &'static str {
+        match self {
+            CancellerKind::Nlms => "nlms",
+            CancellerKind::Aec3 => "aec3",
+            CancellerKind::Aec3Linear => "aec3_linear",
+        }
+    }
+}
+
+/// One of the cancellers, made for a stream.
+pub enum Canceller {
+    Nlms(Box<EchoCanceller>),
+    Aec3(Box<Aec3Canceller>),
+}
+
+impl Canceller {
+    /// `filter_s` is the reach of our filters; AEC3 sizes its own.
+    pub fn new(
+        kind: CancellerKind,
+        filter_s: f64,
+        sample_rate: u32,
+        mics: usize,
+    ) -> Result<Self, String> {
+        let aec3 = |output| Aec3Canceller::new(sample_rate, mics, output).map(Box::new);
+        Ok(match kind {
+            CancellerKind::Nlms => {
+                Canceller::Nlms(Box::new(EchoCanceller::new(filter_s, sample_rate, mics)))
+            }
+            CancellerKind::Aec3 => Canceller::Aec3(aec3(Aec3Output::Suppressed)?),
+            CancellerKind::Aec3Linear => Canceller::Aec3(aec3(Aec3Output::Linear)?),
+        })
+    }
+
+    /// How many samples the mics come out later than they went in.
+    pub fn latency(&self) -> usize {
+        match self {
+            Canceller::Nlms(_) => 0,
+            Canceller::Aec3(c) => c.latency(),
+        }
+    }
+
+    /// Removes the echo of `reference` from each row of `mics` (the same block).
+    pub fn process(&mut self, mics: &mut Array2<f32>, reference: &[f32]) -> Result<(), String> {
+        match self {
+            Canceller::Nlms(c) => c.process(mics, reference),
+            Canceller::Aec3(c) => c.process(mics, reference),
+        }
+    }
+}
 
 pub struct EchoCanceller {
     filter_samples: usize,
@@ -249,8 +320,10 @@ mod tests {
         (played, mics, vec![near.clone(), near])
     }
 
-    fn cancel(played: &[f32], mics: &[Vec<f32>]) -> Vec<Vec<f32>> {
-        let mut aec = EchoCanceller::new(0.06, 16_000, mics.len());
+    /// What `kind` leaves of `mics`, realigned with them: each output sample at the index of
+    /// the input sample it came from (the tail the canceller still holds is left off).
+    fn cancel(kind: CancellerKind, played: &[f32], mics: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        let mut aec = Canceller::new(kind, 0.06, 16_000, mics.len()).unwrap();
         let mut out = vec![Vec::new(); mics.len()];
         for (b, reference) in played.chunks(320).enumerate() {
             let mut block =
@@ -260,42 +333,52 @@ mod tests {
                 o.extend(row.iter());
             }
         }
+        out.iter_mut().for_each(|o| drop(o.drain(..aec.latency())));
         out
     }
+
+    const KINDS: [CancellerKind; 2] = [CancellerKind::Nlms, CancellerKind::Aec3Linear];
 
     #[test]
     fn the_echo_of_what_was_played_is_taken_out_of_every_mic() {
         let (played, mics, _) = room(7.0);
-        let out = cancel(&played, &mics);
-        let (a, b) = (4 * 16_000, 7 * 16_000);
-        for (m, o) in out.iter().enumerate() {
-            let erle = 20.0 * (rms(&mics[m][a..b]) / rms(&o[a..b])).log10();
-            assert!(erle > 20.0, "mic {m}: echo down by only {erle:.1} dB");
+        for kind in KINDS {
+            let out = cancel(kind, &played, &mics);
+            let (a, b) = (4 * 16_000, 6 * 16_000);
+            for (m, o) in out.iter().enumerate() {
+                let erle = 20.0 * (rms(&mics[m][a..b]) / rms(&o[a..b])).log10();
+                assert!(
+                    erle > 20.0,
+                    "{kind:?}, mic {m}: echo down by only {erle:.1} dB"
+                );
+            }
         }
     }
 
     #[test]
     fn a_talker_in_the_room_comes_through_while_the_loudspeaker_plays() {
         let (played, mics, near) = room(10.0);
-        let out = cancel(&played, &mics);
-        let (a, b) = (8 * 16_000, 10 * 16_000);
-        for (m, o) in out.iter().enumerate() {
-            let residue: Vec<f32> = o[a..b]
-                .iter()
-                .zip(&near[m][a..b])
-                .map(|(x, y)| x - y)
-                .collect();
-            let talker_over_rest = 20.0 * (rms(&near[m][a..b]) / rms(&residue)).log10();
-            let before: Vec<f32> = mics[m][a..b]
-                .iter()
-                .zip(&near[m][a..b])
-                .map(|(x, y)| x - y)
-                .collect();
-            let talker_over_echo = 20.0 * (rms(&near[m][a..b]) / rms(&before)).log10();
-            assert!(
-                talker_over_rest > talker_over_echo + 10.0,
-                "mic {m}: the talker stands {talker_over_rest:.1} dB over what is left, {talker_over_echo:.1} dB over the echo before"
-            );
+        for kind in KINDS {
+            let out = cancel(kind, &played, &mics);
+            let (a, b) = (8 * 16_000, 9 * 16_000 + 8_000);
+            for (m, o) in out.iter().enumerate() {
+                let residue: Vec<f32> = o[a..b]
+                    .iter()
+                    .zip(&near[m][a..b])
+                    .map(|(x, y)| x - y)
+                    .collect();
+                let talker_over_rest = 20.0 * (rms(&near[m][a..b]) / rms(&residue)).log10();
+                let before: Vec<f32> = mics[m][a..b]
+                    .iter()
+                    .zip(&near[m][a..b])
+                    .map(|(x, y)| x - y)
+                    .collect();
+                let talker_over_echo = 20.0 * (rms(&near[m][a..b]) / rms(&before)).log10();
+                assert!(
+                    talker_over_rest > talker_over_echo + 10.0,
+                    "{kind:?}, mic {m}: the talker stands {talker_over_rest:.1} dB over what is left, {talker_over_echo:.1} dB over the echo before"
+                );
+            }
         }
     }
 

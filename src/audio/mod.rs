@@ -1,6 +1,7 @@
 //! Audio cores: WAV decoding, array geometry, echo cancellation, voice activity, direction of
 //! arrival. Pure: no devices, no clock.
 
+pub mod aec3;
 pub mod beam;
 pub mod doa;
 pub mod echo;

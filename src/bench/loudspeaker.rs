@@ -10,7 +10,7 @@
 use crate::actors::mic_capture::MicConfig;
 use crate::actors::tdoa::TdoaActorConfig;
 use crate::angles::wrap_delta;
-use crate::audio::echo::EchoCanceller;
+use crate::audio::echo::{Canceller, CancellerKind};
 use crate::eval::run::{RunConfig, run_scenario};
 use crate::messages::events::{Event, EventKind};
 use crate::runtime::simtime::Pace;
@@ -118,7 +118,7 @@ fn judge(s: &Scenario, events: &[Event]) -> Outcome {
 
 /// What the pipeline file sets against its loudspeaker: the echo canceller's filter length
 /// (seconds) and the DOA gate, in the bench's header words.
-fn settings(pipeline: &Path) -> Result<(f64, String), String> {
+fn settings(pipeline: &Path) -> Result<(f64, CancellerKind, String), String> {
     let spec = crate::actors::REGISTRY
         .load(pipeline)
         .map_err(|e| e.to_string())?;
@@ -128,7 +128,8 @@ fn settings(pipeline: &Path) -> Result<(f64, String), String> {
             .find(|a| a.kind.name == kind)
             .ok_or_else(|| format!("{}: no {kind} actor", pipeline.display()))
     };
-    let filter_s = of_kind("mic_capture")?.config::<MicConfig>().echo_filter_s;
+    let mic = of_kind("mic_capture")?.config::<MicConfig>();
+    let (filter_s, canceller) = (mic.echo_filter_s, mic.echo_canceller);
     let gate = match &of_kind("tdoa")?
         .config::<TdoaActorConfig>()
         .tdoa
@@ -142,18 +143,39 @@ fn settings(pipeline: &Path) -> Result<(f64, String), String> {
     };
     let cancel = if filter_s > 0.0 {
         format!(
-            "echo cancellation, {} ms filters",
+            "echo cancellation ({}; nlms filters of {} ms)",
+            canceller.name(),
             (filter_s * 1000.0).round()
         )
     } else {
         "no echo cancellation".to_string()
     };
-    Ok((filter_s, format!("{cancel}, then {gate}")))
+    Ok((filter_s, canceller, format!("{cancel}, then {gate}")))
 }
 
-/// Echo cancellation's CPU per second of 4-channel audio with filters of `filter_s`, the
+/// `pipeline` with its microphones' `echo_canceller` set to `name`, written into `dir` (the
+/// pipeline file names no relative path, so it runs from there as it is).
+fn with_canceller(pipeline: &Path, name: &str, dir: &Path) -> Result<PathBuf, String> {
+    let text =
+        std::fs::read_to_string(pipeline).map_err(|e| format!("{}: {e}", pipeline.display()))?;
+    let mut file: toml::Table =
+        toml::from_str(&text).map_err(|e| format!("{}: {e}", pipeline.display()))?;
+    let params = file
+        .get_mut("actor")
+        .and_then(|a| a.get_mut("mic"))
+        .and_then(|m| m.get_mut("params"))
+        .and_then(toml::Value::as_table_mut)
+        .ok_or_else(|| format!("{}: no [actor.mic.params]", pipeline.display()))?;
+    params.insert("echo_canceller".into(), toml::Value::String(name.into()));
+    let path = dir.join(format!("meeting_{name}.toml"));
+    let text = toml::to_string(&file).map_err(|e| e.to_string())?;
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(path)
+}
+
+/// A canceller's CPU per second of 4-channel audio with our filters of `filter_s`, the
 /// loudspeaker playing throughout (median of `runs`).
-fn echo_cpu(filter_s: f64, runs: usize) -> Result<f64, String> {
+fn echo_cpu(kind: CancellerKind, filter_s: f64, runs: usize) -> Result<f64, String> {
     let voice = crate::fixtures::voice_clips("espeak_v2")?.concat();
     let seconds = 60.0;
     let len = (seconds * 16_000.0) as usize;
@@ -164,7 +186,7 @@ fn echo_cpu(filter_s: f64, runs: usize) -> Result<f64, String> {
         .collect();
     let mut per_run = Vec::new();
     for _ in 0..runs {
-        let mut aec = EchoCanceller::new(filter_s, 16_000, 4);
+        let mut aec = Canceller::new(kind, filter_s, 16_000, 4)?;
         let cpu0 = thread_cpu_time();
         for (b, reference) in played.chunks(320).enumerate() {
             let mut block =
@@ -179,60 +201,84 @@ fn echo_cpu(filter_s: f64, runs: usize) -> Result<f64, String> {
 
 pub fn run() -> Result<String, String> {
     let pipeline = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/meeting.toml");
-    let (filter_s, against_it) = settings(&pipeline)?;
-    let cfg = RunConfig {
-        pipeline,
-        pace: Pace::Max,
-        faults: Vec::new(),
-    };
+    let (filter_s, shipped, against_it) = settings(&pipeline)?;
+    let variants_dir =
+        std::env::temp_dir().join(format!("avatar-bench-loudspeaker-{}", std::process::id()));
+    std::fs::create_dir_all(&variants_dir)
+        .map_err(|e| format!("{}: {e}", variants_dir.display()))?;
     let mut report = String::new();
     let _ = writeln!(
         report,
-        "The remote attendee through the robot's loudspeaker (pipelines/meeting.toml: {against_it})"
+        "The remote attendee through the robot's loudspeaker (pipelines/meeting.toml: {against_it}; each canceller in turn in its place, {} as it ships)",
+        shipped.name()
     );
     let _ = writeln!(
         report,
-        "{:<10} {:<34} {:>11} {:>14} {:>10} {:>6} {:>18}",
-        "part", "scenario", "DOAs sent", "toward it", "held back", "turns", "talker found"
+        "{:<12} {:<10} {:<34} {:>11} {:>14} {:>10} {:>6} {:>18}",
+        "canceller",
+        "part",
+        "scenario",
+        "DOAs sent",
+        "toward it",
+        "held back",
+        "turns",
+        "talker found"
     );
-    for part in ["development", "held_out"] {
-        for path in scenarios(part)? {
-            let scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
-            let run = run_scenario(scenario.clone(), &cfg, &mut |_| {})?;
-            let o = judge(&scenario, &run.events);
-            let found = if o.talker_slots == 0 {
-                "-".to_string()
-            } else {
-                format!(
-                    "{}/{} ({:.0} %)",
-                    o.talker_found,
-                    o.talker_slots,
-                    100.0 * o.talker_found as f64 / o.talker_slots as f64
-                )
-            };
-            let _ = writeln!(
-                report,
-                "{:<10} {:<34} {:>11} {:>14} {:>10} {:>6} {:>18}",
-                part,
-                o.name,
-                o.doas_while_playing,
-                o.toward_loudspeaker,
-                o.held_back,
-                o.turns_while_playing,
-                found
-            );
+    for kind in CancellerKind::ALL {
+        let name = kind.name();
+        let cfg = RunConfig {
+            pipeline: with_canceller(&pipeline, name, &variants_dir)?,
+            pace: Pace::Max,
+            faults: Vec::new(),
+        };
+        for part in ["development", "held_out"] {
+            for path in scenarios(part)? {
+                let scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
+                let run = run_scenario(scenario.clone(), &cfg, &mut |_| {})?;
+                let o = judge(&scenario, &run.events);
+                let found = if o.talker_slots == 0 {
+                    "-".to_string()
+                } else {
+                    format!(
+                        "{}/{} ({:.0} %)",
+                        o.talker_found,
+                        o.talker_slots,
+                        100.0 * o.talker_found as f64 / o.talker_slots as f64
+                    )
+                };
+                let _ = writeln!(
+                    report,
+                    "{:<12} {:<10} {:<34} {:>11} {:>14} {:>10} {:>6} {:>18}",
+                    name,
+                    part,
+                    o.name,
+                    o.doas_while_playing,
+                    o.toward_loudspeaker,
+                    o.held_back,
+                    o.turns_while_playing,
+                    found
+                );
+            }
         }
     }
+    let _ = std::fs::remove_dir_all(&variants_dir);
     let _ = writeln!(
         report,
         "(while the loudspeaker plays: DOAs that reached the rules, those within {TOWARD_DEG}° of it, DOAs held back as its own, turns; talker found: one-second slots of local speech with a DOA within {FOUND_DEG}° of the talker)"
     );
     let chain = super::audio::chain_cpu((300.0, 6000.0), 5)?;
-    let echo = echo_cpu(filter_s, 5)?;
     let _ = writeln!(
         report,
-        "\nCPU, one core, per second of 4-channel 16 kHz audio, medians of 5 runs in this run: the audio chain (VAD + DOA 300-6000 Hz + clustering + rules) {chain:.5} s; echo cancellation, the loudspeaker playing throughout, {echo:.5} s; both {:.5} s",
-        chain + echo
+        "\nCPU, one core, per second of 4-channel 16 kHz audio, medians of 5 runs in this run: the audio chain (VAD + DOA 300-6000 Hz + clustering + rules) {chain:.5} s"
     );
+    for kind in CancellerKind::ALL {
+        let echo = echo_cpu(kind, filter_s, 5)?;
+        let _ = writeln!(
+            report,
+            "echo cancellation ({}), the loudspeaker playing throughout, {echo:.5} s; with the chain {:.5} s",
+            kind.name(),
+            chain + echo
+        );
+    }
     Ok(report)
 }

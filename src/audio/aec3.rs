@@ -1,0 +1,232 @@
+//! WebRTC's AEC3 (the pure-Rust `aec3` port) behind the same call as our own canceller
+//! ([`super::echo::EchoCanceller`]), so the pipeline can run either and `avatar bench
+//! loudspeaker` compares them on the same meetings (docs/design.md section 11).
+//!
+//! AEC3 takes 10 ms frames of samples on the 16-bit scale; blocks of any length are cut into
+//! them, one frame more of delay paying for the remainders.
+//! Its full output ends in a suppressor whose gains are shared by every capture channel (one
+//! gain per band for all mics, so the phases between mics survive it, less the comfort noise it
+//! adds per channel); its linear output is the adaptive filters' alone, as ours is.
+
+use aec3::api::config::EchoCanceller3Config;
+use aec3::api::control::EchoControl;
+use aec3::audio_processing::aec3::echo_canceller3::EchoCanceller3;
+use aec3::audio_processing::audio_buffer::AudioBuffer;
+use ndarray::Array2;
+use std::collections::VecDeque;
+
+/// The sample scale AEC3 works on (WebRTC's float path keeps 16-bit magnitudes).
+const SCALE: f32 = 32_768.0;
+
+/// Samples the capture is delayed by before AEC3 sees it (see `new`).
+const CAPTURE_DELAY: usize = 160;
+/// Samples AEC3's framing into 64-sample blocks and back adds: two blocks to the suppressed
+/// output, one to the linear output.
+const SUPPRESSED_FRAMING: usize = 128;
+const LINEAR_FRAMING: usize = 64;
+
+/// Which of AEC3's outputs the mics get.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Aec3Output {
+    /// The adaptive filters' output and the suppressor after them.
+    Suppressed,
+    /// The adaptive filters' output alone.
+    Linear,
+}
+
+/// The AEC3 instance. It holds owned buffers only, but its block processor sits behind a trait
+/// object declared without `Send`, so the compiler cannot see that it may move between threads.
+struct Aec3Instance(EchoCanceller3);
+
+// SAFETY: `EchoCanceller3`'s only block processor at run time is `BlockProcessor`, made of
+// owned vectors and numbers (no `Rc`, no thread-locals, no raw pointers; checked in the
+// crate's 0.4.0 source and by `the_block_processor_is_send` below); it is only ever used by the
+// thread of the actor that owns it.
+unsafe impl Send for Aec3Instance {}
+
+pub struct Aec3Canceller {
+    /// One mono AEC3 per mic: the port's multichannel capture cancelled next to nothing of a
+    /// two-mic echo that its mono capture took down by 44 dB (the same room, the same signals).
+    per_mic: Vec<Aec3Instance>,
+    /// Samples of one 10 ms frame.
+    frame: usize,
+    /// What has come in and does not yet make a whole frame: per mic, and what was played.
+    pending: Vec<Vec<f32>>,
+    pending_reference: Vec<f32>,
+    /// Per mic, what has come out and not yet been handed back (a frame of silence first, so
+    /// that every block can be handed back whole).
+    ready: Vec<VecDeque<f32>>,
+    render: AudioBuffer,
+    capture: AudioBuffer,
+    linear: Option<AudioBuffer>,
+}
+
+impl Aec3Canceller {
+    /// An AEC3 for `mics` channels at `sample_rate`: 16 kHz, where AEC3 works in one band
+    /// (the pipeline's rate; its linear output exists only there).
+    pub fn new(sample_rate: u32, mics: usize, output: Aec3Output) -> Result<Self, String> {
+        if sample_rate != 16_000 {
+            return Err(format!("AEC3 runs here at 16 kHz, not {sample_rate} Hz"));
+        }
+        let rate = sample_rate as usize;
+        let mut config = EchoCanceller3Config::default();
+        config.filter.export_linear_aec_output = output == Aec3Output::Linear;
+        // The array's loopback is sample-aligned with its mics, so the echo arrives within a
+        // millisecond of what was played, ahead of the earliest delay AEC3's render buffer can
+        // align (it cancelled nothing of an echo 10 samples late, all of one 1600 late);
+        // delaying the capture by 10 ms first puts the echo where it looks.
+        config.delay.fixed_capture_delay_samples = CAPTURE_DELAY;
+        config.delay.use_external_delay_estimator = true;
+        let mono = || AudioBuffer::from_sample_rates(rate, 1, rate, 1, rate);
+        Ok(Aec3Canceller {
+            per_mic: (0..mics)
+                .map(|_| {
+                    Aec3Instance(EchoCanceller3::new(
+                        config.clone(),
+                        sample_rate as i32,
+                        1,
+                        1,
+                    ))
+                })
+                .collect(),
+            frame: rate / 100,
+            pending: vec![Vec::new(); mics],
+            pending_reference: Vec::new(),
+            ready: vec![std::iter::repeat_n(0.0, rate / 100).collect(); mics],
+            render: mono(),
+            capture: mono(),
+            linear: (output == Aec3Output::Linear).then(mono),
+        })
+    }
+
+    /// How many samples the output lags the input by.
+    pub fn latency(&self) -> usize {
+        self.frame
+            + CAPTURE_DELAY
+            + match self.linear {
+                Some(_) => LINEAR_FRAMING,
+                None => SUPPRESSED_FRAMING,
+            }
+    }
+
+    /// Removes the echo of `reference` (what the loudspeaker played over the block) from each
+    /// row of `mics` (the same block); the rows come back [`Self::latency`] samples late.
+    pub fn process(&mut self, mics: &mut Array2<f32>, reference: &[f32]) -> Result<(), String> {
+        let block = reference.len();
+        if mics.ncols() != block || mics.nrows() != self.per_mic.len() {
+            return Err(format!(
+                "AEC3 got {} mics of {} samples and a reference of {block}, for {} mics",
+                mics.nrows(),
+                mics.ncols(),
+                self.per_mic.len()
+            ));
+        }
+        self.pending_reference.extend_from_slice(reference);
+        for (pending, row) in self.pending.iter_mut().zip(mics.rows()) {
+            pending.extend(row.iter());
+        }
+        let frames = self.pending_reference.len() / self.frame;
+        for k in 0..frames {
+            let span = k * self.frame..(k + 1) * self.frame;
+            for (dst, &x) in self
+                .render
+                .channel_mut(0)
+                .iter_mut()
+                .zip(&self.pending_reference[span.clone()])
+            {
+                *dst = x * SCALE;
+            }
+            for ((aec, pending), ready) in self
+                .per_mic
+                .iter_mut()
+                .zip(&self.pending)
+                .zip(&mut self.ready)
+            {
+                let aec = &mut aec.0;
+                for (dst, &x) in self
+                    .capture
+                    .channel_mut(0)
+                    .iter_mut()
+                    .zip(&pending[span.clone()])
+                {
+                    *dst = x * SCALE;
+                }
+                aec.analyze_render(&mut self.render);
+                aec.analyze_capture(&mut self.capture);
+                // The delay is known (see `new`); AEC3's own estimator would cost it as much
+                // again and first has to find it.
+                aec.set_audio_buffer_delay(0);
+                let out = match self.linear.as_mut() {
+                    Some(linear) => {
+                        aec.process_capture_with_linear_output(&mut self.capture, linear, false);
+                        &*linear
+                    }
+                    None => {
+                        aec.process_capture(&mut self.capture, false);
+                        &self.capture
+                    }
+                };
+                ready.extend(out.channel(0).iter().map(|y| y / SCALE));
+            }
+        }
+        let used = frames * self.frame;
+        self.pending_reference.drain(..used);
+        for pending in &mut self.pending {
+            pending.drain(..used);
+        }
+        for (ready, mut row) in self.ready.iter_mut().zip(mics.rows_mut()) {
+            for (dst, y) in row.iter_mut().zip(ready.drain(..block)) {
+                *dst = y;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_block_processor_is_send() {
+        fn send<T: Send>() {}
+        send::<aec3::audio_processing::aec3::block_processor::BlockProcessor>();
+    }
+
+    #[test]
+    fn its_output_lags_its_input_by_its_latency_in_blocks_of_any_length() {
+        for (output, block) in [
+            (Aec3Output::Linear, 320),
+            (Aec3Output::Suppressed, 320),
+            (Aec3Output::Linear, 256),
+        ] {
+            let mut aec = Aec3Canceller::new(16_000, 2, output).unwrap();
+            let (len, at) = (64_000, 32_000);
+            let mut mics = Array2::zeros((2, len));
+            mics[[1, at]] = 0.5;
+            let mut out = Array2::zeros((2, 0));
+            for b in 0..len / block {
+                let mut part = mics
+                    .slice(ndarray::s![.., b * block..(b + 1) * block])
+                    .to_owned();
+                aec.process(&mut part, &vec![0.0; block]).unwrap();
+                out = ndarray::concatenate![ndarray::Axis(1), out, part];
+            }
+            let peak = out
+                .row(1)
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .map(|(i, _)| i);
+            let case = format!("{output:?}, blocks of {block}");
+            assert_eq!(peak, Some(at + aec.latency()), "{case}");
+            assert!((out[[1, at + aec.latency()]] - 0.5).abs() < 1e-3, "{case}");
+            assert!(out.row(0).iter().all(|x| x.abs() < 1e-6), "{case}");
+        }
+    }
+
+    #[test]
+    fn it_runs_at_16_khz_only() {
+        assert!(Aec3Canceller::new(48_000, 2, Aec3Output::Linear).is_err());
+    }
+}
