@@ -147,6 +147,10 @@ impl Segmenter {
     }
 }
 
+/// Mean power per sample under which a frame is digital silence: -120 dBFS, 20 dB under the
+/// quantisation noise of 16-bit samples, which any analog capture exceeds.
+const DIGITAL_SILENCE: f32 = 1e-12;
+
 /// Where a sound began: frame energies against a tracked noise floor.
 ///
 /// The VAD engine and the voicing check call a frame voice some frames into a word (a median of
@@ -154,7 +158,9 @@ impl Segmenter {
 /// its first voiced frame starts late, and so does its first DOA. The onset is the first frame
 /// of the run of frames, ending at the current one, that stand `rise` above the floor. The
 /// floor follows the quietest frames: down at once, up by 3 dB a second, so speech does not
-/// lift it.
+/// lift it. Frames of digital silence (a device that starts or is muted, a canceller filling its
+/// delay line) are no measure of the room: held as the floor, they would keep it at zero for
+/// good, since it rises by a factor.
 #[derive(Clone, Debug)]
 pub struct OnsetFinder {
     rise: f32,
@@ -184,6 +190,10 @@ impl OnsetFinder {
     /// Takes the frame `[t, …)` of mean power `power`; returns where its sound began (`t` when
     /// the frame is not above the floor).
     pub fn push(&mut self, t: f64, power: f32) -> f64 {
+        if power < DIGITAL_SILENCE {
+            self.run_start = None;
+            return t;
+        }
         let floor = self.floor.get_or_insert(power);
         let loud = power > *floor * self.rise;
         *floor = if power < *floor {
@@ -296,6 +306,17 @@ mod tests {
     fn the_onset_is_at_most_the_pre_roll_back() {
         let o = onsets(&[0.0, 20.0, 20.0, 20.0, 20.0, 20.0], 0.02);
         assert_eq!(o, vec![0.0, 0.01, 0.01, 0.01, 0.02, 0.03]);
+    }
+
+    #[test]
+    fn digital_silence_does_not_hold_the_floor_down() {
+        let mut p = vec![f32::NEG_INFINITY; 5];
+        p.extend(std::iter::repeat_n(0.0, 100));
+        p.push(20.0);
+        let o = onsets(&p, 1.0);
+        // The room's own level is no sound; the louder frame is one, from itself on.
+        assert_eq!((o[4], o[50], o[104]), (0.04, 0.5, 1.04));
+        assert_eq!(o[105], 1.05);
     }
 
     #[test]
