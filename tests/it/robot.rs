@@ -181,12 +181,24 @@ fn robot_toml_runs_a_recorded_meeting_end_to_end_on_alsa_a_video_file_and_a_seri
         "{:?}",
         named("crashed").collect::<Vec<_>>()
     );
-    // The microphones: the recording's talkers are at 60° and 200°, in turn from 0.5 s.
+    // The microphones: the recording's talkers are at 60° and 200°, in turn from 0.5 s, in four
+    // turns of about 3 s: an estimate a second while each lasts. Those made while the base is
+    // still are judged; how many of them there are depends on when the base turns (a turn per
+    // talker), not on the hearing, so each turn of speech must give one.
+    assert!(
+        named("doa").count() >= 8,
+        "{} DOAs in 12 s of speech",
+        named("doa").count()
+    );
     let doas: Vec<f64> = named("doa")
         .filter(|e| e["while_turning"] == false)
         .map(|e| e["robot_deg"].as_f64().unwrap())
         .collect();
-    assert!(doas.len() >= 5, "{} DOAs", doas.len());
+    assert!(
+        doas.len() >= 4,
+        "{} DOAs while the base was still",
+        doas.len()
+    );
     let near_a_talker = doas
         .iter()
         .filter(|&&d| wrap_delta(d, 60.0).abs() < 15.0 || wrap_delta(d, 200.0).abs() < 15.0)
