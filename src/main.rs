@@ -924,7 +924,8 @@ fn faces(
                 .map(|f| {
                     let speaking = match f.speaking {
                         Some(true) => " speaking",
-                        _ => "",
+                        Some(false) => "",
+                        None => " (cannot tell if speaking)",
                     };
                     format!(
                         "#{} at {:.1}° ({:.0}x{:.0} px, score {:.2}){speaking}",

@@ -58,6 +58,7 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         threshold: p.or("threshold", d.threshold),
         share_of_top: p.or("share_of_top", d.share_of_top),
         min_voiced_share: p.or("min_voiced_share", d.min_voiced_share),
+        min_growth: p.or("min_growth", d.min_growth),
     }))
 }
 

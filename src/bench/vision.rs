@@ -10,7 +10,7 @@ use crate::sim::scenario::Scenario;
 use crate::sim::video::{HFOV_DEG, VideoScene};
 use crate::vision::composite;
 use crate::vision::detect::{self, FaceDetector, FaceModel};
-use crate::vision::lips::LipConfig;
+use crate::vision::lips::{LipConfig, LipVerdict};
 use crate::vision::offline::FaceJudge;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -139,6 +139,8 @@ fn detection(s: &mut String) -> Result<(), String> {
 /// a composite), its score and its verdict.
 type JudgedFrame = (f64, Vec<(usize, f64, bool)>);
 type Judged = Vec<JudgedFrame>;
+/// A face's place in a composite (index into `composite::SLOTS`) and its lip verdict.
+type PlacedVerdict = (usize, LipVerdict);
 
 /// The window verdict: the label with the most speaking frames (then the highest summed
 /// score); None when nobody was judged speaking.
@@ -344,22 +346,24 @@ fn all_in_view(sc: &Scenario, heading: f64) -> Result<(), String> {
 }
 
 /// Each frame of a composite as `avatar faces` judges it at `scale`, motion alone: (capture
-/// time, (place, score, speaking) per face with a verdict).
-fn judge_composite(c: &composite::Composite, scale: f32) -> Result<Judged, String> {
+/// time, (place, verdict) per face with a verdict).
+fn judge_composite(
+    c: &composite::Composite,
+    scale: f32,
+) -> Result<Vec<(f64, Vec<PlacedVerdict>)>, String> {
     let mut judge = FaceJudge::new(
         detector(FaceModel::Yunet, scale)?,
         HFOV_DEG,
         LipConfig::motion_only(),
     );
-    let mut judged = Judged::new();
+    let mut judged = Vec::with_capacity(c.frames.len());
     for frame in &c.frames {
         let faces = judge
             .frame(frame)?
             .into_iter()
             .filter_map(|j| {
                 let slot = composite::slot_of(j.face.x + j.face.w / 2.0);
-                let v = j.verdict?;
-                Some((slot, v.score, v.speaking))
+                Some((slot, j.verdict?))
             })
             .collect();
         judged.push((frame.t, faces));
@@ -374,7 +378,13 @@ fn composites(s: &mut String) -> Result<(), String> {
     for talker_slot in 0..composite::SLOTS.len() {
         let c =
             composite::talking_beside_portraits(&composite::CompositeSpec::jittered(talker_slot))?;
-        let judged = judge_composite(&c, 1.0)?;
+        let judged: Judged = judge_composite(&c, 1.0)?
+            .into_iter()
+            .map(|(t, faces)| {
+                let faces = faces.iter().map(|(slot, v)| (*slot, v.score, v.speaking));
+                (t, faces.collect())
+            })
+            .collect();
         // The first second fills each face's window; the man talks throughout the clip.
         tally.add(&judged, c.duration_s, true, |k| {
             (k >= 1.0).then_some(c.talker_slot)
@@ -394,70 +404,99 @@ fn composites(s: &mut String) -> Result<(), String> {
 }
 
 /// What `avatar faces` says frame by frame (its default scale, motion alone) about the talking
-/// clip beside still, jittered and blinking portraits, at three sizes, through MJPEG, the
-/// talker in each of the three places: the share of frames after the first second marked
-/// speaking, the talker's lowest and the portraits' highest over the places.
+/// clip beside still, jittered and blinking portraits, through MJPEG, the talker in each of
+/// the three places: the share of frames after the first second marked speaking, the talker's
+/// lowest and the portraits' highest over the places. The development set (three sizes,
+/// quality 75) is the one `LipConfig::min_growth` was chosen on; the held-out one (other sizes
+/// and qualities) was not looked at before it was.
 fn composite_frames(s: &mut String) -> Result<(), String> {
-    use composite::{CompositeSpec, Portraits};
+    use composite::Portraits;
     let _ = writeln!(
         s,
-        "\n`avatar faces` frame by frame (YuNet@{PIPELINE_SCALE}, motion alone), MJPEG quality 75: frames after the first second marked speaking"
+        "\n`avatar faces` frame by frame (YuNet@{PIPELINE_SCALE}, motion alone) through MJPEG: frames after the first second marked speaking"
     );
     let _ = writeln!(
         s,
-        "{:>10} {:>6} {:>16} {:>18} {:>14}",
-        "portraits", "rows", "talker (lowest)", "portraits (most)", "median score"
+        "{:>9} {:>10} {:>5} {:>8} {:>16} {:>17} {:>15} {:>15}",
+        "part",
+        "portraits",
+        "rows",
+        "quality",
+        "talker (lowest)",
+        "portraits (most)",
+        "median ratio",
+        "median growth"
     );
-    for portraits in [Portraits::Still, Portraits::Jittered, Portraits::Blinking] {
+    let all = [Portraits::Still, Portraits::Jittered, Portraits::Blinking];
+    for portraits in all {
         for rows in [150, composite::ROWS, 240] {
-            let (mut talker, mut others) = (1.0f64, 0.0f64);
-            let (mut talker_scores, mut other_scores) = (Vec::new(), Vec::new());
-            for talker_slot in 0..composite::SLOTS.len() {
-                let c = composite::talking_beside_portraits(&CompositeSpec {
-                    talker_slot,
-                    rows,
-                    portraits,
-                    jpeg_quality: Some(75),
-                })?;
-                let judged = judge_composite(&c, PIPELINE_SCALE)?;
-                // Per place: frames judged, frames marked speaking.
-                let mut tally = [(0usize, 0usize); 3];
-                for (_, faces) in judged.iter().filter(|f| f.0 >= 1.0) {
-                    for &(slot, score, speaking) in faces {
-                        tally[slot].0 += 1;
-                        tally[slot].1 += usize::from(speaking);
-                        if slot == talker_slot {
-                            talker_scores.push(score);
-                        } else {
-                            other_scores.push(score);
-                        }
-                    }
-                }
-                for (slot, &(n, speaking)) in tally.iter().enumerate() {
-                    let share = speaking as f64 / n.max(1) as f64;
-                    if n == 0 {
-                        return Err(format!(
-                            "{portraits:?} at {rows} rows: no face found at place {slot}"
-                        ));
-                    }
-                    if slot == talker_slot {
-                        talker = talker.min(share);
-                    } else {
-                        others = others.max(share);
-                    }
-                }
-            }
-            let _ = writeln!(
-                s,
-                "{:>10} {:>6} {:>15.1}% {:>17.1}% {:>6.2} / {:.2}",
-                format!("{portraits:?}").to_lowercase(),
-                rows,
-                100.0 * talker,
-                100.0 * others,
-                median(talker_scores),
-                median(other_scores)
-            );
+            composite_frames_row(s, "dev", portraits, rows, 75)?;
         }
     }
+    for portraits in [Portraits::Jittered, Portraits::Blinking] {
+        for (rows, quality) in [(200, 60), (200, 90), (280, 60), (280, 90)] {
+            composite_frames_row(s, "held out", portraits, rows, quality)?;
+        }
+    }
+    Ok(())
+}
+
+fn composite_frames_row(
+    s: &mut String,
+    part: &str,
+    portraits: composite::Portraits,
+    rows: i32,
+    quality: i32,
+) -> Result<(), String> {
+    let (mut talker, mut others) = (1.0f64, 0.0f64);
+    let mut scores = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
+    for talker_slot in 0..composite::SLOTS.len() {
+        let c = composite::talking_beside_portraits(&composite::CompositeSpec {
+            talker_slot,
+            rows,
+            portraits,
+            jpeg_quality: Some(quality),
+        })?;
+        let judged = judge_composite(&c, PIPELINE_SCALE)?;
+        // Per place: frames judged, frames marked speaking.
+        let mut tally = [(0usize, 0usize); 3];
+        for (_, faces) in judged.iter().filter(|f| f.0 >= 1.0) {
+            for &(slot, v) in faces {
+                tally[slot].0 += 1;
+                tally[slot].1 += usize::from(v.speaking);
+                let k = usize::from(slot != talker_slot);
+                scores[k].push(v.score);
+                scores[2 + k].push(v.growth.unwrap_or(0.0));
+            }
+        }
+        for (slot, &(n, speaking)) in tally.iter().enumerate() {
+            if n == 0 {
+                return Err(format!(
+                    "{portraits:?} at {rows} rows: no face found at place {slot}"
+                ));
+            }
+            let share = speaking as f64 / n as f64;
+            if slot == talker_slot {
+                talker = talker.min(share);
+            } else {
+                others = others.max(share);
+            }
+        }
+    }
+    let [talker_ratio, other_ratio, talker_growth, other_growth] = scores.map(median);
+    let _ = writeln!(
+        s,
+        "{:>9} {:>10} {:>5} {:>8} {:>15.1}% {:>16.1}% {:>7.2} / {:.2} {:>7.2} / {:.2}",
+        part,
+        format!("{portraits:?}").to_lowercase(),
+        rows,
+        quality,
+        100.0 * talker,
+        100.0 * others,
+        talker_ratio,
+        other_ratio,
+        talker_growth,
+        other_growth
+    );
     Ok(())
 }

@@ -10,8 +10,15 @@
 //! frames of the current stretch of voice less the face's ratio at rest (frames with no voice
 //! near them): a speaker's mouth moves several times more while there is voice, a listener's
 //! stays at its resting level. A face speaks when its score passes `threshold` and at least
-//! `share_of_top` of the best score in view. Without voice, the score is the face's mean ratio
-//! over the window (motion alone; weaker, see README).
+//! `share_of_top` of the best score in view.
+//!
+//! Without voice (motion alone; weaker, see README), the score is the face's mean ratio over the
+//! window, and a face must also pass a test against its own resting level: how much more its
+//! mouth has changed since `GROWTH_LAG_S` ago than since the last frame. Noise (a webcam's JPEG
+//! blocks re-quantising a picture that shifts by a pixel) is new in every frame, so a still or
+//! blinking face changes as much from one frame as from five; a mouth that speaks moves on over
+//! a syllable, so its change grows with the lag. Until a face has enough such frames the
+//! verdict says it cannot tell.
 
 use crate::messages::Face;
 use std::collections::{BTreeMap, VecDeque};
@@ -24,6 +31,18 @@ const TURN_PAUSE_S: f64 = 0.3;
 const MIN_VOICED_FRAMES: usize = 3;
 /// Weight of each new resting frame in the resting ratio (about the last 20 frames count).
 const REST_RATE: f64 = 0.05;
+/// Without voice, the mouth's change since at least this long ago is compared with its change
+/// since the last frame: half a syllable, over which a speaking mouth moves on.
+const GROWTH_LAG_S: f64 = 0.15;
+/// Frames with that comparison needed in the window before a face's verdict without voice is
+/// known (about a third of a second at 15 frames a second).
+const MIN_GROWTH_FRAMES: usize = 5;
+/// Largest shift, in pixels, by which a region is re-aligned with the frame `GROWTH_LAG_S` ago:
+/// rigid motion adds up over the lag.
+const GROWTH_ALIGN_PX: i32 = 5;
+/// Added to the mouth's frame-to-frame change before dividing by it: a perfectly still,
+/// noiseless face changes by nothing at any lag.
+const GROWTH_FLOOR: f64 = 0.01;
 const MOUTH_W: usize = 24;
 const MOUTH_H: usize = 12;
 const FACE_W: usize = 24;
@@ -39,6 +58,9 @@ pub struct LipConfig {
     pub share_of_top: f64,
     /// Least share of voiced time in the window for anyone to be speaking.
     pub min_voiced_share: f64,
+    /// Without voice: least growth of the mouth's change from one frame to `GROWTH_LAG_S` (mean
+    /// over the window) for a face to be speaking; a still face's is about 1.
+    pub min_growth: f64,
 }
 
 impl LipConfig {
@@ -59,6 +81,9 @@ impl Default for LipConfig {
             threshold: 1.0,
             share_of_top: 0.5,
             min_voiced_share: 0.15,
+            // Chosen on the development composites (MJPEG quality 75): the talker's window
+            // means were 1.29 or more, still, jittered and blinking portraits' 1.09 or less.
+            min_growth: 1.2,
         }
     }
 }
@@ -103,9 +128,30 @@ impl Gray<'_> {
 
 type Region = (f32, f32, f32, f32);
 
+/// A past frame: capture time and a copy of its pixels.
+struct Stored {
+    t: f64,
+    width: usize,
+    height: usize,
+    pixels: Vec<u8>,
+}
+
+impl Stored {
+    fn gray(&self) -> Gray<'_> {
+        Gray {
+            width: self.width,
+            height: self.height,
+            pixels: &self.pixels,
+        }
+    }
+}
+
 struct FaceState {
     /// (capture time, mouth motion / face motion).
     ratios: VecDeque<(f64, f64)>,
+    /// Without voice: (capture time, the mouth's change since the last frame, its change since
+    /// `GROWTH_LAG_S` ago).
+    growth: VecDeque<(f64, f64, f64)>,
     /// The ratio at rest (no voice around), learnt from covered unvoiced frames.
     rest: Option<f64>,
     /// Capture time up to which frames have been folded into `rest`.
@@ -118,8 +164,9 @@ pub struct LipCore {
     /// (start, end, voiced) of recent VAD frames.
     voice: VecDeque<(f64, f64, bool)>,
     voice_wired: bool,
-    /// The last frame (width, height, pixels): motion is measured against it.
-    previous: Option<(usize, usize, Vec<u8>)>,
+    /// Recent frames, oldest first: motion is measured against the last, and without voice
+    /// growth against the newest at least `GROWTH_LAG_S` old.
+    history: VecDeque<Stored>,
     /// Patch buffers, reused from frame to frame.
     now: Vec<f32>,
     then: Vec<f32>,
@@ -129,20 +176,21 @@ pub struct LipCore {
 const ALIGN_PX: i32 = 3;
 
 /// How much `region` changed since `previous` once re-aligned: the least mean absolute
-/// difference over shifts of up to `ALIGN_PX`. A face that only moves (jitter, a nod, camera
+/// difference over shifts of up to `align_px`. A face that only moves (jitter, a nod, camera
 /// shake) aligns back to nearly nothing; a mouth that opens or closes cannot.
 fn residual(
     image: &Gray<'_>,
     previous: &Gray<'_>,
     region: Region,
     (pw, ph): (usize, usize),
+    align_px: i32,
     (now, then): (&mut Vec<f32>, &mut Vec<f32>),
 ) -> f64 {
     let (cx, cy, w, h) = region;
     image.patch(region, pw, ph, now);
     let mut best = f64::INFINITY;
-    for dy in -ALIGN_PX..=ALIGN_PX {
-        for dx in -ALIGN_PX..=ALIGN_PX {
+    for dy in -align_px..=align_px {
+        for dx in -align_px..=align_px {
             previous.patch((cx + dx as f32, cy + dy as f32, w, h), pw, ph, then);
             best = best.min(mean_abs_diff(now, then));
         }
@@ -152,6 +200,20 @@ fn residual(
 
 fn mean_ratio(state: &FaceState) -> f64 {
     state.ratios.iter().map(|r| r.1).sum::<f64>() / state.ratios.len().max(1) as f64
+}
+
+/// How much more the mouth changed over `GROWTH_LAG_S` than from frame to frame, over the
+/// window; `None` while too few frames have been compared to tell.
+fn growth(state: &FaceState) -> Option<f64> {
+    if state.growth.len() < MIN_GROWTH_FRAMES {
+        return None;
+    }
+    let (step, lagged) = state
+        .growth
+        .iter()
+        .fold((0.0, 0.0), |(s, l), g| (s + g.1, l + g.2));
+    let n = state.growth.len() as f64;
+    Some((lagged / n) / (step / n + GROWTH_FLOOR))
 }
 
 /// The face's ratio that a fifth of the window's frames fall below.
@@ -174,7 +236,13 @@ fn mean_abs_diff(a: &[f32], b: &[f32]) -> f64 {
 pub struct LipVerdict {
     pub id: u64,
     pub score: f64,
+    /// False also while the verdict is not `known`.
     pub speaking: bool,
+    /// False while the face has not been seen long enough to tell (without voice: fewer than
+    /// `MIN_GROWTH_FRAMES` frames compared over `GROWTH_LAG_S`).
+    pub known: bool,
+    /// Without voice, once known: the growth of the mouth's change over `GROWTH_LAG_S`.
+    pub growth: Option<f64>,
 }
 
 impl LipCore {
@@ -184,7 +252,7 @@ impl LipCore {
             faces: BTreeMap::new(),
             voice: VecDeque::new(),
             voice_wired: false,
-            previous: None,
+            history: VecDeque::new(),
             now: Vec::with_capacity(MOUTH_W * MOUTH_H),
             then: Vec::with_capacity(MOUTH_W * MOUTH_H),
         }
@@ -299,31 +367,49 @@ impl LipCore {
         let seen: Vec<u64> = faces.iter().map(|f| f.id).collect();
         self.faces.retain(|id, _| seen.contains(id));
         let window = self.cfg.window_s;
+        let motion_only = !self.voice_wired;
         let mut out = Vec::with_capacity(faces.len());
-        let previous = self.previous.take();
-        let previous_image = previous.as_ref().map(|(w, h, px)| Gray {
-            width: *w,
-            height: *h,
-            pixels: px,
-        });
+        let previous = self.history.back().map(Stored::gray);
+        let lagged = self
+            .history
+            .iter()
+            .rev()
+            .find(|s| motion_only && t - s.t >= GROWTH_LAG_S)
+            .map(Stored::gray);
         for f in faces {
             let (m, u) = Self::regions(f);
             let state = self.faces.entry(f.id).or_insert_with(|| FaceState {
                 ratios: VecDeque::new(),
+                growth: VecDeque::new(),
                 rest: None,
                 rest_until: f64::NEG_INFINITY,
             });
-            let Some(previous) = &previous_image else {
+            let Some(previous) = &previous else {
                 continue;
             };
             let buffers = (&mut self.now, &mut self.then);
-            let mouth_motion = residual(image, previous, m, (MOUTH_W, MOUTH_H), buffers);
+            let mouth_motion = residual(image, previous, m, (MOUTH_W, MOUTH_H), ALIGN_PX, buffers);
             let buffers = (&mut self.now, &mut self.then);
-            let face_motion = residual(image, previous, u, (FACE_W, FACE_H), buffers);
+            let face_motion = residual(image, previous, u, (FACE_W, FACE_H), ALIGN_PX, buffers);
             let ratio = mouth_motion / (face_motion + 0.05);
             state.ratios.push_back((t, ratio));
             while state.ratios.front().is_some_and(|r| t - r.0 > window) {
                 state.ratios.pop_front();
+            }
+            if let Some(lagged) = &lagged {
+                let buffers = (&mut self.now, &mut self.then);
+                let mouth_change = residual(
+                    image,
+                    lagged,
+                    m,
+                    (MOUTH_W, MOUTH_H),
+                    GROWTH_ALIGN_PX,
+                    buffers,
+                );
+                state.growth.push_back((t, mouth_motion, mouth_change));
+            }
+            while state.growth.front().is_some_and(|g| t - g.0 > window) {
+                state.growth.pop_front();
             }
             out.push(f.id);
         }
@@ -335,32 +421,69 @@ impl LipCore {
                 .get_mut(&id)
                 .expect("every observed face has a state");
             self.update_rest(state);
-            let score = if self.voice_wired {
-                self.voice_locked_motion(state)
+            let verdict = if motion_only {
+                let score = mean_ratio(state);
+                let growth = growth(state);
+                LipVerdict {
+                    id,
+                    score,
+                    speaking: score >= self.cfg.threshold
+                        && growth.is_some_and(|g| g >= self.cfg.min_growth),
+                    known: growth.is_some(),
+                    growth,
+                }
             } else {
-                mean_ratio(state)
+                let score = self.voice_locked_motion(state);
+                LipVerdict {
+                    id,
+                    score,
+                    speaking: window_share >= self.cfg.min_voiced_share
+                        && score >= self.cfg.threshold,
+                    known: true,
+                    growth: None,
+                }
             };
-            let voiced_enough = !self.voice_wired || window_share >= self.cfg.min_voiced_share;
-            verdicts.push(LipVerdict {
-                id,
-                score,
-                speaking: voiced_enough && score >= self.cfg.threshold,
-            });
+            verdicts.push(verdict);
         }
         self.faces = states;
-        // Keep this frame for the next one, in the last frame's buffer.
-        let (_, _, mut pixels) = previous.unwrap_or_default();
-        pixels.clear();
-        pixels.extend_from_slice(image.pixels);
-        self.previous = Some((image.width, image.height, pixels));
+        self.keep(t, image, motion_only);
         // Several faces share one voice: a face whose mouth moves far less than the liveliest
-        // one is listening, whatever its own score (a swaying listener reaches a third of a
-        // speaker's).
-        let top = verdicts.iter().map(|v| v.score).fold(0.0, f64::max);
+        // one that could be speaking is listening, whatever its own score (a swaying listener
+        // reaches a third of a speaker's).
+        let top = verdicts
+            .iter()
+            .filter(|v| v.speaking)
+            .map(|v| v.score)
+            .fold(0.0, f64::max);
         for v in &mut verdicts {
             v.speaking &= v.score >= self.cfg.share_of_top * top;
         }
         verdicts
+    }
+
+    /// Keeps the frame at `t` for the next ones, and without voice the frames back to the
+    /// newest that is already `GROWTH_LAG_S` old (every older one has been overtaken by it).
+    fn keep(&mut self, t: f64, image: &Gray<'_>, motion_only: bool) {
+        let mut pixels = Vec::new();
+        while !self.history.is_empty() {
+            let needed = motion_only
+                && self
+                    .history
+                    .get(1)
+                    .is_none_or(|next| t - next.t < GROWTH_LAG_S);
+            if needed {
+                break;
+            }
+            pixels = self.history.pop_front().expect("not empty").pixels;
+        }
+        pixels.clear();
+        pixels.extend_from_slice(image.pixels);
+        self.history.push_back(Stored {
+            t,
+            width: image.width,
+            height: image.height,
+            pixels,
+        });
     }
 }
 
@@ -445,6 +568,59 @@ mod tests {
         let still = last.iter().find(|v| v.id == 2).unwrap();
         assert!(speaker.speaking && speaker.score > 0.3, "{speaker:?}");
         assert!(!still.speaking && still.score < 0.15, "{still:?}");
+    }
+
+    /// `px` with fresh noise of up to ±`amplitude` grey levels in every pixel, as a webcam's
+    /// sensor and JPEG blocks add anew each frame.
+    fn noisy(mut px: Vec<u8>, amplitude: f32, seed: &mut u64) -> Vec<u8> {
+        for p in &mut px {
+            *seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = ((*seed >> 33) % 1000) as f32 / 1000.0;
+            *p = (*p as f32 + amplitude * (2.0 * u - 1.0)).clamp(0.0, 255.0) as u8;
+        }
+        px
+    }
+
+    #[test]
+    fn without_voice_a_still_face_in_fresh_noise_is_not_speaking_and_a_moving_mouth_is() {
+        // Each face alone before its own core, so that no comparison between faces helps.
+        let mut cores = [1u64, 2].map(|id| (id, LipCore::new(LipConfig::motion_only())));
+        let mut seed = 7u64;
+        let (mut first, mut last) = (Vec::new(), Vec::new());
+        for k in 0..60 {
+            // 30 frames a second; face 1's mouth opens and closes four times a second, face 2
+            // is a picture. The whole view shakes by a pixel or two, differently every frame.
+            let t = k as f64 / 30.0;
+            let open = 0.5 + 0.5 * (2.0 * std::f64::consts::PI * 4.0 * t).sin() as f32;
+            let shake = ((k * 13) % 5) as f32 - 2.0;
+            let px = noisy(frame(open, shake), 12.0, &mut seed);
+            let image = Gray {
+                width: 200,
+                height: 120,
+                pixels: &px,
+            };
+            last.clear();
+            for (id, core) in &mut cores {
+                let face: Vec<Face> = faces(shake).into_iter().filter(|f| f.id == *id).collect();
+                last.extend(core.on_frame(t, &image, &face));
+            }
+            if k == 2 {
+                first = last.clone();
+            }
+        }
+        assert!(first.iter().all(|v| !v.known && !v.speaking), "{first:?}");
+        let speaker = last.iter().find(|v| v.id == 1).unwrap();
+        let picture = last.iter().find(|v| v.id == 2).unwrap();
+        assert!(speaker.known && speaker.speaking, "{speaker:?}");
+        assert!(picture.known && !picture.speaking, "{picture:?}");
+        // Its motion ratio alone would have called the picture speaking: the noise moves its
+        // mouth region as much as its eyes.
+        assert!(
+            picture.score >= LipConfig::motion_only().threshold,
+            "{picture:?}"
+        );
     }
 
     #[test]

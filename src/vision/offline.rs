@@ -17,6 +17,7 @@ pub struct FaceReport {
     pub score: f32,
     pub bearing_deg: f64,
     pub id: u64,
+    /// `None`: cannot tell (a single image, or a face not yet seen long enough).
     pub speaking: Option<bool>,
     pub speaking_score: Option<f64>,
 }
@@ -161,7 +162,7 @@ pub fn analyse(
             .into_iter()
             .map(|j| {
                 let f = j.face;
-                let v = j.verdict.filter(|_| !still_image && i >= 2);
+                let v = j.verdict.filter(|v| !still_image && v.known);
                 FaceReport {
                     x: f.x,
                     y: f.y,

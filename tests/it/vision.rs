@@ -97,16 +97,27 @@ fn face_bearings_match_where_the_faces_were_placed_within_a_degree() {
 }
 
 #[test]
-fn the_talking_clip_is_picked_out_among_jittered_portraits_by_mouth_motion() {
-    use avatar::vision::composite::{self, SLOTS};
+fn the_talking_clip_is_picked_out_among_jittered_or_blinking_portraits_by_mouth_motion() {
+    use avatar::vision::composite::{self, CompositeSpec, Portraits, SLOTS};
     use avatar::vision::lips::LipConfig;
     use avatar::vision::offline::FaceJudge;
-    for talker in 0..SLOTS.len() {
-        let c = composite::talking_beside_portraits(&composite::CompositeSpec::jittered(talker))
-            .unwrap();
+    // Raw frames at full scale; and through a webcam's MJPEG, blinking, at the pipeline's
+    // scale, where JPEG noise moves a picture's mouth region about as much as speech does.
+    let mjpeg = |talker_slot| CompositeSpec {
+        talker_slot,
+        rows: 240,
+        portraits: Portraits::Blinking,
+        jpeg_quality: Some(75),
+    };
+    let cases = (0..SLOTS.len())
+        .map(|talker| (CompositeSpec::jittered(talker), 1.0))
+        .chain((0..SLOTS.len()).map(|talker| (mjpeg(talker), 0.5)));
+    for (spec, scale) in cases {
+        let talker = spec.talker_slot;
+        let c = composite::talking_beside_portraits(&spec).unwrap();
         let lips = LipConfig::motion_only();
         let mut judge = FaceJudge::new(
-            detector(FaceModel::Yunet, 1.0),
+            detector(FaceModel::Yunet, scale),
             avatar::sim::video::HFOV_DEG,
             lips,
         );
@@ -122,15 +133,15 @@ fn the_talking_clip_is_picked_out_among_jittered_portraits_by_mouth_motion() {
             }
         }
         for (slot, &(judged, speaking)) in tally.iter().enumerate() {
-            assert!(judged >= 60, "place {slot}: only {judged} frames judged");
+            assert!(
+                judged >= 60,
+                "{spec:?}, place {slot}: only {judged} frames judged"
+            );
             let share = speaking as f64 / judged as f64;
             if slot == talker {
-                assert!(share >= 0.8, "talker at {slot}: speaking in {share:.2}");
+                assert!(share >= 0.8, "{spec:?}: talker speaking in {share:.2}");
             } else {
-                assert!(
-                    share <= 0.1,
-                    "portrait at {slot} (talker at {talker}): {share:.2}"
-                );
+                assert!(share <= 0.1, "{spec:?}: portrait at {slot}: {share:.2}");
             }
         }
     }
