@@ -146,3 +146,62 @@ fn the_talking_clip_is_picked_out_among_jittered_or_blinking_portraits_by_mouth_
         }
     }
 }
+
+#[test]
+fn a_simulated_blink_closes_the_eyes_the_detector_finds_and_nothing_else() {
+    use avatar::sim::video::Gesture;
+    let geometry = avatar::audio::geometry::ArrayGeometry::preset("respeaker4").unwrap();
+    let mut d = detector(FaceModel::Yunet, 1.0);
+    // Each photo in turn straight ahead (`view` gives even people one, odd ones the other),
+    // the other person far out of view.
+    for (people, person) in [(vec![(0.0, 1.2)], 0), (vec![(-120.0, 1.2), (0.0, 1.2)], 1)] {
+        let (s, v) = view(&people);
+        let audio = avatar::sim::audio::AudioScene::build(&s, &geometry).unwrap();
+        // The middle of a blink, and 0.3 s before it; no other gesture at either.
+        let at = |t: f64| Gesture::at(t, person);
+        let calm = |g: Gesture| g.nod == 0.0 && g.glance == 0.0 && g.smile == 0.0;
+        let t = (300..16000)
+            .map(|i| i as f64 / 1000.0)
+            .filter(|&t| calm(at(t)) && calm(at(t - 0.3)) && at(t - 0.3).blink == 0.0)
+            .max_by(|a, b| at(*a).blink.total_cmp(&at(*b).blink))
+            .unwrap();
+        assert!(at(t).blink > 0.95, "{:?}", at(t));
+        let (open, closed) = (v.render(t - 0.3, 0.0, &audio), v.render(t, 0.0, &audio));
+        let found = d.detect(&detect::to_mat(&open).unwrap()).unwrap();
+        assert_eq!(found.len(), 1, "person {person}");
+        let eyes = [found[0].landmarks[0], found[0].landmarks[1]];
+        let (w, gray_open, gray_closed) = (
+            open.width as usize,
+            detect::gray_pixels(&open),
+            detect::gray_pixels(&closed),
+        );
+        let changed = |x: usize, y: usize| {
+            (gray_open[y * w + x] as i32 - gray_closed[y * w + x] as i32).unsigned_abs() > 12
+        };
+        // YuNet's eye landmarks sit a few pixels under the pupils at this size.
+        let near_an_eye = |x: usize, y: usize| {
+            eyes.iter()
+                .any(|e| (x as f32 - e.0).abs() <= 12.0 && (y as f32 - e.1).abs() <= 9.0)
+        };
+        let (mut at_eyes, mut elsewhere) = (0, 0);
+        for y in 0..open.height as usize {
+            for x in 0..w {
+                if changed(x, y) {
+                    if near_an_eye(x, y) {
+                        at_eyes += 1;
+                    } else {
+                        elsewhere += 1;
+                    }
+                }
+            }
+        }
+        assert!(
+            at_eyes >= 10,
+            "person {person}: {at_eyes} pixels changed at the eyes"
+        );
+        assert_eq!(
+            elsewhere, 0,
+            "person {person}: {elsewhere} changed away from the eyes"
+        );
+    }
+}
