@@ -29,6 +29,8 @@ pub const MOUTH_HEIGHT_M: f64 = 1.2;
 const NOISE_HEIGHT_M: f64 = 0.8;
 /// RMS of a voice at 1 m from the mouth, and of the sensor noise.
 const VOICE_RMS: f32 = 0.1;
+/// About how much of a voiced stretch's RMS lies below 1 kHz (most of a vowel's power).
+const LOW_BAND_RMS_SHARE: f32 = 0.8;
 const SENSOR_NOISE_RMS: f32 = 1e-4;
 /// The loudspeaker's voice at 1 m over a person's: +6 dB, a telepresence robot's usual level.
 const SPEAKER_OVER_VOICE: f32 = 2.0;
@@ -46,6 +48,36 @@ const MAX_SPIN_DPS: f64 = 110.0;
 /// Fractional-delay interpolation: 8-tap windowed sincs at 64 sub-sample phases.
 const TAPS: usize = 8;
 const PHASES: usize = 64;
+
+/// A mouth's shape from the voice: see [`AudioScene::articulation`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Articulation {
+    pub open: f32,
+    pub spread: f32,
+}
+
+impl Articulation {
+    /// The shape for a stretch of dry voice at `SAMPLE_RATE`.
+    fn of(voice: &[f32]) -> Articulation {
+        // A one-pole low-pass at 1 kHz splits the bands: a mouth needs no sharper split.
+        let alpha = 1.0 - (-2.0 * std::f32::consts::PI * 1000.0 / SAMPLE_RATE as f32).exp();
+        let (mut low, mut high, mut state) = (0.0f32, 0.0f32, 0.0f32);
+        for &x in voice {
+            state += alpha * (x - state);
+            low += state * state;
+            high += (x - state) * (x - state);
+        }
+        let n = voice.len().max(1) as f32;
+        Articulation {
+            open: (low / n).sqrt() / (VOICE_RMS * 0.7 * LOW_BAND_RMS_SHARE),
+            spread: if low + high > 0.0 {
+                high / (low + high)
+            } else {
+                0.0
+            },
+        }
+    }
+}
 
 struct Image {
     /// Unit vector from the array center toward the image.
@@ -296,20 +328,21 @@ impl AudioScene {
         })
     }
 
-    /// How loud person `track` speaks around simulated time `t`: the RMS of their dry voice over
-    /// ±50 ms, relative to a voice's usual level (0 in silence, about 1 while talking).
-    pub fn envelope(&self, track: usize, t: f64) -> f32 {
+    /// How person `track`'s mouth is shaped around simulated time `t`, from their dry voice over
+    /// ±50 ms split at 1 kHz: vowels carry their power below it and open the jaw, so `open` is
+    /// the low band's RMS relative to a voice's usual level (0 in silence, about 1 in a vowel);
+    /// fricatives and front vowels (/s/, /i/) carry it above, with the lips spread, so `spread`
+    /// is the high band's share of the power (0 to 1).
+    pub fn articulation(&self, track: usize, t: f64) -> Articulation {
         let Some(tr) = self.tracks.get(track) else {
-            return 0.0;
+            return Articulation::default();
         };
         let fs = SAMPLE_RATE as f64;
         let (a, b) = (
             ((t - 0.05) * fs).max(0.0) as usize,
             ((t + 0.05) * fs) as usize,
         );
-        let slice = &tr.dry[a.min(tr.dry.len())..b.min(tr.dry.len())];
-        let rms = (slice.iter().map(|x| x * x).sum::<f32>() / slice.len().max(1) as f32).sqrt();
-        rms / (VOICE_RMS * 0.7)
+        Articulation::of(&tr.dry[a.min(tr.dry.len())..b.min(tr.dry.len())])
     }
 
     pub fn len(&self) -> usize {
@@ -506,6 +539,26 @@ fn point(center: [f64; 3], azimuth_deg: f64, distance: f64, height: f64) -> [f64
 mod tests {
     use super::*;
     use crate::pipeline::diag::SourceText;
+
+    /// 100 ms of a tone at `hz` with the RMS of a voice at its usual level.
+    fn tone(hz: f32) -> Vec<f32> {
+        let amplitude = VOICE_RMS * 0.7 * std::f32::consts::SQRT_2;
+        (0..SAMPLE_RATE as usize / 10)
+            .map(|n| {
+                let t = n as f32 / SAMPLE_RATE as f32;
+                amplitude * (2.0 * std::f32::consts::PI * hz * t).sin()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_low_voice_opens_the_mouth_a_high_one_spreads_it_and_silence_closes_it() {
+        let vowel = Articulation::of(&tone(300.0));
+        let hiss = Articulation::of(&tone(4000.0));
+        assert!(vowel.open > 0.9 && vowel.spread < 0.15, "{vowel:?}");
+        assert!(hiss.open < 0.4 && hiss.spread > 0.85, "{hiss:?}");
+        assert_eq!(Articulation::of(&[0.0; 1600]), Articulation::default());
+    }
 
     fn scene(remote: &str) -> AudioScene {
         let text = format!(

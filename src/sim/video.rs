@@ -2,8 +2,9 @@
 //!
 //! A 640 × 480 view rendered per frame: a panorama of the room's walls (so the view moves as
 //! the robot turns), and each person's photo placed at the bearing and height their position
-//! gives, scaled by their distance, with a mouth that opens and closes with their own voice
-//! (the envelope of the same dry signal the microphones hear). Speaking or not, people blink,
+//! gives, scaled by their distance, with a mouth shaped by their own voice (the same dry signal
+//! the microphones hear: its low band opens the jaw, its high band spreads the lips; see
+//! `AudioScene::articulation`). Speaking or not, people blink,
 //! nod, glance aside and smile, each at their own pace ([`Gesture`]), so a listener's face is
 //! never a still picture. The face, eye and mouth positions in each photo were annotated by
 //! hand ([`PHOTOS`]), so the true bearing of every face is known independently of any detector.
@@ -227,7 +228,10 @@ impl VideoScene {
                 (col - s.face_center.0).round() as i64,
                 (row - s.face_center.1 + gesture.nod * NOD_DEPTH * s.face_px).round() as i64,
             );
-            let opening = (audio.envelope(s.person, t) as f64 * 0.8).clamp(0.0, 1.0);
+            let mouth = audio.articulation(s.person, t);
+            let opening = (mouth.open as f64 * 0.8).clamp(0.0, 1.0);
+            // Spread lips (/i/, /s/) are wider and rounded ones (/u/, /o/) narrower than at rest.
+            let half_width = 0.36 * (0.85 + 0.5 * mouth.spread as f64).min(1.2);
             let (mx, my, mw) = s.mouth;
             for y in 0..s.h {
                 for x in 0..s.w {
@@ -236,15 +240,17 @@ impl VideoScene {
                         continue;
                     }
                     let o = (ty as usize * w + tx as usize) * 3;
-                    // The open mouth: a dark ellipse whose height follows the voice.
+                    // The open mouth: a dark ellipse, as high as the jaw opens and as wide as
+                    // the lips spread, the upper teeth showing under its top once it is well
+                    // open.
                     let (dx, dy) = (
-                        (x as f64 - mx) / (0.36 * mw),
+                        (x as f64 - mx) / (half_width * mw),
                         (y as f64 - my) / (0.22 * mw * opening + 1e-6),
                     );
                     if opening > 0.05 && dx * dx + dy * dy <= 1.0 {
-                        px[o] = 40;
-                        px[o + 1] = 30;
-                        px[o + 2] = 60;
+                        let teeth = opening > 0.35 && dy < -0.55;
+                        let c = if teeth { [205, 210, 215] } else { [40, 30, 60] };
+                        px[o..o + 3].copy_from_slice(&c);
                     } else {
                         px[o..o + 3].copy_from_slice(&s.pixel(x, y, &gesture));
                     }
