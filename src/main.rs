@@ -548,13 +548,8 @@ fn doa(
         MethodArg::Srp => DoaMethod::Srp,
         MethodArg::Gcc2pair => DoaMethod::Gcc2pair,
     };
-    let mut offline = OfflineDoa::new(
-        &geometry,
-        method,
-        rate,
-        vad::VadConfig::new(vad::VadEngine::Earshot),
-    )
-    .map_err(Failure)?;
+    let mut offline =
+        OfflineDoa::new(&geometry, method, rate, vad::VadConfig::meeting()).map_err(Failure)?;
     let windows = offline
         .analyse(&channels, window_ms as f64 / 1000.0)
         .map_err(Failure)?;

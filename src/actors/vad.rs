@@ -3,7 +3,7 @@
 //! The shell around [`VadCore`]: each audio block yields the verdicts of the frames it
 //! completes, sent on `voice`; segment starts and ends are `voice_segment` events.
 
-use crate::audio::vad::{VadConfig, VadCore, VadEngine};
+use crate::audio::vad::{SileroConfig, VadConfig, VadCore, VadEngine};
 use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind, SegmentEdge};
 use crate::pipeline::params::Params;
@@ -64,6 +64,15 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         onset_rise_db: p.or("onset_rise_db", d.onset_rise_db),
         max_pre_roll_s: p.or("max_pre_roll_s", d.max_pre_roll_s),
         quiet_margin_db: p.or("quiet_margin_db", d.quiet_margin_db),
+        silero: p.or("silero", false).then(|| {
+            let d = SileroConfig::new();
+            SileroConfig {
+                model_path: p
+                    .optional::<String>("silero_model_path")
+                    .map_or(d.model_path, |path| ctx.resolve(&path)),
+                threshold: p.or("silero_threshold", d.threshold),
+            }
+        }),
     };
     if let Err(e) = cfg.validate() {
         p.reject_rate(e);

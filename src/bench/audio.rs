@@ -395,15 +395,19 @@ pub fn run(opts: &Options) -> Result<String, String> {
     let mut report = String::new();
     let mut rng = Rng::new(opts.seed);
     let vad_engines = [
-        (VadEngine::Earshot, true),
-        (VadEngine::Earshot, false),
-        (VadEngine::Webrtc, true),
-        (VadEngine::Webrtc, false),
+        ("earshot + check + silero", VadConfig::meeting()),
+        (
+            "earshot + voicing check",
+            vad_config(VadEngine::Earshot, true),
+        ),
+        ("earshot", vad_config(VadEngine::Earshot, false)),
+        (
+            "webrtc + voicing check",
+            vad_config(VadEngine::Webrtc, true),
+        ),
+        ("webrtc", vad_config(VadEngine::Webrtc, false)),
     ];
-    let vad_configs: Vec<VadConfig> = vad_engines
-        .iter()
-        .map(|&(engine, check)| vad_config(engine, check))
-        .collect();
+    let vad_configs: Vec<VadConfig> = vad_engines.iter().map(|(_, c)| c.clone()).collect();
     let mut vad_hits: Vec<(usize, usize)> = vec![(0, 0); vad_engines.len()];
 
     let _ = writeln!(
@@ -413,7 +417,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
     );
     let _ = writeln!(
         report,
-        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz (pipelines/meeting.toml); srp-6k-own: the same, each window on its own (look_back_s 0); srp-6k-all: on its own and with no evidence gate (min_evidence 0); gcc2pair: the paper's method"
+        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz with the VAD of pipelines/meeting.toml (Silero's opinion included; the others without it); srp-6k-own: the same, each window on its own (look_back_s 0); srp-6k-all: on its own and with no evidence gate (min_evidence 0); gcc2pair: the paper's method"
     );
     let _ = writeln!(
         report,
@@ -432,7 +436,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
         min_evidence: 0.0,
         ..own.clone()
     };
-    let offline = |doa| OfflineDoa::with_config(&g, doa, vad_config(VadEngine::Earshot, true));
+    let offline = |doa| OfflineDoa::with_config(&g, doa, VadConfig::meeting());
     let mut wide_offline = offline(wide)?;
     let mut own_offline = offline(own)?;
     let mut ungated_offline = offline(ungated)?;
@@ -517,19 +521,17 @@ pub fn run(opts: &Options) -> Result<String, String> {
     );
     // Each part draws from its own generator, so that more placements leave the others' scenes
     // as they were.
-    let noise_eval = noise_false_alarms(&g, &noises, &vad_engines, &mut Rng::new(opts.seed + 1))?;
+    let noise_eval = noise_false_alarms(&g, &noises, &vad_configs, &mut Rng::new(opts.seed + 1))?;
     let _ = writeln!(
         report,
-        "{:<22} {:>10} {:>14} {:>16}",
+        "{:<24} {:>10} {:>14} {:>16}",
         "engine", "hit rate", "FA windows", "DOAs per minute"
     );
-    for (k, &(engine, check)) in vad_engines.iter().enumerate() {
-        let name =
-            format!("{engine:?}{}", if check { " + voicing check" } else { "" }).to_lowercase();
+    for (k, (name, _)) in vad_engines.iter().enumerate() {
         let (fa, windows, doas, minutes) = noise_eval[k];
         let _ = writeln!(
             report,
-            "{name:<22} {:>9.1}% {:>13.1}% {:>16.2}",
+            "{name:<24} {:>9.1}% {:>13.1}% {:>16.2}",
             100.0 * vad_hits[k].0 as f64 / vad_hits[k].1.max(1) as f64,
             100.0 * fa as f64 / windows.max(1) as f64,
             doas as f64 / minutes
@@ -550,25 +552,36 @@ fn chain_cost(
     seed: u64,
     report: &mut String,
 ) -> Result<(), String> {
+    let without_silero = VadConfig::new(VadEngine::Earshot);
     let chains = [
         (
-            "DOA band 300-6000 Hz (shipped)",
-            srp_in_band((300.0, 6000.0)),
+            "Silero, DOA band 300-6000 Hz (shipped)",
+            (VadConfig::meeting(), srp_in_band((300.0, 6000.0))),
         ),
-        ("DOA band 300-3500 Hz", srp_in_band((300.0, 3500.0))),
         (
-            "300-6000 Hz, no voice map",
-            DoaConfig {
-                voice_direction: None,
-                ..srp_in_band((300.0, 6000.0))
-            },
+            "no Silero, DOA band 300-6000 Hz",
+            (without_silero.clone(), srp_in_band((300.0, 6000.0))),
+        ),
+        (
+            "no Silero, DOA band 300-3500 Hz",
+            (without_silero.clone(), srp_in_band((300.0, 3500.0))),
+        ),
+        (
+            "no Silero, 300-6000 Hz, no voice map",
+            (
+                without_silero,
+                DoaConfig {
+                    voice_direction: None,
+                    ..srp_in_band((300.0, 6000.0))
+                },
+            ),
         ),
     ];
-    let configs: Vec<DoaConfig> = chains.iter().map(|(_, c)| c.clone()).collect();
+    let configs: Vec<(VadConfig, DoaConfig)> = chains.iter().map(|(_, c)| c.clone()).collect();
     let (cpu, latency) = cpu_and_latency(g, speech, &configs, 5, &mut Rng::new(seed + 2))?;
     let _ = writeln!(
         report,
-        "\nCPU, VAD (earshot + check) + DOA + clustering + rules, one core, median of 5 runs over a minute of turn-taking:"
+        "\nCPU, VAD (earshot + check, and Silero where said) + DOA + clustering + rules, one core, median of 5 runs over a minute of turn-taking:"
     );
     for ((label, _), cpu) in chains.iter().zip(&cpu) {
         let _ = writeln!(
@@ -589,7 +602,7 @@ fn chain_cost(
 fn noise_false_alarms(
     g: &ArrayGeometry,
     noises: &[(String, Vec<f32>)],
-    engines: &[(VadEngine, bool)],
+    engines: &[VadConfig],
     rng: &mut Rng,
 ) -> Result<Vec<(usize, usize, usize, f64)>, String> {
     let mut out = vec![(0usize, 0usize, 0usize, 0.0f64); engines.len()];
@@ -614,8 +627,8 @@ fn noise_false_alarms(
             add_noise(&room, &mut mix, &mics, p, 30.0, rng.next_u64());
             let windows = (mix[0].len() as f64 / (WINDOW_S * FS as f64)) as usize;
             let sounding = speech_windows(&padded, windows);
-            for (k, &(engine, check)) in engines.iter().enumerate() {
-                let voice = voice_activity(&vad_config(engine, check), &mix)?;
+            for (k, engine) in engines.iter().enumerate() {
+                let voice = voice_activity(engine, &mix)?;
                 for (w, &s) in sounding.iter().enumerate() {
                     if !s {
                         continue;
@@ -706,11 +719,11 @@ fn turn_taking_minute(
 fn audio_chain(
     g: &ArrayGeometry,
     frames: &[AudioFrame],
-    doa: &DoaConfig,
+    (vad, doa): &(VadConfig, DoaConfig),
 ) -> Result<(Vec<crate::messages::DoaEstimate>, f64), String> {
     use crate::attention::cluster::{ClusterConfig, Clusterer};
     use crate::attention::rules::{RuleConfig, RuleGate};
-    let mut vad = VadCore::new(VadConfig::new(VadEngine::Earshot))?;
+    let mut vad = VadCore::new(vad.clone())?;
     let mut tdoa = TdoaCore::new(g, TdoaConfig::new(doa.clone()))?;
     let mut clusterer = Clusterer::new(ClusterConfig::default());
     let mut rules = RuleGate::new(RuleConfig::default());
@@ -742,7 +755,8 @@ fn audio_chain(
 pub(super) fn chain_cpu(band_hz: (f64, f64), runs: usize) -> Result<f64, String> {
     let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
     let speech = crate::fixtures::clips("speech")?;
-    let (cpu, _) = cpu_and_latency(&g, &speech, &[srp_in_band(band_hz)], runs, &mut Rng::new(3))?;
+    let chain = (VadConfig::meeting(), srp_in_band(band_hz));
+    let (cpu, _) = cpu_and_latency(&g, &speech, &[chain], runs, &mut Rng::new(3))?;
     Ok(cpu[0])
 }
 
@@ -754,12 +768,12 @@ fn srp_in_band(band_hz: (f64, f64)) -> DoaConfig {
     }
 }
 
-/// CPU of the audio chain per second of audio (median of `runs`), for each DOA configuration;
-/// and latency from speech onset to the first DOA (median, max) with the first.
+/// CPU of the audio chain per second of audio (median of `runs`), for each VAD and DOA
+/// configuration; and latency from speech onset to the first DOA (median, max) with the first.
 fn cpu_and_latency(
     g: &ArrayGeometry,
     speech: &[(String, Vec<f32>)],
-    configs: &[DoaConfig],
+    configs: &[(VadConfig, DoaConfig)],
     runs: usize,
     rng: &mut Rng,
 ) -> Result<(Vec<f64>, (f64, f64)), String> {
@@ -768,10 +782,10 @@ fn cpu_and_latency(
     let frames: Vec<AudioFrame> = blocks(&mix).collect();
     let mut cpu = Vec::new();
     let mut first_estimates = Vec::new();
-    for (b, doa) in configs.iter().enumerate() {
+    for (b, chain) in configs.iter().enumerate() {
         let mut per_run = Vec::new();
         for _ in 0..runs {
-            let (estimates, seconds_cpu) = audio_chain(g, &frames, doa)?;
+            let (estimates, seconds_cpu) = audio_chain(g, &frames, chain)?;
             per_run.push(seconds_cpu / seconds);
             if b == 0 {
                 first_estimates = estimates;

@@ -18,7 +18,7 @@ use crate::audio::doa::{DoaConfig, DoaMethod};
 use crate::audio::geometry::ArrayGeometry;
 use crate::audio::offline::{OfflineDoa, voice_activity};
 use crate::audio::tdoa::{TdoaConfig, TdoaCore};
-use crate::audio::vad::{VadConfig, VadCore, VadEngine};
+use crate::audio::vad::{VadConfig, VadCore};
 use crate::fixtures::Part;
 use crate::messages::{AudioFrame, DoaEstimate};
 use crate::sim::room::{Rng, Room, convolve};
@@ -71,7 +71,7 @@ struct Outcome {
 /// The pipeline's VAD and DOA tracker (`pipelines/meeting.toml`).
 pub fn pipeline_chain_configs() -> (VadConfig, TdoaConfig) {
     (
-        VadConfig::new(VadEngine::Earshot),
+        VadConfig::meeting(),
         TdoaConfig::new(DoaConfig {
             band_hz: (300.0, 6000.0),
             ..DoaConfig::new(DoaMethod::Srp, FS)

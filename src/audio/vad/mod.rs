@@ -10,15 +10,19 @@
 //! - `earshot`: a small neural VAD in pure Rust (16 ms frames);
 //! - `webrtc`: the WebRTC VAD (Gaussian mixtures; 10, 20 or 30 ms frames) through `webrtc-vad`;
 //! - either combined with our voicing check ([`VoicingCheck`]): a 70-400 Hz pitch with a
-//!   harmonic series, which beeps, dual tones and chimes (taken for voice by both engines) lack.
+//!   harmonic series, which beeps, dual tones and chimes (taken for voice by both engines) lack;
+//! - and with Silero's VAD as a second opinion ([`SileroVad`]), which instrument notes and
+//!   chords (voiced, harmonic, and taken for voice by all of the above) do not pass.
 
 mod earshot_model;
 mod motion;
 mod segmenter;
+mod silero;
 mod voicing;
 
 pub use motion::SpectralMotion;
 pub use segmenter::{OnsetFinder, Segmenter};
+pub use silero::{SileroVad, default_model_path as default_silero_model};
 use voicing::VOICING_WINDOW;
 pub use voicing::{Voicing, VoicingCheck};
 
@@ -30,6 +34,34 @@ use earshot_model::EarshotModel;
 pub enum VadEngine {
     Earshot,
     Webrtc,
+}
+
+/// Silero's VAD as a second opinion on a segment's start: until a segment is confirmed, a frame
+/// is voice only if Silero scored a chunk at least `threshold` (its authors' default, 0.5, not
+/// tuned here) within the last `SILERO_VOUCH_S`.
+/// How long Silero's word that it heard speech stands for the frames after it: about the voiced
+/// time a segment takes to be confirmed and its first DOA to form.
+const SILERO_VOUCH_S: f64 = 0.5;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct SileroConfig {
+    pub model_path: std::path::PathBuf,
+    pub threshold: f32,
+}
+
+impl SileroConfig {
+    pub fn new() -> Self {
+        SileroConfig {
+            model_path: default_silero_model(),
+            threshold: 0.5,
+        }
+    }
+}
+
+impl Default for SileroConfig {
+    fn default() -> Self {
+        SileroConfig::new()
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -81,6 +113,8 @@ pub struct VadConfig {
     /// on every frame, and skipping them cost it 4 points of hit rate (`bench audio`, with the
     /// voicing check: 69.7 % → 65.9 %).
     pub quiet_margin_db: f64,
+    /// Silero's second opinion, if asked for (`pipelines/meeting.toml` does).
+    pub silero: Option<SileroConfig>,
 }
 
 impl VadConfig {
@@ -107,6 +141,15 @@ impl VadConfig {
             onset_rise_db: 6.0,
             max_pre_roll_s: 0.2,
             quiet_margin_db: 3.0,
+            silero: None,
+        }
+    }
+
+    /// The VAD of `pipelines/meeting.toml`: earshot, the voicing check and Silero.
+    pub fn meeting() -> Self {
+        VadConfig {
+            silero: Some(SileroConfig::new()),
+            ..VadConfig::new(VadEngine::Earshot)
         }
     }
 
@@ -150,6 +193,16 @@ impl VadConfig {
                 "max_pre_roll_s {} is not 0 to 1 s",
                 self.max_pre_roll_s
             )),
+            _ if self
+                .silero
+                .as_ref()
+                .is_some_and(|s| !(0.15..=1.0).contains(&s.threshold)) =>
+            {
+                Err(format!(
+                    "silero_threshold {} is not 0.15 to 1",
+                    self.silero.as_ref().map_or(0.0, |s| s.threshold)
+                ))
+            }
             _ => Ok(()),
         }
     }
@@ -172,7 +225,7 @@ pub struct VadCore {
     engine: Engine,
     voicing: VoicingCheck,
     motion: SpectralMotion,
-
+    silero: Option<SileroVad>,
     /// The last 32 ms of mono audio, for the voicing check.
     recent: Vec<f32>,
     segmenter: Segmenter,
@@ -185,6 +238,10 @@ pub struct VadCore {
     /// Last frame's engine score (earshot) or 0/1 (webrtc), and our check's verdict.
     pub last_score: f32,
     pub last_voicing: Option<Voicing>,
+    /// Silero's probability for the last whole chunk, when it is asked, and the last frame
+    /// time it passed its threshold.
+    pub last_silero: Option<f32>,
+    silero_heard_t: Option<f64>,
     /// `quiet_margin_db` as a power ratio, for the engine that skips quiet frames (earshot;
     /// webrtc sees every frame, see `quiet_margin_db`).
     quiet_ratio: Option<f32>,
@@ -218,7 +275,10 @@ impl VadCore {
                 cfg.min_contrast_db,
             ),
             motion: SpectralMotion::new(cfg.sample_rate, cfg.frame_s),
-
+            silero: match &cfg.silero {
+                Some(s) => Some(SileroVad::load(&s.model_path)?),
+                None => None,
+            },
             recent: vec![0.0; VOICING_WINDOW],
             segmenter: Segmenter::new(cfg.hangover_s, cfg.min_segment_s, cfg.speech_activity_s),
             onsets: OnsetFinder::new(cfg.onset_rise_db, cfg.max_pre_roll_s, cfg.frame_s),
@@ -229,6 +289,8 @@ impl VadCore {
             mono_t: 0.0,
             last_score: 0.0,
             last_voicing: None,
+            last_silero: None,
+            silero_heard_t: None,
             quiet_ratio: (cfg.engine == VadEngine::Earshot)
                 .then(|| 10f32.powf(cfg.quiet_margin_db as f32 / 10.0)),
             cfg,
@@ -318,7 +380,23 @@ impl VadCore {
                     .motion
                     .recent_db()
                     .is_some_and(|m| m >= self.cfg.min_motion_db);
-            let voiced = !quiet && self.classify(&frame) && moving;
+            // Silero hears every frame: its recurrent state must follow the sound, quiet or not.
+            // It vouches for a segment's start, as the motion test does: a voice in a
+            // reverberant room scores under its threshold in many chunks, and asking it of every
+            // frame cost such voices most of their DOAs.
+            if let (Some(vad), Some(c)) = (&mut self.silero, &self.cfg.silero) {
+                let p = vad.push(&frame);
+                self.last_silero = Some(p);
+                if p >= c.threshold {
+                    self.silero_heard_t = Some(frame_t);
+                }
+            }
+            let vouched = self.cfg.silero.is_none()
+                || self.segmenter.is_confirmed()
+                || self
+                    .silero_heard_t
+                    .is_some_and(|heard| frame_t - heard <= SILERO_VOUCH_S);
+            let voiced = !quiet && self.classify(&frame) && moving && vouched;
             let onset = self.onsets.push(frame_t, power);
             self.frame = frame;
             out.push(self.segmenter.push(
@@ -346,6 +424,55 @@ mod tests {
         let mut w = VadConfig::new(VadEngine::Webrtc);
         w.frame_s = 0.016;
         assert!(w.validate().unwrap_err().contains("10, 20 or 30 ms"));
+    }
+
+    /// The names of the clips in which the VAD confirms a segment, each clip played dry three
+    /// times with a second of silence around it.
+    fn clips_heard_as_voice(cfg: &VadConfig, clips: &[(String, Vec<f32>)]) -> Vec<String> {
+        let mut heard = Vec::new();
+        for (name, clip) in clips {
+            let mut vad = VadCore::new(cfg.clone()).expect("valid config");
+            let silence = vec![0.0f32; 16_000];
+            let played: Vec<f32> = (0..3)
+                .flat_map(|_| silence.iter().chain(clip))
+                .chain(&silence)
+                .copied()
+                .collect();
+            let mut activity = Vec::new();
+            for (i, block) in played.chunks(320).enumerate() {
+                vad.push(i as f64 * 0.02, &[block], &mut activity);
+            }
+            if activity.iter().any(|a| a.segment.is_some()) {
+                heard.push(name.clone());
+            }
+        }
+        heard
+    }
+
+    #[test]
+    fn silero_keeps_every_fixture_voice_and_drops_most_instrument_notes_the_other_tests_pass() {
+        let voices = crate::fixtures::clips("speech").expect("speech fixtures");
+        let meeting = VadConfig::meeting();
+        assert_eq!(clips_heard_as_voice(&meeting, &voices).len(), voices.len());
+        // Instrument notes of the development part (held, harmonic, voiced: the kind earshot
+        // and the voicing check take for voice).
+        let instruments: Vec<(String, Vec<f32>)> =
+            crate::fixtures::corpus("corpus/nonspeech", crate::fixtures::Part::Development)
+                .expect("hearing corpus")
+                .into_iter()
+                .filter(|(n, _)| {
+                    ["organ", "piano", "strings", "guitar", "synth", "trumpet"]
+                        .iter()
+                        .any(|i| n.contains(i))
+                })
+                .collect();
+        let without = clips_heard_as_voice(&VadConfig::new(VadEngine::Earshot), &instruments);
+        let with = clips_heard_as_voice(&meeting, &instruments);
+        assert!(without.len() >= 5, "only {without:?} pass without Silero");
+        assert!(
+            with.len() * 3 <= without.len(),
+            "with Silero {with:?} of {without:?}"
+        );
     }
 
     /// Per frame of the fixture voices: (a segment was confirmed before it, its score,
