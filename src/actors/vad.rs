@@ -65,7 +65,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         max_pre_roll_s: p.or("max_pre_roll_s", d.max_pre_roll_s),
         quiet_margin_db: p.or("quiet_margin_db", d.quiet_margin_db),
         silero: p.or("silero", false).then(|| {
-            let d = SileroConfig::new();
+            let d = SileroConfig::default();
             SileroConfig {
                 model_path: p
                     .optional::<String>("silero_model_path")

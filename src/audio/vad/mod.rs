@@ -36,31 +36,25 @@ pub enum VadEngine {
     Webrtc,
 }
 
-/// Silero's VAD as a second opinion on a segment's start: until a segment is confirmed, a frame
-/// is voice only if Silero scored a chunk at least `threshold` (its authors' default, 0.5, not
-/// tuned here) within the last `SILERO_VOUCH_S`.
 /// How long Silero's word that it heard speech stands for the frames after it: about the voiced
 /// time a segment takes to be confirmed and its first DOA to form.
 const SILERO_VOUCH_S: f64 = 0.5;
 
+/// Silero's VAD as a second opinion on a segment's start: until a segment is confirmed, a frame
+/// is voice only if Silero scored a chunk at least `threshold` (its authors' default, 0.5, not
+/// tuned here) within the last `SILERO_VOUCH_S`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SileroConfig {
     pub model_path: std::path::PathBuf,
     pub threshold: f32,
 }
 
-impl SileroConfig {
-    pub fn new() -> Self {
+impl Default for SileroConfig {
+    fn default() -> Self {
         SileroConfig {
             model_path: default_silero_model(),
             threshold: 0.5,
         }
-    }
-}
-
-impl Default for SileroConfig {
-    fn default() -> Self {
-        SileroConfig::new()
     }
 }
 
@@ -148,7 +142,7 @@ impl VadConfig {
     /// The VAD of `pipelines/meeting.toml`: earshot, the voicing check and Silero.
     pub fn meeting() -> Self {
         VadConfig {
-            silero: Some(SileroConfig::new()),
+            silero: Some(SileroConfig::default()),
             ..VadConfig::new(VadEngine::Earshot)
         }
     }
@@ -193,17 +187,12 @@ impl VadConfig {
                 "max_pre_roll_s {} is not 0 to 1 s",
                 self.max_pre_roll_s
             )),
-            _ if self
-                .silero
-                .as_ref()
-                .is_some_and(|s| !(0.15..=1.0).contains(&s.threshold)) =>
-            {
-                Err(format!(
-                    "silero_threshold {} is not 0.15 to 1",
-                    self.silero.as_ref().map_or(0.0, |s| s.threshold)
-                ))
-            }
-            _ => Ok(()),
+            _ => match &self.silero {
+                Some(s) if !(0.15..=1.0).contains(&s.threshold) => {
+                    Err(format!("silero_threshold {} is not 0.15 to 1", s.threshold))
+                }
+                _ => Ok(()),
+            },
         }
     }
 }
@@ -238,9 +227,7 @@ pub struct VadCore {
     /// Last frame's engine score (earshot) or 0/1 (webrtc), and our check's verdict.
     pub last_score: f32,
     pub last_voicing: Option<Voicing>,
-    /// Silero's probability for the last whole chunk, when it is asked, and the last frame
-    /// time it passed its threshold.
-    pub last_silero: Option<f32>,
+    /// The last frame time Silero's probability passed its threshold.
     silero_heard_t: Option<f64>,
     /// `quiet_margin_db` as a power ratio, for the engine that skips quiet frames (earshot;
     /// webrtc sees every frame, see `quiet_margin_db`).
@@ -289,7 +276,6 @@ impl VadCore {
             mono_t: 0.0,
             last_score: 0.0,
             last_voicing: None,
-            last_silero: None,
             silero_heard_t: None,
             quiet_ratio: (cfg.engine == VadEngine::Earshot)
                 .then(|| 10f32.powf(cfg.quiet_margin_db as f32 / 10.0)),
@@ -384,12 +370,10 @@ impl VadCore {
             // It vouches for a segment's start, as the motion test does: a voice in a
             // reverberant room scores under its threshold in many chunks, and asking it of every
             // frame cost such voices most of their DOAs.
-            if let (Some(vad), Some(c)) = (&mut self.silero, &self.cfg.silero) {
-                let p = vad.push(&frame);
-                self.last_silero = Some(p);
-                if p >= c.threshold {
-                    self.silero_heard_t = Some(frame_t);
-                }
+            if let (Some(vad), Some(c)) = (&mut self.silero, &self.cfg.silero)
+                && vad.push(&frame) >= c.threshold
+            {
+                self.silero_heard_t = Some(frame_t);
             }
             let vouched = self.cfg.silero.is_none()
                 || self.segmenter.is_confirmed()
@@ -429,24 +413,22 @@ mod tests {
     /// The names of the clips in which the VAD confirms a segment, each clip played dry three
     /// times with a second of silence around it.
     fn clips_heard_as_voice(cfg: &VadConfig, clips: &[(String, Vec<f32>)]) -> Vec<String> {
-        let mut heard = Vec::new();
-        for (name, clip) in clips {
-            let mut vad = VadCore::new(cfg.clone()).expect("valid config");
-            let silence = vec![0.0f32; 16_000];
-            let played: Vec<f32> = (0..3)
-                .flat_map(|_| silence.iter().chain(clip))
-                .chain(&silence)
-                .copied()
-                .collect();
-            let mut activity = Vec::new();
-            for (i, block) in played.chunks(320).enumerate() {
-                vad.push(i as f64 * 0.02, &[block], &mut activity);
-            }
-            if activity.iter().any(|a| a.segment.is_some()) {
-                heard.push(name.clone());
-            }
-        }
-        heard
+        let silence = vec![0.0f32; 16_000];
+        clips
+            .iter()
+            .filter(|(_, clip)| {
+                let played: Vec<f32> = (0..3)
+                    .flat_map(|_| silence.iter().chain(clip))
+                    .chain(&silence)
+                    .copied()
+                    .collect();
+                crate::audio::offline::voice_activity(cfg, &[played])
+                    .expect("valid config")
+                    .iter()
+                    .any(|a| a.segment.is_some())
+            })
+            .map(|(name, _)| name.clone())
+            .collect()
     }
 
     #[test]

@@ -97,13 +97,14 @@ impl SileroVad {
     fn run(&mut self) -> TractResult<()> {
         let chunk = Tensor::from_shape(&[1, CONTEXT + CHUNK], &self.input)?;
         let state = std::mem::replace(&mut self.state, Tensor::zero::<f32>(&[0])?);
-        let out = self.plan.run(tvec!(
+        let mut out = self.plan.run(tvec!(
             chunk.into(),
             state.into(),
             tensor0(SAMPLE_RATE).into()
         ))?;
         self.probability = out[0].as_slice::<f32>()?.first().copied().unwrap_or(0.0);
-        self.state = out[1].clone().into_tensor();
+        // The new state moves out of the outputs: no copy.
+        self.state = out.remove(1).into_tensor();
         Ok(())
     }
 }
