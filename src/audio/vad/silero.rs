@@ -1,5 +1,5 @@
 //! Silero VAD, a second opinion on voice: a small recurrent network trained to tell speech from
-//! music and noise, run in pure Rust by tract.
+//! music and noise, run by our own forward pass of it.
 //!
 //! earshot and our voicing check call harmonic sounds voice (organ and string notes, guitars,
 //! synth leads, chimes: the hearing corpus's false alarms are nearly all of them); Silero was
@@ -7,31 +7,48 @@
 //! (MIT), fetched at setup (`fixtures/manifest.tsv`). It takes 512 new samples (32 ms) behind the
 //! last 64 of the chunk before and a recurrent state, and gives the probability that the chunk
 //! holds speech.
+//!
+//! The network ([`Network`]) is small and fixed: a Hann-windowed 256-point STFT magnitude over
+//! four frames, four 3-tap convolutions with ReLU (two of stride 2, down to one frame), one
+//! LSTM cell and a logistic output: about 0.4 M multiply-adds a chunk. Only its weights are read
+//! from the ONNX file ([`onnx`]), by name and shape; its graph is what [`Network::forward`]
+//! computes. Why our own and not an ONNX runtime: tract ran it, but added about 16 CPU-minutes to
+//! a clean build for these few loops, and OpenCV 4.6's importer cannot load the model. The
+//! forward pass is tested against onnxruntime's probabilities on a fixture voice
+//! (`fixtures/reference/`, written by `scripts/silero-reference.py`).
 
+mod onnx;
+
+use realfft::num_complex::Complex;
+use realfft::{RealFftPlanner, RealToComplex};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
-use tract_onnx::prelude::*;
 
 const CHUNK: usize = 512;
 const CONTEXT: usize = 64;
-const SAMPLE_RATE: i64 = 16_000;
-
-type Plan = TypedSimplePlan<TypedModel>;
+/// The STFT: 256-sample Hann frames every 128 samples, 129 bins.
+const FFT_LEN: usize = 256;
+const HOP: usize = 128;
+const BINS: usize = FFT_LEN / 2 + 1;
+/// The STFT pads the input's end by this many samples, mirrored.
+const REFLECT_PAD: usize = 64;
+const FRAMES: usize = (CONTEXT + CHUNK + REFLECT_PAD - FFT_LEN) / HOP + 1;
+/// The LSTM's width; its state is `[h, c]`.
+const HIDDEN: usize = 128;
 
 /// The model file as setup fetches it.
 pub fn default_model_path() -> PathBuf {
     crate::fixtures::cache_dir().join("models/silero_vad_16k_op15.onnx")
 }
 
-/// The optimised plan of the model at `path`, loaded once per process: optimising takes longer
-/// than a minute of audio does to run, and benches build hundreds of VADs.
-fn plan(path: &Path) -> Result<Arc<Plan>, String> {
-    static PLANS: OnceLock<Mutex<HashMap<PathBuf, Arc<Plan>>>> = OnceLock::new();
-    let plans = PLANS.get_or_init(Default::default);
-    let mut plans = plans.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(p) = plans.get(path) {
-        return Ok(p.clone());
+/// The network of the model at `path`, read once per process (benches build hundreds of VADs).
+fn network(path: &Path) -> Result<Arc<Network>, String> {
+    static NETWORKS: OnceLock<Mutex<HashMap<PathBuf, Arc<Network>>>> = OnceLock::new();
+    let networks = NETWORKS.get_or_init(Default::default);
+    let mut networks = networks.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(n) = networks.get(path) {
+        return Ok(n.clone());
     }
     if !path.is_file() {
         return Err(format!(
@@ -39,29 +56,267 @@ fn plan(path: &Path) -> Result<Arc<Plan>, String> {
             path.display()
         ));
     }
-    let load = || -> TractResult<Plan> {
-        tract_onnx::onnx()
-            .model_for_path(path)?
-            .with_input_fact(0, f32::fact([1, CONTEXT + CHUNK]).into())?
-            .with_input_fact(1, f32::fact([2, 1, 128]).into())?
-            .with_input_fact(2, i64::scalar_fact().into())?
-            .into_optimized()?
-            .into_runnable()
-    };
-    let p = Arc::new(load().map_err(|e| {
-        format!(
-            "{}: not a Silero VAD model tract can run ({e})",
-            path.display()
-        )
-    })?);
-    plans.insert(path.to_path_buf(), p.clone());
-    Ok(p)
+    let n = Arc::new(Network::load(path).map_err(|e| format!("{}: {e}", path.display()))?);
+    networks.insert(path.to_path_buf(), n.clone());
+    Ok(n)
+}
+
+/// A 1-D convolution of 3 taps, padded by one zero frame each side, then ReLU.
+struct Conv {
+    inputs: usize,
+    outputs: usize,
+    stride: usize,
+    /// `[output][tap][input]`, so that each tap is one contiguous dot product with a frame.
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl Conv {
+    const TAPS: usize = 3;
+
+    /// From ONNX's `[output][input][tap]` weight.
+    fn new(weight: &onnx::Tensor, bias: &onnx::Tensor, stride: usize) -> Conv {
+        let (outputs, inputs) = (weight.dims[0], weight.dims[1]);
+        let mut w = vec![0.0; outputs * Self::TAPS * inputs];
+        for o in 0..outputs {
+            for i in 0..inputs {
+                for k in 0..Self::TAPS {
+                    w[(o * Self::TAPS + k) * inputs + i] =
+                        weight.data[(o * inputs + i) * Self::TAPS + k];
+                }
+            }
+        }
+        Conv {
+            inputs,
+            outputs,
+            stride,
+            weight: w,
+            bias: bias.data.clone(),
+        }
+    }
+
+    /// `x` is frame-major (`[frame][input]`); so is the result.
+    fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
+        let frames = x.len() / self.inputs;
+        let out_frames = (frames + 2 - Self::TAPS) / self.stride + 1;
+        out.clear();
+        for t in 0..out_frames {
+            for o in 0..self.outputs {
+                let mut sum = self.bias[o];
+                for k in 0..Self::TAPS {
+                    // Input frame t·stride + k − 1; the padding frames are zero.
+                    let Some(f) = (t * self.stride + k).checked_sub(1).filter(|&f| f < frames)
+                    else {
+                        continue;
+                    };
+                    let w = &self.weight[(o * Self::TAPS + k) * self.inputs..][..self.inputs];
+                    sum += dot(w, &x[f * self.inputs..][..self.inputs]);
+                }
+                out.push(sum.max(0.0));
+            }
+        }
+    }
+}
+
+/// Silero VAD's 16 kHz network, weights read from the ONNX file.
+struct Network {
+    window: Vec<f32>,
+    fft: Arc<dyn RealToComplex<f32>>,
+    encoder: [Conv; 4],
+    /// The LSTM cell's input and recurrent weights, `[gate·HIDDEN + unit][HIDDEN]`, gates in
+    /// PyTorch's order (input, forget, cell, output), and their two biases summed.
+    lstm_input: Vec<f32>,
+    lstm_recurrent: Vec<f32>,
+    lstm_bias: Vec<f32>,
+    /// The 1x1 convolution from the hidden state to the speech logit.
+    out_weight: Vec<f32>,
+    out_bias: f32,
+}
+
+/// A network's working buffers, one set per VAD.
+struct Scratch {
+    padded: Vec<f32>,
+    frame: Vec<f32>,
+    spectrum: Vec<Complex<f32>>,
+    fft_scratch: Vec<Complex<f32>>,
+    /// Two buffers the layers pass their output between.
+    a: Vec<f32>,
+    b: Vec<f32>,
+    gates: Vec<f32>,
+}
+
+impl Network {
+    fn load(path: &Path) -> Result<Network, String> {
+        let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
+        let mut weights = onnx::initializers(&bytes)?;
+        let mut take = |name: &str, dims: &[usize]| -> Result<onnx::Tensor, String> {
+            let t = weights.remove(name).ok_or_else(|| {
+                format!("not the Silero VAD 16 kHz model: it has no weight {name}")
+            })?;
+            if t.dims != dims {
+                return Err(format!(
+                    "not the Silero VAD 16 kHz model: {name} is {:?}, expected {dims:?}",
+                    t.dims
+                ));
+            }
+            Ok(t)
+        };
+        let basis = take("model.stft.forward_basis_buffer", &[2 * BINS, 1, FFT_LEN])?;
+        let window = hann(FFT_LEN);
+        check_stft_basis(&basis.data, &window)?;
+        let mut conv = |n: usize, outputs: usize, inputs: usize, stride: usize| {
+            let prefix = format!("model.encoder.{n}.reparam_conv");
+            Ok::<_, String>(Conv::new(
+                &take(&format!("{prefix}.weight"), &[outputs, inputs, Conv::TAPS])?,
+                &take(&format!("{prefix}.bias"), &[outputs])?,
+                stride,
+            ))
+        };
+        let encoder = [
+            conv(0, 128, BINS, 1)?,
+            conv(1, 64, 128, 2)?,
+            conv(2, 64, 64, 2)?,
+            conv(3, HIDDEN, 64, 1)?,
+        ];
+        let lstm_input = take("model.decoder.rnn.weight_ih", &[4 * HIDDEN, HIDDEN])?.data;
+        let lstm_recurrent = take("model.decoder.rnn.weight_hh", &[4 * HIDDEN, HIDDEN])?.data;
+        let bias_ih = take("model.decoder.rnn.bias_ih", &[4 * HIDDEN])?.data;
+        let bias_hh = take("model.decoder.rnn.bias_hh", &[4 * HIDDEN])?.data;
+        let out_weight = take("model.decoder.decoder.2.weight", &[1, HIDDEN, 1])?.data;
+        let out_bias = take("model.decoder.decoder.2.bias", &[1])?.data[0];
+        Ok(Network {
+            window,
+            fft: RealFftPlanner::<f32>::new().plan_fft_forward(FFT_LEN),
+            encoder,
+            lstm_input,
+            lstm_recurrent,
+            lstm_bias: bias_ih.iter().zip(&bias_hh).map(|(a, b)| a + b).collect(),
+            out_weight,
+            out_bias,
+        })
+    }
+
+    fn scratch(&self) -> Scratch {
+        Scratch {
+            padded: Vec::with_capacity(CONTEXT + CHUNK + REFLECT_PAD),
+            frame: self.fft.make_input_vec(),
+            spectrum: self.fft.make_output_vec(),
+            fft_scratch: self.fft.make_scratch_vec(),
+            a: Vec::with_capacity(FRAMES * BINS),
+            b: Vec::with_capacity(FRAMES * BINS),
+            gates: vec![0.0; 4 * HIDDEN],
+        }
+    }
+
+    /// The speech probability of `input` (`CONTEXT + CHUNK` samples); `state` (`[h, c]`,
+    /// `2·HIDDEN`) is carried to the next chunk.
+    fn forward(&self, input: &[f32], state: &mut [f32], s: &mut Scratch) -> f32 {
+        // The STFT magnitude, frame-major, of the input with its end mirrored.
+        s.padded.clear();
+        s.padded.extend_from_slice(input);
+        let last = input.len() - 1;
+        s.padded.extend((1..=REFLECT_PAD).map(|k| input[last - k]));
+        s.a.clear();
+        for f in 0..FRAMES {
+            let samples = &s.padded[f * HOP..][..FFT_LEN];
+            for ((x, &v), &w) in s.frame.iter_mut().zip(samples).zip(&self.window) {
+                *x = v * w;
+            }
+            self.fft
+                .process_with_scratch(&mut s.frame, &mut s.spectrum, &mut s.fft_scratch)
+                .expect("buffers made by the plan");
+            s.a.extend(s.spectrum.iter().map(|c| c.norm()));
+        }
+        for (n, conv) in self.encoder.iter().enumerate() {
+            let (x, out) = if n % 2 == 0 {
+                (&s.a, &mut s.b)
+            } else {
+                (&s.b, &mut s.a)
+            };
+            conv.forward(x, out);
+        }
+        // Four layers end in `a`, one frame of HIDDEN features.
+        let x = &s.a[..HIDDEN];
+        let (h, c) = state.split_at_mut(HIDDEN);
+        for (g, gate) in s.gates.iter_mut().enumerate() {
+            *gate = self.lstm_bias[g]
+                + dot(&self.lstm_input[g * HIDDEN..][..HIDDEN], x)
+                + dot(&self.lstm_recurrent[g * HIDDEN..][..HIDDEN], h);
+        }
+        let (input_gate, rest) = s.gates.split_at(HIDDEN);
+        let (forget_gate, rest) = rest.split_at(HIDDEN);
+        let (cell_gate, output_gate) = rest.split_at(HIDDEN);
+        for u in 0..HIDDEN {
+            c[u] = sigmoid(forget_gate[u]) * c[u] + sigmoid(input_gate[u]) * cell_gate[u].tanh();
+            h[u] = sigmoid(output_gate[u]) * c[u].tanh();
+        }
+        let logit = self.out_bias
+            + h.iter()
+                .zip(&self.out_weight)
+                .map(|(&v, w)| v.max(0.0) * w)
+                .sum::<f32>();
+        sigmoid(logit)
+    }
+}
+
+/// The periodic Hann window, as `torch.hann_window` makes it.
+fn hann(n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|i| (0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / n as f64).cos()) as f32)
+        .collect()
+}
+
+/// The model's STFT is a convolution with a basis of windowed cosines (rows `0..BINS`) and
+/// sines; we take it by FFT, which is the same only if the basis is exactly that.
+fn check_stft_basis(basis: &[f32], window: &[f32]) -> Result<(), String> {
+    let worst = (0..2 * BINS)
+        .flat_map(|row| (0..FFT_LEN).map(move |n| (row, n)))
+        .map(|(row, n)| {
+            let phase = std::f64::consts::TAU * (row % BINS) as f64 * n as f64 / FFT_LEN as f64;
+            let expected = if row < BINS {
+                phase.cos()
+            } else {
+                -phase.sin()
+            } * window[n] as f64;
+            (basis[row * FFT_LEN + n] as f64 - expected).abs()
+        })
+        .fold(0.0, f64::max);
+    if worst > 1e-5 {
+        return Err(format!(
+            "not the Silero VAD 16 kHz model: its STFT basis is not a Hann-windowed DFT \
+             (off by {worst:.2e})"
+        ));
+    }
+    Ok(())
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Eight partial sums, so that the compiler can keep them in one vector register.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (a8, b8) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = a8
+        .remainder()
+        .iter()
+        .zip(b8.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in a8.zip(b8) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
 }
 
 pub struct SileroVad {
-    plan: Arc<Plan>,
-    /// The recurrent state, `[2, 1, 128]`.
-    state: Tensor,
+    network: Arc<Network>,
+    scratch: Scratch,
+    /// The recurrent state, `[h, c]`.
+    state: Vec<f32>,
     /// The last `CONTEXT` samples of the previous chunk, then the samples of this one so far.
     input: Vec<f32>,
     probability: f32,
@@ -69,43 +324,29 @@ pub struct SileroVad {
 
 impl SileroVad {
     pub fn load(path: &Path) -> Result<Self, String> {
+        let network = network(path)?;
         Ok(SileroVad {
-            plan: plan(path)?,
-            state: Tensor::zero::<f32>(&[2, 1, 128]).map_err(|e| e.to_string())?,
+            scratch: network.scratch(),
+            network,
+            state: vec![0.0; 2 * HIDDEN],
             input: vec![0.0; CONTEXT],
             probability: 0.0,
         })
     }
 
     /// Takes the next samples (16 kHz mono) and gives the speech probability of the last whole
-    /// chunk (0 before the first). The shapes are fixed at load, so a run cannot fail on its
-    /// input; should tract fail anyway, the chunk counts as no speech and the error is logged.
+    /// chunk (0 before the first).
     pub fn push(&mut self, samples: &[f32]) -> f32 {
         for &x in samples {
             self.input.push(x);
             if self.input.len() == CONTEXT + CHUNK {
-                if let Err(e) = self.run() {
-                    tracing::error!("Silero VAD: {e}");
-                    self.probability = 0.0;
-                }
+                self.probability =
+                    self.network
+                        .forward(&self.input, &mut self.state, &mut self.scratch);
                 self.input.drain(..CHUNK);
             }
         }
         self.probability
-    }
-
-    fn run(&mut self) -> TractResult<()> {
-        let chunk = Tensor::from_shape(&[1, CONTEXT + CHUNK], &self.input)?;
-        let state = std::mem::replace(&mut self.state, Tensor::zero::<f32>(&[0])?);
-        let mut out = self.plan.run(tvec!(
-            chunk.into(),
-            state.into(),
-            tensor0(SAMPLE_RATE).into()
-        ))?;
-        self.probability = out[0].as_slice::<f32>()?.first().copied().unwrap_or(0.0);
-        // The new state moves out of the outputs: no copy.
-        self.state = out.remove(1).into_tensor();
-        Ok(())
     }
 }
 
@@ -125,6 +366,36 @@ mod tests {
             }
         }
         speech as f64 / loud.max(1) as f64
+    }
+
+    #[test]
+    fn the_forward_pass_gives_onnxruntimes_probabilities_on_a_fixture_voice() {
+        let reference = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("fixtures/reference/silero_alsa_front_left.tsv"),
+        )
+        .expect("reference file in the repository");
+        let expected: Vec<f32> = reference
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| l.split('\t').nth(1).and_then(|p| p.parse().ok()))
+            .collect::<Option<_>>()
+            .expect("chunk<TAB>probability lines");
+        let voice = crate::fixtures::mono_16k(
+            &crate::fixtures::cache_dir().join("speech/alsa_front_left.wav"),
+        )
+        .expect("fixture fetched by setup");
+        let mut vad = SileroVad::load(&default_model_path()).expect("model fetched by setup");
+        let got: Vec<f32> = voice.chunks_exact(CHUNK).map(|c| vad.push(c)).collect();
+        assert_eq!(got.len(), expected.len());
+        // The reference spans probabilities from 0.005 to 0.9998: a wrong gate order, state
+        // or padding moves them by far more than float rounding does.
+        for (n, (g, e)) in got.iter().zip(&expected).enumerate() {
+            assert!(
+                (g - e).abs() < 1e-4,
+                "chunk {n}: {g} where onnxruntime gave {e}"
+            );
+        }
     }
 
     #[test]
@@ -163,5 +434,24 @@ mod tests {
             err.contains("/nonexistent/silero.onnx") && err.contains("setup"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_file_that_is_not_the_model_is_named_with_what_it_lacks() {
+        let dir = tempfile::tempdir().unwrap();
+        // YuNet's face model: a valid ONNX file without Silero's weights.
+        let other = crate::fixtures::cache_dir().join("models/face_detection_yunet_2023mar.onnx");
+        let garbage = dir.path().join("garbage.onnx");
+        std::fs::write(&garbage, b"\xff\xff\xff\xff not protobuf").unwrap();
+        for (path, expected) in [
+            (other, "no weight model.stft.forward_basis_buffer"),
+            (garbage.clone(), "not an ONNX model"),
+        ] {
+            let err = SileroVad::load(&path).err().expect("not the model");
+            assert!(
+                err.contains(&*path.to_string_lossy()) && err.contains(expected),
+                "{err}"
+            );
+        }
     }
 }
