@@ -3,6 +3,11 @@
 //! Each run is a meeting on its own simulated time, so runs side by side do not disturb each
 //! other's results (only how long they take); a fixed number of worker threads take the next
 //! (pipeline, scenario) pair until none is left. Results come back in input order.
+//!
+//! Each worker keeps its runs on one core of its own ([`pin_to_core`]): on simulated time a
+//! run's threads take turns, one at a time, so they never need two cores, and a turn handed to
+//! a thread asleep on another core waits for that core to wake. On the 2-core virtual machine
+//! this was measured on, that wait was two thirds of a run's wall time.
 
 use super::run::{RunConfig, ScenarioRun, run_scenario};
 use crate::pipeline::FaultSpec;
@@ -42,8 +47,10 @@ pub fn run_all(
     let next = AtomicUsize::new(0);
     let done: Mutex<Vec<BatchRun>> = Mutex::new(Vec::with_capacity(work.len()));
     std::thread::scope(|scope| {
-        for _ in 0..cfg.jobs.max(1).min(work.len().max(1)) {
-            scope.spawn(|| {
+        for worker in 0..cfg.jobs.max(1).min(work.len().max(1)) {
+            let (next, done, work) = (&next, &done, &work);
+            scope.spawn(move || {
+                pin_to_core(worker);
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&(p, s)) = work.get(i) else {
@@ -88,6 +95,32 @@ pub fn run_all(
     let mut all = done.into_inner().unwrap_or_else(|e| e.into_inner());
     all.sort_by_key(|r| (r.pipeline, r.scenario));
     all
+}
+
+/// Keeps the calling thread, and the threads it starts from now on, on the `worker`-th of the
+/// cores this process may use (round robin). Where the cores cannot be read or set, the thread
+/// stays where the system puts it: only speed depends on it.
+fn pin_to_core(worker: usize) {
+    // SAFETY: `cpu_set_t` is plain data, zeroed is the empty set; the calls get its true size
+    // and pid 0 (the calling thread).
+    unsafe {
+        let mut allowed: libc::cpu_set_t = std::mem::zeroed();
+        let size = std::mem::size_of::<libc::cpu_set_t>();
+        if libc::sched_getaffinity(0, size, &mut allowed) != 0 {
+            return;
+        }
+        let cores: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &allowed))
+            .collect();
+        let Some(&core) = cores.get(worker % cores.len().max(1)) else {
+            return;
+        };
+        let mut one: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(core, &mut one);
+        if libc::sched_setaffinity(0, size, &one) != 0 {
+            tracing::debug!("could not keep eval worker {worker} on core {core}");
+        }
+    }
 }
 
 /// The scores of pipeline `p`'s runs that finished, in scenario order.
