@@ -491,6 +491,14 @@ impl AudioScene {
         let phase = (((x - i) * PHASES as f64) as usize).min(PHASES - 1);
         let base = i as i64 - (TAPS / 2 - 1) as i64;
         let taps = &self.table[phase];
+        // Nearly always every tap falls inside the signal: then without a check per tap (the
+        // same sum in the same order, so the same bits).
+        if let Some(window) = usize::try_from(base)
+            .ok()
+            .and_then(|b| dry.get(b..b + TAPS))
+        {
+            return taps.iter().zip(window).fold(0.0, |acc, (t, x)| acc + t * x);
+        }
         let mut acc = 0.0;
         for (k, t) in taps.iter().enumerate() {
             let j = base + k as i64;
