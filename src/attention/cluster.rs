@@ -37,15 +37,18 @@ struct Cluster {
 
 impl Cluster {
     fn info(&self, gap_deg: f64) -> ClusterInfo {
+        let people = self.people(gap_deg);
         ClusterInfo {
             id: self.id,
             mean_deg: self.mean_deg,
             members: self.members.len(),
-            people: self.people(gap_deg),
+            people: people.len(),
+            middle_deg: circular_mean(people).unwrap_or(self.mean_deg),
         }
     }
 
-    fn people(&self, gap_deg: f64) -> usize {
+    /// Each talker's mean azimuth.
+    fn people(&self, gap_deg: f64) -> Vec<f64> {
         // Members lie within ±radius of the mean, so their signed offsets sort without wrapping.
         let mut az: Vec<f64> = self
             .members
@@ -53,7 +56,9 @@ impl Cluster {
             .map(|&(_, a)| wrap_delta(a, self.mean_deg))
             .collect();
         az.sort_by(f64::total_cmp);
-        1 + az.windows(2).filter(|w| w[1] - w[0] > gap_deg).count()
+        az.chunk_by(|a, b| b - a <= gap_deg)
+            .map(|person| self.mean_deg + person.iter().sum::<f64>() / person.len() as f64)
+            .collect()
     }
 }
 
@@ -130,6 +135,7 @@ impl Clusterer {
                 mean_deg: az,
                 members: 0,
                 people: 0,
+                middle_deg: az,
             },
             |i| self.clusters[i].info(self.cfg.person_gap_deg),
         )
@@ -227,6 +233,19 @@ mod tests {
                 (1, 88.0, 4, 2),
             ],
         );
+    }
+
+    #[test]
+    fn a_clusters_middle_weighs_each_talker_once_however_much_they_spoke() {
+        let mut c = Clusterer::new(ClusterConfig::default());
+        for (t, az) in [(0.0, 109.0), (1.0, 111.0), (2.0, 110.0), (3.0, 110.0)] {
+            c.add(&doa(t, az));
+        }
+        let info = c.add(&doa(4.0, 129.0));
+        assert_eq!((info.members, info.people), (5, 2));
+        // The members' mean leans toward the one who spoke four times (about 113.8°).
+        assert!(wrap_delta(info.mean_deg, 113.8).abs() < 0.1, "{info:?}");
+        assert!(wrap_delta(info.middle_deg, 119.5).abs() < 0.01, "{info:?}");
     }
 
     #[test]

@@ -7,7 +7,8 @@
 //! last `gap_s` seconds (otherwise a turn's own smeared DOAs would make every reply look like a
 //! lone speaker after silence). Rule 4 (speech
 //! activity from a cluster of two or more people, or from two people heard talking at once
-//! who fit in the view together) aims at the cluster's mean, or the two clusters'; Rule 1 (more than
+//! who fit in the view together) aims at the middle of the cluster's talkers (each one's mean
+//! counted once, as Rule 2 counts clusters), or of the two clusters; Rule 1 (more than
 //! `gap_s` since `p`, or the same segment continuing) aims at `d`; Rule 2 (a different segment
 //! within `gap_s`) aims at the neutral direction: the circular mean of the last `gap_s` seconds
 //! of DOAs, taken per cluster first so that a talker who speaks twice does not pull the middle
@@ -137,10 +138,10 @@ impl RuleGate {
         let together = c
             .second
             .filter(|s| s.id != 0 && s.id != c.cluster.id)
-            .map(|s| [c.cluster.mean_deg, s.mean_deg])
+            .map(|s| [c.cluster.middle_deg, s.middle_deg])
             .filter(|two| arc_spread(two.iter().copied()) <= self.cfg.fit_spread_deg);
         let (verdict, kind, aim) = if d.speech_activity && c.cluster.people >= 2 {
-            (Verdict::Rule4, QualifiedKind::Group, c.cluster.mean_deg)
+            (Verdict::Rule4, QualifiedKind::Group, c.cluster.middle_deg)
         } else if let Some(two) = together.filter(|_| d.speech_activity) {
             (
                 Verdict::Rule4,
@@ -232,6 +233,7 @@ mod tests {
                 mean_deg: mean,
                 members: people,
                 people,
+                middle_deg: mean,
             },
             second: None,
         }
@@ -432,6 +434,7 @@ mod tests {
             mean_deg: az,
             members: 1,
             people: 1,
+            middle_deg: az,
         });
         d
     }

@@ -117,6 +117,9 @@ pub struct ClusterInfo {
     pub members: usize,
     /// Distinct talkers inside the cluster.
     pub people: usize,
+    /// The middle of those talkers: the circular mean of each one's mean, so that one who has
+    /// spoken more does not pull it toward them (Rule 4 aims here).
+    pub middle_deg: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

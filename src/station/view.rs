@@ -272,6 +272,7 @@ mod tests {
                 mean_deg: room,
                 members: 1,
                 people: 1,
+                middle_deg: room,
             },
             second: None,
         }))
