@@ -1,5 +1,8 @@
 //! The base over a pseudo-terminal: closed-loop turns, a driver that crashes mid-turn, and a
 //! dead link, garbage on the line and a bumper press, each ending in a stopped base.
+//!
+//! The base on a pty runs on the wall clock, so those tests run alone (`real_time_alone`):
+//! beside simulated meetings on both cores a turn could starve past their wall-clock limits.
 
 use crate::support::{Run, command_after, env_with_sim_base, of, parse, stop_reasons};
 use avatar::angles::wrap_delta;
@@ -47,6 +50,7 @@ fn wait(run: &mut Run, seconds: f64) {
 
 #[test]
 fn closed_loop_turns_end_within_a_degree_without_overshoot() {
+    let _alone = crate::support::real_time_alone();
     let (env, _base) = env_with_sim_base();
     let outcomes =
         avatar::base::manual::measure_turns(env, "sim", &[45.0, -135.0], DriveConfig::default())
@@ -58,6 +62,7 @@ fn closed_loop_turns_end_within_a_degree_without_overshoot() {
 }
 
 fn crash_mid_turn(kind: FaultKind) {
+    let _alone = crate::support::real_time_alone();
     let fault = FaultSpec {
         actor: "base".into(),
         at_s: 1.2,
@@ -126,6 +131,7 @@ fn a_driver_panicking_mid_turn_stops_the_base_and_finishes_after_its_restart() {
 
 /// Injects a fault mid-turn; the base must stop with `reason` and the driver must not crash.
 fn stops_on(fault: SimFault, reason: &str) {
+    let _alone = crate::support::real_time_alone();
     let (mut run, sim) = turning(180.0, Vec::new());
     wait(&mut run, 0.8);
     sim.inject(fault);
@@ -173,6 +179,7 @@ fn a_bumper_press_stops_the_base() {
 
 #[test]
 fn garbage_on_the_line_is_skipped_and_the_turn_completes() {
+    let _alone = crate::support::real_time_alone();
     let (mut run, sim) = turning(120.0, Vec::new());
     wait(&mut run, 0.6);
     sim.inject(SimFault::Garbage { bytes: 700 });
