@@ -32,6 +32,14 @@ pub fn path(relative: &str) -> Result<PathBuf, String> {
 
 /// Mono 16 kHz clips of a set (`speech` or `noise`), sorted by name, with names.
 pub fn clips(set: &str) -> Result<Vec<(String, Vec<f32>)>, String> {
+    clips_named(set, |_| true)
+}
+
+/// The clips of a set whose names `wanted` accepts (only those are read), sorted by name.
+fn clips_named(
+    set: &str,
+    wanted: impl Fn(&str) -> bool,
+) -> Result<Vec<(String, Vec<f32>)>, String> {
     let dir = cache_dir().join(set);
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .map_err(|e| {
@@ -57,8 +65,10 @@ pub fn clips(set: &str) -> Result<Vec<(String, Vec<f32>)>, String> {
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            Ok((name, mono_16k(&p)?))
+            (name, p)
         })
+        .filter(|(name, _)| wanted(name))
+        .map(|(name, p)| Ok((name, mono_16k(&p)?)))
         .collect()
 }
 
@@ -91,9 +101,8 @@ pub fn face_image(name: &str) -> Result<PathBuf, String> {
 
 /// The speech clips of one voice (`fixtures/cache/speech/<voice>*.wav`), sorted by name.
 pub fn voice_clips(voice: &str) -> Result<Vec<Vec<f32>>, String> {
-    let clips: Vec<Vec<f32>> = clips("speech")?
+    let clips: Vec<Vec<f32>> = clips_named("speech", |n| n.starts_with(voice))?
         .into_iter()
-        .filter(|(n, _)| n.starts_with(voice))
         .map(|(_, c)| c)
         .collect();
     if clips.is_empty() {
