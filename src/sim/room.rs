@@ -251,6 +251,8 @@ impl Room {
         let bins = len / 2 + 1;
         let mut spectra = vec![vec![Complex::new(0.0, 0.0); bins]; mics.len()];
         let mut spectrum = forward.make_output_vec();
+        // One buffer for every wave: a fresh one each time cost a page fault per 4 KiB.
+        let mut wave = forward.make_input_vec();
         let waves = 32;
         for _ in 0..waves {
             let z = rng.uniform() * 2.0 - 1.0;
@@ -259,15 +261,14 @@ impl Room {
             let u = [r * phi.cos(), r * phi.sin(), z];
             // Pink-ish: white noise through a one-pole low-pass.
             let mut y = 0.0;
-            let mut wave: Vec<f64> = (0..len)
-                .map(|i| {
-                    if i >= n + 64 {
-                        return 0.0;
-                    }
+            for (i, x) in wave.iter_mut().enumerate() {
+                *x = if i < n + 64 {
                     y = 0.95 * y + rng.normal();
                     y
-                })
-                .collect();
+                } else {
+                    0.0
+                };
+            }
             forward
                 .process(&mut wave, &mut spectrum)
                 .expect("buffers sized by the plan");
