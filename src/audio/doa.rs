@@ -337,9 +337,7 @@ impl DoaEstimator {
         }
         let mut planner = RealFftPlanner::<f32>::new();
         let fft = planner.plan_fft_forward(n);
-        let window = (0..n)
-            .map(|i| (0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / n as f64).cos()) as f32)
-            .collect();
+        let window = super::hann(n);
         Ok(DoaEstimator {
             input: fft.make_input_vec(),
             scratch: fft.make_scratch_vec(),

@@ -162,7 +162,7 @@ impl Network {
             Ok(t)
         };
         let basis = take("model.stft.forward_basis_buffer", &[2 * BINS, 1, FFT_LEN])?;
-        let window = hann(FFT_LEN);
+        let window = crate::audio::hann(FFT_LEN);
         check_stft_basis(&basis.data, &window)?;
         let mut conv = |n: usize, outputs: usize, inputs: usize, stride: usize| {
             let prefix = format!("model.encoder.{n}.reparam_conv");
@@ -257,13 +257,6 @@ impl Network {
                 .sum::<f32>();
         sigmoid(logit)
     }
-}
-
-/// The periodic Hann window, as `torch.hann_window` makes it.
-fn hann(n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|i| (0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / n as f64).cos()) as f32)
-        .collect()
 }
 
 /// The model's STFT is a convolution with a basis of windowed cosines (rows `0..BINS`) and
