@@ -1,17 +1,15 @@
 //! The base over a pseudo-terminal: closed-loop turns, a driver that crashes mid-turn, and a
 //! dead link, garbage on the line and a bumper press, each ending in a stopped base.
-//!
-//! The base on a pty runs on the wall clock, so those tests run alone (`real_time_alone`):
-//! beside simulated meetings on both cores a turn could starve past their wall-clock limits.
 
-use crate::support::{Run, command_after, env_with_sim_base, of, parse, stop_reasons};
+use crate::support::{
+    RealTimeBase, Run, command_after, env_with_sim_base, of, parse, stop_reasons,
+};
 use avatar::angles::wrap_delta;
 use avatar::base::drive::DriveConfig;
 use avatar::messages::events::{Event, EventKind, MotorStopCause};
 use avatar::messages::{Message, StopReason, TurnCommand, TurnReason, TurnSource};
 use avatar::pipeline::{FaultKind, FaultSpec};
-use avatar::sim::kobuki::{SimFault, SimKobuki};
-use std::sync::Arc;
+use avatar::sim::kobuki::SimFault;
 use std::time::Duration;
 
 const BASE_ONLY: &str = r#"
@@ -32,9 +30,9 @@ fn turn(run: &mut Run, target: f64) {
 }
 
 /// Starts the driver alone, waits for its first feedback, and commands a turn to `target`.
-fn turning(target: f64, faults: Vec<FaultSpec>) -> (Run, Arc<SimKobuki>) {
-    let (env, sim) = env_with_sim_base();
-    let mut run = Run::start_in(parse(BASE_ONLY), faults, env);
+fn turning(target: f64, faults: Vec<FaultSpec>) -> (Run, RealTimeBase) {
+    let sim = env_with_sim_base();
+    let mut run = Run::start_in(parse(BASE_ONLY), faults, sim.env.clone());
     run.drive(
         Duration::from_secs(3),
         |_, _| {},
@@ -50,11 +48,14 @@ fn wait(run: &mut Run, seconds: f64) {
 
 #[test]
 fn closed_loop_turns_end_within_a_degree_without_overshoot() {
-    let _alone = crate::support::real_time_alone();
-    let (env, _base) = env_with_sim_base();
-    let outcomes =
-        avatar::base::manual::measure_turns(env, "sim", &[45.0, -135.0], DriveConfig::default())
-            .unwrap();
+    let base = env_with_sim_base();
+    let outcomes = avatar::base::manual::measure_turns(
+        base.env.clone(),
+        "sim",
+        &[45.0, -135.0],
+        DriveConfig::default(),
+    )
+    .unwrap();
     for o in outcomes {
         assert!(o.final_error_deg.abs() <= 1.0, "{o:?}");
         assert!(o.overshoot_deg <= 3.0, "{o:?}");
@@ -62,7 +63,6 @@ fn closed_loop_turns_end_within_a_degree_without_overshoot() {
 }
 
 fn crash_mid_turn(kind: FaultKind) {
-    let _alone = crate::support::real_time_alone();
     let fault = FaultSpec {
         actor: "base".into(),
         at_s: 1.2,
@@ -131,7 +131,6 @@ fn a_driver_panicking_mid_turn_stops_the_base_and_finishes_after_its_restart() {
 
 /// Injects a fault mid-turn; the base must stop with `reason` and the driver must not crash.
 fn stops_on(fault: SimFault, reason: &str) {
-    let _alone = crate::support::real_time_alone();
     let (mut run, sim) = turning(180.0, Vec::new());
     wait(&mut run, 0.8);
     sim.inject(fault);
@@ -179,7 +178,6 @@ fn a_bumper_press_stops_the_base() {
 
 #[test]
 fn garbage_on_the_line_is_skipped_and_the_turn_completes() {
-    let _alone = crate::support::real_time_alone();
     let (mut run, sim) = turning(120.0, Vec::new());
     wait(&mut run, 0.6);
     sim.inject(SimFault::Garbage { bytes: 700 });

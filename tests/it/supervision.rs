@@ -170,8 +170,8 @@ fn too_many_crashes_escalate_stop_the_base_first_and_end_the_run() {
             kind: FaultKind::Kill,
         })
         .to_vec();
-    let (env, sim) = env_with_sim_base();
-    let mut run = Run::start_in(spec, faults, env);
+    let sim = env_with_sim_base();
+    let mut run = Run::start_in(spec, faults, sim.env.clone());
     // Set the base turning so that escalation finds it moving.
     run.drive(
         Duration::from_secs(5),
@@ -301,8 +301,8 @@ fn a_rebuild_that_fails_is_a_crash_and_escalates_with_the_base_stopped() {
     let spec = registry
         .parse(&avatar::pipeline::SourceText::new("once.toml", text))
         .unwrap();
-    let (env, sim) = env_with_sim_base();
-    let mut run = Run::start_with(registry, spec, Vec::new(), env);
+    let sim = env_with_sim_base();
+    let mut run = Run::start_with(registry, spec, Vec::new(), sim.env.clone());
     run.drive(
         Duration::from_secs(5),
         |_, _| {},

@@ -152,11 +152,18 @@ pub struct Run {
     pub rt: Runtime,
     rx: crossbeam_channel::Receiver<Event>,
     pub events: Vec<Event>,
+    /// The base of a run [`Run::start`] put on the real-time clock, kept (and alone) until the
+    /// runtime has stopped.
+    real_time: Option<RealTimeBase>,
 }
 
 impl Run {
+    /// `spec` on the real-time clock, with a simulated base.
     pub fn start(spec: PipelineSpec, faults: Vec<avatar::pipeline::FaultSpec>) -> Run {
-        Run::start_in(spec, faults, env_with_sim_base().0)
+        let base = env_with_sim_base();
+        let mut run = Run::start_in(spec, faults, base.env.clone());
+        run.real_time = Some(base);
+        run
     }
 
     pub fn start_in(
@@ -181,6 +188,7 @@ impl Run {
             rt,
             rx,
             events: Vec::new(),
+            real_time: None,
         }
     }
 
@@ -282,10 +290,27 @@ pub fn of<'a>(events: &'a [Event], actor: &str, kind: &str) -> Vec<&'a Event> {
         .collect()
 }
 
-/// An environment whose simulated base (`port = "sim"`) the test can watch, on the real-time
-/// clock.
-pub fn env_with_sim_base() -> (Arc<Env>, Arc<avatar::sim::kobuki::SimKobuki>) {
-    avatar::sim::kobuki::standalone().unwrap()
+/// A simulated base on a pty and the real-time clock, in an environment that provides it
+/// (`port = "sim"`), for a test to watch. It runs alone while it lives ([`real_time_alone`]):
+/// beside simulated meetings on both cores its turns could starve past a test's wall-clock
+/// limits.
+pub struct RealTimeBase {
+    pub env: Arc<Env>,
+    pub sim: Arc<avatar::sim::kobuki::SimKobuki>,
+    _alone: std::sync::RwLockWriteGuard<'static, ()>,
+}
+
+impl std::ops::Deref for RealTimeBase {
+    type Target = avatar::sim::kobuki::SimKobuki;
+    fn deref(&self) -> &Self::Target {
+        &self.sim
+    }
+}
+
+pub fn env_with_sim_base() -> RealTimeBase {
+    let _alone = real_time_alone();
+    let (env, sim) = avatar::sim::kobuki::standalone().unwrap();
+    RealTimeBase { env, sim, _alone }
 }
 
 /// `pipelines/meeting.toml` started in the simulated meeting of `scenario` (a file of
