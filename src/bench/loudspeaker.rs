@@ -1,7 +1,10 @@
 //! `avatar bench loudspeaker`: the robot's own loudspeaker in simulated meetings
 //! (docs/design.md section 11), through the whole meeting pipeline: the remote attendee talking
 //! through it with nobody else speaking, and over a local talker (double talk); and what echo
-//! cancellation costs beside the audio chain, in the same run.
+//! cancellation costs beside the audio chain, in the same run. Beside the pipeline's verdicts,
+//! which hang on where its VAD happened to start a segment, each canceller is measured on the
+//! signals themselves: the simulator renders the room with and without the loudspeaker, so the
+//! echo in every mic is known, and so is what is left of it.
 //!
 //! The scenarios are `fixtures/scenarios/loudspeaker/development` (what the gate's settings
 //! were chosen on) and `held_out` (never tuned on); both are quoted. The truth is the
@@ -10,11 +13,14 @@
 use crate::actors::mic_capture::MicConfig;
 use crate::actors::tdoa::TdoaActorConfig;
 use crate::angles::wrap_delta;
+use crate::audio::doa::DoaEstimator;
 use crate::audio::echo::{Canceller, CancellerKind};
+use crate::audio::tdoa::TdoaConfig;
 use crate::eval::run::{RunConfig, run_scenario};
 use crate::messages::events::{Event, EventKind};
 use crate::runtime::simtime::Pace;
 use crate::runtime::stats::thread_cpu_time;
+use crate::sim::audio::AudioScene;
 use crate::sim::room::Rng;
 use crate::sim::scenario::Scenario;
 use ndarray::Array2;
@@ -27,6 +33,11 @@ const TOWARD_DEG: f64 = 20.0;
 const FOUND_DEG: f64 = 10.0;
 /// The room's decay after the loudspeaker stops, counted as its time.
 const TAIL_S: f64 = 0.5;
+
+/// The DOA windows of the signal-level measure: as long as the pipeline's estimates look,
+/// this far apart.
+const WINDOW_S: f64 = 1.0;
+const WINDOW_STEP_S: f64 = 0.25;
 
 /// What one scenario came to.
 struct Outcome {
@@ -116,9 +127,162 @@ fn judge(s: &Scenario, events: &[Event]) -> Outcome {
     }
 }
 
-/// What the pipeline file sets against its loudspeaker: the echo canceller's filter length
-/// (seconds) and the DOA gate, in the bench's header words.
-fn settings(pipeline: &Path) -> Result<(f64, CancellerKind, String), String> {
+/// What a canceller left of the loudspeaker's echo in one scenario, the robot still.
+struct Residue {
+    /// Echo left over the echo the mics heard, dB, while the loudspeaker plays alone and while
+    /// a person in the room speaks too.
+    alone_db: f64,
+    double_talk_db: f64,
+    /// Share of the double talk's time-frequency bins (the DOA's frames and band, every mic)
+    /// in which the echo left outweighs the room's own sound.
+    echo_over_room: f64,
+    /// DOA windows of local speech while the loudspeaker plays, and those whose estimate
+    /// passes the pipeline's loudspeaker gate within [`FOUND_DEG`] of the talker.
+    windows: usize,
+    found: usize,
+}
+
+/// Renders `s` with the robot still (with and without the remote attendee, so the echo is
+/// known), runs `kind` over it in the pipeline's blocks and measures what it left.
+fn residue(
+    s: &Scenario,
+    kind: CancellerKind,
+    mic: &MicConfig,
+    tdoa: &TdoaActorConfig,
+) -> Result<Residue, String> {
+    let geometry = &tdoa.geometry;
+    let full = AudioScene::build(s, geometry)?;
+    let room_only = AudioScene::build(
+        &Scenario {
+            remote_utterances: Vec::new(),
+            ..s.clone()
+        },
+        geometry,
+    )?;
+    let (n, h) = (full.len(), s.start_heading_deg);
+    let heard = full.render(0, n, h, h, 0.0);
+    let room = room_only.render(0, n, h, h, 0.0);
+    let played = full.played(0, n);
+    let fs = f64::from(tdoa.tdoa.doa.sample_rate);
+    let block = ((fs * mic.block_s).round() as usize).max(1);
+    let mics = heard.len();
+    let mut canceller = Canceller::new(kind, mic.echo_filter_s, fs as u32, mics)?;
+    let mut out: Vec<Vec<f32>> = vec![Vec::with_capacity(n); mics];
+    for (b, reference) in played.chunks_exact(block).enumerate() {
+        let mut samples = Array2::from_shape_fn((mics, block), |(m, i)| heard[m][b * block + i]);
+        canceller.process(&mut samples, reference)?;
+        for (o, row) in out.iter_mut().zip(samples.rows()) {
+            o.extend(row.iter());
+        }
+    }
+    out.iter_mut()
+        .for_each(|o| drop(o.drain(..canceller.latency())));
+    let len = out[0].len();
+    let speaking = |t: f64| {
+        s.utterances
+            .iter()
+            .any(|u| t >= u.start_s && t < u.start_s + u.duration_s)
+    };
+    let mut echo = [0.0f64; 2];
+    let mut left = [0.0f64; 2];
+    for i in 0..len {
+        let t = i as f64 / fs;
+        if !playing(s, t) {
+            continue;
+        }
+        let part = usize::from(speaking(t));
+        for m in 0..mics {
+            let (e, l) = (heard[m][i] - room[m][i], out[m][i] - room[m][i]);
+            echo[part] += f64::from(e * e);
+            left[part] += f64::from(l * l);
+        }
+    }
+    let db = |part: usize| 10.0 * (left[part] / echo[part].max(1e-30)).log10();
+    let doa = &tdoa.tdoa.doa;
+    let frame = doa.frame_len;
+    let mut planner = realfft::RealFftPlanner::<f32>::new();
+    let fft = planner.plan_fft_forward(frame);
+    let (mut a, mut b) = (fft.make_input_vec(), fft.make_input_vec());
+    let (mut sa, mut sb) = (fft.make_output_vec(), fft.make_output_vec());
+    let bins = (doa.band_hz.0 * frame as f64 / fs).ceil() as usize
+        ..=(doa.band_hz.1 * frame as f64 / fs) as usize;
+    let (mut over, mut all) = (0usize, 0usize);
+    let mut f = 0;
+    while f + frame <= len {
+        let t = (f + frame / 2) as f64 / fs;
+        if playing(s, t) && speaking(t) {
+            for m in 0..mics {
+                for i in 0..frame {
+                    a[i] = out[m][f + i] - room[m][f + i];
+                    b[i] = room[m][f + i];
+                }
+                fft.process(&mut a, &mut sa).map_err(|e| e.to_string())?;
+                fft.process(&mut b, &mut sb).map_err(|e| e.to_string())?;
+                for k in bins.clone() {
+                    all += 1;
+                    over += usize::from(sa[k].norm_sqr() > sb[k].norm_sqr());
+                }
+            }
+        }
+        f += frame / 2;
+    }
+    let (windows, found) = talker_windows(s, &out, &tdoa.geometry, &tdoa.tdoa)?;
+    Ok(Residue {
+        alone_db: db(0),
+        double_talk_db: db(1),
+        echo_over_room: over as f64 / all.max(1) as f64,
+        windows,
+        found,
+    })
+}
+
+/// Windows of [`WINDOW_S`], [`WINDOW_STEP_S`] apart, inside a local utterance while the
+/// loudspeaker plays, and those whose estimate on `out` the loudspeaker gate of `tdoa` lets
+/// through within [`FOUND_DEG`] of the talker (robot frame at the starting heading).
+fn talker_windows(
+    s: &Scenario,
+    out: &[Vec<f32>],
+    geometry: &crate::audio::geometry::ArrayGeometry,
+    tdoa: &TdoaConfig,
+) -> Result<(usize, usize), String> {
+    let mut estimator = DoaEstimator::new(geometry, tdoa.doa.clone())?;
+    let fs = f64::from(tdoa.doa.sample_rate);
+    let (mut windows, mut found) = (0, 0);
+    for u in &s.utterances {
+        let talker_deg = s.people[u.who].azimuth_deg;
+        let mut start = u.start_s;
+        while start + WINDOW_S <= u.start_s + u.duration_s + 1e-9 {
+            if playing(s, start) && playing(s, start + WINDOW_S) {
+                windows += 1;
+                let span = ((start * fs) as usize, ((start + WINDOW_S) * fs) as usize);
+                estimator.accumulate_span(out, span.0, span.1);
+                let passed = estimator.estimate().filter(|r| match &tdoa.loudspeaker {
+                    Some(g) => {
+                        r.confidence >= g.min_confidence
+                            && wrap_delta(r.azimuth_deg, g.azimuth_deg).abs() > g.half_width_deg
+                    }
+                    None => true,
+                });
+                found += usize::from(
+                    passed
+                        .is_some_and(|r| wrap_delta(r.azimuth_deg, talker_deg).abs() <= FOUND_DEG),
+                );
+            }
+            start += WINDOW_STEP_S;
+        }
+    }
+    Ok((windows, found))
+}
+
+/// What the pipeline file sets against its loudspeaker: its microphones' echo cancellation,
+/// its DOA stage and gate, and both in the bench's header words.
+struct Settings {
+    mic: MicConfig,
+    tdoa: TdoaActorConfig,
+    against_it: String,
+}
+
+fn settings(pipeline: &Path) -> Result<Settings, String> {
     let spec = crate::actors::REGISTRY
         .load(pipeline)
         .map_err(|e| e.to_string())?;
@@ -128,29 +292,30 @@ fn settings(pipeline: &Path) -> Result<(f64, CancellerKind, String), String> {
             .find(|a| a.kind.name == kind)
             .ok_or_else(|| format!("{}: no {kind} actor", pipeline.display()))
     };
-    let mic = of_kind("mic_capture")?.config::<MicConfig>();
-    let (filter_s, canceller) = (mic.echo_filter_s, mic.echo_canceller);
-    let gate = match &of_kind("tdoa")?
-        .config::<TdoaActorConfig>()
-        .tdoa
-        .loudspeaker
-    {
+    let mic = of_kind("mic_capture")?.config::<MicConfig>().clone();
+    let tdoa = of_kind("tdoa")?.config::<TdoaActorConfig>().clone();
+    let gate = match &tdoa.tdoa.loudspeaker {
         Some(g) => format!(
             "DOAs within {}° of the loudspeaker, or under {} confidence, held back while it plays and {} s after",
             g.half_width_deg, g.min_confidence, g.tail_s
         ),
         None => "no DOA gate".to_string(),
     };
-    let cancel = if filter_s > 0.0 {
+    let cancel = if mic.echo_filter_s > 0.0 {
         format!(
             "echo cancellation ({}; nlms filters of {} ms)",
-            canceller.name(),
-            (filter_s * 1000.0).round()
+            mic.echo_canceller.name(),
+            (mic.echo_filter_s * 1000.0).round()
         )
     } else {
         "no echo cancellation".to_string()
     };
-    Ok((filter_s, canceller, format!("{cancel}, then {gate}")))
+    let against_it = format!("{cancel}, then {gate}");
+    Ok(Settings {
+        mic,
+        tdoa,
+        against_it,
+    })
 }
 
 /// `pipeline` with its microphones' `echo_canceller` set to `name`, written into `dir` (the
@@ -174,12 +339,13 @@ fn with_canceller(pipeline: &Path, name: &str, dir: &Path) -> Result<PathBuf, St
 }
 
 /// A canceller's CPU per second of 4-channel audio with our filters of `filter_s`, the
-/// loudspeaker playing throughout (median of `runs`).
-fn echo_cpu(kind: CancellerKind, filter_s: f64, runs: usize) -> Result<f64, String> {
+/// loudspeaker playing throughout or silent throughout (median of `runs`).
+fn echo_cpu(kind: CancellerKind, filter_s: f64, playing: bool, runs: usize) -> Result<f64, String> {
     let voice = crate::fixtures::voice_clips("espeak_v2")?.concat();
     let seconds = 60.0;
     let len = (seconds * 16_000.0) as usize;
-    let played: Vec<f32> = (0..len).map(|i| voice[i % voice.len()] * 0.3).collect();
+    let gain = if playing { 0.3 } else { 0.0 };
+    let played: Vec<f32> = (0..len).map(|i| voice[i % voice.len()] * gain).collect();
     let mut rng = Rng::new(4);
     let mics: Vec<Vec<f32>> = (0..4)
         .map(|_| (0..len).map(|_| 0.01 * rng.normal() as f32).collect())
@@ -201,7 +367,12 @@ fn echo_cpu(kind: CancellerKind, filter_s: f64, runs: usize) -> Result<f64, Stri
 
 pub fn run() -> Result<String, String> {
     let pipeline = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/meeting.toml");
-    let (filter_s, shipped, against_it) = settings(&pipeline)?;
+    let Settings {
+        mic,
+        tdoa,
+        against_it,
+    } = settings(&pipeline)?;
+    let (filter_s, shipped) = (mic.echo_filter_s, mic.echo_canceller);
     let variants_dir =
         std::env::temp_dir().join(format!("avatar-bench-loudspeaker-{}", std::process::id()));
     std::fs::create_dir_all(&variants_dir)
@@ -266,16 +437,65 @@ pub fn run() -> Result<String, String> {
         report,
         "(while the loudspeaker plays: DOAs that reached the rules, those within {TOWARD_DEG}° of it, DOAs held back as its own, turns; talker found: one-second slots of local speech with a DOA within {FOUND_DEG}° of the talker)"
     );
+    let _ = writeln!(
+        report,
+        "\nWhat each canceller leaves, on the signals (the same scenarios rendered with the robot still, with and without the loudspeaker, so the echo is known)"
+    );
+    let _ = writeln!(
+        report,
+        "{:<12} {:<10} {:<34} {:>11} {:>12} {:>13} {:>18}",
+        "canceller", "part", "scenario", "alone dB", "double dB", "echo > room", "talker windows"
+    );
+    for kind in CancellerKind::ALL {
+        for part in ["development", "held_out"] {
+            for path in scenarios(part)? {
+                let scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
+                let r = residue(&scenario, kind, &mic, &tdoa)?;
+                let (double, over, windows) = if r.windows == 0 {
+                    ("-".to_string(), "-".to_string(), "-".to_string())
+                } else {
+                    (
+                        format!("{:.1}", r.double_talk_db),
+                        format!("{:.1} %", 100.0 * r.echo_over_room),
+                        format!(
+                            "{}/{} ({:.0} %)",
+                            r.found,
+                            r.windows,
+                            100.0 * r.found as f64 / r.windows as f64
+                        ),
+                    )
+                };
+                let _ = writeln!(
+                    report,
+                    "{:<12} {:<10} {:<34} {:>11.1} {:>12} {:>13} {:>18}",
+                    kind.name(),
+                    part,
+                    scenario.name,
+                    r.alone_db,
+                    double,
+                    over,
+                    windows
+                );
+            }
+        }
+    }
+    let _ = writeln!(
+        report,
+        "(echo left over the echo heard, all mics, while the loudspeaker plays alone and under local speech; echo > room: time-frequency bins of the double talk, the DOA's frames and band, in which the echo left outweighs the room's own sound; talker windows: {WINDOW_S}-s windows {WINDOW_STEP_S} s apart of local speech whose DOA passes the gate within {FOUND_DEG}° of the talker)"
+    );
     let chain = super::audio::chain_cpu((300.0, 6000.0), 5)?;
     let _ = writeln!(
         report,
         "\nCPU, one core, per second of 4-channel 16 kHz audio, medians of 5 runs in this run: the audio chain (VAD + DOA 300-6000 Hz + clustering + rules) {chain:.5} s"
     );
     for kind in CancellerKind::ALL {
-        let echo = echo_cpu(kind, filter_s, 5)?;
+        let (echo, idle) = (
+            echo_cpu(kind, filter_s, true, 5)?,
+            echo_cpu(kind, filter_s, false, 5)?,
+        );
         let _ = writeln!(
             report,
-            "echo cancellation ({}), the loudspeaker playing throughout, {echo:.5} s; with the chain {:.5} s",
+            "echo cancellation ({}), the loudspeaker playing throughout, {echo:.5} s; with the chain {:.5} s; the loudspeaker silent, {idle:.5} s",
             kind.name(),
             chain + echo
         );
