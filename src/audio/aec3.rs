@@ -25,6 +25,17 @@ const CAPTURE_DELAY: usize = 160;
 const SUPPRESSED_FRAMING: usize = 128;
 const LINEAR_FRAMING: usize = 64;
 
+/// A played sample below this is silence.
+const SILENT: f32 = 1e-6;
+/// Silent 10 ms frames after which the linear output is the capture delayed: more than the
+/// reach of AEC3's filters (13 blocks of 64 samples by default) and the capture delay.
+const QUIET_FRAMES: usize = 12;
+/// Most skipped frames replayed when the loudspeaker starts again (1 s). AEC3's slowest
+/// statistics keep decaying through any silence, so after a longer one it starts from states
+/// a second of silence left, not the whole silence: the echo it leaves once the loudspeaker
+/// plays again differs by a fraction of a dB (the test below).
+const REPLAY_FRAMES: usize = 100;
+
 /// Which of AEC3's outputs the mics get.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Aec3Output {
@@ -59,6 +70,14 @@ pub struct Aec3Canceller {
     render: AudioBuffer,
     capture: AudioBuffer,
     linear: Option<AudioBuffer>,
+    /// Consecutive silent frames of what was played, and per mic the last `REPLAY_FRAMES + 1`
+    /// frames of capture with AEC3's delay's worth of samples before them (what AEC3 is fed,
+    /// what the bypass of the linear output hands out and what a replay feeds).
+    quiet_frames: usize,
+    recent: Vec<VecDeque<f32>>,
+    /// Whether the linear output skips silence ([`QUIET_FRAMES`]); off only in tests, to
+    /// compare against.
+    skips_silence: bool,
 }
 
 impl Aec3Canceller {
@@ -96,7 +115,15 @@ impl Aec3Canceller {
             render: mono(),
             capture: mono(),
             linear: (output == Aec3Output::Linear).then(mono),
+            quiet_frames: 0,
+            recent: vec![VecDeque::new(); mics],
+            skips_silence: output == Aec3Output::Linear,
         })
+    }
+
+    /// Samples AEC3 itself delays the capture by (the output lags by a frame more).
+    fn internal_delay(&self) -> usize {
+        self.latency() - self.frame
     }
 
     /// How many samples the output lags the input by.
@@ -128,46 +155,29 @@ impl Aec3Canceller {
         let frames = self.pending_reference.len() / self.frame;
         for k in 0..frames {
             let span = k * self.frame..(k + 1) * self.frame;
-            for (dst, &x) in self
-                .render
-                .channel_mut(0)
-                .iter_mut()
-                .zip(&self.pending_reference[span.clone()])
-            {
-                *dst = x * SCALE;
+            let silent = self.pending_reference[span.clone()]
+                .iter()
+                .all(|x| x.abs() < SILENT);
+            let skipped = if self.skips_silence {
+                self.quiet_frames.saturating_sub(QUIET_FRAMES)
+            } else {
+                0
+            };
+            self.quiet_frames = if silent { self.quiet_frames + 1 } else { 0 };
+            let bypass = self.skips_silence && self.quiet_frames > QUIET_FRAMES;
+            self.remember(span.clone());
+            if bypass {
+                self.pass_delayed();
+                continue;
             }
-            for ((aec, pending), ready) in self
-                .per_mic
-                .iter_mut()
-                .zip(&self.pending)
-                .zip(&mut self.ready)
-            {
-                let aec = &mut aec.0;
-                for (dst, &x) in self
-                    .capture
-                    .channel_mut(0)
-                    .iter_mut()
-                    .zip(&pending[span.clone()])
-                {
-                    *dst = x * SCALE;
+            if skipped > 0 {
+                // Silence was skipped: AEC3 hears the last of it first, its output dropped
+                // (the bypass handed the same samples out).
+                for replay in (1..=skipped.min(REPLAY_FRAMES)).rev() {
+                    self.run_frame(None, replay, false);
                 }
-                aec.analyze_render(&mut self.render);
-                aec.analyze_capture(&mut self.capture);
-                // The delay is known (see `new`); AEC3's own estimator would cost it as much
-                // again and first has to find it.
-                aec.set_audio_buffer_delay(0);
-                let out = match self.linear.as_mut() {
-                    Some(linear) => {
-                        aec.process_capture_with_linear_output(&mut self.capture, linear, false);
-                        &*linear
-                    }
-                    None => {
-                        aec.process_capture(&mut self.capture, false);
-                        &self.capture
-                    }
-                };
-                ready.extend(out.channel(0).iter().map(|y| y / SCALE));
             }
+            self.run_frame(Some(span), 0, true);
         }
         let used = frames * self.frame;
         self.pending_reference.drain(..used);
@@ -180,6 +190,85 @@ impl Aec3Canceller {
             }
         }
         Ok(())
+    }
+
+    /// Keeps frame `span` of the capture in `recent`, beside as much before it as a replay
+    /// and the delay line need.
+    fn remember(&mut self, span: std::ops::Range<usize>) {
+        let keep = (REPLAY_FRAMES + 1) * self.frame + self.internal_delay();
+        for (recent, pending) in self.recent.iter_mut().zip(&self.pending) {
+            recent.extend(&pending[span.clone()]);
+            let excess = recent.len().saturating_sub(keep);
+            recent.drain(..excess);
+        }
+    }
+
+    /// The capture of the newest frame in `recent`, as late as AEC3 would hand it out.
+    fn pass_delayed(&mut self) {
+        let (frame, delay) = (self.frame, self.internal_delay());
+        for (recent, ready) in self.recent.iter().zip(&mut self.ready) {
+            // The newest frame ends at the back; its output is `delay` samples older.
+            let end = recent.len().saturating_sub(delay);
+            let start = end.saturating_sub(frame);
+            ready.extend(std::iter::repeat_n(0.0, frame - (end - start)));
+            ready.extend(recent.range(start..end));
+        }
+    }
+
+    /// One 10 ms frame through every mic's AEC3: the frame `ago` frames before the newest of
+    /// `recent` with silence played (a replay), or `played`'s span of the pending reference;
+    /// the output is kept only if `keep`.
+    fn run_frame(&mut self, played: Option<std::ops::Range<usize>>, ago: usize, keep: bool) {
+        match &played {
+            Some(span) => {
+                for (dst, &x) in self
+                    .render
+                    .channel_mut(0)
+                    .iter_mut()
+                    .zip(&self.pending_reference[span.clone()])
+                {
+                    *dst = x * SCALE;
+                }
+            }
+            None => self.render.channel_mut(0).fill(0.0),
+        }
+        let frame = self.frame;
+        for ((aec, recent), ready) in self
+            .per_mic
+            .iter_mut()
+            .zip(&self.recent)
+            .zip(&mut self.ready)
+        {
+            let aec = &mut aec.0;
+            let end = recent.len().saturating_sub(ago * frame);
+            let start = end.saturating_sub(frame);
+            let capture = self.capture.channel_mut(0);
+            capture.fill(0.0);
+            for (dst, &x) in capture[frame - (end - start)..]
+                .iter_mut()
+                .zip(recent.range(start..end))
+            {
+                *dst = x * SCALE;
+            }
+            aec.analyze_render(&mut self.render);
+            aec.analyze_capture(&mut self.capture);
+            // The delay is known (see `new`); AEC3's own estimator would cost it as much
+            // again and first has to find it.
+            aec.set_audio_buffer_delay(0);
+            let out = match self.linear.as_mut() {
+                Some(linear) => {
+                    aec.process_capture_with_linear_output(&mut self.capture, linear, false);
+                    &*linear
+                }
+                None => {
+                    aec.process_capture(&mut self.capture, false);
+                    &self.capture
+                }
+            };
+            if keep {
+                ready.extend(out.channel(0).iter().map(|y| y / SCALE));
+            }
+        }
     }
 }
 
@@ -222,6 +311,79 @@ mod tests {
             assert_eq!(peak, Some(at + aec.latency()), "{case}");
             assert!((out[[1, at + aec.latency()]] - 0.5).abs() < 1e-3, "{case}");
             assert!(out.row(0).iter().all(|x| x.abs() < 1e-6), "{case}");
+        }
+    }
+
+    #[test]
+    fn skipping_silence_gives_what_running_through_it_gives() {
+        let (fs, block) = (16_000, 320);
+        // Played 0-2 s and 6-9 s, silent between and after; each mic hears its echo (a delay
+        // and a decaying tail) over a noise of its own.
+        let len = 12 * fs;
+        let noise = crate::audio::testing::white_noise(len * 3, 3);
+        let played: Vec<f32> = (0..len)
+            .map(|i| {
+                let t = i / fs;
+                if t < 2 || (6..9).contains(&t) {
+                    0.3 * noise[i]
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mics = Array2::from_shape_fn((2, len), |(m, i)| {
+            let echo = |d: usize, g: f32| if i >= d { g * played[i - d] } else { 0.0 };
+            echo(5 + m, 0.5) + echo(300 + 7 * m, 0.1) + 0.01 * noise[len * (m + 1) + i]
+        });
+        let run = |skips: bool| {
+            let mut aec = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear).unwrap();
+            aec.skips_silence = skips;
+            let mut out = Array2::zeros((2, 0));
+            for b in 0..len / block {
+                let span = b * block..(b + 1) * block;
+                let mut part = mics.slice(ndarray::s![.., span.clone()]).to_owned();
+                aec.process(&mut part, &played[span]).unwrap();
+                out = ndarray::concatenate![ndarray::Axis(1), out, part];
+            }
+            out
+        };
+        let (skipped, through) = (run(true), run(false));
+        // Through the silence, sample for sample.
+        let (a, b) = (3 * fs, 5 * fs);
+        assert_eq!(
+            skipped.slice(ndarray::s![.., a..b]),
+            through.slice(ndarray::s![.., a..b])
+        );
+        let latency = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear)
+            .unwrap()
+            .latency();
+        // Where it starts again, AEC3 hears silence before it, not what played before that
+        // silence (the replay).
+        let resumed = 6 * fs + latency..6 * fs + latency + fs / 10;
+        let differs = skipped.slice(ndarray::s![.., resumed.clone()]).to_owned()
+            - through.slice(ndarray::s![.., resumed.clone()]);
+        let heard = mics.slice(ndarray::s![.., 6 * fs..6 * fs + fs / 10]);
+        let apart_db = 10.0 * (differs.pow2().sum() / heard.pow2().sum()).log10();
+        assert!(
+            apart_db < -40.0,
+            "{apart_db:.1} dB apart where it starts again"
+        );
+        // Once it plays again, as much echo taken out.
+        let echo_left_db = |out: &Array2<f32>, m: usize| {
+            let (mut left, mut echo) = (0.0f64, 0.0f64);
+            for i in 6 * fs + fs / 2..9 * fs {
+                let near = 0.01 * noise[len * (m + 1) + i];
+                left += f64::from(out[[m, i + latency]] - near).powi(2);
+                echo += f64::from(mics[[m, i]] - near).powi(2);
+            }
+            10.0 * (left / echo).log10()
+        };
+        for m in 0..2 {
+            let (a, b) = (echo_left_db(&skipped, m), echo_left_db(&through, m));
+            assert!(
+                a < -20.0 && (a - b).abs() < 1.0,
+                "mic {m}: echo left {a:.1} dB skipping the silence, {b:.1} dB running through it"
+            );
         }
     }
 
