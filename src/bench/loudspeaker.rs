@@ -365,6 +365,14 @@ fn echo_cpu(kind: CancellerKind, filter_s: f64, playing: bool, runs: usize) -> R
     Ok(per_run[per_run.len() / 2])
 }
 
+/// `found` of `of` and its percentage, or "-" when there was nothing to find.
+fn share(found: usize, of: usize) -> String {
+    if of == 0 {
+        return "-".to_string();
+    }
+    format!("{found}/{of} ({:.0} %)", 100.0 * found as f64 / of as f64)
+}
+
 pub fn run() -> Result<String, String> {
     let pipeline = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/meeting.toml");
     let Settings {
@@ -407,16 +415,7 @@ pub fn run() -> Result<String, String> {
                 let scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
                 let run = run_scenario(scenario.clone(), &cfg, &mut |_| {})?;
                 let o = judge(&scenario, &run.events);
-                let found = if o.talker_slots == 0 {
-                    "-".to_string()
-                } else {
-                    format!(
-                        "{}/{} ({:.0} %)",
-                        o.talker_found,
-                        o.talker_slots,
-                        100.0 * o.talker_found as f64 / o.talker_slots as f64
-                    )
-                };
+                let found = share(o.talker_found, o.talker_slots);
                 let _ = writeln!(
                     report,
                     "{:<12} {:<10} {:<34} {:>11} {:>14} {:>10} {:>6} {:>18}",
@@ -451,20 +450,15 @@ pub fn run() -> Result<String, String> {
             for path in scenarios(part)? {
                 let scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
                 let r = residue(&scenario, kind, &mic, &tdoa)?;
-                let (double, over, windows) = if r.windows == 0 {
-                    ("-".to_string(), "-".to_string(), "-".to_string())
+                let (double, over) = if r.windows == 0 {
+                    ("-".to_string(), "-".to_string())
                 } else {
                     (
                         format!("{:.1}", r.double_talk_db),
                         format!("{:.1} %", 100.0 * r.echo_over_room),
-                        format!(
-                            "{}/{} ({:.0} %)",
-                            r.found,
-                            r.windows,
-                            100.0 * r.found as f64 / r.windows as f64
-                        ),
                     )
                 };
+                let windows = share(r.found, r.windows);
                 let _ = writeln!(
                     report,
                     "{:<12} {:<10} {:<34} {:>11.1} {:>12} {:>13} {:>18}",
