@@ -2,20 +2,24 @@
 //!
 //! Each run is a meeting on its own simulated time, so runs side by side do not disturb each
 //! other's results (only how long they take); a fixed number of worker threads take the next
-//! (pipeline, scenario) pair until none is left. Results come back in input order.
+//! (scenario, pipeline) pair until none is left. Results come back in input order. A
+//! scenario's scene (its rendered room and view, a quarter of a run's CPU) is built by the
+//! first of its runs and shared by the others through every pipeline ([`SceneSlot`]), then
+//! dropped.
 //!
 //! Each worker keeps its runs on one core of its own ([`pin_to_core`]): on simulated time a
 //! run's threads take turns, one at a time, so they never need two cores, and a turn handed to
 //! a thread asleep on another core waits for that core to wake. On the 2-core virtual machine
 //! this was measured on, that wait was two thirds of a run's wall time.
 
-use super::run::{RunConfig, ScenarioRun, run_scenario};
+use super::run::{RunConfig, ScenarioRun, run_in_scene, scene_of};
 use crate::pipeline::FaultSpec;
 use crate::runtime::simtime::Pace;
 use crate::sim::scenario::Scenario;
+use crate::sim::world::Scene;
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 pub struct BatchConfig {
     pub pipelines: Vec<PathBuf>,
@@ -34,6 +38,30 @@ pub struct BatchRun {
     pub result: Result<ScenarioRun, String>,
 }
 
+/// One scenario's scene while some of its runs are still to come: built by the first of them
+/// to ask (the others wait for it), dropped when the last is done.
+struct SceneSlot {
+    scene: Option<Result<Arc<Scene>, String>>,
+    runs_left: usize,
+}
+
+impl SceneSlot {
+    fn take_part(slot: &Mutex<SceneSlot>, scenario: &Scenario) -> Result<Arc<Scene>, String> {
+        let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
+        slot.scene
+            .get_or_insert_with(|| scene_of(scenario).map(Arc::new))
+            .clone()
+    }
+
+    fn done(slot: &Mutex<SceneSlot>) {
+        let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
+        slot.runs_left = slot.runs_left.saturating_sub(1);
+        if slot.runs_left == 0 {
+            slot.scene = None;
+        }
+    }
+}
+
 /// Runs every scenario through every pipeline; `progress` is told the simulated seconds each
 /// run advances by, and when a run ends (with its pipeline, its scenario's name and its UEI).
 pub fn run_all(
@@ -41,14 +69,23 @@ pub fn run_all(
     cfg: &BatchConfig,
     progress: &(dyn Fn(Progress<'_>) + Sync),
 ) -> Vec<BatchRun> {
-    let work: Vec<(usize, usize)> = (0..cfg.pipelines.len())
-        .flat_map(|p| (0..scenarios.len()).map(move |s| (p, s)))
+    let pipelines = cfg.pipelines.len();
+    let work: Vec<(usize, usize)> = (0..scenarios.len())
+        .flat_map(|s| (0..pipelines).map(move |p| (p, s)))
+        .collect();
+    let scenes: Vec<Mutex<SceneSlot>> = (0..scenarios.len())
+        .map(|_| {
+            Mutex::new(SceneSlot {
+                scene: None,
+                runs_left: pipelines,
+            })
+        })
         .collect();
     let next = AtomicUsize::new(0);
     let done: Mutex<Vec<BatchRun>> = Mutex::new(Vec::with_capacity(work.len()));
     std::thread::scope(|scope| {
         for worker in 0..cfg.jobs.max(1).min(work.len().max(1)) {
-            let (next, done, work) = (&next, &done, &work);
+            let (next, done, work, scenes) = (&next, &done, &work, &scenes);
             scope.spawn(move || {
                 pin_to_core(worker);
                 loop {
@@ -62,12 +99,16 @@ pub fn run_all(
                         faults: cfg.faults.clone(),
                     };
                     let mut reached = 0.0_f64;
-                    let mut result = run_scenario(scenarios[s].clone(), &run_cfg, &mut |e| {
-                        if e.t > reached {
-                            progress(Progress::Advanced(e.t - reached));
-                            reached = e.t;
-                        }
-                    });
+                    let mut result =
+                        SceneSlot::take_part(&scenes[s], &scenarios[s]).and_then(|scene| {
+                            run_in_scene(&scene, scenarios[s].clone(), &run_cfg, &mut |e| {
+                                if e.t > reached {
+                                    progress(Progress::Advanced(e.t - reached));
+                                    reached = e.t;
+                                }
+                            })
+                        });
+                    SceneSlot::done(&scenes[s]);
                     progress(Progress::Advanced(
                         (scenarios[s].duration_s - reached).max(0.0),
                     ));

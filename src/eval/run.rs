@@ -8,7 +8,7 @@ use crate::runtime::simtime::Pace;
 use crate::runtime::stats::ActorReport;
 use crate::runtime::{Outcome, Runtime};
 use crate::sim::scenario::Scenario;
-use crate::sim::world::World;
+use crate::sim::world::{Scene, World};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
@@ -35,8 +35,27 @@ pub struct ScenarioRun {
     pub outcome: Outcome,
 }
 
+/// The scene a scenario's runs are made in: the robot's array is the ReSpeaker's.
+pub fn scene_of(scenario: &Scenario) -> Result<Scene, String> {
+    let geometry =
+        crate::audio::geometry::ArrayGeometry::preset("respeaker4").expect("preset exists");
+    Scene::build(scenario, &geometry)
+}
+
 /// Runs `scenario` through the pipeline; `on_event` sees every event as it happens.
 pub fn run_scenario(
+    scenario: Scenario,
+    cfg: &RunConfig,
+    on_event: &mut dyn FnMut(&Event),
+) -> Result<ScenarioRun, String> {
+    let scene = scene_of(&scenario)?;
+    run_in_scene(&scene, scenario, cfg, on_event)
+}
+
+/// As [`run_scenario`], in the scenario's `scene` built before ([`scene_of`]): runs of one
+/// scenario through several pipelines build it once.
+pub fn run_in_scene(
+    scene: &Scene,
     scenario: Scenario,
     cfg: &RunConfig,
     on_event: &mut dyn FnMut(&Event),
@@ -44,9 +63,7 @@ pub fn run_scenario(
     let mut spec = REGISTRY.load(&cfg.pipeline).map_err(|e| e.to_string())?;
     // Nobody attends an evaluation remotely, and many run side by side: no station.
     spec.without_kind(crate::actors::remote_station::KIND.spec.name);
-    let geometry =
-        crate::audio::geometry::ArrayGeometry::preset("respeaker4").expect("preset exists");
-    let world = Arc::new(World::build(scenario.clone(), &geometry, cfg.pace)?);
+    let world = Arc::new(World::in_scene(scenario.clone(), scene, cfg.pace)?);
     let env = world.env();
     let rx = env.events.subscribe(1 << 20);
     let mut rt = Runtime::start(REGISTRY, spec, env.clone(), cfg.faults.clone())

@@ -19,7 +19,7 @@
 use super::room::{Rng, Room, convolve};
 use super::scenario::Scenario;
 use crate::audio::geometry::{ArrayGeometry, SPEED_OF_SOUND};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 pub const SAMPLE_RATE: u32 = 16_000;
 /// Reflections rendered live as the array turns; later ones are precomputed.
@@ -103,12 +103,12 @@ struct LivePlayback {
 
 struct Loudspeaker {
     /// The scenario's remote utterances, on the scene's timeline (room level).
-    scripted: Vec<f32>,
+    scripted: Arc<[f32]>,
     live: Mutex<LivePlayback>,
     /// Per mic: the direct path's delay (samples) and gain.
     direct: Vec<(f64, f32)>,
     /// Reflections up to [`LIVE_ORDER`].
-    images: Vec<Image>,
+    images: Arc<[Image]>,
 }
 
 impl Loudspeaker {
@@ -127,13 +127,15 @@ impl Loudspeaker {
     }
 }
 
+/// The scene's built parts are shared ([`AudioScene::for_another_run`]); what the loudspeaker
+/// actor plays live is each run's own.
 pub struct AudioScene {
     geometry: ArrayGeometry,
-    tracks: Vec<Track>,
+    tracks: Arc<[Track]>,
     speaker: Loudspeaker,
     /// Per mic: the precomputed late reverberation of every source, plus diffuse and sensor noise.
-    background: Vec<Vec<f32>>,
-    table: Vec<[f32; TAPS]>,
+    background: Arc<[Vec<f32>]>,
+    table: Arc<[[f32; TAPS]]>,
     motor_rms: f32,
     seed: u64,
 }
@@ -273,7 +275,7 @@ impl AudioScene {
         let speaker_pos = robot_point(center, s.speaker_offset_m, s.start_heading_deg);
         late_tail(&scripted, speaker_pos);
         let speaker = Loudspeaker {
-            scripted,
+            scripted: scripted.into(),
             live: Mutex::default(),
             direct: geometry
                 .mics
@@ -286,7 +288,7 @@ impl AudioScene {
                     )
                 })
                 .collect(),
-            images: images_of(speaker_pos, false),
+            images: images_of(speaker_pos, false).into(),
         };
         // Room noise relative to a voice heard directly from the people's mean distance.
         let mean_d =
@@ -300,7 +302,7 @@ impl AudioScene {
                 *x += (noise_rms as f32) * d + SENSOR_NOISE_RMS * rng.normal() as f32;
             }
         }
-        let table = (0..PHASES)
+        let table: Arc<[[f32; TAPS]]> = (0..PHASES)
             .map(|p| {
                 let frac = p as f64 / PHASES as f64;
                 let mut taps = [0.0f32; TAPS];
@@ -319,13 +321,32 @@ impl AudioScene {
             .collect();
         Ok(AudioScene {
             geometry: geometry.clone(),
-            tracks,
+            tracks: tracks.into(),
             speaker,
-            background,
+            background: background.into(),
             table,
             motor_rms: (voice_at_array * 10f64.powf(MOTOR_NOISE_DB / 20.0)) as f32,
             seed: s.seed,
         })
+    }
+
+    /// The same room for another run of its scenario: what was built is shared, and nothing
+    /// has been played live yet.
+    pub fn for_another_run(&self) -> AudioScene {
+        AudioScene {
+            geometry: self.geometry.clone(),
+            tracks: self.tracks.clone(),
+            speaker: Loudspeaker {
+                scripted: self.speaker.scripted.clone(),
+                live: Mutex::default(),
+                direct: self.speaker.direct.clone(),
+                images: self.speaker.images.clone(),
+            },
+            background: self.background.clone(),
+            table: self.table.clone(),
+            motor_rms: self.motor_rms,
+            seed: self.seed,
+        }
     }
 
     /// How person `track`'s mouth is shaped around simulated time `t`, from their dry voice over
@@ -379,7 +400,7 @@ impl AudioScene {
             offsets(heading0),
             offsets(heading0 + crate::angles::wrap_delta(heading1, heading0)),
         );
-        for track in &self.tracks {
+        for track in self.tracks.iter() {
             let max_delay = longest_delay(&track.images);
             if n0 + n < track.span.0 || n0 > track.span.1 + max_delay {
                 continue;

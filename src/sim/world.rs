@@ -27,7 +27,23 @@ pub struct World {
     pub time: Arc<SimTime>,
     pub kobuki: Arc<SimKobuki>,
     pub audio: AudioScene,
-    pub video: VideoScene,
+    pub video: Arc<VideoScene>,
+}
+
+/// A scenario's sound and view, built once (most of the cost of starting a world): every run
+/// of the scenario can start from it, each with its own clock, base and loudspeaker playback.
+pub struct Scene {
+    audio: AudioScene,
+    video: Arc<VideoScene>,
+}
+
+impl Scene {
+    pub fn build(scenario: &Scenario, geometry: &ArrayGeometry) -> Result<Scene, String> {
+        Ok(Scene {
+            audio: AudioScene::build(scenario, geometry)?,
+            video: Arc::new(VideoScene::build(scenario)?),
+        })
+    }
 }
 
 impl World {
@@ -38,8 +54,12 @@ impl World {
         geometry: &ArrayGeometry,
         pace: Pace,
     ) -> Result<World, String> {
-        let audio = AudioScene::build(&scenario, geometry)?;
-        let video = VideoScene::build(&scenario)?;
+        let scene = Scene::build(&scenario, geometry)?;
+        World::in_scene(scenario, &scene, pace)
+    }
+
+    /// A world of `scenario` from its built `scene` (see [`Scene`]).
+    pub fn in_scene(scenario: Scenario, scene: &Scene, pace: Pace) -> Result<World, String> {
         let time = SimTime::new(pace);
         let kobuki = Arc::new(SimKobuki::on_sim_time(
             SimKobukiConfig {
@@ -52,8 +72,8 @@ impl World {
             scenario,
             time,
             kobuki,
-            audio,
-            video,
+            audio: scene.audio.for_another_run(),
+            video: scene.video.clone(),
         })
     }
 

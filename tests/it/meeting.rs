@@ -4,6 +4,7 @@
 //! Ground truth is the scenario file (who speaks where and when), not the pipeline.
 //! Runs are on simulated time, as fast as the CPU allows, side by side.
 
+use avatar::eval::batch::{BatchConfig, run_all};
 use avatar::eval::metrics::Metrics;
 use avatar::eval::run::{RunConfig, ScenarioRun, run_scenario};
 use avatar::pipeline::spec::parse_fault_arg;
@@ -150,6 +151,50 @@ fn without_wall(events: &[avatar::messages::events::Event]) -> Vec<serde_json::V
         .collect()
 }
 
+/// The position and both sides of the first difference between two event logs, if any.
+fn first_difference(a: &[serde_json::Value], b: &[serde_json::Value]) -> Option<String> {
+    let at = a.iter().zip(b).position(|(x, y)| x != y);
+    (at.is_some() || a.len() != b.len()).then(|| {
+        format!(
+            "{} and {} events; first difference at {at:?}: {:?} vs {:?}",
+            a.len(),
+            b.len(),
+            at.map(|i| &a[i]),
+            at.map(|i| &b[i]),
+        )
+    })
+}
+
+#[test]
+fn runs_sharing_their_scenarios_build_give_the_events_of_a_run_that_built_its_own() {
+    let alone = without_wall(&run("two_speakers_exchange.toml", &[]).events);
+    let _beside = crate::support::simulated_beside_others();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scenario = Scenario::load(&root.join("fixtures/scenarios/two_speakers_exchange.toml"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let pipeline = root.join("pipelines/meeting.toml");
+    // The same pipeline twice: both runs are made in the one scene, side by side on two jobs.
+    let cfg = BatchConfig {
+        pipelines: vec![pipeline.clone(), pipeline],
+        pace: Pace::Max,
+        faults: Vec::new(),
+        jobs: 2,
+        keep_events: true,
+    };
+    let runs = run_all(&[scenario], &cfg, &|_| {});
+    assert_eq!(runs.len(), 2);
+    for r in runs {
+        let shared = without_wall(&r.result.unwrap_or_else(|e| panic!("{e}")).events);
+        assert!(
+            shared.iter().any(|e| e["event"] == "turn_command"),
+            "the meeting made the robot turn"
+        );
+        if let Some(d) = first_difference(&alone, &shared) {
+            panic!("pipeline {}: {d}", r.pipeline);
+        }
+    }
+}
+
 #[test]
 fn the_same_meeting_gives_the_same_events_on_an_idle_and_a_loaded_machine() {
     let idle = run("two_speakers_exchange.toml", &["kill:lips@4s"]);
@@ -166,15 +211,9 @@ fn the_same_meeting_gives_the_same_events_on_an_idle_and_a_loaded_machine() {
         a.iter().any(|e| e["event"] == "restarted"),
         "the fault and its restart are part of what must repeat"
     );
-    let first_difference = a.iter().zip(&b).position(|(x, y)| x != y);
-    assert!(
-        first_difference.is_none() && a.len() == b.len(),
-        "{} and {} events; first difference at {first_difference:?}: {:?} vs {:?}",
-        a.len(),
-        b.len(),
-        first_difference.map(|i| &a[i]),
-        first_difference.map(|i| &b[i]),
-    );
+    if let Some(d) = first_difference(&a, &b) {
+        panic!("{d}");
+    }
 }
 
 #[test]
