@@ -8,6 +8,7 @@
 //! gain per band for all mics, so the phases between mics survive it, less the comfort noise it
 //! adds per channel); its linear output is the adaptive filters' alone, as ours is.
 
+use super::echo::SILENT;
 use aec3::api::config::EchoCanceller3Config;
 use aec3::api::control::EchoControl;
 use aec3::audio_processing::aec3::echo_canceller3::EchoCanceller3;
@@ -25,8 +26,6 @@ const CAPTURE_DELAY: usize = 160;
 const SUPPRESSED_FRAMING: usize = 128;
 const LINEAR_FRAMING: usize = 64;
 
-/// A played sample below this is silence.
-const SILENT: f32 = 1e-6;
 /// Silent 10 ms frames after which the linear output is the capture delayed: more than the
 /// reach of AEC3's filters (13 blocks of 64 samples by default) and the capture delay.
 const QUIET_FRAMES: usize = 12;
@@ -203,21 +202,21 @@ impl Aec3Canceller {
         }
     }
 
-    /// The capture of the newest frame in `recent`, as late as AEC3 would hand it out.
+    /// The capture of the newest frame in `recent`, as late as AEC3 would hand it out (the
+    /// bypass starts after `QUIET_FRAMES` frames, so `recent` holds more than the delay).
     fn pass_delayed(&mut self) {
         let (frame, delay) = (self.frame, self.internal_delay());
         for (recent, ready) in self.recent.iter().zip(&mut self.ready) {
             // The newest frame ends at the back; its output is `delay` samples older.
-            let end = recent.len().saturating_sub(delay);
-            let start = end.saturating_sub(frame);
-            ready.extend(std::iter::repeat_n(0.0, frame - (end - start)));
-            ready.extend(recent.range(start..end));
+            let end = recent.len() - delay;
+            ready.extend(recent.range(end - frame..end));
         }
     }
 
     /// One 10 ms frame through every mic's AEC3: the frame `ago` frames before the newest of
-    /// `recent` with silence played (a replay), or `played`'s span of the pending reference;
-    /// the output is kept only if `keep`.
+    /// `recent` (it holds every frame skipped since, up to `REPLAY_FRAMES`) with silence played
+    /// (a replay), or `played`'s span of the pending reference; the output is kept only if
+    /// `keep`.
     fn run_frame(&mut self, played: Option<std::ops::Range<usize>>, ago: usize, keep: bool) {
         match &played {
             Some(span) => {
@@ -240,13 +239,12 @@ impl Aec3Canceller {
             .zip(&mut self.ready)
         {
             let aec = &mut aec.0;
-            let end = recent.len().saturating_sub(ago * frame);
-            let start = end.saturating_sub(frame);
-            let capture = self.capture.channel_mut(0);
-            capture.fill(0.0);
-            for (dst, &x) in capture[frame - (end - start)..]
+            let end = recent.len() - ago * frame;
+            for (dst, &x) in self
+                .capture
+                .channel_mut(0)
                 .iter_mut()
-                .zip(recent.range(start..end))
+                .zip(recent.range(end - frame..end))
             {
                 *dst = x * SCALE;
             }

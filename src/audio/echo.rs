@@ -21,8 +21,8 @@ use std::sync::Arc;
 
 /// NLMS step: the share of each block's error the filter corrects.
 const STEP: f32 = 0.3;
-/// A reference sample below this is silence.
-const SILENT: f32 = 1e-6;
+/// A reference sample below this is silence (for either canceller).
+pub(super) const SILENT: f32 = 1e-6;
 /// Regularisation of the step's normalisation, per sample of the transform: a reference at
 /// -60 dBFS.
 const FLOOR_POWER: f32 = 1e-6;
@@ -94,6 +94,30 @@ impl Canceller {
             Canceller::Nlms(c) => c.process(mics, reference),
             Canceller::Aec3(c) => c.process(mics, reference),
         }
+    }
+
+    /// A whole recording (one signal per mic, and what was played over it) in blocks of
+    /// `block` samples, as a capture would deliver them; what comes out realigned with what
+    /// went in (the last [`Canceller::latency`] samples, still inside, are left off).
+    pub fn process_recording(
+        &mut self,
+        mics: &[Vec<f32>],
+        played: &[f32],
+        block: usize,
+    ) -> Result<Vec<Vec<f32>>, String> {
+        let mut out = vec![Vec::with_capacity(played.len()); mics.len()];
+        for (b, reference) in played.chunks_exact(block.max(1)).enumerate() {
+            let mut samples =
+                Array2::from_shape_fn((mics.len(), block), |(m, i)| mics[m][b * block + i]);
+            self.process(&mut samples, reference)?;
+            for (o, row) in out.iter_mut().zip(samples.rows()) {
+                o.extend(row.iter());
+            }
+        }
+        let latency = self.latency();
+        out.iter_mut()
+            .for_each(|o| drop(o.drain(..latency.min(o.len()))));
+        Ok(out)
     }
 }
 
@@ -323,18 +347,9 @@ mod tests {
     /// What `kind` leaves of `mics`, realigned with them: each output sample at the index of
     /// the input sample it came from (the tail the canceller still holds is left off).
     fn cancel(kind: CancellerKind, played: &[f32], mics: &[Vec<f32>]) -> Vec<Vec<f32>> {
-        let mut aec = Canceller::new(kind, 0.06, 16_000, mics.len()).unwrap();
-        let mut out = vec![Vec::new(); mics.len()];
-        for (b, reference) in played.chunks(320).enumerate() {
-            let mut block =
-                Array2::from_shape_fn((mics.len(), reference.len()), |(m, i)| mics[m][b * 320 + i]);
-            aec.process(&mut block, reference).unwrap();
-            for (o, row) in out.iter_mut().zip(block.rows()) {
-                o.extend(row.iter());
-            }
-        }
-        out.iter_mut().for_each(|o| drop(o.drain(..aec.latency())));
-        out
+        Canceller::new(kind, 0.06, 16_000, mics.len())
+            .and_then(|mut aec| aec.process_recording(mics, played, 320))
+            .unwrap()
     }
 
     const KINDS: [CancellerKind; 2] = [CancellerKind::Nlms, CancellerKind::Aec3Linear];

@@ -15,6 +15,7 @@ use crate::actors::tdoa::TdoaActorConfig;
 use crate::angles::wrap_delta;
 use crate::audio::doa::DoaEstimator;
 use crate::audio::echo::{Canceller, CancellerKind};
+use crate::audio::geometry::ArrayGeometry;
 use crate::audio::tdoa::TdoaConfig;
 use crate::eval::run::{RunConfig, run_scenario};
 use crate::messages::events::{Event, EventKind};
@@ -142,41 +143,51 @@ struct Residue {
     found: usize,
 }
 
-/// Renders `s` with the robot still (with and without the remote attendee, so the echo is
-/// known), runs `kind` over it in the pipeline's blocks and measures what it left.
+/// A scenario heard with the robot still, with and without the remote attendee, so that the
+/// echo in every mic is known.
+struct StillRecording {
+    scenario: Scenario,
+    heard: Vec<Vec<f32>>,
+    room: Vec<Vec<f32>>,
+    played: Vec<f32>,
+}
+
+impl StillRecording {
+    fn render(scenario: Scenario, geometry: &ArrayGeometry) -> Result<Self, String> {
+        let full = AudioScene::build(&scenario, geometry)?;
+        let room_only = AudioScene::build(
+            &Scenario {
+                remote_utterances: Vec::new(),
+                ..scenario.clone()
+            },
+            geometry,
+        )?;
+        let (n, h) = (full.len(), scenario.start_heading_deg);
+        Ok(StillRecording {
+            heard: full.render(0, n, h, h, 0.0),
+            room: room_only.render(0, n, h, h, 0.0),
+            played: full.played(0, n),
+            scenario,
+        })
+    }
+}
+
+/// Runs `kind` over `rec` in the pipeline's blocks and measures what it left.
 fn residue(
-    s: &Scenario,
+    rec: &StillRecording,
     kind: CancellerKind,
     mic: &MicConfig,
     tdoa: &TdoaActorConfig,
 ) -> Result<Residue, String> {
-    let geometry = &tdoa.geometry;
-    let full = AudioScene::build(s, geometry)?;
-    let room_only = AudioScene::build(
-        &Scenario {
-            remote_utterances: Vec::new(),
-            ..s.clone()
-        },
-        geometry,
-    )?;
-    let (n, h) = (full.len(), s.start_heading_deg);
-    let heard = full.render(0, n, h, h, 0.0);
-    let room = room_only.render(0, n, h, h, 0.0);
-    let played = full.played(0, n);
+    let (s, heard, room) = (&rec.scenario, &rec.heard, &rec.room);
     let fs = f64::from(tdoa.tdoa.doa.sample_rate);
-    let block = ((fs * mic.block_s).round() as usize).max(1);
+    let block = (fs * mic.block_s).round() as usize;
     let mics = heard.len();
-    let mut canceller = Canceller::new(kind, mic.echo_filter_s, fs as u32, mics)?;
-    let mut out: Vec<Vec<f32>> = vec![Vec::with_capacity(n); mics];
-    for (b, reference) in played.chunks_exact(block).enumerate() {
-        let mut samples = Array2::from_shape_fn((mics, block), |(m, i)| heard[m][b * block + i]);
-        canceller.process(&mut samples, reference)?;
-        for (o, row) in out.iter_mut().zip(samples.rows()) {
-            o.extend(row.iter());
-        }
-    }
-    out.iter_mut()
-        .for_each(|o| drop(o.drain(..canceller.latency())));
+    let out = Canceller::new(kind, mic.echo_filter_s, fs as u32, mics)?.process_recording(
+        heard,
+        &rec.played,
+        block,
+    )?;
     let len = out[0].len();
     let speaking = |t: f64| {
         s.utterances
@@ -242,7 +253,7 @@ fn residue(
 fn talker_windows(
     s: &Scenario,
     out: &[Vec<f32>],
-    geometry: &crate::audio::geometry::ArrayGeometry,
+    geometry: &ArrayGeometry,
     tdoa: &TdoaConfig,
 ) -> Result<(usize, usize), String> {
     let mut estimator = DoaEstimator::new(geometry, tdoa.doa.clone())?;
@@ -445,32 +456,36 @@ pub fn run() -> Result<String, String> {
         "{:<12} {:<10} {:<34} {:>11} {:>12} {:>13} {:>18}",
         "canceller", "part", "scenario", "alone dB", "double dB", "echo > room", "talker windows"
     );
+    let mut recordings = Vec::new();
+    for part in ["development", "held_out"] {
+        for path in scenarios(part)? {
+            let scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
+            recordings.push((part, StillRecording::render(scenario, &tdoa.geometry)?));
+        }
+    }
     for kind in CancellerKind::ALL {
-        for part in ["development", "held_out"] {
-            for path in scenarios(part)? {
-                let scenario = Scenario::load(&path).map_err(|e| e.to_string())?;
-                let r = residue(&scenario, kind, &mic, &tdoa)?;
-                let (double, over) = if r.windows == 0 {
-                    ("-".to_string(), "-".to_string())
-                } else {
-                    (
-                        format!("{:.1}", r.double_talk_db),
-                        format!("{:.1} %", 100.0 * r.echo_over_room),
-                    )
-                };
-                let windows = share(r.found, r.windows);
-                let _ = writeln!(
-                    report,
-                    "{:<12} {:<10} {:<34} {:>11.1} {:>12} {:>13} {:>18}",
-                    kind.name(),
-                    part,
-                    scenario.name,
-                    r.alone_db,
-                    double,
-                    over,
-                    windows
-                );
-            }
+        for (part, rec) in &recordings {
+            let r = residue(rec, kind, &mic, &tdoa)?;
+            let (double, over) = if r.windows == 0 {
+                ("-".to_string(), "-".to_string())
+            } else {
+                (
+                    format!("{:.1}", r.double_talk_db),
+                    format!("{:.1} %", 100.0 * r.echo_over_room),
+                )
+            };
+            let windows = share(r.found, r.windows);
+            let _ = writeln!(
+                report,
+                "{:<12} {:<10} {:<34} {:>11.1} {:>12} {:>13} {:>18}",
+                kind.name(),
+                part,
+                rec.scenario.name,
+                r.alone_db,
+                double,
+                over,
+                windows
+            );
         }
     }
     let _ = writeln!(
