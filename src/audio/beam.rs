@@ -221,7 +221,6 @@ fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<Complex<f64>>) -> Vec<Complex<f64>> {
 mod tests {
     use super::*;
     use crate::audio::testing::{far_field_noise, white_noise};
-    use crate::sim::room::Room;
 
     const FS: u32 = 16_000;
     const N: usize = 16_000;
@@ -273,14 +272,35 @@ mod tests {
         );
     }
 
-    /// The room's diffuse noise comes from the simulator's own model (plane waves from every
-    /// direction), not from the coherence the beam assumes.
+    /// Sound from every direction at once: independent noises from 64 directions spread
+    /// evenly over the sphere (a Fibonacci lattice), built from plane waves and not from the
+    /// coherence the beam assumes.
+    fn noise_from_every_direction(g: &ArrayGeometry) -> Vec<Vec<f32>> {
+        let waves = 64;
+        let golden_angle_deg = 180.0 * (3.0 - 5f64.sqrt());
+        let mut field = vec![vec![0.0f32; N]; g.mics.len()];
+        for w in 0..waves {
+            let z = 1.0 - (2 * w + 1) as f64 / waves as f64;
+            let wave = far_field_noise(
+                g,
+                w as f64 * golden_angle_deg,
+                z.asin().to_degrees(),
+                FS,
+                N,
+                100 + w as u64,
+            );
+            for (sum, mic) in field.iter_mut().zip(&wave) {
+                sum.iter_mut().zip(mic).for_each(|(s, x)| *s += x);
+            }
+        }
+        field
+    }
+
     #[test]
     fn a_beam_on_the_talker_gains_on_diffuse_room_noise() {
         let g = geometry();
         let talker = far_field_noise(&g, 60.0, 0.0, FS, N, 9);
-        let room = Room::new([5.0, 4.0, 2.8], 0.5, FS);
-        let noise = room.diffuse_noise(N, &g.mics, 3);
+        let noise = noise_from_every_direction(&g);
         let one = power(&talker[0]) / power(&noise[0]);
         let gain = db(power(&beam(&talker, 60.0)) / power(&beam(&noise, 60.0)) / one);
         assert!(gain > 3.0, "gain {gain:.2} dB");

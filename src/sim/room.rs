@@ -35,6 +35,15 @@ impl Rng {
         (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 
+    /// Two independent standard normals (both of Box-Muller's).
+    pub fn normal_pair(&mut self) -> (f64, f64) {
+        let u = self.uniform().max(1e-300);
+        let v = self.uniform();
+        let r = (-2.0 * u.ln()).sqrt();
+        let (sin, cos) = (2.0 * std::f64::consts::PI * v).sin_cos();
+        (r * cos, r * sin)
+    }
+
     /// Standard normal (Box-Muller).
     pub fn normal(&mut self) -> f64 {
         let u = self.uniform().max(1e-300);
@@ -235,82 +244,124 @@ impl Room {
         rirs.iter().map(|h| convolve(signal, h)).collect()
     }
 
-    /// A stationary diffuse noise field (pink-ish, from plane waves in every direction) of unit
-    /// power at each mic, `n` samples long.
+    /// A stationary, spherically isotropic noise field (pink-ish) of unit power at each mic,
+    /// `n` samples long.
+    ///
+    /// Drawn in the frequency domain: in such a field the cross-spectrum of two mics `d` apart
+    /// is their power times sinc(ωd/c) (Cook et al., 1955), so each frequency's mic spectra are
+    /// one complex Gaussian vector with that covariance: its Cholesky factor times independent
+    /// draws. One inverse transform per mic makes the spectra a (circularly) stationary signal.
+    /// This is the limit of plane waves from every direction at once, which an earlier version
+    /// summed (32 of them, each a transform of the whole signal: a sixth of a simulated
+    /// meeting's CPU).
     pub fn diffuse_noise(&self, n: usize, mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
         let fs = self.sample_rate as f64;
         let mut rng = Rng::new(seed ^ 0x0015_E000);
-        let center = mean_position(mics);
-        // Each wave reaches each mic early or late by its projection on the wave's direction:
-        // a fractional shift, applied as a phase ramp on the wave's spectrum, and the waves
-        // summed per mic in the frequency domain (one inverse transform per mic).
-        let len = (n + 64).next_power_of_two();
-        let mut planner = realfft::RealFftPlanner::<f64>::new();
-        let forward = planner.plan_fft_forward(len);
-        let inverse = planner.plan_fft_inverse(len);
+        let len = fft_friendly_length(n.max(2));
         let bins = len / 2 + 1;
-        let mut spectra = vec![vec![Complex::new(0.0, 0.0); bins]; mics.len()];
-        let mut spectrum = forward.make_output_vec();
-        // One buffer for every wave: a fresh one each time cost a page fault per 4 KiB.
-        let mut wave = forward.make_input_vec();
-        let waves = 32;
-        for _ in 0..waves {
-            let z = rng.uniform() * 2.0 - 1.0;
-            let phi = rng.uniform() * 2.0 * std::f64::consts::PI;
-            let r = (1.0 - z * z).sqrt();
-            let u = [r * phi.cos(), r * phi.sin(), z];
-            // Pink-ish: white noise through a one-pole low-pass.
-            let mut y = 0.0;
-            for (i, x) in wave.iter_mut().enumerate() {
-                *x = if i < n + 64 {
-                    y = 0.95 * y + rng.normal();
-                    y
+        let count = mics.len();
+        let mut spectra = vec![vec![Complex::new(0.0, 0.0); bins]; count];
+        let mut coherence = vec![0.0; count * count];
+        let mut factor = vec![0.0; count * count];
+        let mut draws = vec![Complex::new(0.0, 0.0); count];
+        let distances: Vec<f64> = mics
+            .iter()
+            .flat_map(|a| mics.iter().map(|b| crate::audio::geometry::distance(a, b)))
+            .collect();
+        // Bin 0 stays empty: no offset.
+        for k in 1..bins {
+            let omega = 2.0 * std::f64::consts::PI * k as f64 / len as f64;
+            let wave_number = omega * fs / SPEED_OF_SOUND;
+            for (c, &d) in coherence.iter_mut().zip(&distances) {
+                let x = wave_number * d;
+                // sinc; a mic with itself (d = 0) gets the loading too.
+                *c = if d == 0.0 {
+                    1.0 + DIFFUSE_LOADING
                 } else {
-                    0.0
+                    x.sin() / x
                 };
             }
-            forward
-                .process(&mut wave, &mut spectrum)
-                .expect("buffers sized by the plan");
-            for (m, mic) in mics.iter().enumerate() {
-                let lead = ((mic[0] - center[0]) * u[0]
-                    + (mic[1] - center[1]) * u[1]
-                    + (mic[2] - center[2]) * u[2])
-                    / SPEED_OF_SOUND
-                    * fs;
-                // The ramp by recurrence: one rotation per bin (f64 keeps it exact enough).
-                let rotation =
-                    Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * lead / len as f64);
-                let mut phase = Complex::new(1.0, 0.0);
-                for (acc, x) in spectra[m].iter_mut().zip(&spectrum) {
-                    *acc += x * phase;
-                    phase *= rotation;
-                }
+            cholesky(&coherence, count, &mut factor);
+            // Pink-ish: the spectrum of white noise through the one-pole low-pass 1/(1 - 0.95/z).
+            let gain = 1.0 / (1.0 - 1.9 * omega.cos() + 0.95 * 0.95).sqrt();
+            for d in draws.iter_mut() {
+                let (re, im) = rng.normal_pair();
+                *d = Complex::new(re, im);
+            }
+            for (i, spectrum) in spectra.iter_mut().enumerate() {
+                let row = &factor[i * count..=i * count + i];
+                spectrum[k] = row
+                    .iter()
+                    .zip(&draws)
+                    .map(|(l, z)| z * *l)
+                    .sum::<Complex<f64>>()
+                    * gain;
             }
         }
-        let out: Vec<Vec<f64>> = spectra
+        let mut planner = realfft::RealFftPlanner::<f64>::new();
+        let inverse = planner.plan_fft_inverse(len);
+        spectra
             .into_iter()
-            .map(|mut spec| {
-                // A real signal's spectrum is real at 0 and at the Nyquist frequency.
-                spec[0].im = 0.0;
-                spec[bins - 1].im = 0.0;
+            .map(|mut spectrum| {
+                // A real signal's spectrum is real at the Nyquist frequency.
+                spectrum[bins - 1].im = 0.0;
                 let mut time = inverse.make_output_vec();
                 inverse
-                    .process(&mut spec, &mut time)
+                    .process(&mut spectrum, &mut time)
                     .expect("buffers sized by the plan");
                 time.truncate(n);
-                time
-            })
-            .collect();
-        out.into_iter()
-            .map(|c| {
-                let rms = (c.iter().map(|x| x * x).sum::<f64>() / c.len().max(1) as f64)
+                let rms = (time.iter().map(|x| x * x).sum::<f64>() / time.len().max(1) as f64)
                     .sqrt()
                     .max(1e-12);
-                c.into_iter().map(|x| (x / rms) as f32).collect()
+                time.into_iter().map(|x| (x / rms) as f32).collect()
             })
             .collect()
     }
+}
+
+/// Added to the diagonal of the diffuse field's coherence: at low frequencies the mics hear
+/// nearly the same sound and the matrix is nearly singular; this leaves an independent part
+/// 60 dB down.
+const DIFFUSE_LOADING: f64 = 1e-6;
+
+/// The lower-triangular `factor` (row-major, `size × size`) of the symmetric positive-definite
+/// `matrix`: `matrix = factor · factorᵀ`. Hand-written: a 4 × 4 per frequency bin, where a
+/// linear-algebra crate's allocating decomposition would cost more than the arithmetic.
+fn cholesky(matrix: &[f64], size: usize, factor: &mut [f64]) {
+    factor.iter_mut().for_each(|f| *f = 0.0);
+    for i in 0..size {
+        for j in 0..=i {
+            let dot: f64 = (0..j)
+                .map(|k| factor[i * size + k] * factor[j * size + k])
+                .sum();
+            let rest = matrix[i * size + j] - dot;
+            factor[i * size + j] = if i == j {
+                rest.max(0.0).sqrt()
+            } else {
+                rest / factor[j * size + j].max(1e-300)
+            };
+        }
+    }
+}
+
+/// The least length ≥ `n` whose only prime factors are 2, 3 and 5, where FFTs are fast, and
+/// which rounds a signal up by a few percent at most (a power of two could double it).
+fn fft_friendly_length(n: usize) -> usize {
+    let mut best = n.next_power_of_two();
+    let mut fives = 1;
+    while fives < best {
+        let mut threes = fives;
+        while threes < best {
+            let mut length = threes;
+            while length < n {
+                length *= 2;
+            }
+            best = best.min(length);
+            threes *= 3;
+        }
+        fives *= 5;
+    }
+    best
 }
 
 fn mean_position(points: &[[f64; 3]]) -> [f64; 3] {
@@ -493,25 +544,58 @@ mod tests {
         }
     }
 
+    /// The coherence of an isotropic field between two points `d` apart is sinc(ωd/c); this
+    /// estimates it from the signals (Welch, 512-sample Hann frames) and compares.
     #[test]
-    fn diffuse_noise_is_coherent_at_low_frequency_and_not_at_high() {
+    fn diffuse_noise_has_the_coherence_of_sound_from_every_direction() {
         let r = room(0.5);
-        let n = 1 << 15;
-        let mics = [[2.0, 2.5, 0.5], [2.0812, 2.5, 0.5]];
+        let n = 1 << 17;
+        let d = 0.0812;
+        let mics = [[2.0, 2.5, 0.5], [2.0 + d, 2.5, 0.5]];
         let x = r.diffuse_noise(n, &mics, 3);
-        let corr = |a: &[f32], b: &[f32]| {
-            let ab: f64 = a
+        for m in &x {
+            let power = m.iter().map(|s| (*s as f64).powi(2)).sum::<f64>() / n as f64;
+            assert!((power - 1.0).abs() < 1e-6, "power {power}");
+        }
+        let frame = 512;
+        let fft = FftPlanner::<f64>::new().plan_fft_forward(frame);
+        let window: Vec<f64> = (0..frame)
+            .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / frame as f64).cos())
+            .collect();
+        let mut cross = vec![Complex::new(0.0, 0.0); frame / 2];
+        let mut power = [vec![0.0; frame / 2], vec![0.0; frame / 2]];
+        for start in (0..n - frame).step_by(frame / 2) {
+            let spectra: Vec<Vec<Complex<f64>>> = x
                 .iter()
-                .zip(b)
-                .map(|(x, y)| (*x as f64) * (*y as f64))
-                .sum();
-            let aa: f64 = a.iter().map(|x| (*x as f64).powi(2)).sum();
-            let bb: f64 = b.iter().map(|x| (*x as f64).powi(2)).sum();
-            ab / (aa * bb).sqrt()
-        };
-        // The pink-ish field is dominated by low frequencies, where 8 cm is a small fraction
-        // of a wavelength: strongly, but not perfectly, correlated.
-        let c = corr(&x[0], &x[1]);
-        assert!(c > 0.5 && c < 0.999, "correlation {c}");
+                .map(|m| {
+                    let mut buf: Vec<Complex<f64>> = (0..frame)
+                        .map(|i| Complex::new(m[start + i] as f64 * window[i], 0.0))
+                        .collect();
+                    fft.process(&mut buf);
+                    buf
+                })
+                .collect();
+            for k in 0..frame / 2 {
+                cross[k] += spectra[0][k] * spectra[1][k].conj();
+                power[0][k] += spectra[0][k].norm_sqr();
+                power[1][k] += spectra[1][k].norm_sqr();
+            }
+        }
+        let bin_hz = 16000.0 / frame as f64;
+        for f_hz in [250.0, 1000.0, 2112.0, 3000.0, 5000.0] {
+            let k = (f_hz / bin_hz).round() as usize;
+            let measured = cross[k].re / (power[0][k] * power[1][k]).sqrt();
+            let x = 2.0 * std::f64::consts::PI * k as f64 * bin_hz * d / SPEED_OF_SOUND;
+            let expected = x.sin() / x;
+            assert!(
+                (measured - expected).abs() < 0.08,
+                "{f_hz} Hz: coherence {measured:.3}, an isotropic field's {expected:.3}"
+            );
+            let imaginary = cross[k].im / (power[0][k] * power[1][k]).sqrt();
+            assert!(
+                imaginary.abs() < 0.08,
+                "{f_hz} Hz: imaginary part {imaginary:.3}"
+            );
+        }
     }
 }
