@@ -4,10 +4,10 @@
 //! Early reflections are exact images (Allen & Berkley) up to `ism_order` reflections, each a
 //! windowed-sinc fractional delay with amplitude β^reflections / (4π·distance); the walls'
 //! reflection coefficient β comes from the RT60 by Sabine's formula. Beyond the images the tail
-//! is a diffuse field: many plane waves from random directions, each an exponentially decaying
-//! noise with the RT60's decay, reaching every mic with its own exact delay, so the tail keeps
-//! the inter-mic coherence of a real diffuse field (independent noise per mic would make DOA
-//! look easier than it is). The tail's level continues the images' energy at the hand-over.
+//! is a diffuse field, sound from every direction at once with the inter-mic coherence such a
+//! field has (independent noise per mic would make DOA look easier than it is), decaying at the
+//! RT60's rate. The tail's level continues the images' energy at the hand-over. The room's
+//! noise is a diffuse field too.
 //! `tests` check the direct path against analytic delays and the decay against the RT60.
 
 use crate::audio::geometry::SPEED_OF_SOUND;
@@ -64,8 +64,6 @@ pub struct Room {
 
 /// Half-length of the fractional-delay filters, in samples.
 const SINC_HALF: i64 = 8;
-/// Plane waves making up the diffuse tail.
-const TAIL_WAVES: usize = 48;
 
 impl Room {
     pub fn new(size: [f64; 3], rt60_s: f64, sample_rate: u32) -> Self {
@@ -203,31 +201,12 @@ impl Room {
         });
         let decay = (-3.0 * std::f64::consts::LN_10 / (self.rt60_s * fs)).exp();
         let mut rng = Rng::new(seed ^ 0xD1FF_05E0);
-        let center = mean_position(mics);
-        for _ in 0..TAIL_WAVES {
-            let z = rng.uniform() * 2.0 - 1.0;
-            let phi = rng.uniform() * 2.0 * std::f64::consts::PI;
-            let r = (1.0 - z * z).sqrt();
-            let u = [r * phi.cos(), r * phi.sin(), z];
-            let mut gain = level / (TAIL_WAVES as f64).sqrt();
-            let noise: Vec<f64> = (0..len - start)
-                .map(|_| {
-                    let x = rng.normal() * gain;
-                    gain *= decay;
-                    x
-                })
-                .collect();
-            for (m, mic) in mics.iter().enumerate() {
-                // A plane wave from direction u reaches mic m earlier by (r_m - center) · u / c.
-                let lead = ((mic[0] - center[0]) * u[0]
-                    + (mic[1] - center[1]) * u[1]
-                    + (mic[2] - center[2]) * u[2])
-                    / SPEED_OF_SOUND
-                    * fs;
-                let shifted = delay_signal(&noise, -lead);
-                for (x, s) in rirs[m][start..].iter_mut().zip(&shifted) {
-                    *x += s;
-                }
+        let tail = self.isotropic_noise(len - start, mics, &mut rng, |_| 1.0);
+        for (rir, noise) in rirs.iter_mut().zip(tail) {
+            let mut gain = level;
+            for (x, s) in rir[start..].iter_mut().zip(noise) {
+                *x += s * gain;
+                gain *= decay;
             }
         }
     }
@@ -244,19 +223,35 @@ impl Room {
         rirs.iter().map(|h| convolve(signal, h)).collect()
     }
 
-    /// A stationary, spherically isotropic noise field (pink-ish) of unit power at each mic,
-    /// `n` samples long.
+    /// A stationary diffuse noise field (pink-ish) of unit power at each mic, `n` samples long.
+    pub fn diffuse_noise(&self, n: usize, mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
+        let mut rng = Rng::new(seed ^ 0x0015_E000);
+        // Pink-ish: the spectrum of white noise through the one-pole low-pass 1/(1 - 0.95/z).
+        let pink = |omega: f64| 1.0 / (1.0 - 1.9 * omega.cos() + 0.95 * 0.95).sqrt();
+        self.isotropic_noise(n, mics, &mut rng, pink)
+            .into_iter()
+            .map(|mic| mic.into_iter().map(|x| x as f32).collect())
+            .collect()
+    }
+
+    /// Sound from every direction at once, of unit power at each mic, `n` samples long, its
+    /// spectrum's magnitude `shape` of the angular frequency (radians per sample).
     ///
     /// Drawn in the frequency domain: in such a field the cross-spectrum of two mics `d` apart
     /// is their power times sinc(ωd/c) (Cook et al., 1955), so each frequency's mic spectra are
     /// one complex Gaussian vector with that covariance: its Cholesky factor times independent
     /// draws. One inverse transform per mic makes the spectra a (circularly) stationary signal.
-    /// This is the limit of plane waves from every direction at once, which an earlier version
-    /// summed (32 of them, each a transform of the whole signal: a sixth of a simulated
-    /// meeting's CPU).
-    pub fn diffuse_noise(&self, n: usize, mics: &[[f64; 3]], seed: u64) -> Vec<Vec<f32>> {
+    /// This is the limit of plane waves from every direction, which an earlier version summed
+    /// (32 for the room's noise, each a transform of the whole signal, and 48 per impulse
+    /// response's tail: together about a quarter of a simulated meeting's CPU).
+    fn isotropic_noise(
+        &self,
+        n: usize,
+        mics: &[[f64; 3]],
+        rng: &mut Rng,
+        shape: impl Fn(f64) -> f64,
+    ) -> Vec<Vec<f64>> {
         let fs = self.sample_rate as f64;
-        let mut rng = Rng::new(seed ^ 0x0015_E000);
         let len = fft_friendly_length(n.max(2));
         let bins = len / 2 + 1;
         let count = mics.len();
@@ -282,8 +277,7 @@ impl Room {
                 };
             }
             cholesky(&coherence, count, &mut factor);
-            // Pink-ish: the spectrum of white noise through the one-pole low-pass 1/(1 - 0.95/z).
-            let gain = 1.0 / (1.0 - 1.9 * omega.cos() + 0.95 * 0.95).sqrt();
+            let gain = shape(omega);
             for d in draws.iter_mut() {
                 let (re, im) = rng.normal_pair();
                 *d = Complex::new(re, im);
@@ -313,7 +307,7 @@ impl Room {
                 let rms = (time.iter().map(|x| x * x).sum::<f64>() / time.len().max(1) as f64)
                     .sqrt()
                     .max(1e-12);
-                time.into_iter().map(|x| (x / rms) as f32).collect()
+                time.into_iter().map(|x| x / rms).collect()
             })
             .collect()
     }
@@ -364,17 +358,6 @@ fn fft_friendly_length(n: usize) -> usize {
     best
 }
 
-fn mean_position(points: &[[f64; 3]]) -> [f64; 3] {
-    let n = points.len().max(1) as f64;
-    let mut c = [0.0; 3];
-    for p in points {
-        for k in 0..3 {
-            c[k] += p[k] / n;
-        }
-    }
-    c
-}
-
 /// Adds `gain` times a Hann-windowed sinc centred at `delay` samples.
 fn add_fractional(out: &mut [f64], delay: f64, gain: f64) {
     let center = delay.floor() as i64;
@@ -393,30 +376,6 @@ fn add_fractional(out: &mut [f64], delay: f64, gain: f64) {
         let w = 0.5 + 0.5 * (std::f64::consts::PI * x / SINC_HALF as f64).cos();
         out[i as usize] += gain * sinc * w;
     }
-}
-
-/// `x` delayed by `delay` samples (fractional, may be negative: the start is cut), same length:
-/// one windowed-sinc filter, designed once, run over the signal.
-fn delay_signal(x: &[f64], delay: f64) -> Vec<f64> {
-    let whole = delay.floor();
-    let mut taps = vec![0.0; 2 * SINC_HALF as usize];
-    add_fractional(&mut taps, SINC_HALF as f64 - 1.0 + (delay - whole), 1.0);
-    let shift = whole as i64 - (SINC_HALF - 1);
-    (0..x.len() as i64)
-        .map(|i| {
-            taps.iter()
-                .enumerate()
-                .map(|(k, &h)| {
-                    let j = i - shift - k as i64;
-                    if j >= 0 && (j as usize) < x.len() {
-                        h * x[j as usize]
-                    } else {
-                        0.0
-                    }
-                })
-                .sum()
-        })
-        .collect()
 }
 
 /// Linear convolution by FFT; the output has the signal's length.
