@@ -445,11 +445,10 @@ impl AudioScene {
                         * fs
                 };
                 let (l0, l1) = (lead(&offsets.0[m]), lead(&offsets.1[m]));
-                for (k, y) in ch.iter_mut().enumerate() {
+                self.add_delayed(ch, dry.0, img.gain, |k| {
                     let l = l0 + (l1 - l0) * k as f64 / n as f64;
-                    let x = (n0 + k) as f64 - (img.delay - l) - dry.1 as f64;
-                    *y += img.gain * self.sample(dry.0, x);
-                }
+                    (n0 + k) as f64 - (img.delay - l) - dry.1 as f64
+                });
             }
         }
     }
@@ -469,10 +468,7 @@ impl AudioScene {
             return;
         }
         for (ch, &(delay, gain)) in out.iter_mut().zip(&self.speaker.direct) {
-            for (k, y) in ch.iter_mut().enumerate() {
-                let x = (n0 + k) as f64 - delay - from as f64;
-                *y += gain * self.sample(&signal, x);
-            }
+            self.add_delayed(ch, &signal, gain, |k| (n0 + k) as f64 - delay - from as f64);
         }
         self.add_images(out, &self.speaker.images, (&signal, from), n0, offsets);
     }
@@ -507,21 +503,58 @@ impl AudioScene {
         }
     }
 
-    fn sample(&self, dry: &[f32], x: f64) -> f32 {
-        let i = x.floor();
-        let phase = (((x - i) * PHASES as f64) as usize).min(PHASES - 1);
-        let base = i as i64 - (TAPS / 2 - 1) as i64;
-        let taps = &self.table[phase];
-        // Nearly always every tap falls inside the signal: then without a check per tap (the
-        // same sum in the same order, so the same bits).
-        if let Some(window) = usize::try_from(base)
-            .ok()
-            .and_then(|b| dry.get(b..b + TAPS))
-        {
-            return taps.iter().zip(window).fold(0.0, |acc, (t, x)| acc + t * x);
+    /// Adds `gain` times `dry` at fractional position `at(k)` to each `out[k]`.
+    ///
+    /// Sample by sample, the interpolator's eight products summed one after the other are a
+    /// chain each addition waits on. Where consecutive samples read consecutive stretches of
+    /// the signal at one phase (all of a block while the robot stands still, long runs while it
+    /// turns), the run is summed tap by tap across its samples instead: the same additions in
+    /// the same order for each sample, so the same bits, without the wait.
+    fn add_delayed(&self, out: &mut [f32], dry: &[f32], gain: f32, at: impl Fn(usize) -> f64) {
+        let mut k = 0;
+        while k < out.len() {
+            let (base, phase) = tap_position(at(k));
+            let mut end = k + 1;
+            while end < out.len() && tap_position(at(end)) == (base + (end - k) as i64, phase) {
+                end += 1;
+            }
+            let run = &mut out[k..end];
+            let window = usize::try_from(base)
+                .ok()
+                .and_then(|b| dry.get(b..b + run.len() + TAPS - 1));
+            match window {
+                Some(window) => {
+                    let taps = &self.table[phase];
+                    let mut sums = [0.0f32; RUN];
+                    for (c, run) in run.chunks_mut(RUN).enumerate() {
+                        let window = &window[c * RUN..];
+                        let sums = &mut sums[..run.len()];
+                        sums.iter_mut().for_each(|s| *s = 0.0);
+                        for (t, &h) in taps.iter().enumerate() {
+                            for (s, &x) in sums.iter_mut().zip(&window[t..]) {
+                                *s += h * x;
+                            }
+                        }
+                        for (y, s) in run.iter_mut().zip(sums.iter()) {
+                            *y += gain * s;
+                        }
+                    }
+                }
+                None => {
+                    for (j, y) in run.iter_mut().enumerate() {
+                        *y += gain * self.sample_at(dry, base + j as i64, phase);
+                    }
+                }
+            }
+            k = end;
         }
+    }
+
+    /// The interpolated signal whose taps start at sample `base`, at `phase`; taps outside the
+    /// signal read silence.
+    fn sample_at(&self, dry: &[f32], base: i64, phase: usize) -> f32 {
         let mut acc = 0.0;
-        for (k, t) in taps.iter().enumerate() {
+        for (k, t) in self.table[phase].iter().enumerate() {
             let j = base + k as i64;
             if j >= 0 && (j as usize) < dry.len() {
                 acc += t * dry[j as usize];
@@ -529,6 +562,17 @@ impl AudioScene {
         }
         acc
     }
+}
+
+/// Samples a run of [`AudioScene::add_delayed`] sums at once.
+const RUN: usize = 64;
+
+/// Where fractional position `x` falls in a signal: the first sample under the interpolator's
+/// taps, and its phase.
+fn tap_position(x: f64) -> (i64, usize) {
+    let i = x.floor();
+    let phase = (((x - i) * PHASES as f64) as usize).min(PHASES - 1);
+    (i as i64 - (TAPS / 2 - 1) as i64, phase)
 }
 
 /// The reflections' longest path, samples, with the interpolator's reach.
