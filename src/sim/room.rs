@@ -4,10 +4,11 @@
 //! Early reflections are exact images (Allen & Berkley) up to `ism_order` reflections, each a
 //! windowed-sinc fractional delay with amplitude β^reflections / (4π·distance); the walls'
 //! reflection coefficient β comes from the RT60 by Sabine's formula. Beyond the images the tail
-//! is a diffuse field, sound from every direction at once with the inter-mic coherence such a
-//! field has (independent noise per mic would make DOA look easier than it is), decaying at the
-//! RT60's rate. The tail's level continues the images' energy at the hand-over. The room's
-//! noise is a diffuse field too.
+//! is a diffuse field: many plane waves from random directions, each an independent noise,
+//! reaching every mic with its own exact delay, under the RT60's decay; so the tail keeps the
+//! inter-mic coherence of a real diffuse field (independent noise per mic would make DOA look
+//! easier than it is). The tail's level continues the images' energy at the hand-over. The
+//! room's noise is such a field too.
 //! `tests` check the direct path against analytic delays and the decay against the RT60.
 
 use crate::audio::geometry::SPEED_OF_SOUND;
@@ -64,6 +65,9 @@ pub struct Room {
 
 /// Half-length of the fractional-delay filters, in samples.
 const SINC_HALF: i64 = 8;
+/// Plane waves making up the diffuse tail, and the room's noise.
+const TAIL_WAVES: usize = 48;
+const NOISE_WAVES: usize = 32;
 
 impl Room {
     pub fn new(size: [f64; 3], rt60_s: f64, sample_rate: u32) -> Self {
@@ -201,7 +205,7 @@ impl Room {
         });
         let decay = (-3.0 * std::f64::consts::LN_10 / (self.rt60_s * fs)).exp();
         let mut rng = Rng::new(seed ^ 0xD1FF_05E0);
-        let tail = self.isotropic_noise(len - start, mics, &mut rng, |_| 1.0);
+        let tail = self.plane_wave_field(len - start, mics, &mut rng, TAIL_WAVES, |_| 1.0);
         for (rir, noise) in rirs.iter_mut().zip(tail) {
             let mut gain = level;
             for (x, s) in rir[start..].iter_mut().zip(noise) {
@@ -228,56 +232,86 @@ impl Room {
         let mut rng = Rng::new(seed ^ 0x0015_E000);
         // Pink-ish: the spectrum of white noise through the one-pole low-pass 1/(1 - 0.95/z).
         let pink = |omega: f64| 1.0 / (1.0 - 1.9 * omega.cos() + 0.95 * 0.95).sqrt();
-        self.isotropic_noise(n, mics, &mut rng, pink)
+        self.plane_wave_field(n, mics, &mut rng, NOISE_WAVES, pink)
             .into_iter()
             .map(|mic| mic.into_iter().map(|x| x as f32).collect())
             .collect()
     }
 
-    /// Sound from every direction at once, of unit power at each mic, `n` samples long, its
-    /// spectrum's magnitude `shape` of the angular frequency (radians per sample).
+    /// A diffuse field made of `waves` plane waves from random directions, each an independent
+    /// noise whose spectrum's magnitude is `shape` of the angular frequency (radians per
+    /// sample): unit power at each mic, `n` samples long.
     ///
-    /// Drawn in the frequency domain: in such a field the cross-spectrum of two mics `d` apart
-    /// is their power times sinc(ωd/c) (Cook et al., 1955), so each frequency's mic spectra are
-    /// one complex Gaussian vector with that covariance: its Cholesky factor times independent
-    /// draws. One inverse transform per mic makes the spectra a (circularly) stationary signal.
-    /// This is the limit of plane waves from every direction, which an earlier version summed
-    /// (32 for the room's noise, each a transform of the whole signal, and 48 per impulse
-    /// response's tail: together about a quarter of a simulated meeting's CPU).
-    fn isotropic_noise(
+    /// Drawn in the frequency domain, which gives the field the same statistics as summing the
+    /// waves in time (what an earlier version did, each wave a transform of the whole signal:
+    /// about a quarter of a simulated meeting's CPU). With the directions fixed, each
+    /// frequency's mic spectra are one complex Gaussian vector whose covariance is the sum of
+    /// the waves' steering outer products, `Σ a aᴴ` with `a_m = e^{jω·lead_m}`; its Cholesky
+    /// factor times independent draws gives them, and one inverse transform per mic makes them
+    /// a (circularly) stationary signal. Over the directions' draws the coherence of two mics
+    /// `d` apart averages to sinc(ωd/c), an isotropic field's; any one field has the random
+    /// anisotropy of its few waves, as a real room's noise has some.
+    fn plane_wave_field(
         &self,
         n: usize,
         mics: &[[f64; 3]],
         rng: &mut Rng,
+        waves: usize,
         shape: impl Fn(f64) -> f64,
     ) -> Vec<Vec<f64>> {
         let fs = self.sample_rate as f64;
         let len = fft_friendly_length(n.max(2));
         let bins = len / 2 + 1;
         let count = mics.len();
-        let mut spectra = vec![vec![Complex::new(0.0, 0.0); bins]; count];
-        let mut coherence = vec![0.0; count * count];
-        let mut factor = vec![0.0; count * count];
-        let mut draws = vec![Complex::new(0.0, 0.0); count];
-        let distances: Vec<f64> = mics
-            .iter()
-            .flat_map(|a| mics.iter().map(|b| crate::audio::geometry::distance(a, b)))
+        let center = mean_position(mics);
+        // Per wave and mic pair (i > j), the rotation per bin of the pair's phasor e^{jω(lead_i
+        // - lead_j)}, and the phasor itself, advanced bin by bin.
+        let pairs: Vec<(usize, usize)> = (0..count)
+            .flat_map(|i| (0..i).map(move |j| (i, j)))
             .collect();
-        // Bin 0 stays empty: no offset.
-        for k in 1..bins {
-            let omega = 2.0 * std::f64::consts::PI * k as f64 / len as f64;
-            let wave_number = omega * fs / SPEED_OF_SOUND;
-            for (c, &d) in coherence.iter_mut().zip(&distances) {
-                let x = wave_number * d;
-                // sinc; a mic with itself (d = 0) gets the loading too.
-                *c = if d == 0.0 {
-                    1.0 + DIFFUSE_LOADING
-                } else {
-                    x.sin() / x
-                };
+        let mut rotations = Vec::with_capacity(waves * pairs.len());
+        for _ in 0..waves {
+            let z = rng.uniform() * 2.0 - 1.0;
+            let phi = rng.uniform() * 2.0 * std::f64::consts::PI;
+            let r = (1.0 - z * z).sqrt();
+            let u = [r * phi.cos(), r * phi.sin(), z];
+            // A wave from direction u reaches mic m earlier by (r_m - center) · u / c.
+            let lead = |m: &[f64; 3]| {
+                ((m[0] - center[0]) * u[0] + (m[1] - center[1]) * u[1] + (m[2] - center[2]) * u[2])
+                    / SPEED_OF_SOUND
+                    * fs
+            };
+            for &(i, j) in &pairs {
+                let difference = lead(&mics[i]) - lead(&mics[j]);
+                rotations.push(Complex::from_polar(
+                    1.0,
+                    2.0 * std::f64::consts::PI * difference / len as f64,
+                ));
             }
-            cholesky(&coherence, count, &mut factor);
-            let gain = shape(omega);
+        }
+        let mut phasors = vec![Complex::new(1.0, 0.0); rotations.len()];
+        let mut spectra = vec![vec![Complex::new(0.0, 0.0); bins]; count];
+        let mut covariance = vec![Complex::new(0.0, 0.0); count * count];
+        let mut factor = vec![Complex::new(0.0, 0.0); count * count];
+        let mut draws = vec![Complex::new(0.0, 0.0); count];
+        for k in 0..bins {
+            covariance
+                .iter_mut()
+                .for_each(|c| *c = Complex::new(0.0, 0.0));
+            // Wave after wave, each its pairs in order.
+            for ((p, r), &(i, j)) in phasors.iter_mut().zip(&rotations).zip(pairs.iter().cycle()) {
+                covariance[i * count + j] += *p;
+                *p *= r;
+            }
+            for i in 0..count {
+                covariance[i * count + i] = Complex::new(waves as f64 * (1.0 + FIELD_LOADING), 0.0);
+            }
+            // Bin 0 stays empty: no offset.
+            if k == 0 {
+                continue;
+            }
+            cholesky(&covariance, count, &mut factor);
+            let gain = shape(2.0 * std::f64::consts::PI * k as f64 / len as f64);
             for d in draws.iter_mut() {
                 let (re, im) = rng.normal_pair();
                 *d = Complex::new(re, im);
@@ -287,7 +321,7 @@ impl Room {
                 spectrum[k] = row
                     .iter()
                     .zip(&draws)
-                    .map(|(l, z)| z * *l)
+                    .map(|(l, z)| l * z)
                     .sum::<Complex<f64>>()
                     * gain;
             }
@@ -313,29 +347,41 @@ impl Room {
     }
 }
 
-/// Added to the diagonal of the diffuse field's coherence: at low frequencies the mics hear
-/// nearly the same sound and the matrix is nearly singular; this leaves an independent part
-/// 60 dB down.
-const DIFFUSE_LOADING: f64 = 1e-6;
+/// Added to the diagonal of a field's covariance (as a share of its power): at low
+/// frequencies the mics hear nearly the same sound and the matrix is nearly singular; this
+/// leaves an independent part 60 dB down.
+const FIELD_LOADING: f64 = 1e-6;
 
-/// The lower-triangular `factor` (row-major, `size × size`) of the symmetric positive-definite
-/// `matrix`: `matrix = factor · factorᵀ`. Hand-written: a 4 × 4 per frequency bin, where a
-/// linear-algebra crate's allocating decomposition would cost more than the arithmetic.
-fn cholesky(matrix: &[f64], size: usize, factor: &mut [f64]) {
-    factor.iter_mut().for_each(|f| *f = 0.0);
+/// The lower-triangular `factor` (row-major, `size × size`) of the Hermitian positive-definite
+/// `matrix`, of which only the lower triangle is read: `matrix = factor · factorᴴ`.
+/// Hand-written: a 4 × 4 per frequency bin, where a linear-algebra crate's allocating
+/// decomposition would cost more than the arithmetic.
+fn cholesky(matrix: &[Complex<f64>], size: usize, factor: &mut [Complex<f64>]) {
+    factor.iter_mut().for_each(|f| *f = Complex::new(0.0, 0.0));
     for i in 0..size {
         for j in 0..=i {
-            let dot: f64 = (0..j)
-                .map(|k| factor[i * size + k] * factor[j * size + k])
+            let dot: Complex<f64> = (0..j)
+                .map(|k| factor[i * size + k] * factor[j * size + k].conj())
                 .sum();
             let rest = matrix[i * size + j] - dot;
             factor[i * size + j] = if i == j {
-                rest.max(0.0).sqrt()
+                Complex::new(rest.re.max(0.0).sqrt(), 0.0)
             } else {
-                rest / factor[j * size + j].max(1e-300)
+                rest / factor[j * size + j].re.max(1e-300)
             };
         }
     }
+}
+
+fn mean_position(points: &[[f64; 3]]) -> [f64; 3] {
+    let n = points.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for p in points {
+        for k in 0..3 {
+            c[k] += p[k] / n;
+        }
+    }
+    c
 }
 
 /// The least length ≥ `n` whose only prime factors are 2, 3 and 5, where FFTs are fast, and
@@ -503,54 +549,62 @@ mod tests {
         }
     }
 
-    /// The coherence of an isotropic field between two points `d` apart is sinc(ωd/c); this
-    /// estimates it from the signals (Welch, 512-sample Hann frames) and compares.
+    /// The coherence of an isotropic field between two points `d` apart is sinc(ωd/c). Any
+    /// one field of a few plane waves has some anisotropy, so this estimates the coherence of
+    /// 64 fields (Welch, 512-sample Hann frames), averages it over them and compares.
     #[test]
-    fn diffuse_noise_has_the_coherence_of_sound_from_every_direction() {
+    fn diffuse_noise_has_on_average_the_coherence_of_sound_from_every_direction() {
         let r = room(0.5);
-        let n = 1 << 17;
+        let n = 1 << 14;
         let d = 0.0812;
         let mics = [[2.0, 2.5, 0.5], [2.0 + d, 2.5, 0.5]];
-        let x = r.diffuse_noise(n, &mics, 3);
-        for m in &x {
-            let power = m.iter().map(|s| (*s as f64).powi(2)).sum::<f64>() / n as f64;
-            assert!((power - 1.0).abs() < 1e-6, "power {power}");
-        }
         let frame = 512;
         let fft = FftPlanner::<f64>::new().plan_fft_forward(frame);
         let window: Vec<f64> = (0..frame)
             .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / frame as f64).cos())
             .collect();
-        let mut cross = vec![Complex::new(0.0, 0.0); frame / 2];
-        let mut power = [vec![0.0; frame / 2], vec![0.0; frame / 2]];
-        for start in (0..n - frame).step_by(frame / 2) {
-            let spectra: Vec<Vec<Complex<f64>>> = x
-                .iter()
-                .map(|m| {
-                    let mut buf: Vec<Complex<f64>> = (0..frame)
-                        .map(|i| Complex::new(m[start + i] as f64 * window[i], 0.0))
-                        .collect();
-                    fft.process(&mut buf);
-                    buf
-                })
-                .collect();
+        let fields = 64;
+        let mut coherence = vec![Complex::new(0.0, 0.0); frame / 2];
+        for seed in 0..fields {
+            let x = r.diffuse_noise(n, &mics, seed);
+            for m in &x {
+                let power = m.iter().map(|s| (*s as f64).powi(2)).sum::<f64>() / n as f64;
+                assert!((power - 1.0).abs() < 1e-6, "power {power}");
+            }
+            let mut cross = vec![Complex::new(0.0, 0.0); frame / 2];
+            let mut power = [vec![0.0; frame / 2], vec![0.0; frame / 2]];
+            for start in (0..n - frame).step_by(frame / 2) {
+                let spectra: Vec<Vec<Complex<f64>>> = x
+                    .iter()
+                    .map(|m| {
+                        let mut buf: Vec<Complex<f64>> = (0..frame)
+                            .map(|i| Complex::new(m[start + i] as f64 * window[i], 0.0))
+                            .collect();
+                        fft.process(&mut buf);
+                        buf
+                    })
+                    .collect();
+                for k in 0..frame / 2 {
+                    cross[k] += spectra[0][k] * spectra[1][k].conj();
+                    power[0][k] += spectra[0][k].norm_sqr();
+                    power[1][k] += spectra[1][k].norm_sqr();
+                }
+            }
             for k in 0..frame / 2 {
-                cross[k] += spectra[0][k] * spectra[1][k].conj();
-                power[0][k] += spectra[0][k].norm_sqr();
-                power[1][k] += spectra[1][k].norm_sqr();
+                coherence[k] += cross[k] / (power[0][k] * power[1][k]).sqrt() / fields as f64;
             }
         }
         let bin_hz = 16000.0 / frame as f64;
         for f_hz in [250.0, 1000.0, 2112.0, 3000.0, 5000.0] {
             let k = (f_hz / bin_hz).round() as usize;
-            let measured = cross[k].re / (power[0][k] * power[1][k]).sqrt();
+            let measured = coherence[k].re;
             let x = 2.0 * std::f64::consts::PI * k as f64 * bin_hz * d / SPEED_OF_SOUND;
             let expected = x.sin() / x;
             assert!(
                 (measured - expected).abs() < 0.08,
                 "{f_hz} Hz: coherence {measured:.3}, an isotropic field's {expected:.3}"
             );
-            let imaginary = cross[k].im / (power[0][k] * power[1][k]).sqrt();
+            let imaginary = coherence[k].im;
             assert!(
                 imaginary.abs() < 0.08,
                 "{f_hz} Hz: imaginary part {imaginary:.3}"
