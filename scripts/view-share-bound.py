@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """How much of a set of meetings' speech time any robot could show its speakers in view
 (`view_share`, docs/design.md section 8: every person speaking at that instant within the
-camera's 60° view). Two bounds, from the scenario files alone:
+camera's 60° view), and about how much it could have them centred (`centered_share`: the
+middle of everyone speaking when they fit in the view less 10°, else the newest speaker, within
+10° of the heading; the metric's episodes keep an exchange's middle through its pauses, which
+this does not, so it is an estimate). Two bounds, from the scenario files alone:
 
 - an instant oracle, always turned to the right place at once: only people too far apart to be
   framed together are lost;
@@ -19,6 +22,7 @@ import tomllib
 
 HALF_VIEW_DEG = 30.0
 FIT_DEG = 2 * HALF_VIEW_DEG - 10.0
+CENTERED_DEG = 10.0
 FIRST_DOA_S = 0.3
 TURN_DPS = 62.5
 STEP_S = 0.01
@@ -43,7 +47,7 @@ def circular_mean(angles):
     return math.degrees(math.atan2(s, c))
 
 
-speech = instant = reactive = still = 0.0
+speech = instant = reactive = still = centered = 0.0
 for path in sorted(glob.glob(sys.argv[1] + "/*.toml")):
     with open(path, "rb") as f:
         s = tomllib.load(f)
@@ -60,12 +64,16 @@ for path in sorted(glob.glob(sys.argv[1] + "/*.toml")):
             target = circular_mean(dirs) if spread(dirs) <= FIT_DEG else where[max(heard)[1]]
         step = wrap(target - heading)
         heading += max(-TURN_DPS * STEP_S, min(TURN_DPS * STEP_S, step))
-        dirs = [where[w] for (w, a, b) in talks if a <= t < b]
-        if not dirs:
+        now = [(a, w) for (w, a, b) in talks if a <= t < b]
+        if not now:
             continue
+        dirs = [where[w] for (_, w) in now]
+        aim = circular_mean(dirs) if spread(dirs) <= FIT_DEG else where[max(now)[1]]
+        centered += STEP_S * (abs(wrap(aim - heading)) <= CENTERED_DEG)
         speech += STEP_S
         instant += STEP_S * (spread(dirs) <= 2 * HALF_VIEW_DEG)
         reactive += STEP_S * all(abs(wrap(d - heading)) <= HALF_VIEW_DEG for d in dirs)
         still += STEP_S * all(abs(d) <= HALF_VIEW_DEG for d in dirs)
 print(f"{sys.argv[1]}: {speech:.0f} s of speech; view_share: instant oracle {instant / speech:.3f}, "
-      f"reactive oracle {reactive / speech:.3f}, a robot that never turns {still / speech:.3f}")
+      f"reactive oracle {reactive / speech:.3f}, a robot that never turns {still / speech:.3f}; "
+      f"centered_share, reactive oracle {centered / speech:.3f}")
