@@ -688,4 +688,32 @@ mod tests {
         }
         assert!(s.played(16_000, 16_000).iter().any(|x| *x != 0.0));
     }
+
+    /// A slow tone read at fractional positions that drift as a turning array's delays do
+    /// (runs of one phase, then the next): each sample is the tone at that position (the
+    /// interpolator's error aside), and exactly what summing each sample on its own gives.
+    #[test]
+    fn reading_a_signal_run_by_run_gives_it_at_each_position_and_the_per_sample_bits() {
+        let s = scene("");
+        let hz = 200.0;
+        let omega = 2.0 * std::f64::consts::PI * hz / SAMPLE_RATE as f64;
+        let dry: Vec<f32> = (0..4000).map(|n| (omega * n as f64).sin() as f32).collect();
+        let at = |k: usize| 100.0 + k as f64 + 0.37 + 0.9 * k as f64 / 1000.0;
+        let mut out = vec![0.5f32; 1000];
+        s.add_delayed(&mut out, &dry, 0.25, at);
+        for (k, y) in out.iter().enumerate() {
+            let (base, phase) = tap_position(at(k));
+            let alone = 0.5 + 0.25 * s.sample_at(&dry, base, phase);
+            assert_eq!(
+                y.to_bits(),
+                alone.to_bits(),
+                "sample {k}: {y} against {alone}"
+            );
+            let exact = 0.5 + 0.25 * (omega * at(k)).sin();
+            assert!(
+                (*y as f64 - exact).abs() < 0.01,
+                "sample {k}: {y}, the tone {exact}"
+            );
+        }
+    }
 }

@@ -65,8 +65,9 @@ pub struct Room {
 
 /// Half-length of the fractional-delay filters, in samples.
 const SINC_HALF: i64 = 8;
-/// Plane waves making up the diffuse tail, and the room's noise.
+/// Plane waves making up an impulse response's diffuse tail.
 const TAIL_WAVES: usize = 48;
+/// Plane waves making up the room's diffuse noise.
 const NOISE_WAVES: usize = 32;
 
 impl Room {
