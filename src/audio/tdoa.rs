@@ -60,7 +60,7 @@ pub struct LoudspeakerGate {
 
 impl LoudspeakerGate {
     /// Whether a source heard while the loudspeaker played is its.
-    fn claims(&self, robot_azimuth_deg: f64, confidence: f64) -> bool {
+    pub fn claims(&self, robot_azimuth_deg: f64, confidence: f64) -> bool {
         crate::angles::wrap_delta(robot_azimuth_deg, self.azimuth_deg).abs() <= self.half_width_deg
             || confidence < self.min_confidence
     }

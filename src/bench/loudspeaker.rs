@@ -267,12 +267,11 @@ fn talker_windows(
                 windows += 1;
                 let span = ((start * fs) as usize, ((start + WINDOW_S) * fs) as usize);
                 estimator.accumulate_span(out, span.0, span.1);
-                let passed = estimator.estimate().filter(|r| match &tdoa.loudspeaker {
-                    Some(g) => {
-                        r.confidence >= g.min_confidence
-                            && wrap_delta(r.azimuth_deg, g.azimuth_deg).abs() > g.half_width_deg
-                    }
-                    None => true,
+                let passed = estimator.estimate().filter(|r| {
+                    !tdoa
+                        .loudspeaker
+                        .as_ref()
+                        .is_some_and(|g| g.claims(r.azimuth_deg, r.confidence))
                 });
                 found += usize::from(
                     passed
