@@ -35,6 +35,15 @@ const QUIET_FRAMES: usize = 12;
 /// plays again differs by a fraction of a dB (the test below).
 const REPLAY_FRAMES: usize = 100;
 
+/// A frame [`Aec3Canceller::run_frame`] feeds AEC3.
+enum Frame {
+    /// The newest frame of `recent`, with this span of the pending reference played.
+    Played(std::ops::Range<usize>),
+    /// The frame `ago` frames before the newest of `recent` (which holds every frame skipped
+    /// since, up to `REPLAY_FRAMES`), with silence played: a replay, its output dropped.
+    Replay { ago: usize },
+}
+
 /// Which of AEC3's outputs the mics get.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Aec3Output {
@@ -172,11 +181,11 @@ impl Aec3Canceller {
             if skipped > 0 {
                 // Silence was skipped: AEC3 hears the last of it first, its output dropped
                 // (the bypass handed the same samples out).
-                for replay in (1..=skipped.min(REPLAY_FRAMES)).rev() {
-                    self.run_frame(None, replay, false);
+                for ago in (1..=skipped.min(REPLAY_FRAMES)).rev() {
+                    self.run_frame(Frame::Replay { ago });
                 }
             }
-            self.run_frame(Some(span), 0, true);
+            self.run_frame(Frame::Played(span));
         }
         let used = frames * self.frame;
         self.pending_reference.drain(..used);
@@ -213,13 +222,10 @@ impl Aec3Canceller {
         }
     }
 
-    /// One 10 ms frame through every mic's AEC3: the frame `ago` frames before the newest of
-    /// `recent` (it holds every frame skipped since, up to `REPLAY_FRAMES`) with silence played
-    /// (a replay), or `played`'s span of the pending reference; the output is kept only if
-    /// `keep`.
-    fn run_frame(&mut self, played: Option<std::ops::Range<usize>>, ago: usize, keep: bool) {
-        match &played {
-            Some(span) => {
+    /// One 10 ms frame through every mic's AEC3; only a played frame's output is kept.
+    fn run_frame(&mut self, which: Frame) {
+        let ago = match &which {
+            Frame::Played(span) => {
                 for (dst, &x) in self
                     .render
                     .channel_mut(0)
@@ -228,9 +234,14 @@ impl Aec3Canceller {
                 {
                     *dst = x * SCALE;
                 }
+                0
             }
-            None => self.render.channel_mut(0).fill(0.0),
-        }
+            Frame::Replay { ago } => {
+                self.render.channel_mut(0).fill(0.0);
+                *ago
+            }
+        };
+        let keep = matches!(which, Frame::Played(_));
         let frame = self.frame;
         for ((aec, recent), ready) in self
             .per_mic
