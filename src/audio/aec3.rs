@@ -284,6 +284,7 @@ impl Aec3Canceller {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::audio::echo::Canceller;
 
     #[test]
     fn the_block_processor_is_send() {
@@ -340,50 +341,59 @@ mod tests {
                 }
             })
             .collect();
-        let mics = Array2::from_shape_fn((2, len), |(m, i)| {
-            let echo = |d: usize, g: f32| if i >= d { g * played[i - d] } else { 0.0 };
-            echo(5 + m, 0.5) + echo(300 + 7 * m, 0.1) + 0.01 * noise[len * (m + 1) + i]
-        });
+        let mics: Vec<Vec<f32>> = (0..2)
+            .map(|m| {
+                (0..len)
+                    .map(|i| {
+                        let echo = |d: usize, g: f32| if i >= d { g * played[i - d] } else { 0.0 };
+                        echo(5 + m, 0.5) + echo(300 + 7 * m, 0.1) + 0.01 * noise[len * (m + 1) + i]
+                    })
+                    .collect()
+            })
+            .collect();
+        // Each output sample at the index of the input sample it came from.
         let run = |skips: bool| {
             let mut aec = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear).unwrap();
             aec.skips_silence = skips;
-            let mut out = Array2::zeros((2, 0));
-            for b in 0..len / block {
-                let span = b * block..(b + 1) * block;
-                let mut part = mics.slice(ndarray::s![.., span.clone()]).to_owned();
-                aec.process(&mut part, &played[span]).unwrap();
-                out = ndarray::concatenate![ndarray::Axis(1), out, part];
-            }
-            out
+            Canceller::Aec3(Box::new(aec))
+                .process_recording(&mics, &played, block)
+                .unwrap()
         };
         let (skipped, through) = (run(true), run(false));
         // Through the silence, sample for sample.
         let (a, b) = (3 * fs, 5 * fs);
-        assert_eq!(
-            skipped.slice(ndarray::s![.., a..b]),
-            through.slice(ndarray::s![.., a..b])
-        );
-        let latency = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear)
-            .unwrap()
-            .latency();
+        for m in 0..2 {
+            assert_eq!(skipped[m][a..b], through[m][a..b], "mic {m}");
+        }
         // Where it starts again, AEC3 hears silence before it, not what played before that
         // silence (the replay).
-        let resumed = 6 * fs + latency..6 * fs + latency + fs / 10;
-        let differs = skipped.slice(ndarray::s![.., resumed.clone()]).to_owned()
-            - through.slice(ndarray::s![.., resumed.clone()]);
-        let heard = mics.slice(ndarray::s![.., 6 * fs..6 * fs + fs / 10]);
-        let apart_db = 10.0 * (differs.pow2().sum() / heard.pow2().sum()).log10();
+        let resumed = 6 * fs..6 * fs + fs / 10;
+        let power = |x: &mut dyn Iterator<Item = f32>| x.map(|v| f64::from(v).powi(2)).sum::<f64>();
+        let differs: f64 = (0..2)
+            .map(|m| {
+                power(
+                    &mut skipped[m][resumed.clone()]
+                        .iter()
+                        .zip(&through[m][resumed.clone()])
+                        .map(|(x, y)| x - y),
+                )
+            })
+            .sum();
+        let heard: f64 = (0..2)
+            .map(|m| power(&mut mics[m][resumed.clone()].iter().copied()))
+            .sum();
+        let apart_db = 10.0 * (differs / heard).log10();
         assert!(
             apart_db < -40.0,
             "{apart_db:.1} dB apart where it starts again"
         );
         // Once it plays again, as much echo taken out.
-        let echo_left_db = |out: &Array2<f32>, m: usize| {
+        let echo_left_db = |out: &[Vec<f32>], m: usize| {
             let (mut left, mut echo) = (0.0f64, 0.0f64);
             for i in 6 * fs + fs / 2..9 * fs {
                 let near = 0.01 * noise[len * (m + 1) + i];
-                left += f64::from(out[[m, i + latency]] - near).powi(2);
-                echo += f64::from(mics[[m, i]] - near).powi(2);
+                left += f64::from(out[m][i] - near).powi(2);
+                echo += f64::from(mics[m][i] - near).powi(2);
             }
             10.0 * (left / echo).log10()
         };
