@@ -120,14 +120,14 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     doa.look_back_s = p.or("look_back_s", doa.look_back_s);
     let second = doa.second_source.unwrap_or_default();
     let second = SecondSourceConfig {
-        min_confidence: p.or("second_source_min_confidence", second.min_confidence),
+        min_share: p.or("second_source_min_share", second.min_share),
         min_separation_deg: p.or(
             "second_source_min_separation_deg",
             second.min_separation_deg,
         ),
     };
-    if !(0.0..=1.0).contains(&second.min_confidence) {
-        p.reject("second_source_min_confidence", "expected 0 to 1");
+    if !(0.0..=1.0).contains(&second.min_share) {
+        p.reject("second_source_min_share", "expected 0 to 1");
     }
     if !(5.0..=180.0).contains(&second.min_separation_deg) {
         p.reject(

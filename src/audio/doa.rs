@@ -18,11 +18,10 @@
 //! cos(elevation). Confidence is the steered response at the peak over the number of pairs:
 //! about 1 for one coherent source, near 0 for diffuse noise.
 //!
-//! Two people talking at once: the strongest source's part is taken out of every pair's
-//! accumulated cross-spectrum (its model, a lone source at its delays with the pair's bin
-//! weights, scaled by its share of the pair, fitted jointly with the second once there is one)
-//! and the steered response of what is left is searched again, away from the first
-//! ([`SecondSourceConfig`]).
+//! Two people talking at once: speech is sparse in time and frequency, so most bins of a frame
+//! hold one talker. Every weighted bin below 3 kHz votes for the direction its own steered
+//! response points to, and two peaks of the votes are two talkers; the one away from the
+//! strongest source is the second ([`Votes`], [`SecondSourceConfig`]).
 //!
 //! A noise louder than the voice the VAD heard: beside the window's map, a voice map of the
 //! voiced frames' harmonic bins points to the person, and a source must lie where it does
@@ -108,23 +107,24 @@ impl Default for VoiceDirectionConfig {
     }
 }
 
-/// When a second peak of the steered response, after the strongest source's part is taken out
-/// of every pair's cross-spectrum, counts as a second talker.
+/// When a second peak of the single bins' votes for a direction ([`Votes`]) counts as a second
+/// talker.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SecondSourceConfig {
-    /// Least steered response of the remainder at the second peak (0-1).
-    pub min_confidence: f64,
-    /// Least azimuth between the two: closer, the remainder is what the removal left of the
-    /// first's main lobe.
+    /// Least height of the second peak over the first's (0-1).
+    pub min_share: f64,
+    /// Least azimuth between the two: closer, they are one peak of the votes' spread.
     pub min_separation_deg: f64,
 }
 
 impl Default for SecondSourceConfig {
-    /// Chosen on the development voices (`bench audio`, two talkers): at 0.25 the pipeline's
-    /// windows of one talker alone report a second source in 0-4 % of them, at 0.2 in 7-22 %.
+    /// Chosen on the development voices (`bench audio`, two talkers, 32 placements): at 0.1
+    /// the pipeline's estimates find both talkers in 75 % of windows and report a second for
+    /// one talker alone in 0.9 %; at 0.08, 77 % and 1.7 %; at 0.15, 66 % and 0.9 %. (200 ms
+    /// windows of one talker alone: 24.5 %, 30.2 %, 17.6 %.)
     fn default() -> Self {
         SecondSourceConfig {
-            min_confidence: 0.25,
+            min_share: 0.1,
             min_separation_deg: 25.0,
         }
     }
@@ -187,21 +187,203 @@ const LAG_STEP_SAMPLES: f64 = 0.1;
 /// Azimuth step of the first, coarse pass of the peak search.
 const COARSE_STEP_DEG: f64 = 4.0;
 
-/// Rounds of taking the strongest source out and searching for a second: the first takes out
-/// as much as the strongest's peak holds, each later one what a joint fit of the two gives it.
-const SECOND_SOURCE_ROUNDS: usize = 3;
+/// Directions of the single bins' votes: every 5°.
+const VOTE_AZIMUTHS: usize = 72;
+
+/// Top of the band whose bins vote. Above it the array's 5.7 cm sides are more than half a
+/// wavelength, a single bin's response has lobes as high as its main one, and votes from
+/// higher bins made up a second source for one talker alone (development voices, the
+/// pipeline's estimates of one talker alone with a second at a share of 0.2: 0 % with bins up
+/// to 3 kHz, 8 % to 3.5 kHz, 19 % to 4.5 kHz, for as many windows with both found).
+const VOTE_TOP_HZ: f64 = 3000.0;
+
+/// How far from a peak of the votes the window's steered response may place its source.
+const VOTE_REFINE_DEG: f64 = 8.0;
+
+/// Each time-frequency bin's own direction, voted into a histogram over azimuth. Speech is
+/// sparse in time and frequency: where two people talk at once, most bins hold one of them,
+/// so the histogram has a peak at each, where the window's steered response (summed over
+/// bins) has one lobe between them when they are less than a lobe apart.
+struct Votes {
+    pairs: usize,
+    bins: usize,
+    /// `cos/sin(ω_b τ_p(a))`, `(azimuth · pairs + pair) · bins + bin`.
+    cos: Vec<f32>,
+    sin: Vec<f32>,
+    /// This frame's weighted PHAT cross-spectra (`pairs × bins`) and each bin's weight.
+    frame_re: Vec<f32>,
+    frame_im: Vec<f32>,
+    weight: Vec<f32>,
+    /// Each bin's steered response at each azimuth, `azimuths × bins`.
+    responses: Vec<f32>,
+    histogram: Vec<f64>,
+}
+
+impl Votes {
+    fn new(
+        geometry: &ArrayGeometry,
+        pairs: &[(usize, usize)],
+        first_bin: usize,
+        band_bins: usize,
+        n: usize,
+        fs: f64,
+    ) -> Self {
+        let last = ((VOTE_TOP_HZ * n as f64 / fs).floor() as usize).min(first_bin + band_bins - 1);
+        let bins = (last + 1).saturating_sub(first_bin);
+        let mut cos = Vec::with_capacity(VOTE_AZIMUTHS * pairs.len() * bins);
+        let mut sin = Vec::with_capacity(cos.capacity());
+        for a in 0..VOTE_AZIMUTHS {
+            let az = a as f64 * 360.0 / VOTE_AZIMUTHS as f64;
+            for &(i, j) in pairs {
+                let tau = geometry.pair_delay(i, j, az, 0.0);
+                for k in first_bin..=last {
+                    let w = 2.0 * std::f64::consts::PI * k as f64 * fs / n as f64;
+                    cos.push((w * tau).cos() as f32);
+                    sin.push((w * tau).sin() as f32);
+                }
+            }
+        }
+        Votes {
+            pairs: pairs.len(),
+            bins,
+            cos,
+            sin,
+            frame_re: vec![0.0; pairs.len() * bins],
+            frame_im: vec![0.0; pairs.len() * bins],
+            weight: vec![0.0; bins],
+            responses: vec![0.0; VOTE_AZIMUTHS * bins],
+            histogram: vec![0.0; VOTE_AZIMUTHS],
+        }
+    }
+
+    fn clear(&mut self) {
+        self.histogram.iter_mut().for_each(|h| *h = 0.0);
+        self.weight.iter_mut().for_each(|w| *w = 0.0);
+    }
+
+    /// One pair's cross-spectrum of this frame, its magnitudes and its bins' weights.
+    fn set_pair(&mut self, p: usize, re: &[f32], im: &[f32], mag: &[f32], weights: &[f32]) {
+        let range = p * self.bins..(p + 1) * self.bins;
+        for b in 0..self.bins {
+            let phat = weights[b] / mag[b];
+            self.frame_re[range.start + b] = re[b] * phat;
+            self.frame_im[range.start + b] = im[b] * phat;
+        }
+        if p == 0 {
+            self.weight.iter_mut().for_each(|w| *w = 0.0);
+        }
+        for (w, &x) in self.weight.iter_mut().zip(&weights[..self.bins]) {
+            *w += x;
+        }
+    }
+
+    /// Every bin of the frame set by [`Votes::set_pair`] votes for its best azimuth, with its
+    /// weight.
+    fn cast(&mut self) {
+        if self.weight.iter().all(|&w| w <= 0.0) {
+            return;
+        }
+        let (bins, stride) = (self.bins, self.pairs * self.bins);
+        for a in 0..VOTE_AZIMUTHS {
+            let response = &mut self.responses[a * bins..(a + 1) * bins];
+            response.iter_mut().for_each(|r| *r = 0.0);
+            for p in 0..self.pairs {
+                let at = a * stride + p * bins;
+                let (cos, sin) = (&self.cos[at..at + bins], &self.sin[at..at + bins]);
+                let range = p * bins..(p + 1) * bins;
+                for (r, ((&re, &im), (&c, &s))) in response.iter_mut().zip(
+                    self.frame_re[range.clone()]
+                        .iter()
+                        .zip(&self.frame_im[range])
+                        .zip(cos.iter().zip(sin)),
+                ) {
+                    *r += re * c - im * s;
+                }
+            }
+        }
+        let n = VOTE_AZIMUTHS;
+        for (b, &w) in self.weight.iter().enumerate() {
+            if w <= 0.0 {
+                continue;
+            }
+            let at = |a: usize| self.responses[(a % n) * bins + b];
+            let best = (0..n).max_by(|&x, &y| at(x).total_cmp(&at(y))).unwrap_or(0);
+            // Between grid directions, a parabola through the best and its neighbours; the
+            // vote is split between the two directions it falls between, so that peaks of
+            // the histogram are not held to the grid.
+            let (l, c, r) = (at(best + n - 1), at(best), at(best + 1));
+            let curvature = l - 2.0 * c + r;
+            let offset = if curvature < 0.0 {
+                (0.5 * (l - r) / curvature).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
+            let position = best as f32 + offset + n as f32;
+            let low = position.floor();
+            let high_share = position - low;
+            let low = low as usize % n;
+            self.histogram[low] += (w * (1.0 - high_share)) as f64;
+            self.histogram[(low + 1) % n] += (w * high_share) as f64;
+        }
+    }
+
+    /// The azimuths of the histogram's highest peak and of the highest other peak at least
+    /// `min_separation_deg` from it, when that one is at least `min_share` of the first's
+    /// height; smoothed over ±10° (a triangle), refined by a parabola.
+    fn two_peaks(&self, c: SecondSourceConfig) -> Option<[f64; 2]> {
+        let n = VOTE_AZIMUTHS;
+        let kernel = [1.0, 2.0, 3.0, 2.0, 1.0];
+        let smooth: Vec<f64> = (0..n)
+            .map(|a| {
+                kernel
+                    .iter()
+                    .enumerate()
+                    .map(|(k, w)| w * self.histogram[(a + n + k - 2) % n])
+                    .sum()
+            })
+            .collect();
+        let step = 360.0 / n as f64;
+        let refined = |a: usize| {
+            let (l, c, r) = (smooth[(a + n - 1) % n], smooth[a], smooth[(a + 1) % n]);
+            let curvature = l - 2.0 * c + r;
+            let offset = if curvature < 0.0 {
+                (0.5 * (l - r) / curvature).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
+            ((a as f64 + offset) * step).rem_euclid(360.0)
+        };
+        let (first, &top) = smooth
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))?;
+        if top <= 0.0 {
+            return None;
+        }
+        let away = (c.min_separation_deg / step).ceil() as usize;
+        let second = (0..n)
+            .filter(|&a| {
+                let d = (a + n - first) % n;
+                d.min(n - d) >= away
+                    && smooth[a] >= smooth[(a + n - 1) % n]
+                    && smooth[a] >= smooth[(a + 1) % n]
+            })
+            .max_by(|&a, &b| smooth[a].total_cmp(&smooth[b]))
+            .filter(|&a| smooth[a] >= c.min_share * top)?;
+        Some([refined(first), refined(second)])
+    }
+}
 
 /// Pitch range of the voice map's sieve, and the top of the band its harmonics are sought in:
 /// above 3 kHz, a 32 ms frame's bins cannot place a low voice's harmonics.
 const PITCH_HZ: (f32, f32) = (70.0, 400.0);
 const HARMONICS_TOP_HZ: f32 = 3000.0;
 
-/// Which steered-response map: the window's, what is left once its strongest source is out,
-/// or the voice map (harmonic bins of voiced frames, [`VoiceDirectionConfig`]).
+/// Which steered-response map: the window's, or the voice map (harmonic bins of voiced
+/// frames, [`VoiceDirectionConfig`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Map {
     Window,
-    Rest,
     Voice,
 }
 
@@ -221,13 +403,8 @@ pub struct DoaEstimator {
     /// apart so that the GCC's dot products vectorise.
     acc_re: Vec<f32>,
     acc_im: Vec<f32>,
-    /// Sum of the magnitudes that went into `acc`, per pair: its GCC's scale; and per pair and
-    /// bin, what a single source's cross-spectrum would be made of (for taking one out).
+    /// Sum of the magnitudes that went into `acc`, per pair: its GCC's scale.
     acc_weight: Vec<f64>,
-    acc_bin_weight: Vec<f32>,
-    /// The cross-spectra with the strongest source taken out, `pairs × bins` (reused).
-    rest_re: Vec<f32>,
-    rest_im: Vec<f32>,
     /// The voice map's accumulated cross-spectra (`pairs × bins`) and weights (per pair), and
     /// this frame's mic-averaged power and harmonic mask (per bin).
     voice_re: Vec<f32>,
@@ -263,14 +440,15 @@ pub struct DoaEstimator {
     /// `cos(ω_k τ_l)` and `sin(ω_k τ_l)`, `lags × bins`.
     cos: Vec<f32>,
     sin: Vec<f32>,
-    /// GCC per pair on the lag grid, `pairs × lags`, of the window and of what is left of it
-    /// once its strongest source is taken out (both reused).
+    /// GCC per pair on the lag grid, `pairs × lags`, of the window and of the voice map (both
+    /// reused).
     gcc: Vec<f64>,
-    rest_gcc: Vec<f64>,
     voice_gcc: Vec<f64>,
     /// For each elevation row and azimuth column, each pair's fractional lag index.
     grid: Vec<f32>,
     azimuths: usize,
+    /// Single bins' votes for a direction, when a second talker is looked for.
+    votes: Option<Votes>,
 }
 
 impl DoaEstimator {
@@ -335,6 +513,8 @@ impl DoaEstimator {
                 diffuse_coherence.push((x.sin() / x) as f32);
             }
         }
+        let votes = (cfg.method == DoaMethod::Srp && cfg.second_source.is_some())
+            .then(|| Votes::new(geometry, &pairs, first_bin, bins, n, fs));
         let mut planner = RealFftPlanner::<f32>::new();
         let fft = planner.plan_fft_forward(n);
         let window = super::hann(n);
@@ -349,9 +529,6 @@ impl DoaEstimator {
             acc_re: vec![0.0; pairs.len() * bins],
             acc_im: vec![0.0; pairs.len() * bins],
             acc_weight: vec![0.0; pairs.len()],
-            acc_bin_weight: vec![0.0; pairs.len() * bins],
-            rest_re: vec![0.0; pairs.len() * bins],
-            rest_im: vec![0.0; pairs.len() * bins],
             voice_re: vec![0.0; pairs.len() * bins],
             voice_im: vec![0.0; pairs.len() * bins],
             voice_weight: vec![0.0; pairs.len()],
@@ -371,7 +548,6 @@ impl DoaEstimator {
             direct_share: vec![1.0; bins],
             pair_weights: vec![1.0; bins],
             gcc: vec![0.0; pairs.len() * lags],
-            rest_gcc: vec![0.0; pairs.len() * lags],
             voice_gcc: vec![0.0; pairs.len() * lags],
             pairs,
             baselines,
@@ -383,6 +559,7 @@ impl DoaEstimator {
             lags,
             cos,
             sin,
+            votes,
             grid,
             azimuths,
             cfg,
@@ -401,10 +578,12 @@ impl DoaEstimator {
         self.acc_re.iter_mut().for_each(|c| *c = 0.0);
         self.acc_im.iter_mut().for_each(|c| *c = 0.0);
         self.acc_weight.iter_mut().for_each(|w| *w = 0.0);
-        self.acc_bin_weight.iter_mut().for_each(|w| *w = 0.0);
         self.voice_re.iter_mut().for_each(|c| *c = 0.0);
         self.voice_im.iter_mut().for_each(|c| *c = 0.0);
         self.voice_weight.iter_mut().for_each(|w| *w = 0.0);
+        if let Some(votes) = &mut self.votes {
+            votes.clear();
+        }
         self.background.iter_mut().for_each(|b| *b = 0.0);
         self.frames = 0;
         self.observed = 0;
@@ -621,6 +800,9 @@ impl DoaEstimator {
                 }
                 self.voice_weight[p] += total as f64;
             }
+            if let Some(votes) = &mut self.votes {
+                votes.set_pair(p, frame_re, frame_im, frame_mag, pair_weights);
+            }
             let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
             for ((ar, ai), ((&re, &im), (&mag, &w))) in
                 acc_re.iter_mut().zip(acc_im.iter_mut()).zip(
@@ -634,15 +816,12 @@ impl DoaEstimator {
                 *ar += re * phat;
                 *ai += im * phat;
             }
-            for (total, &w) in self.acc_bin_weight[p * self.bins..(p + 1) * self.bins]
-                .iter_mut()
-                .zip(pair_weights.iter())
-            {
-                *total += w;
-            }
             self.acc_weight[p] += pair_weights.iter().sum::<f32>() as f64;
         }
         if accumulate {
+            if let Some(votes) = &mut self.votes {
+                votes.cast();
+            }
             self.frames += 1;
         }
     }
@@ -678,17 +857,11 @@ impl DoaEstimator {
         true
     }
 
-    /// Each pair's GCC on the lag grid, normalised to [-1, 1], from the accumulated
-    /// cross-spectra or from what is left of them once the strongest source is out.
+    /// Each pair's GCC on the lag grid, normalised to [-1, 1], from the window's or the voice
+    /// map's accumulated cross-spectra.
     fn compute_gcc(&mut self, map: Map) {
         let (re, im, weight, gcc) = match map {
             Map::Window => (&self.acc_re, &self.acc_im, &self.acc_weight, &mut self.gcc),
-            Map::Rest => (
-                &self.rest_re,
-                &self.rest_im,
-                &self.acc_weight,
-                &mut self.rest_gcc,
-            ),
             Map::Voice => (
                 &self.voice_re,
                 &self.voice_im,
@@ -708,99 +881,11 @@ impl DoaEstimator {
         }
     }
 
-    /// Angular frequency of band bin `b`.
-    fn omega(&self, b: usize) -> f64 {
-        2.0 * std::f64::consts::PI * (self.first_bin + b) as f64 * self.cfg.sample_rate as f64
-            / self.cfg.frame_len as f64
-    }
-
-    /// Delay of lag-grid position `index`, in seconds.
-    fn lag_of(&self, index: f32) -> f64 {
-        self.lag0 + index as f64 * self.lag_step
-    }
-
-    /// Takes a source at grid point (row, col) out of every pair's cross-spectrum, into the
-    /// rest: alone at lag τ on pair p, it would have accumulated `W_k e^{-jω_k τ}` (the pair's
-    /// bin weights), and `shares[p]` of that is subtracted. ODAS scans again with the
-    /// correlation zeroed around the found lags instead; on a 6.5 cm array that zeroes most of
-    /// a pair's lags, a second talker's with them.
-    fn take_out(&mut self, row: usize, col: usize, shares: &[f32]) {
-        let base = (row * self.azimuths + col) * self.pairs.len();
-        for (p, &share) in shares.iter().enumerate() {
-            let tau = self.lag_of(self.grid[base + p]);
-            for b in 0..self.bins {
-                let k = p * self.bins + b;
-                let (sin, cos) = (self.omega(b) * tau).sin_cos();
-                let model = share * self.acc_bin_weight[k];
-                self.rest_re[k] = self.acc_re[k] - model * cos as f32;
-                self.rest_im[k] = self.acc_im[k] + model * sin as f32;
-            }
-        }
-    }
-
-    /// Each pair's share of the window held by the source at grid point `first`, fitted
-    /// jointly with one at `second` when given: a pair's GCC is then `β1 m1 + β2 m2`, each
-    /// `m` a lone source's GCC (1 at its own lag, `ρ` at the other's), so its values at the
-    /// two lags give both β. Without the second, the first's GCC peak, which also holds what
-    /// a near second's lobe adds there: too much comes out, and the second's remainder is
-    /// pushed away from the first.
-    fn shares(&self, first: (usize, usize), second: Option<(usize, usize)>) -> Vec<f32> {
-        let n = self.pairs.len();
-        let at =
-            |(row, col): (usize, usize), p: usize| self.grid[(row * self.azimuths + col) * n + p];
-        (0..n)
-            .map(|p| {
-                let g1 = self.gcc_at(Map::Window, p, at(first, p));
-                let Some(second) = second else {
-                    return g1.clamp(0.0, 1.0) as f32;
-                };
-                let g2 = self.gcc_at(Map::Window, p, at(second, p));
-                let apart = self.lag_of(at(first, p)) - self.lag_of(at(second, p));
-                let weights = &self.acc_bin_weight[p * self.bins..(p + 1) * self.bins];
-                let rho = weights
-                    .iter()
-                    .enumerate()
-                    .map(|(b, &w)| w as f64 * (self.omega(b) * apart).cos())
-                    .sum::<f64>()
-                    / self.acc_weight[p].max(1e-30);
-                let det = 1.0 - rho * rho;
-                // A pair that hears both at about the same lag cannot tell them apart: it
-                // gives each half of what it holds there.
-                let share = if det < 0.05 {
-                    g1 / (1.0 + rho)
-                } else {
-                    (g1 - rho * g2) / det
-                };
-                share.clamp(0.0, 1.0) as f32
-            })
-            .collect()
-    }
-
-    /// A second talker beside the strongest source at grid point (row, col): the best peak of
-    /// what is left once the strongest is taken out, at least `min_separation_deg` from it,
-    /// taken out again by the joint fit with each round's second. (Finding the strongest
-    /// again without the second, in turns, moved it off its talker more often than onto:
-    /// development voices, strongest within 10° 89 % → 78 % of the pipeline's windows.)
-    fn second_source(&mut self, c: SecondSourceConfig, row: usize, col: usize) -> Option<Source> {
-        let away = (c.min_separation_deg / self.cfg.az_step_deg).ceil() as usize;
-        let mut found = None;
-        for _ in 0..SECOND_SOURCE_ROUNDS {
-            let shares = self.shares((row, col), found.map(|(_, r, c)| (r, c)));
-            self.take_out(row, col, &shares);
-            self.compute_gcc(Map::Rest);
-            found = Some(self.srp_peak(Map::Rest, Some((col, away))));
-        }
-        found
-            .map(|(source, _, _)| source)
-            .filter(|s| s.confidence >= c.min_confidence)
-    }
-
     fn gcc_at(&self, map: Map, p: usize, index: f32) -> f64 {
         let i = (index.max(0.0) as usize).min(self.lags - 2);
         let f = (index as f64 - i as f64).clamp(0.0, 1.0);
         let gcc = match map {
             Map::Window => &self.gcc,
-            Map::Rest => &self.rest_gcc,
             Map::Voice => &self.voice_gcc,
         };
         let g = &gcc[p * self.lags..(p + 1) * self.lags];
@@ -826,7 +911,7 @@ impl DoaEstimator {
         self.compute_gcc(Map::Window);
         match self.cfg.method {
             DoaMethod::Srp => {
-                let (mut first, mut row, mut col) = self.srp_peak(Map::Window, None);
+                let (mut first, row, col) = self.srp_peak(Map::Window);
                 let share = self.cfg.voice_direction.map_or(0.0, |v| v.min_share);
                 if let Some((voice, r, c)) = self.voice_peak()
                     && self.response(Map::Voice, row, col) < share * voice.confidence
@@ -836,12 +921,11 @@ impl DoaEstimator {
                         confidence: self.response(Map::Window, r, c).clamp(0.0, 1.0),
                         ..voice
                     };
-                    (row, col) = (r, c);
                 }
                 let second = self
                     .cfg
                     .second_source
-                    .and_then(|c| self.second_source(c, row, col));
+                    .and_then(|c| self.second_source(c, &first));
                 Some(DoaResult {
                     azimuth_deg: first.azimuth_deg,
                     elevation_deg: first.elevation_deg,
@@ -855,6 +939,53 @@ impl DoaEstimator {
         }
     }
 
+    /// A second talker beside the strongest source `first`: the peak of the votes that is not
+    /// the one nearer `first`, when the votes have two and it lies at least
+    /// `min_separation_deg` from `first`. The strongest itself stays where the window's steered
+    /// response (or the voice map) put it: moving it onto a peak of the votes where it lay near
+    /// neither (one lobe between two talkers) found both talkers more often, but moved a lone
+    /// talker's estimate off them in reverberant rooms (docs/benchmarks.md).
+    fn second_source(&self, c: SecondSourceConfig, first: &Source) -> Option<Source> {
+        let [a, b] = self.votes.as_ref()?.two_peaks(c)?;
+        let off = |az: f64| crate::angles::wrap_delta(az, first.azimuth_deg).abs();
+        let other = if off(a) <= off(b) { b } else { a };
+        (off(other) >= c.min_separation_deg).then(|| self.source_at(other).0)
+    }
+
+    /// A source near azimuth `az` (a vote's): where the window's steered response has a peak
+    /// within [`VOTE_REFINE_DEG`] of it (the votes of bins that hold both talkers lean toward
+    /// the other), else at `az`; with its grid row and column, and the response there as its
+    /// confidence.
+    fn source_at(&self, az: f64) -> (Source, usize, usize) {
+        let n = self.azimuths;
+        let col = (az / self.cfg.az_step_deg).round() as usize % n;
+        let reach = (VOTE_REFINE_DEG / self.cfg.az_step_deg).round() as usize;
+        let cols = (0..=2 * reach).map(|d| (col + n + d - reach) % n);
+        let (response, row, best) = self.best_of(Map::Window, cols);
+        let at = |c: usize| self.response(Map::Window, row, c % n);
+        let inside = best != (col + n - reach) % n && best != (col + reach) % n;
+        let (source_col, azimuth_deg) = if inside {
+            let (l, r) = (at(best + n - 1), at(best + 1));
+            let curvature = l - 2.0 * response + r;
+            let offset = if curvature < 0.0 {
+                (0.5 * (l - r) / curvature).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
+            let az = (best as f64 + offset) * self.cfg.az_step_deg;
+            (best, az.rem_euclid(360.0))
+        } else {
+            (col, az)
+        };
+        let (response, row, _) = self.best_of(Map::Window, std::iter::once(source_col));
+        let source = Source {
+            azimuth_deg,
+            elevation_deg: self.cfg.elevations_deg[row],
+            confidence: response.clamp(0.0, 1.0),
+        };
+        (source, row, source_col)
+    }
+
     /// The voice map's peak, with its grid row and column, once the map has the evidence to
     /// judge ([`VoiceDirectionConfig`]).
     fn voice_peak(&mut self) -> Option<(Source, usize, usize)> {
@@ -863,7 +994,7 @@ impl DoaEstimator {
             return None;
         }
         self.compute_gcc(Map::Voice);
-        Some(self.srp_peak(Map::Voice, None))
+        Some(self.srp_peak(Map::Voice))
     }
 
     /// The best (response, elevation row, azimuth column) over these columns and every row.
@@ -883,26 +1014,13 @@ impl DoaEstimator {
     /// The grid's best point, by a search every [`COARSE_STEP_DEG`] then around the best of
     /// those at full resolution (a small array's steered response has a main lobe tens of
     /// degrees wide, and the fine grid everywhere cost the estimate twice as much, by
-    /// instruction counts), refined by a parabola; with its grid row and column. `away_from`
-    /// (column, columns) leaves out the columns that near a source already found.
-    fn srp_peak(&self, map: Map, away_from: Option<(usize, usize)>) -> (Source, usize, usize) {
+    /// instruction counts), refined by a parabola; with its grid row and column.
+    fn srp_peak(&self, map: Map) -> (Source, usize, usize) {
         let azimuths = self.azimuths;
-        let allowed = |c: usize| {
-            away_from.is_none_or(|(col, away)| {
-                let d = (c + azimuths - col) % azimuths;
-                d.min(azimuths - d) >= away
-            })
-        };
         let coarse = ((COARSE_STEP_DEG / self.cfg.az_step_deg).round() as usize).max(1);
-        let (_, _, coarse_col) =
-            self.best_of(map, (0..azimuths).step_by(coarse).filter(|&c| allowed(c)));
+        let (_, _, coarse_col) = self.best_of(map, (0..azimuths).step_by(coarse));
         let around = coarse_col + azimuths - coarse;
-        let (best, row, col) = self.best_of(
-            map,
-            (1..2 * coarse)
-                .map(|d| (around + d) % azimuths)
-                .filter(|&c| allowed(c)),
-        );
+        let (best, row, col) = self.best_of(map, (1..2 * coarse).map(|d| (around + d) % azimuths));
         let left = self.response(map, row, (col + azimuths - 1) % azimuths);
         let right = self.response(map, row, (col + 1) % azimuths);
         let curvature = left - 2.0 * best + right;
@@ -1070,7 +1188,7 @@ fn two_longest_pairs(geometry: &ArrayGeometry) -> Result<Vec<(usize, usize)>, St
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::audio::testing::{far_field, far_field_noise, white_noise, wrap_error};
+    use crate::audio::testing::{far_field, far_field_noise, vowel, white_noise, wrap_error};
 
     fn run(method: DoaMethod, az: f64, el: f64) -> DoaResult {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
@@ -1095,40 +1213,34 @@ mod tests {
     }
 
     #[test]
-    fn two_sources_at_once_are_both_found() {
+    fn two_voices_at_once_are_both_found() {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let cfg = DoaConfig {
             band_hz: (300.0, 6000.0),
             ..DoaConfig::new(DoaMethod::Srp, 16000)
         };
         let mut est = DoaEstimator::new(&g, cfg).unwrap();
-        // (stronger azimuth, weaker azimuth, the weaker's amplitude)
-        for (a, b, gain) in [(60.0, 150.0, 1.0), (60.0, 105.0, 0.9), (30.0, 200.0, 0.7)] {
-            let x = far_field_noise(&g, a, 0.0, 16000, 8192, 1);
-            let y = far_field_noise(&g, b, 0.0, 16000, 8192, 2);
-            est.accumulate_span(&mix(&x, &y, gain), 0, 8192);
+        let n = 8192;
+        // (stronger azimuth, weaker azimuth, the weaker's amplitude): two voices of different
+        // pitch, 40° apart (one lobe of the steered response holds both) and more.
+        for (a, b, gain) in [
+            (60.0, 150.0, 1.0),
+            (60.0, 105.0, 0.9),
+            (30.0, 200.0, 0.7),
+            (300.0, 340.0, 0.8),
+        ] {
+            let x = far_field(&g, a, 0.0, 16000, &vowel(n, 16000, (140.0, 160.0)));
+            let y = far_field(&g, b, 0.0, 16000, &vowel(n, 16000, (215.0, 230.0)));
+            est.accumulate_span(&mix(&x, &y, gain), 0, n);
             let r = est.estimate().unwrap();
             let second = r.second.unwrap_or_else(|| panic!("{a}° and {b}°: {r:?}"));
             let found = [r.azimuth_deg, second.azimuth_deg];
+            // Where the voice map judges the strongest, its peak leans a few degrees toward
+            // the other voice's harmonics.
             let paired =
-                |p: f64, q: f64| wrap_error(found[0], p) < 3.0 && wrap_error(found[1], q) < 3.0;
+                |p: f64, q: f64| wrap_error(found[0], p) < 6.0 && wrap_error(found[1], q) < 3.0;
             assert!(paired(a, b) || paired(b, a), "{a}° and {b}°: {r:?}");
         }
-    }
-
-    /// A sung vowel: a 20-harmonic series falling off as 1/k, its pitch gliding 140 → 160 Hz.
-    fn vowel(n: usize) -> Vec<f32> {
-        let mut phase = 0.0f64;
-        (0..n)
-            .map(|i| {
-                let f0 = 140.0 + 20.0 * i as f64 / n as f64;
-                phase += 2.0 * std::f64::consts::PI * f0 / 16000.0;
-                (1..=20)
-                    .map(|k| (k as f64 * phase).sin() / k as f64)
-                    .sum::<f64>() as f32
-                    * 0.3
-            })
-            .collect()
     }
 
     fn mix(a: &[Vec<f32>], b: &[Vec<f32>], gain: f32) -> Vec<Vec<f32>> {
@@ -1154,7 +1266,7 @@ mod tests {
             (250.0, 310.0),
             (330.0, 90.0),
         ] {
-            let voice = far_field(&g, voice_az, 0.0, 16000, &vowel(n));
+            let voice = far_field(&g, voice_az, 0.0, 16000, &vowel(n, 16000, (140.0, 160.0)));
             let noise = far_field(&g, noise_az, 0.0, 16000, &white_noise(n, 5));
             est.accumulate_span(&voice, 0, n);
             let alone = est.estimate().expect("the voice alone");
@@ -1206,7 +1318,8 @@ mod tests {
                 .collect::<Vec<f32>>()
         };
         // 140.6 Hz over the first frame.
-        let (f0, contrast) = harmonic_sieve(&power(&vowel(8192)), 10, bin_hz);
+        let (f0, contrast) =
+            harmonic_sieve(&power(&vowel(8192, 16000, (140.0, 160.0))), 10, bin_hz);
         assert!((f0 - 140.6).abs() < 1.5, "pitch {f0}");
         assert!(contrast > 10.0, "contrast {contrast}");
         for seed in 0..20 {

@@ -411,7 +411,7 @@ impl TdoaCore {
 mod tests {
     use super::*;
     use crate::audio::doa::DoaMethod;
-    use crate::audio::testing::{far_field_noise, wrap_error};
+    use crate::audio::testing::{far_field, vowel, wrap_error};
     use crate::messages::{SegmentEdge, VoicedSegment};
     use ndarray::Array2;
     use std::sync::Arc;
@@ -423,17 +423,28 @@ mod tests {
         TdoaCore::new(&g, TdoaConfig::new(DoaConfig::new(DoaMethod::Srp, 16000))).unwrap()
     }
 
-    /// 3 s of a source at 60° (robot frame), in 20 ms blocks.
+    /// 3 s of a voice at 60° (robot frame), in 20 ms blocks.
     fn blocks() -> Vec<AudioFrame> {
         blocks_of(&[(60.0, 1.0)])
     }
 
-    /// 3 s of sources at once, each (robot-frame azimuth, amplitude), in 20 ms blocks.
+    /// 3 s of voices at once, each (robot-frame azimuth, amplitude), in 20 ms blocks.
     fn blocks_of(sources: &[(f64, f32)]) -> Vec<AudioFrame> {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let mut s = vec![vec![0.0f32; 48000]; 4];
         for (k, &(az, gain)) in sources.iter().enumerate() {
-            let x = far_field_noise(&g, az, 0.0, 16000, 48000, 11 + k as u64);
+            // Voices of different pitch, in syllables (4 a second, out of step): two talkers'
+            // harmonics fall in different bins, and each syllable starts anew.
+            let pitch = 140.0 + 75.0 * k as f64;
+            let voice: Vec<f32> = vowel(48000, 16000, (pitch, pitch + 15.0))
+                .iter()
+                .enumerate()
+                .map(|(i, v)| {
+                    let phase = 2.0 * std::f32::consts::PI * (4.0 * i as f32 / 16000.0);
+                    v * (0.5 - 0.5 * (phase + k as f32 * 2.0).cos())
+                })
+                .collect();
+            let x = far_field(&g, az, 0.0, 16000, &voice);
             for (mix, x) in s.iter_mut().zip(&x) {
                 mix.iter_mut().zip(x).for_each(|(m, v)| *m += gain * v);
             }
@@ -513,7 +524,7 @@ mod tests {
     fn a_talker_heard_second_under_the_loudspeaker_is_sent_on_in_its_place() {
         // The loudspeaker at 180° and louder than the talker at 60°.
         let (sent, held) =
-            gated_estimates_of(blocks_of(&[(180.0, 1.0), (60.0, 0.9)]), 180.0, 0.0..3.0);
+            gated_estimates_of(blocks_of(&[(60.0, 0.9), (180.0, 1.0)]), 180.0, 0.0..3.0);
         assert_eq!((sent.len(), held.len()), (2, 2), "{sent:?} {held:?}");
         for (s, h) in sent.iter().zip(&held) {
             assert!(wrap_error(s.robot_azimuth_deg, 60.0) < 3.0, "{s:?}");
@@ -523,7 +534,7 @@ mod tests {
         }
         // Without the gate, the loudspeaker is the strongest and the talker its second.
         let (sent, _) =
-            gated_estimates_of(blocks_of(&[(180.0, 1.0), (60.0, 0.9)]), 300.0, 0.0..3.0);
+            gated_estimates_of(blocks_of(&[(60.0, 0.9), (180.0, 1.0)]), 300.0, 0.0..3.0);
         assert!(
             sent.iter()
                 .all(|d| wrap_error(d.robot_azimuth_deg, 180.0) < 10.0

@@ -18,6 +18,22 @@ pub fn white_noise(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
+/// A sung vowel: a 20-harmonic series falling off as 1/k, its pitch gliding from `pitch_hz.0`
+/// to `pitch_hz.1`.
+pub fn vowel(n: usize, fs: u32, pitch_hz: (f64, f64)) -> Vec<f32> {
+    let mut phase = 0.0f64;
+    (0..n)
+        .map(|i| {
+            let f0 = pitch_hz.0 + (pitch_hz.1 - pitch_hz.0) * i as f64 / n as f64;
+            phase += 2.0 * std::f64::consts::PI * f0 / fs as f64;
+            (1..=20)
+                .map(|k| (k as f64 * phase).sin() / k as f64)
+                .sum::<f64>() as f32
+                * 0.3
+        })
+        .collect()
+}
+
 /// One plane wave of white noise from (azimuth, elevation) as each mic hears it.
 pub fn far_field_noise(
     g: &ArrayGeometry,
