@@ -207,15 +207,16 @@ const VOTE_REFINE_DEG: f64 = 8.0;
 struct Votes {
     pairs: usize,
     bins: usize,
-    /// `cos/sin(ω_b τ_p(a))`, `(azimuth · pairs + pair) · bins + bin`.
+    /// `cos/sin(ω_b τ_p(a))`, `(bin · pairs + pair) · azimuths + azimuth`: a bin's table in
+    /// one run, as only the bins with weight are computed.
     cos: Vec<f32>,
     sin: Vec<f32>,
     /// This frame's weighted PHAT cross-spectra (`pairs × bins`) and each bin's weight.
     frame_re: Vec<f32>,
     frame_im: Vec<f32>,
     weight: Vec<f32>,
-    /// Each bin's steered response at each azimuth, `azimuths × bins`.
-    responses: Vec<f32>,
+    /// One bin's steered response at each azimuth (reused).
+    response: Vec<f32>,
     histogram: Vec<f64>,
 }
 
@@ -232,12 +233,12 @@ impl Votes {
         let bins = (last + 1).saturating_sub(first_bin);
         let mut cos = Vec::with_capacity(VOTE_AZIMUTHS * pairs.len() * bins);
         let mut sin = Vec::with_capacity(cos.capacity());
-        for a in 0..VOTE_AZIMUTHS {
-            let az = a as f64 * 360.0 / VOTE_AZIMUTHS as f64;
+        for k in first_bin..=last {
+            let w = 2.0 * std::f64::consts::PI * k as f64 * fs / n as f64;
             for &(i, j) in pairs {
-                let tau = geometry.pair_delay(i, j, az, 0.0);
-                for k in first_bin..=last {
-                    let w = 2.0 * std::f64::consts::PI * k as f64 * fs / n as f64;
+                for a in 0..VOTE_AZIMUTHS {
+                    let az = a as f64 * 360.0 / VOTE_AZIMUTHS as f64;
+                    let tau = geometry.pair_delay(i, j, az, 0.0);
                     cos.push((w * tau).cos() as f32);
                     sin.push((w * tau).sin() as f32);
                 }
@@ -251,7 +252,7 @@ impl Votes {
             frame_re: vec![0.0; pairs.len() * bins],
             frame_im: vec![0.0; pairs.len() * bins],
             weight: vec![0.0; bins],
-            responses: vec![0.0; VOTE_AZIMUTHS * bins],
+            response: vec![0.0; VOTE_AZIMUTHS],
             histogram: vec![0.0; VOTE_AZIMUTHS],
         }
     }
@@ -280,38 +281,43 @@ impl Votes {
     /// Every bin of the frame set by [`Votes::set_pair`] votes for its best azimuth, with its
     /// weight.
     fn cast(&mut self) {
-        if self.weight.iter().all(|&w| w <= 0.0) {
-            return;
-        }
-        let (bins, stride) = (self.bins, self.pairs * self.bins);
-        for a in 0..VOTE_AZIMUTHS {
-            let response = &mut self.responses[a * bins..(a + 1) * bins];
+        let n = VOTE_AZIMUTHS;
+        let Votes {
+            pairs,
+            bins,
+            cos,
+            sin,
+            frame_re,
+            frame_im,
+            weight,
+            response,
+            histogram,
+        } = self;
+        // Most bins of a frame carry no weight (the decay after an onset, the room's diffuse
+        // sound): only the others are computed.
+        for (b, &w) in weight.iter().enumerate().filter(|(_, w)| **w > 0.0) {
             response.iter_mut().for_each(|r| *r = 0.0);
-            for p in 0..self.pairs {
-                let at = a * stride + p * bins;
-                let (cos, sin) = (&self.cos[at..at + bins], &self.sin[at..at + bins]);
-                let range = p * bins..(p + 1) * bins;
-                for (r, ((&re, &im), (&c, &s))) in response.iter_mut().zip(
-                    self.frame_re[range.clone()]
-                        .iter()
-                        .zip(&self.frame_im[range])
-                        .zip(cos.iter().zip(sin)),
-                ) {
+            for p in 0..*pairs {
+                let (re, im) = (frame_re[p * *bins + b], frame_im[p * *bins + b]);
+                let at = (b * *pairs + p) * n;
+                for (r, (&c, &s)) in response
+                    .iter_mut()
+                    .zip(cos[at..at + n].iter().zip(&sin[at..at + n]))
+                {
                     *r += re * c - im * s;
                 }
             }
-        }
-        let n = VOTE_AZIMUTHS;
-        for (b, &w) in self.weight.iter().enumerate() {
-            if w <= 0.0 {
-                continue;
-            }
-            let at = |a: usize| self.responses[(a % n) * bins + b];
-            let best = (0..n).max_by(|&x, &y| at(x).total_cmp(&at(y))).unwrap_or(0);
+            let best = (0..n)
+                .max_by(|&x, &y| response[x].total_cmp(&response[y]))
+                .unwrap_or(0);
             // Between grid directions, a parabola through the best and its neighbours; the
             // vote is split between the two directions it falls between, so that peaks of
             // the histogram are not held to the grid.
-            let (l, c, r) = (at(best + n - 1), at(best), at(best + 1));
+            let (l, c, r) = (
+                response[(best + n - 1) % n],
+                response[best],
+                response[(best + 1) % n],
+            );
             let curvature = l - 2.0 * c + r;
             let offset = if curvature < 0.0 {
                 (0.5 * (l - r) / curvature).clamp(-0.5, 0.5)
@@ -322,8 +328,8 @@ impl Votes {
             let low = position.floor();
             let high_share = position - low;
             let low = low as usize % n;
-            self.histogram[low] += (w * (1.0 - high_share)) as f64;
-            self.histogram[(low + 1) % n] += (w * high_share) as f64;
+            histogram[low] += (w * (1.0 - high_share)) as f64;
+            histogram[(low + 1) % n] += (w * high_share) as f64;
         }
     }
 
