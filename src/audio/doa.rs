@@ -318,12 +318,7 @@ impl Votes {
                 response[best],
                 response[(best + 1) % n],
             );
-            let curvature = l - 2.0 * c + r;
-            let offset = if curvature < 0.0 {
-                (0.5 * (l - r) / curvature).clamp(-0.5, 0.5)
-            } else {
-                0.0
-            };
+            let offset = peak_offset(l as f64, c as f64, r as f64) as f32;
             let position = best as f32 + offset + n as f32;
             let low = position.floor();
             let high_share = position - low;
@@ -350,13 +345,7 @@ impl Votes {
             .collect();
         let step = 360.0 / n as f64;
         let refined = |a: usize| {
-            let (l, c, r) = (smooth[(a + n - 1) % n], smooth[a], smooth[(a + 1) % n]);
-            let curvature = l - 2.0 * c + r;
-            let offset = if curvature < 0.0 {
-                (0.5 * (l - r) / curvature).clamp(-0.5, 0.5)
-            } else {
-                0.0
-            };
+            let offset = peak_offset(smooth[(a + n - 1) % n], smooth[a], smooth[(a + 1) % n]);
             ((a as f64 + offset) * step).rem_euclid(360.0)
         };
         let (first, &top) = smooth
@@ -971,13 +960,7 @@ impl DoaEstimator {
         let at = |c: usize| self.response(Map::Window, row, c % n);
         let inside = best != (col + n - reach) % n && best != (col + reach) % n;
         let (source_col, azimuth_deg) = if inside {
-            let (l, r) = (at(best + n - 1), at(best + 1));
-            let curvature = l - 2.0 * response + r;
-            let offset = if curvature < 0.0 {
-                (0.5 * (l - r) / curvature).clamp(-0.5, 0.5)
-            } else {
-                0.0
-            };
+            let offset = peak_offset(at(best + n - 1), response, at(best + 1));
             let az = (best as f64 + offset) * self.cfg.az_step_deg;
             (best, az.rem_euclid(360.0))
         } else {
@@ -1029,12 +1012,7 @@ impl DoaEstimator {
         let (best, row, col) = self.best_of(map, (1..2 * coarse).map(|d| (around + d) % azimuths));
         let left = self.response(map, row, (col + azimuths - 1) % azimuths);
         let right = self.response(map, row, (col + 1) % azimuths);
-        let curvature = left - 2.0 * best + right;
-        let offset = if curvature < 0.0 {
-            (0.5 * (left - right) / curvature).clamp(-0.5, 0.5)
-        } else {
-            0.0
-        };
+        let offset = peak_offset(left, best, right);
         let source = Source {
             azimuth_deg: ((col as f64 + offset) * self.cfg.az_step_deg).rem_euclid(360.0),
             elevation_deg: self.cfg.elevations_deg[row],
@@ -1081,6 +1059,17 @@ impl DoaEstimator {
             evidence: self.evidence(),
             second: None,
         })
+    }
+}
+
+/// Where a peak at a grid point lies between its neighbours, in grid steps (-0.5 to 0.5): the
+/// vertex of the parabola through the three values, 0 where they do not bend down.
+fn peak_offset(left: f64, peak: f64, right: f64) -> f64 {
+    let curvature = left - 2.0 * peak + right;
+    if curvature < 0.0 {
+        (0.5 * (left - right) / curvature).clamp(-0.5, 0.5)
+    } else {
+        0.0
     }
 }
 
@@ -1216,6 +1205,17 @@ mod tests {
             assert!(r.confidence > 0.8, "az {az}: confidence {}", r.confidence);
             assert_eq!(r.second, None, "az {az}: one source");
         }
+    }
+
+    #[test]
+    fn a_peak_between_grid_points_is_placed_at_its_parabolas_vertex() {
+        for vertex in [-0.4, 0.0, 0.3] {
+            let y = |x: f64| 2.0 - (x - vertex) * (x - vertex);
+            assert!((peak_offset(y(-1.0), y(0.0), y(1.0)) - vertex).abs() < 1e-12);
+        }
+        // A flat run or a valley has no vertex to move to.
+        assert_eq!(peak_offset(1.0, 1.0, 1.0), 0.0);
+        assert_eq!(peak_offset(2.0, 1.0, 3.0), 0.0);
     }
 
     #[test]
