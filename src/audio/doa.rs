@@ -262,24 +262,19 @@ impl Votes {
         self.weight.iter_mut().for_each(|w| *w = 0.0);
     }
 
-    /// One pair's cross-spectrum of this frame, its magnitudes and its bins' weights.
-    fn set_pair(&mut self, p: usize, re: &[f32], im: &[f32], mag: &[f32], weights: &[f32]) {
+    /// One pair's weighted PHAT cross-spectrum of this frame (the band's, of which the votes
+    /// take the bins below [`VOTE_TOP_HZ`]) and its bins' weights.
+    fn set_pair(&mut self, p: usize, re: &[f32], im: &[f32], weights: &[f32]) {
         let range = p * self.bins..(p + 1) * self.bins;
-        for b in 0..self.bins {
-            let phat = weights[b] / mag[b];
-            self.frame_re[range.start + b] = re[b] * phat;
-            self.frame_im[range.start + b] = im[b] * phat;
-        }
-        if p == 0 {
-            self.weight.iter_mut().for_each(|w| *w = 0.0);
-        }
+        self.frame_re[range.clone()].copy_from_slice(&re[..self.bins]);
+        self.frame_im[range].copy_from_slice(&im[..self.bins]);
         for (w, &x) in self.weight.iter_mut().zip(&weights[..self.bins]) {
             *w += x;
         }
     }
 
     /// Every bin of the frame set by [`Votes::set_pair`] votes for its best azimuth, with its
-    /// weight.
+    /// weight; the weights then start over for the next frame.
     fn cast(&mut self) {
         let n = VOTE_AZIMUTHS;
         let Votes {
@@ -326,6 +321,7 @@ impl Votes {
             histogram[low] += (w * (1.0 - high_share)) as f64;
             histogram[(low + 1) % n] += (w * high_share) as f64;
         }
+        weight.iter_mut().for_each(|w| *w = 0.0);
     }
 
     /// The azimuths of the histogram's highest peak and of the highest other peak at least
@@ -795,21 +791,27 @@ impl DoaEstimator {
                 }
                 self.voice_weight[p] += total as f64;
             }
-            if let Some(votes) = &mut self.votes {
-                votes.set_pair(p, frame_re, frame_im, frame_mag, pair_weights);
-            }
-            let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
-            for ((ar, ai), ((&re, &im), (&mag, &w))) in
-                acc_re.iter_mut().zip(acc_im.iter_mut()).zip(
-                    frame_re
-                        .iter()
-                        .zip(frame_im.iter())
-                        .zip(frame_mag.iter().zip(pair_weights.iter())),
-                )
+            // The weighted PHAT cross-spectrum, once for the window's map and the votes.
+            for ((re, im), (&mag, &w)) in frame_re
+                .iter_mut()
+                .zip(frame_im.iter_mut())
+                .zip(frame_mag.iter().zip(pair_weights.iter()))
             {
                 let phat = w / mag;
-                *ar += re * phat;
-                *ai += im * phat;
+                *re *= phat;
+                *im *= phat;
+            }
+            let (acc_re, acc_im) = (&mut self.acc_re[range.clone()], &mut self.acc_im[range]);
+            for ((ar, ai), (&re, &im)) in acc_re
+                .iter_mut()
+                .zip(acc_im.iter_mut())
+                .zip(frame_re.iter().zip(frame_im.iter()))
+            {
+                *ar += re;
+                *ai += im;
+            }
+            if let Some(votes) = &mut self.votes {
+                votes.set_pair(p, frame_re, frame_im, pair_weights);
             }
             self.acc_weight[p] += pair_weights.iter().sum::<f32>() as f64;
         }
@@ -944,35 +946,33 @@ impl DoaEstimator {
         let [a, b] = self.votes.as_ref()?.two_peaks(c)?;
         let off = |az: f64| crate::angles::wrap_delta(az, first.azimuth_deg).abs();
         let other = if off(a) <= off(b) { b } else { a };
-        (off(other) >= c.min_separation_deg).then(|| self.source_at(other).0)
+        (off(other) >= c.min_separation_deg).then(|| self.source_at(other))
     }
 
     /// A source near azimuth `az` (a vote's): where the window's steered response has a peak
     /// within [`VOTE_REFINE_DEG`] of it (the votes of bins that hold both talkers lean toward
-    /// the other), else at `az`; with its grid row and column, and the response there as its
-    /// confidence.
-    fn source_at(&self, az: f64) -> (Source, usize, usize) {
+    /// the other), else at `az`; with the response there as its confidence.
+    fn source_at(&self, az: f64) -> Source {
         let n = self.azimuths;
         let col = (az / self.cfg.az_step_deg).round() as usize % n;
         let reach = (VOTE_REFINE_DEG / self.cfg.az_step_deg).round() as usize;
         let cols = (0..=2 * reach).map(|d| (col + n + d - reach) % n);
         let (response, row, best) = self.best_of(Map::Window, cols);
-        let at = |c: usize| self.response(Map::Window, row, c % n);
-        let inside = best != (col + n - reach) % n && best != (col + reach) % n;
-        let (source_col, azimuth_deg) = if inside {
-            let offset = peak_offset(at(best + n - 1), response, at(best + 1));
-            let az = (best as f64 + offset) * self.cfg.az_step_deg;
-            (best, az.rem_euclid(360.0))
-        } else {
-            (col, az)
-        };
-        let (response, row, _) = self.best_of(Map::Window, std::iter::once(source_col));
-        let source = Source {
+        let (response, row, azimuth_deg) =
+            if best != (col + n - reach) % n && best != (col + reach) % n {
+                let at = |c: usize| self.response(Map::Window, row, c % n);
+                let offset = peak_offset(at(best + n - 1), response, at(best + 1));
+                let az = (best as f64 + offset) * self.cfg.az_step_deg;
+                (response, row, az.rem_euclid(360.0))
+            } else {
+                let (response, row, _) = self.best_of(Map::Window, std::iter::once(col));
+                (response, row, az)
+            };
+        Source {
             azimuth_deg,
             elevation_deg: self.cfg.elevations_deg[row],
             confidence: response.clamp(0.0, 1.0),
-        };
-        (source, row, source_col)
+        }
     }
 
     /// The voice map's peak, with its grid row and column, once the map has the evidence to
