@@ -160,6 +160,12 @@ impl Errors {
         }
     }
 
+    /// An estimate made of the talker at `truth_deg`, which counts as a window with a DOA.
+    fn add_estimate(&mut self, azimuth_deg: f64, truth_deg: f64) {
+        self.speech_windows += 1;
+        self.errors.push(wrap_delta(azimuth_deg, truth_deg).abs());
+    }
+
     pub(super) fn summary(&self) -> (f64, f64, f64, f64) {
         let mut e = self.errors.clone();
         e.sort_by(f64::total_cmp);
@@ -417,7 +423,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
     );
     let _ = writeln!(
         report,
-        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz with the VAD of pipelines/meeting.toml (Silero's opinion included; the others without it); srp-6k-own: the same, each window on its own (look_back_s 0); srp-6k-all: on its own and with no evidence gate (min_evidence 0); gcc2pair: the paper's method"
+        "srp: 300-3500 Hz (the default band); srp-6k: 300-6000 Hz with the VAD of pipelines/meeting.toml (Silero's opinion included; the others without it); srp-6k-own: the same, each window on its own (look_back_s 0); srp-6k-all: on its own and with no evidence gate (min_evidence 0); gcc2pair: the paper's method; pipeline: the estimates the pipeline's VAD and tracker make (up to 1 s each; with DOA: all of them)"
     );
     let _ = writeln!(
         report,
@@ -446,6 +452,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
         FS,
         vad_config(VadEngine::Earshot, true),
     )?;
+    let chain = super::hearing::pipeline_chain_configs();
     for rt60 in [0.3, 0.6, 1.0] {
         let room = Room::new([6.0, 5.0, 3.0], rt60, FS);
         for snr in [20.0, 10.0, 5.0] {
@@ -454,6 +461,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
             let mut own = Errors::default();
             let mut ungated = Errors::default();
             let mut gcc = Errors::default();
+            let mut pipeline = Errors::default();
             for _ in 0..opts.placements {
                 let sc = scene(&room, &g, &speech, 1, snr, &mut rng);
                 let voices = vad_configs
@@ -476,6 +484,9 @@ pub fn run(opts: &Options) -> Result<String, String> {
                     (&mut gcc, &gcc_w),
                 ] {
                     acc.add(windows, &truth, sc.truth[0].1);
+                }
+                for d in super::hearing::chain_estimates(&g, &sc.mics, &chain.0, &chain.1)? {
+                    pipeline.add_estimate(d.robot_azimuth_deg, sc.truth[0].1);
                 }
                 // VAD hit rate per engine on the same scene's speech windows.
                 for (k, v) in voices.iter().enumerate() {
@@ -500,6 +511,7 @@ pub fn run(opts: &Options) -> Result<String, String> {
                 ("srp-6k", &wide),
                 ("srp-6k-own", &own),
                 ("srp-6k-all", &ungated),
+                ("pipeline", &pipeline),
                 ("gcc2pair", &gcc),
             ] {
                 let (mean, median, within, with) = e.summary();
