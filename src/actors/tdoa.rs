@@ -125,9 +125,20 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
             "second_source_min_separation_deg",
             second.min_separation_deg,
         ),
+        split_min_s: p.or("second_source_split_min_s", second.split_min_s),
+        split_min_response: p.or(
+            "second_source_split_min_response",
+            second.split_min_response,
+        ),
     };
     if !(0.0..=1.0).contains(&second.min_share) {
         p.reject("second_source_min_share", "expected 0 to 1");
+    }
+    if !(0.0..=10.0).contains(&second.split_min_s) {
+        p.reject("second_source_split_min_s", "expected 0 to 10 seconds");
+    }
+    if !(0.0..=1.0).contains(&second.split_min_response) {
+        p.reject("second_source_split_min_response", "expected 0 to 1");
     }
     if !(5.0..=180.0).contains(&second.min_separation_deg) {
         p.reject(

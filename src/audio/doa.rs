@@ -115,17 +115,26 @@ pub struct SecondSourceConfig {
     pub min_share: f64,
     /// Least azimuth between the two: closer, they are one peak of the votes' spread.
     pub min_separation_deg: f64,
+    /// Least length of a window (seconds of frames) for its strongest source, lying between
+    /// the two peaks, to be taken for one lobe of two talkers ([`DoaEstimator::talkers`]):
+    /// a shorter window's votes are too few to tell two talkers from one talker's reflections.
+    pub split_min_s: f64,
+    /// Least steered response of the window at each peak, over the strongest's, for that.
+    pub split_min_response: f64,
 }
 
 impl Default for SecondSourceConfig {
     /// Chosen on the development voices (`bench audio`, two talkers, 32 placements): at 0.1
     /// the pipeline's estimates find both talkers in 75 % of windows and report a second for
     /// one talker alone in 0.9 %; at 0.08, 77 % and 1.7 %; at 0.15, 66 % and 0.9 %. (200 ms
-    /// windows of one talker alone: 24.5 %, 30.2 %, 17.6 %.)
+    /// windows of one talker alone: 24.5 %, 30.2 %, 17.6 %.) The split of one lobe, on the
+    /// same voices and the fixture voices alone (docs/benchmarks.md): 0.6 s and 0.5.
     fn default() -> Self {
         SecondSourceConfig {
             min_share: 0.1,
             min_separation_deg: 25.0,
+            split_min_s: 0.6,
+            split_min_response: 0.5,
         }
     }
 }
@@ -199,6 +208,10 @@ const VOTE_TOP_HZ: f64 = 3000.0;
 
 /// How far from a peak of the votes the window's steered response may place its source.
 const VOTE_REFINE_DEG: f64 = 8.0;
+
+/// A strongest source within this of a peak of the votes is that peak's talker (the accuracy
+/// the benchmarks score).
+const LOBE_BETWEEN_DEG: f64 = 10.0;
 
 /// Each time-frequency bin's own direction, voted into a histogram over azimuth. Speech is
 /// sparse in time and frequency: where two people talk at once, most bins hold one of them,
@@ -910,7 +923,8 @@ impl DoaEstimator {
             DoaMethod::Srp => {
                 let (mut first, row, col) = self.srp_peak(Map::Window);
                 let share = self.cfg.voice_direction.map_or(0.0, |v| v.min_share);
-                if let Some((voice, r, c)) = self.voice_peak()
+                let voice = self.voice_peak();
+                if let Some((voice, r, c)) = voice
                     && self.response(Map::Voice, row, col) < share * voice.confidence
                 {
                     // A noise louder than the voice: the voice is where the voice map points.
@@ -919,10 +933,10 @@ impl DoaEstimator {
                         ..voice
                     };
                 }
-                let second = self
-                    .cfg
-                    .second_source
-                    .and_then(|c| self.second_source(c, &first));
+                let (first, second) = match self.cfg.second_source {
+                    Some(c) => self.talkers(c, first, voice.is_some()),
+                    None => (first, None),
+                };
                 Some(DoaResult {
                     azimuth_deg: first.azimuth_deg,
                     elevation_deg: first.elevation_deg,
@@ -936,17 +950,57 @@ impl DoaEstimator {
         }
     }
 
-    /// A second talker beside the strongest source `first`: the peak of the votes that is not
-    /// the one nearer `first`, when the votes have two and it lies at least
-    /// `min_separation_deg` from `first`. The strongest itself stays where the window's steered
-    /// response (or the voice map) put it: moving it onto a peak of the votes where it lay near
-    /// neither (one lobe between two talkers) found both talkers more often, but moved a lone
-    /// talker's estimate off them in reverberant rooms (docs/benchmarks.md).
-    fn second_source(&self, c: SecondSourceConfig, first: &Source) -> Option<Source> {
-        let [a, b] = self.votes.as_ref()?.two_peaks(c)?;
-        let off = |az: f64| crate::angles::wrap_delta(az, first.azimuth_deg).abs();
-        let other = if off(a) <= off(b) { b } else { a };
-        (off(other) >= c.min_separation_deg).then(|| self.source_at(other))
+    /// The strongest source and a second talker beside it, from the votes' two peaks.
+    ///
+    /// Mostly the strongest stays where the window's steered response (or the voice map) put
+    /// it, and the second is the peak of the votes not nearer it, when that lies at least
+    /// `min_separation_deg` away. But two talkers less than a lobe apart make one lobe between
+    /// them, and its peak is neither. So where the strongest lies between the votes' two peaks,
+    /// more than [`LOBE_BETWEEN_DEG`] from each, the window is long (`split_min_s`), and the
+    /// steered response at both peaks is high (`split_min_response`), the two peaks are the
+    /// talkers. The one whose direction carries more voice comes first when the voice map
+    /// `voice_judges` (a noise under a person speaking is such a second peak), else the one
+    /// with the higher response. Without the length and response conditions, a lone talker's
+    /// estimate moved onto a reflection's peak in reverberant rooms (docs/benchmarks.md).
+    fn talkers(
+        &self,
+        c: SecondSourceConfig,
+        first: Source,
+        voice_judges: bool,
+    ) -> (Source, Option<Source>) {
+        let Some([a, b]) = self.votes.as_ref().and_then(|v| v.two_peaks(c)) else {
+            return (first, None);
+        };
+        let off = |az: f64| crate::angles::wrap_delta(az, first.azimuth_deg);
+        let (da, db) = (off(a), off(b));
+        let between = da.signum() != db.signum()
+            && da.abs() + db.abs() < 180.0
+            && da.abs().min(db.abs()) > LOBE_BETWEEN_DEG;
+        let hop_s = (self.cfg.frame_len / 2) as f64 / self.cfg.sample_rate as f64;
+        if between && self.frames as f64 * hop_s >= c.split_min_s {
+            let (sa, sb) = (self.source_at(a), self.source_at(b));
+            if sa.confidence.min(sb.confidence) >= c.split_min_response * first.confidence {
+                let a_first = if voice_judges {
+                    self.voice_response_at(&sa) >= self.voice_response_at(&sb)
+                } else {
+                    sa.confidence >= sb.confidence
+                };
+                return if a_first {
+                    (sa, Some(sb))
+                } else {
+                    (sb, Some(sa))
+                };
+            }
+        }
+        let other = if da.abs() <= db.abs() { b } else { a };
+        let second = (off(other).abs() >= c.min_separation_deg).then(|| self.source_at(other));
+        (first, second)
+    }
+
+    /// The voice map's best response over elevations at a source's azimuth.
+    fn voice_response_at(&self, source: &Source) -> f64 {
+        let col = (source.azimuth_deg / self.cfg.az_step_deg).round() as usize % self.azimuths;
+        self.best_of(Map::Voice, std::iter::once(col)).0
     }
 
     /// A source near azimuth `az` (a vote's): where the window's steered response has a peak
@@ -1247,6 +1301,62 @@ mod tests {
                 |p: f64, q: f64| wrap_error(found[0], p) < 6.0 && wrap_error(found[1], q) < 3.0;
             assert!(paired(a, b) || paired(b, a), "{a}° and {b}°: {r:?}");
         }
+    }
+
+    /// Two fixture voices at once in a reverberant room, 40-180° apart (the bench's scenes):
+    /// in every 1-s window where the window's steered response has its peak between them, more
+    /// than 10° from each (one lobe of both), both are found within 10°.
+    #[test]
+    fn two_voices_in_one_lobe_are_both_found() {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let cfg = DoaConfig {
+            band_hz: (300.0, 6000.0),
+            ..DoaConfig::new(DoaMethod::Srp, 16000)
+        };
+        let one_source = DoaConfig {
+            second_source: None,
+            ..cfg.clone()
+        };
+        let voices = crate::fixtures::clips("speech").expect("speech fixtures");
+        let room = crate::sim::room::Room::new([6.0, 5.0, 3.0], 0.6, 16000);
+        let mut lobes = 0;
+        for seed in 0..20 {
+            let mut rng = crate::sim::room::Rng::new(seed);
+            let sc = crate::bench::audio::scene(&room, &g, &voices, 2, 20.0, &mut rng);
+            let truth = [sc.truth[0].1, sc.truth[1].1];
+            for start in (0..sc.mics[0].len().saturating_sub(16000)).step_by(16000) {
+                let estimate = |cfg: &DoaConfig| {
+                    let mut est = DoaEstimator::new(&g, cfg.clone()).unwrap();
+                    est.accumulate_span(&sc.mics, start, start + 16000);
+                    est.estimate()
+                };
+                let Some(lobe) = estimate(&one_source) else {
+                    continue;
+                };
+                let off = truth.map(|t| crate::angles::wrap_delta(t, lobe.azimuth_deg));
+                let between = off[0].signum() != off[1].signum()
+                    && off[0].abs() + off[1].abs() < 180.0
+                    && off[0].abs().min(off[1].abs()) > 10.0;
+                if !between {
+                    continue;
+                }
+                lobes += 1;
+                let r = estimate(&cfg).unwrap();
+                let found = [r.azimuth_deg, r.second.map_or(f64::NAN, |s| s.azimuth_deg)];
+                let paired = |p: f64, q: f64| {
+                    wrap_error(found[0], p) <= 10.0 && wrap_error(found[1], q) <= 10.0
+                };
+                assert!(
+                    paired(truth[0], truth[1]) || paired(truth[1], truth[0]),
+                    "scene {seed}, from {start}: talkers at {truth:?}, one lobe at {:.1}, found {found:?}",
+                    lobe.azimuth_deg
+                );
+            }
+        }
+        assert!(
+            lobes >= 3,
+            "only {lobes} windows of one lobe between two talkers"
+        );
     }
 
     fn mix(a: &[Vec<f32>], b: &[Vec<f32>], gain: f32) -> Vec<Vec<f32>> {
