@@ -1272,13 +1272,18 @@ mod tests {
         assert_eq!(peak_offset(2.0, 1.0, 3.0), 0.0);
     }
 
+    /// SRP on the band of `pipelines/meeting.toml`.
+    fn meeting_band() -> DoaConfig {
+        DoaConfig {
+            band_hz: (300.0, 6000.0),
+            ..DoaConfig::new(DoaMethod::Srp, 16000)
+        }
+    }
+
     #[test]
     fn two_voices_at_once_are_both_found() {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
-        let cfg = DoaConfig {
-            band_hz: (300.0, 6000.0),
-            ..DoaConfig::new(DoaMethod::Srp, 16000)
-        };
+        let cfg = meeting_band();
         let mut est = DoaEstimator::new(&g, cfg).unwrap();
         let n = 8192;
         // (stronger azimuth, weaker azimuth, the weaker's amplitude): two voices of different
@@ -1309,10 +1314,7 @@ mod tests {
     #[test]
     fn two_voices_in_one_lobe_are_both_found() {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
-        let cfg = DoaConfig {
-            band_hz: (300.0, 6000.0),
-            ..DoaConfig::new(DoaMethod::Srp, 16000)
-        };
+        let cfg = meeting_band();
         let one_source = DoaConfig {
             second_source: None,
             ..cfg.clone()
@@ -1369,10 +1371,7 @@ mod tests {
     #[test]
     fn a_louder_noise_beside_a_voice_gives_the_voices_direction() {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
-        let cfg = DoaConfig {
-            band_hz: (300.0, 6000.0),
-            ..DoaConfig::new(DoaMethod::Srp, 16000)
-        };
+        let cfg = meeting_band();
         let mut est = DoaEstimator::new(&g, cfg.clone()).unwrap();
         let n = 8192;
         for (voice_az, noise_az) in [
