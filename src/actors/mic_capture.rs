@@ -186,10 +186,12 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
             MicSource::Sim
         }
     };
-    let echo_filter_s = p.or::<f64>("echo_filter_ms", 64.0) / 1000.0;
-    if !(0.0..=0.5).contains(&echo_filter_s) {
-        p.reject("echo_filter_ms", "expected 0 (off) to 500 ms");
-    }
+    let echo_filter_s = p.or_within::<f64>(
+        "echo_filter_ms",
+        64.0,
+        0.0..=500.0,
+        "expected 0 (off) to 500 ms",
+    ) / 1000.0;
     let echo_canceller = p.or("echo_canceller", CancellerKind::Aec3Linear);
     Some(Arc::new(MicConfig {
         source,

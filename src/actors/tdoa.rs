@@ -114,48 +114,59 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     doa.az_step_deg = p.or("az_step_deg", doa.az_step_deg);
     doa.elevations_deg = p.or("elevations_deg", doa.elevations_deg.clone());
     doa.onset_weighting = p.or("onset_weighting", doa.onset_weighting);
-    doa.cdr_sharpness = p.or("cdr_sharpness", doa.cdr_sharpness);
+    doa.cdr_sharpness = p.or_within(
+        "cdr_sharpness",
+        doa.cdr_sharpness,
+        0..=64,
+        "expected a whole number from 0 (off) to 64",
+    );
     doa.cdr_smoothing = p.or("cdr_smoothing", doa.cdr_smoothing);
     doa.min_evidence = p.or("min_evidence", doa.min_evidence);
-    doa.look_back_s = p.or("look_back_s", doa.look_back_s);
+    doa.look_back_s = p.or_within(
+        "look_back_s",
+        doa.look_back_s,
+        0.0..=4.0,
+        "expected 0 (off) to 4 seconds",
+    );
     let second = doa.second_source.unwrap_or_default();
     let second = SecondSourceConfig {
-        min_share: p.or("second_source_min_share", second.min_share),
-        min_separation_deg: p.or(
+        min_share: p.or_within(
+            "second_source_min_share",
+            second.min_share,
+            0.0..=1.0,
+            "expected 0 to 1",
+        ),
+        min_separation_deg: p.or_within(
             "second_source_min_separation_deg",
             second.min_separation_deg,
+            5.0..=180.0,
+            "expected 5 to 180 degrees",
         ),
-        split_min_s: p.or("second_source_split_min_s", second.split_min_s),
-        split_min_response: p.or(
+        split_min_s: p.or_within(
+            "second_source_split_min_s",
+            second.split_min_s,
+            0.0..=10.0,
+            "expected 0 to 10 seconds",
+        ),
+        split_min_response: p.or_within(
             "second_source_split_min_response",
             second.split_min_response,
+            0.0..=1.0,
+            "expected 0 to 1",
         ),
     };
-    if !(0.0..=1.0).contains(&second.min_share) {
-        p.reject("second_source_min_share", "expected 0 to 1");
-    }
-    if !(0.0..=10.0).contains(&second.split_min_s) {
-        p.reject("second_source_split_min_s", "expected 0 to 10 seconds");
-    }
-    if !(0.0..=1.0).contains(&second.split_min_response) {
-        p.reject("second_source_split_min_response", "expected 0 to 1");
-    }
-    if !(5.0..=180.0).contains(&second.min_separation_deg) {
-        p.reject(
-            "second_source_min_separation_deg",
-            "expected 5 to 180 degrees",
-        );
-    }
     let on = doa.second_source.is_some();
     doa.second_source = srp_only(p, method, "second_source", on, second);
     let voice = doa.voice_direction.unwrap_or_default();
     let voice = VoiceDirectionConfig {
-        min_share: p.or("voice_direction_min_share", voice.min_share),
+        min_share: p.or_within(
+            "voice_direction_min_share",
+            voice.min_share,
+            0.0..=1.0,
+            "expected 0 to 1",
+        ),
         ..voice
     };
-    if !(0.0..=1.0).contains(&voice.min_share) {
-        p.reject("voice_direction_min_share", "expected 0 to 1");
-    }
     let on = doa.voice_direction.is_some();
     doa.voice_direction = srp_only(p, method, "voice_direction", on, voice);
     let mut tdoa = TdoaConfig::new(doa);
@@ -168,41 +179,36 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         .optional::<f64>("loudspeaker_azimuth_deg")
         .map(|azimuth_deg| LoudspeakerGate {
             azimuth_deg,
-            half_width_deg: p.or("loudspeaker_gate_deg", 20.0),
-            tail_s: p.or("loudspeaker_tail_s", 0.5),
-            min_confidence: p.or("loudspeaker_min_confidence", 0.6),
+            half_width_deg: p.or_within(
+                "loudspeaker_gate_deg",
+                20.0,
+                0.0..=90.0,
+                "expected 0 to 90 degrees",
+            ),
+            tail_s: p.or_within(
+                "loudspeaker_tail_s",
+                0.5,
+                0.0..=3.0,
+                "expected 0 to 3 seconds",
+            ),
+            min_confidence: p.or_within(
+                "loudspeaker_min_confidence",
+                0.6,
+                0.0..=1.0,
+                "expected 0 to 1",
+            ),
         });
-    if let Some(gate) = &tdoa.loudspeaker {
-        if !(0.0..=90.0).contains(&gate.half_width_deg) {
-            p.reject("loudspeaker_gate_deg", "expected 0 to 90 degrees");
-        }
-        if !(0.0..=3.0).contains(&gate.tail_s) {
-            p.reject("loudspeaker_tail_s", "expected 0 to 3 seconds");
-        }
-        if !(0.0..=1.0).contains(&gate.min_confidence) {
-            p.reject("loudspeaker_min_confidence", "expected 0 to 1");
-        }
-    }
     if tdoa.doa.band_hz.0 >= tdoa.doa.band_hz.1 || tdoa.doa.band_hz.0.is_nan() {
         p.reject("band_hz", "expected [low, high] with low < high");
     }
     if !(tdoa.doa.az_step_deg > 0.0 && tdoa.doa.az_step_deg <= 10.0) {
         p.reject("az_step_deg", "expected more than 0 and at most 10 degrees");
     }
-    if !(0..=64).contains(&tdoa.doa.cdr_sharpness) {
-        p.reject(
-            "cdr_sharpness",
-            "expected a whole number from 0 (off) to 64",
-        );
-    }
     if !(0.0..1.0).contains(&tdoa.doa.cdr_smoothing) {
         p.reject(
             "cdr_smoothing",
             "expected a forgetting factor from 0 up to (not) 1",
         );
-    }
-    if !(0.0..=4.0).contains(&tdoa.doa.look_back_s) {
-        p.reject("look_back_s", "expected 0 (off) to 4 seconds");
     }
     Some(Arc::new(TdoaActorConfig {
         geometry: geometry?,

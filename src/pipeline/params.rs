@@ -77,6 +77,22 @@ impl<'a> Params<'a> {
         self.optional(key).unwrap_or(default)
     }
 
+    /// The value of `key` (or `default`); one outside `range` is reported at the value, with
+    /// `expected` saying what it should be.
+    pub fn or_within<T: DeserializeOwned + PartialOrd>(
+        &mut self,
+        key: &'static str,
+        default: T,
+        range: std::ops::RangeInclusive<T>,
+        expected: &str,
+    ) -> T {
+        let value = self.or(key, default);
+        if !range.contains(&value) {
+            self.reject(key, expected);
+        }
+        value
+    }
+
     /// A key the actor cannot run without; `expected` says what it should hold.
     pub fn required<T: DeserializeOwned>(
         &mut self,
