@@ -999,8 +999,13 @@ impl DoaEstimator {
 
     /// The voice map's best response over elevations at a source's azimuth.
     fn voice_response_at(&self, source: &Source) -> f64 {
-        let col = (source.azimuth_deg / self.cfg.az_step_deg).round() as usize % self.azimuths;
+        let col = self.column(source.azimuth_deg);
         self.best_of(Map::Voice, std::iter::once(col)).0
+    }
+
+    /// The grid column nearest azimuth `az` (degrees, [0, 360)).
+    fn column(&self, az: f64) -> usize {
+        (az / self.cfg.az_step_deg).round() as usize % self.azimuths
     }
 
     /// A source near azimuth `az` (a vote's): where the window's steered response has a peak
@@ -1008,7 +1013,7 @@ impl DoaEstimator {
     /// the other), else at `az`; with the response there as its confidence.
     fn source_at(&self, az: f64) -> Source {
         let n = self.azimuths;
-        let col = (az / self.cfg.az_step_deg).round() as usize % n;
+        let col = self.column(az);
         let reach = (VOTE_REFINE_DEG / self.cfg.az_step_deg).round() as usize;
         let cols = (0..=2 * reach).map(|d| (col + n + d - reach) % n);
         let (response, row, best) = self.best_of(Map::Window, cols);
