@@ -12,8 +12,10 @@ lint:
 	cargo fmt --check
 	cargo clippy --all-targets --quiet -- -D warnings
 
+# With backtraces, as robot engineers run: a panic's report then takes long enough to show if it
+# ever delays the base's stop again (tests/it/base.rs, the driver that panics mid-turn).
 test: setup lint
-	cargo test --quiet
+	RUST_BACKTRACE=1 cargo test --quiet
 
 # The benches print their figures and write them into docs/benchmarks.md.
 bench: setup

@@ -200,6 +200,7 @@ impl Actor for Host {
     type Context = Context<Self>;
 
     fn started(&mut self, ctx: &mut Context<Self>) {
+        super::panic_stop::hosting(&self.env, &self.name);
         // Control messages are few; data never comes through the actix mailbox.
         ctx.set_mailbox_capacity(64);
         let result = {

@@ -16,6 +16,7 @@ pub mod env;
 pub mod events;
 pub mod host;
 pub mod lifecycle;
+mod panic_stop;
 pub mod registry;
 pub mod reload;
 pub mod simtime;
@@ -148,6 +149,7 @@ impl Runtime {
         cli_faults: Vec<FaultSpec>,
     ) -> Result<Runtime, StartError> {
         let system = System::new();
+        panic_stop::install();
         let (lifecycle_tx, lifecycle_rx) = crossbeam_channel::unbounded();
         let supervisor = SupervisorCore::new(spec.groups.clone(), policies(&spec));
         // On simulated time the controller runs the watchdog's rounds itself.
