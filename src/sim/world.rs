@@ -79,7 +79,12 @@ impl World {
 
     /// A run environment whose devices are this world's.
     pub fn env(self: &Arc<Self>) -> Arc<Env> {
-        Arc::new(Env::with_devices(Arc::new(WorldDevices(self.clone()))))
+        Arc::new(Env::with_devices(self.devices()))
+    }
+
+    /// This world's devices, to wrap in devices of one's own.
+    pub fn devices(self: &Arc<Self>) -> Arc<dyn ProvidedDevices> {
+        Arc::new(WorldDevices(self.clone()))
     }
 
     /// The robot's true heading in its room frame at simulated time `t`.

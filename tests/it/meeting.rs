@@ -4,13 +4,21 @@
 //! Ground truth is the scenario file (who speaks where and when), not the pipeline.
 //! Runs are on simulated time, as fast as the CPU allows, side by side.
 
+use crate::support::Run;
 use avatar::eval::batch::{BatchConfig, run_all};
 use avatar::eval::metrics::Metrics;
 use avatar::eval::run::{RunConfig, ScenarioRun, run_scenario};
 use avatar::pipeline::spec::parse_fault_arg;
+use avatar::runtime::Env;
+use avatar::runtime::behavior::SourceSender;
+use avatar::runtime::devices::{BasePort, DeviceError, ProvidedDevices, ProvidedSpeaker};
 use avatar::runtime::simtime::Pace;
+use avatar::runtime::simtime::SimTime;
 use avatar::sim::scenario::Scenario;
 use std::path::Path;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
 
 fn run(scenario: &str, faults: &[&str]) -> ScenarioRun {
     let _beside = crate::support::simulated_beside_others();
@@ -212,6 +220,93 @@ fn the_same_meeting_gives_the_same_events_on_an_idle_and_a_loaded_machine() {
         "the fault and its restart are part of what must repeat"
     );
     if let Some(d) = first_difference(&a, &b) {
+        panic!("{d}");
+    }
+}
+
+/// The world's devices, but the camera's thread reaches its first wait late, as on a machine
+/// too loaded to run a new thread at once.
+struct LateCamera {
+    world: Arc<dyn ProvidedDevices>,
+    time: Arc<SimTime>,
+}
+
+impl ProvidedDevices for LateCamera {
+    fn spawn_microphones(
+        &self,
+        block_s: f64,
+        sender: SourceSender,
+    ) -> Result<JoinHandle<()>, DeviceError> {
+        self.world.spawn_microphones(block_s, sender)
+    }
+
+    fn spawn_camera(&self, fps: f64, sender: SourceSender) -> Result<JoinHandle<()>, DeviceError> {
+        // Holds simulated time, as the camera's own thread does until its first wait.
+        let starting = self.time.join("camera");
+        let world = self.world.clone();
+        Ok(std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            let camera = world.spawn_camera(fps, sender);
+            drop(starting);
+            if let Ok(camera) = camera {
+                let _ = camera.join();
+            }
+        }))
+    }
+
+    fn base_port(&self) -> Result<BasePort, DeviceError> {
+        self.world.base_port()
+    }
+
+    fn loudspeaker(&self) -> Result<Arc<dyn ProvidedSpeaker>, DeviceError> {
+        self.world.loudspeaker()
+    }
+
+    fn now(&self) -> f64 {
+        self.world.now()
+    }
+
+    fn sim_time(&self) -> Option<Arc<SimTime>> {
+        Some(self.time.clone())
+    }
+}
+
+#[test]
+fn a_device_slow_to_start_changes_nothing_in_the_meeting() {
+    let first_second = |late: bool| {
+        let _beside = crate::support::simulated_beside_others();
+        let (mut spec, world) = crate::support::sim_world("one_speaker_front.toml");
+        // Its listening port is the machine's choice.
+        spec.without_kind(avatar::actors::remote_station::KIND.spec.name);
+        let env = if late {
+            let devices = LateCamera {
+                world: world.devices(),
+                time: world.time.clone(),
+            };
+            Arc::new(Env::with_devices(Arc::new(devices)))
+        } else {
+            world.env()
+        };
+        let mut run = Run::start_in(spec, Vec::new(), env);
+        run.drive(
+            Duration::from_secs(120),
+            |_, _| {},
+            |ev| ev.iter().any(|e| e.t > 1.5),
+        );
+        let events = without_wall(&run.finish());
+        events
+            .into_iter()
+            .filter(|e| e["t"].as_f64().is_some_and(|t| t <= 1.0))
+            .collect::<Vec<_>>()
+    };
+    let on_time = first_second(false);
+    assert!(
+        on_time
+            .iter()
+            .any(|e| e["event"] == "faces" && e["t"] == 0.0),
+        "the camera's first frame, at 0 s, is looked at"
+    );
+    if let Some(d) = first_difference(&on_time, &first_second(true)) {
         panic!("{d}");
     }
 }

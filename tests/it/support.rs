@@ -319,6 +319,14 @@ pub fn sim_meeting(
     scenario: &str,
     faults: Vec<avatar::pipeline::FaultSpec>,
 ) -> (Run, Arc<avatar::sim::world::World>) {
+    let (spec, world) = sim_world(scenario);
+    let env = world.env();
+    (Run::start_in(spec, faults, env), world)
+}
+
+/// `pipelines/meeting.toml` and the world of `scenario` (a file of fixtures/scenarios), on
+/// simulated time as fast as the CPU allows, not yet started.
+pub fn sim_world(scenario: &str) -> (PipelineSpec, Arc<avatar::sim::world::World>) {
     use avatar::sim::{scenario::Scenario, world::World};
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let spec = REGISTRY
@@ -328,8 +336,7 @@ pub fn sim_meeting(
         .unwrap_or_else(|e| panic!("{e}"));
     let geometry = ArrayGeometry::preset("respeaker4").unwrap();
     let world = Arc::new(World::build(scenario, &geometry, Pace::Max).unwrap());
-    let env = world.env();
-    (Run::start_in(spec, faults, env), world)
+    (spec, world)
 }
 
 static WHOLE_PIPELINES: std::sync::RwLock<()> = std::sync::RwLock::new(());
