@@ -5,7 +5,9 @@
 //! arrive in. A voiced segment gets its first estimate once it has lasted `min_voiced_s` (over
 //! the whole segment so far), then one every `update_s` while it continues (over the audio since
 //! the last; with too little direct sound, over more of the segment before it, see
-//! [`DoaConfig::look_back_s`]). Every STFT frame from the segment's start to its last voiced
+//! [`DoaConfig::look_back_s`]). A window in which the base turned fast is of no use to the
+//! rules, so once the base has been slow for `min_voiced_s` the audio since is estimated at
+//! once (as the headings received by then tell it; on simulated time their order is fixed). Every STFT frame from the segment's start to its last voiced
 //! frame enters an estimate (the hangover after it does not): consonants are broadband onsets,
 //! the best frames for direction, and onset weighting discounts the room's decay. The
 //! robot-frame azimuth is turned into the room frame with the heading at the window's middle; a
@@ -225,14 +227,22 @@ impl TdoaCore {
                         covered_until: None,
                     });
                 }
+                let covered_until = self.track.as_ref().and_then(|t| t.covered_until);
+                // A window the base turned fast in is of no use to the rules: once the base has
+                // been slow for `min_voiced_s`, the audio since comes at once, not a whole
+                // `update_s` after the last estimate.
+                let settled = covered_until
+                    .and_then(|until| self.slow_since(until, v.t_end))
+                    .filter(|&slow| v.t_end - slow >= self.cfg.min_voiced_s - 1e-9);
+                let due = settled.is_some()
+                    || match covered_until {
+                        None => v.t_end - seg.start >= self.cfg.min_voiced_s - 1e-9,
+                        Some(until) => v.t_end - until >= self.cfg.update_s - 1e-9,
+                    };
                 let track = self.track.as_mut().expect("just set");
-                let due = match track.covered_until {
-                    None => v.t_end - seg.start >= self.cfg.min_voiced_s - 1e-9,
-                    Some(until) => v.t_end - until >= self.cfg.update_s - 1e-9,
-                };
                 if due {
-                    let from = track
-                        .covered_until
+                    let from = settled
+                        .or(track.covered_until)
                         .unwrap_or(seg.start)
                         .max(v.t_end - self.cfg.max_window_s);
                     track.covered_until = Some(v.t_end);
@@ -338,6 +348,15 @@ impl TdoaCore {
                 )
             }
         }
+    }
+
+    /// When the base turned fast after `t0` and is slow again by `t1`: the first slow heading
+    /// after the last fast one.
+    fn slow_since(&self, t0: f64, t1: f64) -> Option<f64> {
+        let fast = |h: &&Heading| h.rate_dps.abs() > self.cfg.max_listen_rate_dps;
+        let span = || self.headings.iter().filter(|h| h.t > t0 && h.t <= t1);
+        let last_fast = span().rfind(fast)?.t;
+        span().find(|h| h.t > last_fast && !fast(h)).map(|h| h.t)
     }
 
     fn max_rate_between(&self, t0: f64, t1: f64) -> f64 {
@@ -629,6 +648,37 @@ mod tests {
         let d = &out[0];
         let mid = 0.5 * (d.window_start + d.t);
         assert!((d.heading_deg - wrap_360(40.0 * mid)).abs() < 0.5, "{d:?}");
+    }
+
+    #[test]
+    fn once_a_turn_ends_the_audio_after_it_is_estimated_without_waiting_a_whole_update() {
+        let mut c = core();
+        // Turning at 40°/s until 1.2 s, then still at 48°.
+        for i in 0..=150 {
+            let t = i as f64 * 0.02;
+            let turning = t <= 1.2 + 1e-9;
+            let heading_deg = 40.0 * t.min(1.2);
+            c.on_heading(&heading(t, heading_deg, if turning { 40.0 } else { 0.0 }));
+        }
+        let mut out = Vec::new();
+        for b in blocks() {
+            out.extend(c.on_audio(&b).unwrap());
+        }
+        for v in verdicts() {
+            out.extend(c.on_voice(&v));
+        }
+        assert!(out[0].while_turning, "{:?}", out[0]);
+        let after = out
+            .iter()
+            .find(|d| !d.while_turning)
+            .expect("an estimate after the turn");
+        // The first heading that is slow again is at 1.22 s; 0.3 s of voice after it.
+        assert!(
+            after.window_start >= 1.22 - 1e-9 && after.t <= 1.22 + 0.3 + 0.02,
+            "{after:?}"
+        );
+        assert!(wrap_error(after.robot_azimuth_deg, 60.0) < 1.5, "{after:?}");
+        assert!(wrap_error(after.room_azimuth_deg, 108.0) < 1.5, "{after:?}");
     }
 
     #[test]
