@@ -174,6 +174,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);
     tdoa.max_window_s = p.or("max_window_s", tdoa.max_window_s);
     tdoa.max_listen_rate_dps = p.or("max_listen_rate_dps", tdoa.max_listen_rate_dps);
+    tdoa.estimate_after_turn = p.or("estimate_after_turn", tdoa.estimate_after_turn);
     tdoa.min_voiced_fraction = p.or("min_voiced_fraction", tdoa.min_voiced_fraction);
     tdoa.loudspeaker = p
         .optional::<f64>("loudspeaker_azimuth_deg")

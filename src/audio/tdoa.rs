@@ -36,6 +36,9 @@ pub struct TdoaConfig {
     /// Longest stretch of audio one estimate looks at.
     pub max_window_s: f64,
     pub max_listen_rate_dps: f64,
+    /// Once the base has been slow for `min_voiced_s` after turning fast, estimate the audio
+    /// since at once rather than `update_s` after the last estimate (the paper's pipeline waits).
+    pub estimate_after_turn: bool,
     /// How much audio, VAD and heading history is kept.
     pub history_s: f64,
     /// Least share of voiced VAD frames in a window for it to get an estimate. A ringing phone
@@ -79,6 +82,7 @@ impl TdoaConfig {
             update_s: 1.0,
             max_window_s: 1.0,
             max_listen_rate_dps: 20.0,
+            estimate_after_turn: true,
             history_s: 4.0,
             min_voiced_fraction: 0.35,
             loudspeaker: None,
@@ -232,6 +236,7 @@ impl TdoaCore {
                 // been slow for `min_voiced_s`, the audio since comes at once, not a whole
                 // `update_s` after the last estimate.
                 let settled = covered_until
+                    .filter(|_| self.cfg.estimate_after_turn)
                     .and_then(|until| self.slow_since(until, v.t_end))
                     .filter(|&slow| v.t_end - slow >= self.cfg.min_voiced_s - 1e-9);
                 let due = settled.is_some()
@@ -652,8 +657,33 @@ mod tests {
 
     #[test]
     fn once_a_turn_ends_the_audio_after_it_is_estimated_without_waiting_a_whole_update() {
-        let mut c = core();
-        // Turning at 40°/s until 1.2 s, then still at 48°.
+        let after_turn = |on: bool| {
+            let g = ArrayGeometry::preset("respeaker4").unwrap();
+            let mut cfg = TdoaConfig::new(DoaConfig::new(DoaMethod::Srp, 16000));
+            cfg.estimate_after_turn = on;
+            estimates_around_a_turn(TdoaCore::new(&g, cfg).unwrap())
+        };
+        let out = after_turn(true);
+        assert!(out[0].while_turning, "{:?}", out[0]);
+        let after = out
+            .iter()
+            .find(|d| !d.while_turning)
+            .expect("an estimate after the turn");
+        // The first heading that is slow again is at 1.22 s; 0.3 s of voice after it.
+        assert!(
+            after.window_start >= 1.22 - 1e-9 && after.t <= 1.22 + 0.3 + 0.02,
+            "{after:?}"
+        );
+        assert!(wrap_error(after.robot_azimuth_deg, 60.0) < 1.5, "{after:?}");
+        assert!(wrap_error(after.room_azimuth_deg, 108.0) < 1.5, "{after:?}");
+        // Switched off (the paper's pipeline), the next estimate waits its whole second.
+        let times: Vec<f64> = after_turn(false).iter().map(|d| d.t).collect();
+        assert!(times.iter().all(|t| !(1.0..=1.8).contains(t)), "{times:?}");
+    }
+
+    /// The estimates of `verdicts()` over `blocks()` while the base turns at 40°/s until 1.2 s,
+    /// then stays at 48°.
+    fn estimates_around_a_turn(mut c: TdoaCore) -> Vec<DoaEstimate> {
         for i in 0..=150 {
             let t = i as f64 * 0.02;
             let turning = t <= 1.2 + 1e-9;
@@ -667,18 +697,7 @@ mod tests {
         for v in verdicts() {
             out.extend(c.on_voice(&v));
         }
-        assert!(out[0].while_turning, "{:?}", out[0]);
-        let after = out
-            .iter()
-            .find(|d| !d.while_turning)
-            .expect("an estimate after the turn");
-        // The first heading that is slow again is at 1.22 s; 0.3 s of voice after it.
-        assert!(
-            after.window_start >= 1.22 - 1e-9 && after.t <= 1.22 + 0.3 + 0.02,
-            "{after:?}"
-        );
-        assert!(wrap_error(after.robot_azimuth_deg, 60.0) < 1.5, "{after:?}");
-        assert!(wrap_error(after.room_azimuth_deg, 108.0) < 1.5, "{after:?}");
+        out
     }
 
     #[test]
