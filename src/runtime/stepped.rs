@@ -96,9 +96,12 @@ pub fn ranks(spec: &PipelineSpec) -> Vec<usize> {
 impl Runtime {
     /// One step of simulated time (see the module's documentation).
     pub(super) fn poll_stepped(&mut self, time: &Arc<SimTime>) -> Option<Outcome> {
-        // Quiet first: a device whose thread has not yet reached its first wait (just started,
-        // on a loaded machine) has no wake time yet, and the clock must not pass it.
-        if let Some(o) = self.settle(time) {
+        // A device whose thread has not yet reached its first wait (just started, on a loaded
+        // machine) has no wake time yet, and the clock must not pass it. Every step ends quiet,
+        // so only the first finds one running.
+        if !time.wait_quiet(Duration::ZERO)
+            && let Some(o) = self.settle(time)
+        {
             return Some(o);
         }
         if let Some(next) = self.next_due(time) {
