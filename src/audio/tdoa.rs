@@ -7,12 +7,12 @@
 //! the last; with too little direct sound, over more of the segment before it, see
 //! [`DoaConfig::look_back_s`]). A window in which the base turned fast is of no use to the
 //! rules, so once the base has been slow for `min_voiced_s` the audio since is estimated at
-//! once (as the headings received by then tell it; on simulated time their order is fixed). Every STFT frame from the segment's start to its last voiced
-//! frame enters an estimate (the hangover after it does not): consonants are broadband onsets,
-//! the best frames for direction, and onset weighting discounts the room's decay. The
-//! robot-frame azimuth is turned into the room frame with the heading at the window's middle; a
-//! window during which the robot turned faster than `max_listen_rate_dps` is marked
-//! `while_turning`.
+//! once (as the headings received by then tell it; on simulated time their order is fixed).
+//! Every STFT frame from the segment's start to its last voiced frame enters an estimate (the
+//! hangover after it does not): consonants are broadband onsets, the best frames for direction,
+//! and onset weighting discounts the room's decay. The robot-frame azimuth is turned into the
+//! room frame with the heading at the window's middle; a window during which the robot turned
+//! faster than `max_listen_rate_dps` is marked `while_turning`.
 //!
 //! The robot's own loudspeaker is a talker too. When the audio carries what it played (the
 //! array's playback loopback) and [`TdoaConfig::loudspeaker`] says where it is, a DOA within the
@@ -358,10 +358,17 @@ impl TdoaCore {
     /// When the base turned fast after `t0` and is slow again by `t1`: the first slow heading
     /// after the last fast one.
     fn slow_since(&self, t0: f64, t1: f64) -> Option<f64> {
-        let fast = |h: &&Heading| h.rate_dps.abs() > self.cfg.max_listen_rate_dps;
-        let span = || self.headings.iter().filter(|h| h.t > t0 && h.t <= t1);
-        let last_fast = span().rfind(fast)?.t;
-        span().find(|h| h.t > last_fast && !fast(h)).map(|h| h.t)
+        let mut slow_after = None;
+        for h in self.headings.iter().rev().skip_while(|h| h.t > t1) {
+            if h.t <= t0 {
+                break;
+            }
+            if h.rate_dps.abs() > self.cfg.max_listen_rate_dps {
+                return slow_after;
+            }
+            slow_after = Some(h.t);
+        }
+        None
     }
 
     fn max_rate_between(&self, t0: f64, t1: f64) -> f64 {
