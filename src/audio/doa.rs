@@ -932,6 +932,9 @@ impl DoaEstimator {
                         confidence: self.response(Map::Window, r, c).clamp(0.0, 1.0),
                         ..voice
                     };
+                    if let Some(talker) = self.voiced_vote_peak(share * voice.confidence) {
+                        first = talker;
+                    }
                 }
                 let (first, second) = match self.cfg.second_source {
                     Some(c) => self.talkers(c, first, voice.is_some()),
@@ -997,6 +1000,24 @@ impl DoaEstimator {
         (first, second)
     }
 
+    /// The peak of the votes whose direction carries the most voice, when that is at least
+    /// `least_voice`: where the voice map's lobe takes in a person and a harmonic sound beside
+    /// them, its peak lies between the two, and the votes place the person. Placed at the
+    /// voice map's own peak near the vote where there is one (the window's would lean toward
+    /// the louder noise), with the window's response there as its confidence.
+    fn voiced_vote_peak(&self, least_voice: f64) -> Option<Source> {
+        let peaks = self.votes.as_ref()?.two_peaks(self.cfg.second_source?)?;
+        let (talker, row, col) = peaks
+            .into_iter()
+            .map(|az| self.peak_near(Map::Voice, az))
+            .filter(|(s, _, _)| s.confidence >= least_voice)
+            .max_by(|a, b| a.0.confidence.total_cmp(&b.0.confidence))?;
+        Some(Source {
+            confidence: self.response(Map::Window, row, col).clamp(0.0, 1.0),
+            ..talker
+        })
+    }
+
     /// The voice map's best response over elevations at a source's azimuth.
     fn voice_response_at(&self, source: &Source) -> f64 {
         let col = self.column(source.azimuth_deg);
@@ -1012,26 +1033,33 @@ impl DoaEstimator {
     /// within [`VOTE_REFINE_DEG`] of it (the votes of bins that hold both talkers lean toward
     /// the other), else at `az`; with the response there as its confidence.
     fn source_at(&self, az: f64) -> Source {
+        self.peak_near(Map::Window, az).0
+    }
+
+    /// Where `map` has a peak within [`VOTE_REFINE_DEG`] of azimuth `az`, else `az`, with the
+    /// map's response there and the nearest grid row and column.
+    fn peak_near(&self, map: Map, az: f64) -> (Source, usize, usize) {
         let n = self.azimuths;
         let col = self.column(az);
         let reach = (VOTE_REFINE_DEG / self.cfg.az_step_deg).round() as usize;
         let cols = (0..=2 * reach).map(|d| (col + n + d - reach) % n);
-        let (response, row, best) = self.best_of(Map::Window, cols);
-        let (response, row, azimuth_deg) =
+        let (response, row, best) = self.best_of(map, cols);
+        let (response, row, col, azimuth_deg) =
             if best != (col + n - reach) % n && best != (col + reach) % n {
-                let at = |c: usize| self.response(Map::Window, row, c % n);
+                let at = |c: usize| self.response(map, row, c % n);
                 let offset = peak_offset(at(best + n - 1), response, at(best + 1));
                 let az = (best as f64 + offset) * self.cfg.az_step_deg;
-                (response, row, az.rem_euclid(360.0))
+                (response, row, best, az.rem_euclid(360.0))
             } else {
-                let (response, row, _) = self.best_of(Map::Window, std::iter::once(col));
-                (response, row, az)
+                let (response, row, _) = self.best_of(map, std::iter::once(col));
+                (response, row, col, az)
             };
-        Source {
+        let source = Source {
             azimuth_deg,
             elevation_deg: self.cfg.elevations_deg[row],
             confidence: response.clamp(0.0, 1.0),
-        }
+        };
+        (source, row, col)
     }
 
     /// The voice map's peak, with its grid row and column, once the map has the evidence to
@@ -1414,6 +1442,32 @@ mod tests {
             est.accumulate_span(&both, 0, n);
             let r = est.estimate().expect("the voice");
             assert!(wrap_error(r.azimuth_deg, voice_az) < 8.0, "{r:?}");
+        }
+    }
+
+    /// A person, a harmonic sound 50° beside them (a chime's steady partials, at a pitch no
+    /// voice has), and a louder broadband noise elsewhere: the noise wins the plain steered
+    /// response, the voice map's one lobe takes in the person and the chime and peaks between
+    /// them (9-25° off the person here), and the votes place the person.
+    #[test]
+    fn a_chime_beside_a_voice_under_a_louder_noise_gives_the_voices_direction() {
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let n = 8192;
+        for (voice_az, chime_az, noise_az) in [
+            (70.0, 20.0, 200.0),
+            (150.0, 100.0, 300.0),
+            (250.0, 300.0, 90.0),
+        ] {
+            let voice = far_field(&g, voice_az, 0.0, 16000, &vowel(n, 16000, (140.0, 160.0)));
+            let chime = far_field(&g, chime_az, 0.0, 16000, &vowel(n, 16000, (330.0, 330.0)));
+            let noise = far_field(&g, noise_az, 0.0, 16000, &white_noise(n, 5));
+            let mut est = DoaEstimator::new(&g, meeting_band()).unwrap();
+            est.accumulate_span(&mix(&mix(&voice, &chime, 0.5), &noise, 0.15), 0, n);
+            let r = est.estimate().unwrap();
+            assert!(
+                wrap_error(r.azimuth_deg, voice_az) < 3.0,
+                "{voice_az}°: {r:?}"
+            );
         }
     }
 
