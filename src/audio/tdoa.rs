@@ -6,8 +6,9 @@
 //! the whole segment so far), then one every `update_s` while it continues (over the audio since
 //! the last; with too little direct sound, over more of the segment before it, see
 //! [`DoaConfig::look_back_s`]). A window in which the base turned fast is of no use to the
-//! rules, so once the base has been slow for `min_voiced_s` the audio since is estimated at
-//! once (as the headings received by then tell it; on simulated time their order is fixed).
+//! rules, so once the base has been slow for `min_voiced_s` after a fast turn since the last
+//! estimate's window began (the turn may end inside it), the audio since is estimated at once
+//! (as the headings received by then tell it; on simulated time their order is fixed).
 //! Every STFT frame from the segment's start to its last voiced frame enters an estimate (the
 //! hangover after it does not): consonants are broadband onsets, the best frames for direction,
 //! and onset weighting discounts the room's decay. The robot-frame azimuth is turned into the
@@ -103,8 +104,8 @@ struct Request {
 #[derive(Clone, Copy, Debug)]
 struct Track {
     segment_id: u64,
-    /// End of the audio the last estimate covered, once there was one.
-    covered_until: Option<f64>,
+    /// Start and end of the audio the last estimate covered, once there was one.
+    covered: Option<(f64, f64)>,
 }
 
 pub struct TdoaCore {
@@ -228,16 +229,18 @@ impl TdoaCore {
                 if self.track.is_none_or(|t| t.segment_id != seg.id) {
                     self.track = Some(Track {
                         segment_id: seg.id,
-                        covered_until: None,
+                        covered: None,
                     });
                 }
-                let covered_until = self.track.as_ref().and_then(|t| t.covered_until);
+                let covered = self.track.as_ref().and_then(|t| t.covered);
+                let covered_until = covered.map(|(_, until)| until);
                 // A window the base turned fast in is of no use to the rules: once the base has
                 // been slow for `min_voiced_s`, the audio since comes at once, not a whole
-                // `update_s` after the last estimate.
-                let settled = covered_until
+                // `update_s` after the last estimate. The turn may have ended inside the last
+                // window, which was then marked as taken while turning.
+                let settled = covered
                     .filter(|_| self.cfg.estimate_after_turn)
-                    .and_then(|until| self.slow_since(until, v.t_end))
+                    .and_then(|(from, _)| self.slow_since(from, v.t_end))
                     .filter(|&slow| v.t_end - slow >= self.cfg.min_voiced_s - 1e-9);
                 let due = settled.is_some()
                     || match covered_until {
@@ -247,10 +250,10 @@ impl TdoaCore {
                 let track = self.track.as_mut().expect("just set");
                 if due {
                     let from = settled
-                        .or(track.covered_until)
+                        .or(covered_until)
                         .unwrap_or(seg.start)
                         .max(v.t_end - self.cfg.max_window_s);
-                    track.covered_until = Some(v.t_end);
+                    track.covered = Some((from, v.t_end));
                     self.pending.push_back(Request {
                         t0: from,
                         t1: v.t_end,
@@ -668,7 +671,7 @@ mod tests {
             let g = ArrayGeometry::preset("respeaker4").unwrap();
             let mut cfg = TdoaConfig::new(DoaConfig::new(DoaMethod::Srp, 16000));
             cfg.estimate_after_turn = on;
-            estimates_around_a_turn(TdoaCore::new(&g, cfg).unwrap())
+            estimates_around_a_turn(TdoaCore::new(&g, cfg).unwrap(), 1.2)
         };
         let out = after_turn(true);
         assert!(out[0].while_turning, "{:?}", out[0]);
@@ -688,13 +691,28 @@ mod tests {
         assert!(times.iter().all(|t| !(1.0..=1.8).contains(t)), "{times:?}");
     }
 
-    /// The estimates of `verdicts()` over `blocks()` while the base turns at 40°/s until 1.2 s,
-    /// then stays at 48°.
-    fn estimates_around_a_turn(mut c: TdoaCore) -> Vec<DoaEstimate> {
+    #[test]
+    fn a_turn_that_ends_inside_an_estimates_window_is_followed_by_an_estimate_after_it() {
+        let out = estimates_around_a_turn(core(), 0.7);
+        // The first window, 0.496-0.8 s, holds the turn's end.
+        assert!(out[0].while_turning && out[0].t <= 0.82, "{:?}", out[0]);
+        let after = &out[1];
+        // Slow again from 0.72 s; 0.3 s of voice after that, not a whole second.
+        assert!(!after.while_turning, "{after:?}");
+        assert!(
+            after.window_start >= 0.72 - 1e-9 && after.t <= 0.72 + 0.3 + 0.02,
+            "{after:?}"
+        );
+        assert!(wrap_error(after.room_azimuth_deg, 88.0) < 1.5, "{after:?}");
+    }
+
+    /// The estimates of `verdicts()` over `blocks()` while the base turns at 40°/s until
+    /// `turn_until_s`, then stays where it got to.
+    fn estimates_around_a_turn(mut c: TdoaCore, turn_until_s: f64) -> Vec<DoaEstimate> {
         for i in 0..=150 {
             let t = i as f64 * 0.02;
-            let turning = t <= 1.2 + 1e-9;
-            let heading_deg = 40.0 * t.min(1.2);
+            let turning = t <= turn_until_s + 1e-9;
+            let heading_deg = 40.0 * t.min(turn_until_s);
             c.on_heading(&heading(t, heading_deg, if turning { 40.0 } else { 0.0 }));
         }
         let mut out = Vec::new();
