@@ -8,7 +8,8 @@
 //! [`DoaConfig::look_back_s`]). A window in which the base turned fast is of no use to the
 //! rules, so once the base has been slow for `min_voiced_s` after a fast turn since the last
 //! estimate's window began (the turn may end inside it), the audio since is estimated at once
-//! (as the headings received by then tell it; on simulated time their order is fixed).
+//! (as the headings received by then tell it; on simulated time their order is fixed), or, if
+//! a pause left it too few voiced frames, as soon as it has enough.
 //! Every STFT frame from the segment's start to its last voiced frame enters an estimate (the
 //! hangover after it does not): consonants are broadband onsets, the best frames for direction,
 //! and onset weighting discounts the room's decay. The robot-frame azimuth is turned into the
@@ -247,12 +248,17 @@ impl TdoaCore {
                         None => v.t_end - seg.start >= self.cfg.min_voiced_s - 1e-9,
                         Some(until) => v.t_end - until >= self.cfg.update_s - 1e-9,
                     };
+                let from = settled
+                    .or(covered_until)
+                    .unwrap_or(seg.start)
+                    .max(v.t_end - self.cfg.max_window_s);
+                // After a turn, too few voiced frames yet (a pause): the window waits for more
+                // voice rather than a whole `update_s`.
+                let due = due
+                    && (settled.is_none()
+                        || self.voiced_fraction(from, v.t_end) >= self.cfg.min_voiced_fraction);
                 let track = self.track.as_mut().expect("just set");
                 if due {
-                    let from = settled
-                        .or(covered_until)
-                        .unwrap_or(seg.start)
-                        .max(v.t_end - self.cfg.max_window_s);
                     track.covered = Some((from, v.t_end));
                     self.pending.push_back(Request {
                         t0: from,
@@ -706,9 +712,36 @@ mod tests {
         assert!(wrap_error(after.room_azimuth_deg, 88.0) < 1.5, "{after:?}");
     }
 
+    #[test]
+    fn a_pause_after_a_turn_delays_the_estimate_after_it_only_until_voice_resumes() {
+        // The talker pauses from the turn's end (1.2 s) to 1.5 s; the segment goes on.
+        let paused = |v: &VoiceActivity| (1.2..1.5).contains(&v.t);
+        let out = estimates_around(core(), 1.2, paused);
+        let after = out
+            .iter()
+            .find(|d| !d.while_turning)
+            .expect("an estimate after the turn");
+        // From 1.22 s, the window is voiced enough (0.35) by about 1.65 s, not 2.5 s.
+        assert!(
+            after.window_start >= 1.22 - 1e-9 && after.t <= 1.7,
+            "{after:?}"
+        );
+        assert!(wrap_error(after.room_azimuth_deg, 108.0) < 1.5, "{after:?}");
+    }
+
     /// The estimates of `verdicts()` over `blocks()` while the base turns at 40°/s until
     /// `turn_until_s`, then stays where it got to.
-    fn estimates_around_a_turn(mut c: TdoaCore, turn_until_s: f64) -> Vec<DoaEstimate> {
+    fn estimates_around_a_turn(c: TdoaCore, turn_until_s: f64) -> Vec<DoaEstimate> {
+        estimates_around(c, turn_until_s, |_| false)
+    }
+
+    /// As [`estimates_around_a_turn`], with the frames `paused` picks unvoiced (their segment
+    /// going on).
+    fn estimates_around(
+        mut c: TdoaCore,
+        turn_until_s: f64,
+        paused: impl Fn(&VoiceActivity) -> bool,
+    ) -> Vec<DoaEstimate> {
         for i in 0..=150 {
             let t = i as f64 * 0.02;
             let turning = t <= turn_until_s + 1e-9;
@@ -719,7 +752,8 @@ mod tests {
         for b in blocks() {
             out.extend(c.on_audio(&b).unwrap());
         }
-        for v in verdicts() {
+        for mut v in verdicts() {
+            v.voiced &= !paused(&v);
             out.extend(c.on_voice(&v));
         }
         out
