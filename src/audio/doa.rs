@@ -922,6 +922,10 @@ impl DoaEstimator {
         match self.cfg.method {
             DoaMethod::Srp => {
                 let (mut first, row, col) = self.srp_peak(Map::Window);
+                let peaks = self
+                    .cfg
+                    .second_source
+                    .and_then(|c| self.votes.as_ref()?.two_peaks(c));
                 let share = self.cfg.voice_direction.map_or(0.0, |v| v.min_share);
                 let voice = self.voice_peak();
                 if let Some((voice, r, c)) = voice
@@ -932,12 +936,12 @@ impl DoaEstimator {
                         confidence: self.response(Map::Window, r, c).clamp(0.0, 1.0),
                         ..voice
                     };
-                    if let Some(talker) = self.voiced_vote_peak(share * voice.confidence) {
+                    if let Some(talker) = self.voiced_vote_peak(peaks, share * voice.confidence) {
                         first = talker;
                     }
                 }
                 let (first, second) = match self.cfg.second_source {
-                    Some(c) => self.talkers(c, first, voice.is_some()),
+                    Some(c) => self.talkers(c, peaks, first, voice.is_some()),
                     None => (first, None),
                 };
                 Some(DoaResult {
@@ -968,10 +972,11 @@ impl DoaEstimator {
     fn talkers(
         &self,
         c: SecondSourceConfig,
+        peaks: Option<[f64; 2]>,
         first: Source,
         voice_judges: bool,
     ) -> (Source, Option<Source>) {
-        let Some([a, b]) = self.votes.as_ref().and_then(|v| v.two_peaks(c)) else {
+        let Some([a, b]) = peaks else {
             return (first, None);
         };
         let off = |az: f64| crate::angles::wrap_delta(az, first.azimuth_deg);
@@ -1005,9 +1010,8 @@ impl DoaEstimator {
     /// them, its peak lies between the two, and the votes place the person. Placed at the
     /// voice map's own peak near the vote where there is one (the window's would lean toward
     /// the louder noise), with the window's response there as its confidence.
-    fn voiced_vote_peak(&self, least_voice: f64) -> Option<Source> {
-        let peaks = self.votes.as_ref()?.two_peaks(self.cfg.second_source?)?;
-        let (talker, row, col) = peaks
+    fn voiced_vote_peak(&self, peaks: Option<[f64; 2]>, least_voice: f64) -> Option<Source> {
+        let (talker, row, col) = peaks?
             .into_iter()
             .map(|az| self.peak_near(Map::Voice, az))
             .filter(|(s, _, _)| s.confidence >= least_voice)

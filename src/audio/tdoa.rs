@@ -252,14 +252,16 @@ impl TdoaCore {
                     .or(covered_until)
                     .unwrap_or(seg.start)
                     .max(v.t_end - self.cfg.max_window_s);
-                // After a turn, too few voiced frames yet (a pause): the window waits for more
-                // voice rather than a whole `update_s`.
-                let due = due
-                    && (settled.is_none()
-                        || self.voiced_fraction(from, v.t_end) >= self.cfg.min_voiced_fraction);
+                // A window with too few voiced frames (a pause, the hangover) gets no estimate.
+                // After a turn it waits for more voice; otherwise the next window starts where
+                // it ended, `update_s` later.
+                let voiced =
+                    due && self.voiced_fraction(from, v.t_end) >= self.cfg.min_voiced_fraction;
                 let track = self.track.as_mut().expect("just set");
-                if due {
+                if due && (voiced || settled.is_none()) {
                     track.covered = Some((from, v.t_end));
+                }
+                if voiced {
                     self.pending.push_back(Request {
                         t0: from,
                         t1: v.t_end,
@@ -409,9 +411,6 @@ impl TdoaCore {
     }
 
     fn estimate(&mut self, r: Request) -> Option<DoaEstimate> {
-        if self.voiced_fraction(r.t0, r.t1) < self.cfg.min_voiced_fraction {
-            return None;
-        }
         let n = self.cfg.doa.frame_len;
         let frame_s = n as f64 / self.fs;
         // STFT frames on the audio history's sample grid, inside [t0, t1].
