@@ -71,6 +71,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
                     .optional::<String>("silero_model_path")
                     .map_or(d.model_path, |path| ctx.resolve(&path)),
                 threshold: p.or("silero_threshold", d.threshold),
+                sure_threshold: p.or("silero_sure_threshold", d.sure_threshold),
             }
         }),
     };

@@ -47,6 +47,13 @@ const SILERO_VOUCH_S: f64 = 0.5;
 pub struct SileroConfig {
     pub model_path: std::path::PathBuf,
     pub threshold: f32,
+    /// A score this high stands in for the spectral motion test (`min_motion_db`) on the
+    /// frame it is given for. A word that glides into its vowel ("rear", "well", "yes") moves
+    /// 2-3 dB per band, under the test, so the segment began a word late (0.9 s in the
+    /// generated meetings of the ALSA voices saying "Rear ..."); Silero is sure of such words
+    /// (0.95-0.99). 0.9 on the development parts (DOAs on non-speech alone unchanged; 0.8
+    /// let more sounds start: 1.56 → 1.83 a minute played once), docs/benchmarks.md.
+    pub sure_threshold: f32,
 }
 
 impl Default for SileroConfig {
@@ -54,6 +61,7 @@ impl Default for SileroConfig {
         SileroConfig {
             model_path: default_silero_model(),
             threshold: 0.5,
+            sure_threshold: 0.9,
         }
     }
 }
@@ -191,6 +199,10 @@ impl VadConfig {
                 Some(s) if !(0.15..=1.0).contains(&s.threshold) => {
                     Err(format!("silero_threshold {} is not 0.15 to 1", s.threshold))
                 }
+                Some(s) if !(s.threshold..=1.0).contains(&s.sure_threshold) => Err(format!(
+                    "silero_sure_threshold {} is not silero_threshold ({}) to 1",
+                    s.sure_threshold, s.threshold
+                )),
                 _ => Ok(()),
             },
         }
@@ -359,22 +371,27 @@ impl VadCore {
             self.recent
                 .extend_from_slice(&frame[frame.len().saturating_sub(VOICING_WINDOW)..]);
             self.motion.push(&self.recent, quiet);
-            // A segment starts only where the spectrum moves as speech does; once it is
-            // confirmed, a voice's held vowels and pauses must not end it.
-            let moving = self.segmenter.is_confirmed()
-                || self
-                    .motion
-                    .recent_db()
-                    .is_some_and(|m| m >= self.cfg.min_motion_db);
             // Silero hears every frame: its recurrent state must follow the sound, quiet or not.
             // It vouches for a segment's start, as the motion test does: a voice in a
             // reverberant room scores under its threshold in many chunks, and asking it of every
             // frame cost such voices most of their DOAs.
-            if let (Some(vad), Some(c)) = (&mut self.silero, &self.cfg.silero)
-                && vad.push(&frame) >= c.threshold
-            {
-                self.silero_heard_t = Some(frame_t);
+            let mut silero_sure = false;
+            if let (Some(vad), Some(c)) = (&mut self.silero, &self.cfg.silero) {
+                let p = vad.push(&frame);
+                if p >= c.threshold {
+                    self.silero_heard_t = Some(frame_t);
+                }
+                silero_sure = p >= c.sure_threshold;
             }
+            // A segment starts only where the spectrum moves as speech does, or where Silero is
+            // sure of a voice; once it is confirmed, a voice's held vowels and pauses must not
+            // end it.
+            let moving = self.segmenter.is_confirmed()
+                || silero_sure
+                || self
+                    .motion
+                    .recent_db()
+                    .is_some_and(|m| m >= self.cfg.min_motion_db);
             let vouched = self.cfg.silero.is_none()
                 || self.segmenter.is_confirmed()
                 || self
@@ -454,6 +471,54 @@ mod tests {
         assert!(
             with.len() * 3 <= without.len(),
             "with Silero {with:?} of {without:?}"
+        );
+    }
+
+    #[test]
+    fn a_word_that_glides_into_its_vowel_starts_its_segment_where_silero_is_sure_of_it() {
+        // "Rear ... right": the /r/ glides into the vowel, moving the spectrum less than the
+        // motion test asks; the second word starts about 0.9 s later.
+        let rear = crate::fixtures::voice_clips("alsa_rear_right").expect("speech fixtures");
+        let clip = &rear[0];
+        let frame = 160;
+        let loud = |x: &[f32]| x.iter().map(|v| v * v).sum::<f32>() / x.len() as f32 > 1e-4;
+        let frames: Vec<bool> = clip.chunks_exact(frame).map(loud).collect();
+        let word_at = frames.iter().position(|&l| l).expect("a word");
+        let gap_at = word_at + frames[word_at..].iter().position(|&l| !l).expect("a gap");
+        let second_at = gap_at + frames[gap_at..].iter().position(|&l| l).expect("a word");
+        let (word_at, second_at) = (word_at * frame, second_at * frame);
+        let lead = vec![0.0f32; 16_000];
+        let noise = crate::audio::testing::white_noise(lead.len() + clip.len(), 7);
+        let played: Vec<f32> = lead
+            .iter()
+            .chain(clip)
+            .zip(&noise)
+            .map(|(x, n)| x + 3e-4 * n)
+            .collect();
+        let first_start = |cfg: &VadConfig| {
+            crate::audio::offline::voice_activity(cfg, std::slice::from_ref(&played))
+                .expect("valid config")
+                .iter()
+                .find_map(|a| a.segment)
+                .map(|s| s.start)
+                .expect("a segment")
+        };
+        let word_s = (lead.len() + word_at) as f64 / 16_000.0;
+        let second_s = (lead.len() + second_at) as f64 / 16_000.0;
+        assert!(second_s - word_s > 0.6, "words at {word_s} and {second_s}");
+        let mut unsure = VadConfig::meeting();
+        if let Some(s) = &mut unsure.silero {
+            s.sure_threshold = 1.0;
+        }
+        let (sure, without) = (first_start(&VadConfig::meeting()), first_start(&unsure));
+        assert!(
+            (sure - word_s).abs() < 0.15,
+            "segment from {sure} s, the word at {word_s} s"
+        );
+        // Without Silero's word, the motion test lets the segment start only at the second.
+        assert!(
+            (without - second_s).abs() < 0.15,
+            "{without} s, not the second word's"
         );
     }
 
