@@ -175,6 +175,13 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     tdoa.max_window_s = p.or("max_window_s", tdoa.max_window_s);
     tdoa.max_listen_rate_dps = p.or("max_listen_rate_dps", tdoa.max_listen_rate_dps);
     tdoa.estimate_after_turn = p.or("estimate_after_turn", tdoa.estimate_after_turn);
+    let pause = p.or_within(
+        "estimate_after_pause_s",
+        tdoa.estimate_after_pause_s.unwrap_or(0.0),
+        0.0..=2.0,
+        "expected 0 (off) to 2 seconds",
+    );
+    tdoa.estimate_after_pause_s = (pause > 0.0).then_some(pause);
     tdoa.min_voiced_fraction = p.or("min_voiced_fraction", tdoa.min_voiced_fraction);
     tdoa.loudspeaker = p
         .optional::<f64>("loudspeaker_azimuth_deg")

@@ -9,7 +9,9 @@
 //! rules, so once the base has been slow for `min_voiced_s` after a fast turn since the last
 //! estimate's window began (the turn may end inside it), the audio since is estimated at once
 //! (as the headings received by then tell it; on simulated time their order is fixed), or, if
-//! a pause left it too few voiced frames, as soon as it has enough.
+//! a pause left it too few voiced frames, as soon as it has enough. So is the audio after a
+//! pause of `estimate_after_pause_s` inside a segment, once it has lasted `min_voiced_s`: the
+//! hangover carries one segment across a person's answer to another.
 //! Every STFT frame from the segment's start to its last voiced frame enters an estimate (the
 //! hangover after it does not): consonants are broadband onsets, the best frames for direction,
 //! and onset weighting discounts the room's decay. The robot-frame azimuth is turned into the
@@ -41,6 +43,12 @@ pub struct TdoaConfig {
     /// Once the base has been slow for `min_voiced_s` after turning fast, estimate the audio
     /// since at once rather than `update_s` after the last estimate (the paper's pipeline waits).
     pub estimate_after_turn: bool,
+    /// Where a segment's voice resumes after a pause at least this long (the hangover bridges
+    /// one person's answer to another), the audio since is estimated once it has lasted
+    /// `min_voiced_s`, rather than `update_s` after the last estimate. `None`: the paper's
+    /// pipeline, one estimate a second. 0.25 s on the development meetings: 0.15 s (the pause
+    /// between one person's phrases there) made more needless turns (docs/benchmarks.md).
+    pub estimate_after_pause_s: Option<f64>,
     /// How much audio, VAD and heading history is kept.
     pub history_s: f64,
     /// Least share of voiced VAD frames in a window for it to get an estimate. A ringing phone
@@ -85,6 +93,7 @@ impl TdoaConfig {
             max_window_s: 1.0,
             max_listen_rate_dps: 20.0,
             estimate_after_turn: true,
+            estimate_after_pause_s: Some(0.25),
             history_s: 4.0,
             min_voiced_fraction: 0.35,
             loudspeaker: None,
@@ -107,6 +116,10 @@ struct Track {
     segment_id: u64,
     /// Start and end of the audio the last estimate covered, once there was one.
     covered: Option<(f64, f64)>,
+    /// End of the segment's last voiced frame.
+    last_voiced: Option<f64>,
+    /// Where its last pause of `estimate_after_pause_s` began, and where its voice resumed.
+    resumed: Option<(f64, f64)>,
 }
 
 pub struct TdoaCore {
@@ -231,9 +244,21 @@ impl TdoaCore {
                     self.track = Some(Track {
                         segment_id: seg.id,
                         covered: None,
+                        last_voiced: None,
+                        resumed: None,
                     });
                 }
-                let covered = self.track.as_ref().and_then(|t| t.covered);
+                let track = self.track.as_mut().expect("just set");
+                if v.voiced {
+                    if let (Some(pause), Some(end)) =
+                        (self.cfg.estimate_after_pause_s, track.last_voiced)
+                        && v.t - end >= pause - 1e-9
+                    {
+                        track.resumed = Some((end, v.t));
+                    }
+                    track.last_voiced = Some(v.t_end);
+                }
+                let (covered, resumed) = (track.covered, track.resumed);
                 let covered_until = covered.map(|(_, until)| until);
                 // A window the base turned fast in is of no use to the rules: once the base has
                 // been slow for `min_voiced_s`, the audio since comes at once, not a whole
@@ -241,24 +266,32 @@ impl TdoaCore {
                 // window, which was then marked as taken while turning.
                 let settled = covered
                     .filter(|_| self.cfg.estimate_after_turn)
-                    .and_then(|(from, _)| self.slow_since(from, v.t_end))
-                    .filter(|&slow| v.t_end - slow >= self.cfg.min_voiced_s - 1e-9);
-                let due = settled.is_some()
+                    .and_then(|(from, _)| self.slow_since(from, v.t_end));
+                // Likewise where the voice resumed after a pause and the last window held voice
+                // from before it: another person may have answered within the hangover. After a
+                // turn, its audio is the one estimated.
+                let resumed = resumed
+                    .filter(|&(paused, _)| covered.is_some_and(|(from, _)| from < paused - 1e-9))
+                    .map(|(_, at)| at);
+                let fresh = settled
+                    .or(resumed)
+                    .filter(|&since| v.t_end - since >= self.cfg.min_voiced_s - 1e-9);
+                let due = fresh.is_some()
                     || match covered_until {
                         None => v.t_end - seg.start >= self.cfg.min_voiced_s - 1e-9,
                         Some(until) => v.t_end - until >= self.cfg.update_s - 1e-9,
                     };
-                let from = settled
+                let from = fresh
                     .or(covered_until)
                     .unwrap_or(seg.start)
                     .max(v.t_end - self.cfg.max_window_s);
                 // A window with too few voiced frames (a pause, the hangover) gets no estimate.
-                // After a turn it waits for more voice; otherwise the next window starts where
-                // it ended, `update_s` later.
+                // After a turn or a pause it waits for more voice; otherwise the next window
+                // starts where it ended, `update_s` later.
                 let voiced =
                     due && self.voiced_fraction(from, v.t_end) >= self.cfg.min_voiced_fraction;
                 let track = self.track.as_mut().expect("just set");
-                if due && (voiced || settled.is_none()) {
+                if due && (voiced || fresh.is_none()) {
                     track.covered = Some((from, v.t_end));
                 }
                 if voiced {
@@ -469,9 +502,19 @@ mod tests {
 
     /// 3 s of voices at once, each (robot-frame azimuth, amplitude), in 20 ms blocks.
     fn blocks_of(sources: &[(f64, f32)]) -> Vec<AudioFrame> {
+        let all: Vec<_> = sources
+            .iter()
+            .map(|&(az, gain)| (az, gain, 0.0..3.0))
+            .collect();
+        blocks_during(&all)
+    }
+
+    /// As [`blocks_of`], each voice sounding only over its span of seconds.
+    fn blocks_during(sources: &[(f64, f32, std::ops::Range<f64>)]) -> Vec<AudioFrame> {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let mut s = vec![vec![0.0f32; 48000]; 4];
-        for (k, &(az, gain)) in sources.iter().enumerate() {
+        for (k, (az, gain, span)) in sources.iter().enumerate() {
+            let (az, gain) = (*az, *gain);
             // Voices of different pitch, in syllables (4 a second, out of step): two talkers'
             // harmonics fall in different bins, and each syllable starts anew.
             let pitch = 140.0 + 75.0 * k as f64;
@@ -480,7 +523,8 @@ mod tests {
                 .enumerate()
                 .map(|(i, v)| {
                     let phase = 2.0 * std::f32::consts::PI * (4.0 * i as f32 / 16000.0);
-                    v * (0.5 - 0.5 * (phase + k as f32 * 2.0).cos())
+                    let on = span.contains(&(i as f64 / FS));
+                    v * (0.5 - 0.5 * (phase + k as f32 * 2.0).cos()) * f32::from(u8::from(on))
                 })
                 .collect();
             let x = far_field(&g, az, 0.0, 16000, &voice);
@@ -756,6 +800,47 @@ mod tests {
             out.extend(c.on_voice(&v));
         }
         out
+    }
+
+    #[test]
+    fn where_another_voice_answers_within_the_hangover_its_audio_is_estimated_at_once() {
+        // One talker at 60° until 1.2 s, a pause the hangover bridges, another at 200° from
+        // 1.5 s: one VAD segment.
+        let answer = |pause_s: Option<f64>| {
+            let g = ArrayGeometry::preset("respeaker4").unwrap();
+            let mut cfg = TdoaConfig::new(DoaConfig::new(DoaMethod::Srp, 16000));
+            cfg.estimate_after_pause_s = pause_s;
+            let mut c = TdoaCore::new(&g, cfg).unwrap();
+            let mut out = Vec::new();
+            for b in blocks_during(&[(60.0, 1.0, 0.0..1.2), (200.0, 1.0, 1.5..3.0)]) {
+                out.extend(c.on_audio(&b).unwrap());
+            }
+            for mut v in verdicts() {
+                v.voiced &= !(1.2..1.5).contains(&v.t);
+                out.extend(c.on_voice(&v));
+            }
+            out
+        };
+        let out = answer(Some(0.25));
+        assert!(
+            wrap_error(out[0].robot_azimuth_deg, 60.0) < 1.5,
+            "{:?}",
+            out[0]
+        );
+        let second = &out[1];
+        // Voice resumed at 1.504 s; 0.3 s of it, not the whole second after the first window.
+        assert!(
+            second.window_start >= 1.5 && second.t <= 1.504 + 0.3 + 0.02,
+            "{second:?}"
+        );
+        assert!(
+            wrap_error(second.robot_azimuth_deg, 200.0) < 1.5,
+            "{second:?}"
+        );
+        // Switched off (the paper's pipeline), the second estimate comes a second after the
+        // first.
+        let times: Vec<f64> = answer(None).iter().map(|d| d.t).collect();
+        assert!(times.iter().all(|t| !(0.81..=1.8).contains(t)), "{times:?}");
     }
 
     #[test]
