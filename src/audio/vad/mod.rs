@@ -49,10 +49,9 @@ pub struct SileroConfig {
     pub threshold: f32,
     /// A score this high stands in for the spectral motion test (`min_motion_db`) on the
     /// frame it is given for. A word that glides into its vowel ("rear", "well", "yes") moves
-    /// 2-3 dB per band, under the test, so the segment began a word late (0.9 s in the
-    /// generated meetings of the ALSA voices saying "Rear ..."); Silero is sure of such words
-    /// (0.95-0.99). 0.9 on the development parts (DOAs on non-speech alone unchanged; 0.8
-    /// let more sounds start: 1.56 → 1.83 a minute played once), docs/benchmarks.md.
+    /// the spectrum less than the test asks, so its segment began a word late; Silero is sure
+    /// of such words. 0.9 was chosen on the development part of the hearing corpus, where it
+    /// let no more non-speech start a segment and 0.8 did (docs/benchmarks.md).
     pub sure_threshold: f32,
 }
 
