@@ -116,8 +116,6 @@ struct Track {
     segment_id: u64,
     /// Start and end of the audio the last estimate covered, once there was one.
     covered: Option<(f64, f64)>,
-    /// End of the segment's last voiced frame.
-    last_voiced: Option<f64>,
     /// Where its last pause of `estimate_after_pause_s` began, and where its voice resumed.
     resumed: Option<(f64, f64)>,
 }
@@ -244,20 +242,18 @@ impl TdoaCore {
                     self.track = Some(Track {
                         segment_id: seg.id,
                         covered: None,
-                        last_voiced: None,
                         resumed: None,
                     });
                 }
-                let track = self.track.as_mut().expect("just set");
-                if v.voiced {
-                    if let (Some(pause), Some(end)) =
-                        (self.cfg.estimate_after_pause_s, track.last_voiced)
-                        && v.t - end >= pause - 1e-9
-                    {
-                        track.resumed = Some((end, v.t));
-                    }
-                    track.last_voiced = Some(v.t_end);
+                // The segment's voice resumes where a voiced frame follows a pause inside it.
+                if let Some(pause) = self.cfg.estimate_after_pause_s
+                    && v.voiced
+                    && let Some(end) = self.last_voiced_before(v.t).filter(|&e| e > seg.start)
+                    && v.t - end >= pause - 1e-9
+                {
+                    self.track.as_mut().expect("just set").resumed = Some((end, v.t));
                 }
+                let track = self.track.as_ref().expect("just set");
                 let (covered, resumed) = (track.covered, track.resumed);
                 let covered_until = covered.map(|(_, until)| until);
                 // A window the base turned fast in is of no use to the rules: once the base has
@@ -513,8 +509,7 @@ mod tests {
     fn blocks_during(sources: &[(f64, f32, std::ops::Range<f64>)]) -> Vec<AudioFrame> {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let mut s = vec![vec![0.0f32; 48000]; 4];
-        for (k, (az, gain, span)) in sources.iter().enumerate() {
-            let (az, gain) = (*az, *gain);
+        for (k, &(az, gain, ref span)) in sources.iter().enumerate() {
             // Voices of different pitch, in syllables (4 a second, out of step): two talkers'
             // harmonics fall in different bins, and each syllable starts anew.
             let pitch = 140.0 + 75.0 * k as f64;
@@ -523,8 +518,12 @@ mod tests {
                 .enumerate()
                 .map(|(i, v)| {
                     let phase = 2.0 * std::f32::consts::PI * (4.0 * i as f32 / 16000.0);
-                    let on = span.contains(&(i as f64 / FS));
-                    v * (0.5 - 0.5 * (phase + k as f32 * 2.0).cos()) * f32::from(u8::from(on))
+                    let on = if span.contains(&(i as f64 / FS)) {
+                        1.0
+                    } else {
+                        0.0
+                    };
+                    v * (0.5 - 0.5 * (phase + k as f32 * 2.0).cos()) * on
                 })
                 .collect();
             let x = far_field(&g, az, 0.0, 16000, &voice);
