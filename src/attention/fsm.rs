@@ -5,11 +5,11 @@
 //! validates θ3 (f3 = 1, which resets f1 and f2), and the robot turns there. Once the base has
 //! settled and held still for `min_hold_s`, vision refines the aim among the faces near the
 //! audio target: one face in view validates θ2 (center it; f2 = 1 resets f1) until it is within
-//! `deadband_deg`; several faces validate θ4 once someone among them visibly speaks: toward the
-//! middle of them all when they fit in the view together (spread at most `fit_spread_deg`, the
-//! HFOV less 10°: swinging between people who are all in view is what annoys a remote attendee
-//! most), otherwise toward the speaking one, or the middle of several speaking ones (f4 = 1
-//! resets f1, f2, f3). A target reached holds until the next qualified DOA, except that in a
+//! `deadband_deg`; several faces validate θ4 once someone among them visibly speaks: after a
+//! group's aim (θ3), toward the middle of them all when they fit in the view together (spread
+//! at most `fit_spread_deg`, the HFOV less 10°: swinging between people who are all in view is
+//! what annoys a remote attendee most), otherwise, and after a lone speaker's aim (θ1), toward
+//! the speaking one, or the middle of several speaking ones (f4 = 1 resets f1, f2, f3). A target reached holds until the next qualified DOA, except that in a
 //! group a change of who is speaking moves θ4 again (when it changes the aim). Faces must be stable
 //! (seen `stable_frames` frames in a row within `stable_spread_deg`) before they move anything:
 //! a robot that never stops twitching is a bug.
@@ -410,8 +410,8 @@ impl AttentionFsm {
         }
     }
 
-    /// θ4: the middle of the faces when they fit in the view, else the speaking face among
-    /// several, or the middle of several speaking faces.
+    /// θ4: in a group, the middle of the faces when they fit in the view; else the speaking
+    /// face among several, or the middle of several speaking faces.
     fn face_speakers(
         &mut self,
         t: f64,
@@ -429,7 +429,10 @@ impl AttentionFsm {
         if !stable || speakers.is_empty() {
             return None;
         }
-        let framed = arc_spread(candidates.iter().map(|c| c.1)) <= self.cfg.fit_spread_deg;
+        // A lone speaker (rule 1) is centred, the faces around them notwithstanding; only a
+        // conversation or group (rules 2 and 4) is framed as a whole.
+        let framed = self.mode == Mode::Group
+            && arc_spread(candidates.iter().map(|c| c.1)) <= self.cfg.fit_spread_deg;
         let aimed: &[(u64, f64)] = if framed { candidates } else { &speakers };
         let ids: BTreeSet<u64> = aimed.iter().map(|s| s.0).collect();
         // Reached holds until the next qualified DOA, but in a group a new speaker moves θ4.
@@ -633,8 +636,8 @@ mod tests {
         run(
             "neutral next to a framed pair",
             vec![
-                (Qualified(q(1.0, Speaker, 78.0)), ([1, 0, 0, 0], Some(78.0))),
-                (Turned(2.0, 78.0), ([1, 0, 0, 0], None)),
+                (Qualified(q(1.0, Group, 86.0)), ([0, 0, 1, 0], Some(86.0))),
+                (Turned(2.0, 86.0), ([0, 0, 1, 0], None)),
                 (
                     Frames(2.0, 4, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]),
                     ([0, 0, 0, 1], Some(90.0)),
@@ -673,6 +676,32 @@ mod tests {
                         4.0,
                         10,
                         vec![(1, 78.0, Some(false)), (2, 102.0, Some(true))],
+                    ),
+                    ([0, 0, 0, 0], None),
+                ),
+            ],
+        );
+    }
+
+    #[test]
+    fn a_lone_speaker_among_faces_that_fit_in_view_is_centred_not_framed() {
+        run(
+            "a speaker beside a listener",
+            vec![
+                (Qualified(q(1.0, Speaker, 84.0)), ([1, 0, 0, 0], Some(84.0))),
+                (Turned(2.0, 84.0), ([1, 0, 0, 0], None)),
+                // Rule 1 heard one person: the speaking face is centred (78°), not the middle
+                // of both faces (90°), which would leave the speaker 12° off.
+                (
+                    Frames(2.0, 4, vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))]),
+                    ([0, 0, 0, 1], Some(78.0)),
+                ),
+                (Turned(3.0, 78.0), ([0, 0, 0, 1], None)),
+                (
+                    Frames(
+                        3.0,
+                        10,
+                        vec![(1, 78.0, Some(true)), (2, 102.0, Some(false))],
                     ),
                     ([0, 0, 0, 0], None),
                 ),
