@@ -61,6 +61,21 @@ while IFS=$'\t' read -r dest source sha conversion; do
     wav16k-10s) # the first 10 s: music and loops play for minutes
       ffmpeg -nostdin -loglevel error -y -i "$tmp" -t 10 -ac 1 -ar 16000 -sample_fmt s16 "$out.tmp.wav"
       mv "$out.tmp.wav" "$out"; rm -f "$tmp" ;;
+    png-no-iccp) # the same pixels without the colour profile libpng warns about on every read
+      python3 - "$tmp" "$out" <<'PY'
+import struct, sys
+src, out = sys.argv[1:]
+data = open(src, "rb").read()
+kept, at = [data[:8]], 8
+while at < len(data):
+    (length,) = struct.unpack(">I", data[at:at + 4])
+    chunk = data[at:at + 12 + length]
+    if chunk[4:8] != b"iCCP":
+        kept.append(chunk)
+    at += 12 + length
+open(out, "wb").write(b"".join(kept))
+PY
+      rm -f "$tmp" ;;
     *) echo "fetch-fixtures: unknown conversion $conversion" >&2; exit 1 ;;
   esac
 done < fixtures/manifest.tsv
