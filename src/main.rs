@@ -272,7 +272,7 @@ struct Failure(String);
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging();
+    init_logging(default_log_filter(&cli.command));
     let result = match cli.command {
         Command::Run {
             file,
@@ -347,9 +347,19 @@ fn main() -> ExitCode {
     })
 }
 
-fn init_logging() {
+/// Eval and the benches run hundreds of meetings: each run's lines (its driver's "base stopped")
+/// would bury the progress bar and the report, so they log warnings and errors unless
+/// `RUST_LOG` asks for more.
+fn default_log_filter(command: &Command) -> &'static str {
+    match command {
+        Command::Eval { .. } | Command::Bench { .. } => "avatar=warn",
+        _ => "avatar=info",
+    }
+}
+
+fn init_logging(default_filter: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| "avatar=info".into());
+        .unwrap_or_else(|_| default_filter.into());
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -219,6 +219,51 @@ fn a_wav_cut_off_mid_recording_gives_its_windows_and_one_warning() {
 }
 
 #[test]
+fn eval_logs_only_warnings_by_default_so_its_report_is_not_buried() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("short.toml");
+    std::fs::write(
+        &scenario,
+        r#"name = "short"
+duration_s = 3.0
+seed = 1
+
+[room]
+size_m = [6.0, 5.0, 3.0]
+rt60_s = 0.3
+snr_db = 25.0
+
+[robot]
+position_m = [3.0, 2.5]
+heading_deg = 0.0
+
+[[person]]
+name = "ana"
+azimuth_deg = 40.0
+distance_m = 1.5
+voice = "espeak_v1"
+face = "astronaut"
+
+[[utterance]]
+who = "ana"
+start_s = 0.5
+duration_s = 2.0
+"#,
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_avatar"))
+        .args(["eval", scenario.to_str().unwrap()])
+        .env_remove("RUST_LOG")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("overall"));
+    // Each meeting's driver logs "base stopped" at info as it ends: not in a batch run.
+    let err = stderr(&o);
+    assert!(!err.contains("INFO"), "{err}");
+}
+
+#[test]
 fn the_default_pipeline_run_the_plain_way_runs_in_the_demo_meeting() {
     let dir = tempfile::tempdir().unwrap();
     let events = dir.path().join("events.jsonl");
