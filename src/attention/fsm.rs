@@ -9,10 +9,11 @@
 //! group's aim (θ3), toward the middle of them all when they fit in the view together (spread
 //! at most `fit_spread_deg`, the HFOV less 10°: swinging between people who are all in view is
 //! what annoys a remote attendee most), otherwise, and after a lone speaker's aim (θ1), toward
-//! the speaking one, or the middle of several speaking ones (f4 = 1 resets f1, f2, f3). A target reached holds until the next qualified DOA, except that in a
-//! group a change of who is speaking moves θ4 again (when it changes the aim). Faces must be stable
-//! (seen `stable_frames` frames in a row within `stable_spread_deg`) before they move anything:
-//! a robot that never stops twitching is a bug.
+//! the speaking one, or the middle of several speaking ones (f4 = 1 resets f1, f2, f3). A
+//! target reached holds until the next qualified DOA, except that in a group a change of who is
+//! speaking moves θ4 again (when it changes the aim). Faces must be stable (seen
+//! `stable_frames` frames in a row within `stable_spread_deg`) before they move anything: a
+//! robot that never stops twitching is a bug.
 //!
 //! The remote attendee outranks all of it (docs/design.md section 10): a look turns the robot at
 //! once and silences autonomy for `manual_hold_s` after the last one; hold silences it until

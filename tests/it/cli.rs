@@ -221,6 +221,7 @@ fn a_wav_cut_off_mid_recording_gives_its_windows_and_one_warning() {
 #[test]
 fn eval_logs_only_warnings_by_default_so_its_report_is_not_buried() {
     let dir = tempfile::tempdir().unwrap();
+    // A 3-s meeting of its own: the shortest fixture scenario lasts 16 s, slow in a debug build.
     let scenario = dir.path().join("short.toml");
     std::fs::write(
         &scenario,
