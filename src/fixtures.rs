@@ -72,7 +72,12 @@ fn clips_named(
         .collect()
 }
 
-/// The first channel of a 16 kHz WAV file, or an error naming the file.
+/// The first channel of a 16 kHz WAV file as a source in a simulated room plays it: without
+/// its constant offset. An offset is the recorder's, not sound, and a room carries none; the
+/// simulated room's image-source response passes it at a large gain (the sum of its images),
+/// so a telephone prompt whose offset held 7 % of its power reached the mics with two thirds
+/// of their power in it, and the SNR set against that left its voice unheard
+/// (docs/benchmarks.md, "A voice over a DC offset"). Or an error naming the file.
 pub fn mono_16k(path: &Path) -> Result<Vec<f32>, String> {
     let crate::audio::wav::Recording {
         channels,
@@ -82,7 +87,10 @@ pub fn mono_16k(path: &Path) -> Result<Vec<f32>, String> {
     if rate != 16_000 {
         return Err(format!("{}: {rate} Hz, expected 16000", path.display()));
     }
-    Ok(channels.into_iter().next().unwrap_or_default())
+    let mut clip = channels.into_iter().next().unwrap_or_default();
+    let offset = clip.iter().map(|&x| x as f64).sum::<f64>() / clip.len().max(1) as f64;
+    clip.iter_mut().for_each(|x| *x -= offset as f32);
+    Ok(clip)
 }
 
 /// A face photo by name (`fixtures/cache/faces/<name>.png` or `.jpg`).
@@ -163,4 +171,29 @@ pub fn corpus(set: &str, part: Part) -> Result<Vec<(String, Vec<f32>)>, String> 
         .into_iter()
         .filter(|(name, _)| part_of(set, name) == part)
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_clip_is_loaded_without_its_recorders_offset_and_keeps_its_sound() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("offset.wav");
+        let tone: Vec<f32> = (0..16_000)
+            .map(|i| 0.2 * (std::f32::consts::TAU * 200.0 * i as f32 / 16_000.0).sin())
+            .collect();
+        let recorded: Vec<f32> = tone.iter().map(|x| x - 0.05).collect();
+        crate::audio::wav::write_planar(&path, &[recorded], 16_000).unwrap();
+        let clip = mono_16k(&path).unwrap();
+        let mean = clip.iter().sum::<f32>() / clip.len() as f32;
+        assert!(mean.abs() < 1e-4, "offset left: {mean}");
+        let worst = clip
+            .iter()
+            .zip(&tone)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(worst < 1e-4, "the tone changed by up to {worst}");
+    }
 }

@@ -220,6 +220,43 @@ enum Engine {
     Webrtc(WebrtcVad, Vec<i16>),
 }
 
+/// Takes a constant offset out of the mono mix: a capture device's DC offset is not sound, but
+/// it adds to every frame's power, which the noise floor, the quiet test and the onset finder
+/// read, and a voice over a large offset stood too close to that floor to be asked about
+/// (docs/benchmarks.md, "A voice over a DC offset"). A one-pole high-pass at about 20 Hz,
+/// below any voice's pitch.
+struct DcBlocker {
+    pole: f32,
+    last_in: f32,
+    last_out: f32,
+}
+
+impl DcBlocker {
+    const CUTOFF_HZ: f32 = 20.0;
+
+    fn new(sample_rate: u32) -> Self {
+        DcBlocker {
+            pole: 1.0 - std::f32::consts::TAU * Self::CUTOFF_HZ / sample_rate as f32,
+            last_in: 0.0,
+            last_out: 0.0,
+        }
+    }
+
+    fn reset(&mut self) {
+        self.last_in = 0.0;
+        self.last_out = 0.0;
+    }
+
+    fn apply(&mut self, x: &mut [f32]) {
+        for v in x {
+            let out = *v - self.last_in + self.pole * self.last_out;
+            self.last_in = *v;
+            self.last_out = out;
+            *v = out;
+        }
+    }
+}
+
 pub struct VadCore {
     cfg: VadConfig,
     engine: Engine,
@@ -232,6 +269,7 @@ pub struct VadCore {
     onsets: OnsetFinder,
     frame_len: usize,
     mono: Vec<f32>,
+    dc_blocker: DcBlocker,
     frame: Vec<f32>,
     /// Capture time of `mono[0]`.
     mono_t: f64,
@@ -283,6 +321,7 @@ impl VadCore {
             engine,
             frame_len,
             mono: Vec::with_capacity(frame_len * 4),
+            dc_blocker: DcBlocker::new(cfg.sample_rate),
             frame: Vec::with_capacity(frame_len),
             mono_t: 0.0,
             last_score: 0.0,
@@ -338,6 +377,7 @@ impl VadCore {
             // First block, or a gap (dropped blocks): start framing afresh at this block.
             self.mono.clear();
             self.mono_t = t;
+            self.dc_blocker.reset();
         }
         let n = channels.iter().map(|c| c.len()).min().unwrap_or(0);
         let scale = 1.0 / channels.len().max(1) as f32;
@@ -351,6 +391,7 @@ impl VadCore {
             }
         }
         self.mono[from..].iter_mut().for_each(|m| *m *= scale);
+        self.dc_blocker.apply(&mut self.mono[from..]);
         let mut consumed = 0;
         while self.mono.len() - consumed >= self.frame_len {
             let frame_t = self.mono_t + consumed as f64 / fs;
@@ -445,6 +486,39 @@ mod tests {
             })
             .map(|(name, _)| name.clone())
             .collect()
+    }
+
+    #[test]
+    fn a_devices_dc_offset_costs_a_quiet_voice_none_of_its_voiced_frames() {
+        // A quiet voice (RMS 0.01) in faint noise, as the array hears a talker across the
+        // room, under an offset three times its RMS, as a capture device may add.
+        let mut rng = crate::sim::room::Rng::new(3);
+        let voices = crate::fixtures::clips("speech").expect("speech fixtures");
+        for (name, clip) in voices.iter().take(3) {
+            let rms = (clip.iter().map(|x| x * x).sum::<f32>() / clip.len() as f32).sqrt();
+            let played: Vec<f32> = std::iter::repeat_n(0.0, 16_000)
+                .chain(clip.iter().map(|x| 0.01 * x / rms))
+                .chain(std::iter::repeat_n(0.0, 16_000))
+                .map(|x| x + 3e-4 * rng.normal() as f32)
+                .collect();
+            let voiced = |offset: f32| {
+                let heard: Vec<f32> = played.iter().map(|x| x + offset).collect();
+                crate::audio::offline::voice_activity(&VadConfig::meeting(), &[heard])
+                    .expect("valid config")
+                    .iter()
+                    .filter(|a| a.voiced)
+                    .count()
+            };
+            let (clean, offset) = (voiced(0.0), voiced(0.03));
+            assert!(
+                clean > 20,
+                "{name}: {clean} voiced frames without an offset"
+            );
+            assert!(
+                offset * 10 >= clean * 9,
+                "{name}: {offset} voiced frames over the offset, {clean} without"
+            );
+        }
     }
 
     #[test]

@@ -374,10 +374,14 @@ mod tests {
             .map(|l| l.split('\t').nth(1).and_then(|p| p.parse().ok()))
             .collect::<Option<_>>()
             .expect("chunk<TAB>probability lines");
-        let voice = crate::fixtures::mono_16k(
+        // The file's samples as onnxruntime read them (the fixture loader takes their offset
+        // out, as a room would).
+        let voice = crate::audio::wav::read_planar(
             &crate::fixtures::cache_dir().join("speech/alsa_front_left.wav"),
         )
-        .expect("fixture fetched by setup");
+        .expect("fixture fetched by setup")
+        .channels
+        .swap_remove(0);
         let mut vad = SileroVad::load(&default_model_path()).expect("model fetched by setup");
         let got: Vec<f32> = voice.chunks_exact(CHUNK).map(|c| vad.push(c)).collect();
         assert_eq!(got.len(), expected.len());
