@@ -64,6 +64,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         onset_rise_db: p.or("onset_rise_db", d.onset_rise_db),
         max_pre_roll_s: p.or("max_pre_roll_s", d.max_pre_roll_s),
         quiet_margin_db: p.or("quiet_margin_db", d.quiet_margin_db),
+        input_gain_db: p.or("input_gain_db", d.input_gain_db),
         silero: p.or("silero", false).then(|| {
             let d = SileroConfig::default();
             SileroConfig {

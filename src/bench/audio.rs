@@ -76,7 +76,7 @@ impl ArrayPose {
 }
 
 /// Per-frame (16 ms) activity of a clean signal: within 30 dB of its loudest frame.
-pub(super) fn active_frames(x: &[f32]) -> Vec<bool> {
+pub fn active_frames(x: &[f32]) -> Vec<bool> {
     let e: Vec<f32> = x
         .chunks(256)
         .map(|f| f.iter().map(|v| v * v).sum::<f32>() / f.len() as f32)

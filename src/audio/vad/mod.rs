@@ -114,6 +114,13 @@ pub struct VadConfig {
     /// on every frame, and skipping them cost it 4 points of hit rate (`bench audio`, with the
     /// voicing check: 69.7 % → 65.9 %).
     pub quiet_margin_db: f64,
+    /// Gain on the mono mix before every test, dB. earshot's and Silero's scores depend on
+    /// the input's level, not only on its shape, and a talker 1-2 m from the array reaches it
+    /// at about -45 dBFS (the simulated room's level, and a MEMS array's without much
+    /// preamplifier gain); both engines hear such a voice better 20 dB up (docs/benchmarks.md,
+    /// "The input's level"), which `pipelines/meeting.toml` sets. The other tests compare
+    /// levels and do not care. 0 dB by default: the paper's pipeline has no such gain.
+    pub input_gain_db: f32,
     /// Silero's second opinion, if asked for (`pipelines/meeting.toml` does).
     pub silero: Option<SileroConfig>,
 }
@@ -142,13 +149,15 @@ impl VadConfig {
             onset_rise_db: 6.0,
             max_pre_roll_s: 0.2,
             quiet_margin_db: 3.0,
+            input_gain_db: 0.0,
             silero: None,
         }
     }
 
-    /// The VAD of `pipelines/meeting.toml`: earshot, the voicing check and Silero.
+    /// The VAD of `pipelines/meeting.toml`: earshot, the voicing check and Silero, 20 dB up.
     pub fn meeting() -> Self {
         VadConfig {
+            input_gain_db: 20.0,
             silero: Some(SileroConfig::default()),
             ..VadConfig::new(VadEngine::Earshot)
         }
@@ -189,6 +198,10 @@ impl VadConfig {
             _ if !(0.0..=self.onset_rise_db).contains(&self.quiet_margin_db) => Err(format!(
                 "quiet_margin_db {} is not 0 to onset_rise_db ({} dB)",
                 self.quiet_margin_db, self.onset_rise_db
+            )),
+            _ if !(-40.0..=60.0).contains(&self.input_gain_db) => Err(format!(
+                "input_gain_db {} is not -40 to 60 dB",
+                self.input_gain_db
             )),
             _ if !(0.0..=1.0).contains(&self.max_pre_roll_s) => Err(format!(
                 "max_pre_roll_s {} is not 0 to 1 s",
@@ -380,7 +393,7 @@ impl VadCore {
             self.dc_blocker.reset();
         }
         let n = channels.iter().map(|c| c.len()).min().unwrap_or(0);
-        let scale = 1.0 / channels.len().max(1) as f32;
+        let scale = 10f32.powf(self.cfg.input_gain_db / 20.0) / channels.len().max(1) as f32;
         let from = self.mono.len();
         self.mono.resize(from + n, 0.0);
         // Channel by channel over slices: the per-sample sum across channels did not vectorise
@@ -519,6 +532,44 @@ mod tests {
                 "{name}: {offset} voiced frames over the offset, {clean} without"
             );
         }
+    }
+
+    #[test]
+    fn a_talker_across_a_reverberant_room_is_heard_at_the_level_the_array_gives() {
+        // Development telephone voices 1-2 m away in a room of RT60 1.0 s at SNR 10, at the
+        // array's level (about -45 dBFS): the share of their speech frames in a segment, with
+        // the input gain and without it.
+        let g = crate::audio::geometry::ArrayGeometry::preset("respeaker4").expect("preset");
+        let room = crate::sim::room::Room::new([6.0, 5.0, 3.0], 1.0, 16_000);
+        let voices = crate::fixtures::corpus("corpus/speech", crate::fixtures::Part::Development)
+            .expect("hearing corpus fetched by setup");
+        let mut rng = crate::sim::room::Rng::new(11);
+        let scenes: Vec<_> = (0..8)
+            .map(|_| crate::bench::audio::scene(&room, &g, &voices, 1, 10.0, &mut rng))
+            .collect();
+        let heard = |cfg: &VadConfig| {
+            let (mut speech, mut voiced) = (0, 0);
+            for sc in &scenes {
+                let active = crate::bench::audio::active_frames(&sc.truth[0].0);
+                let verdicts = crate::audio::offline::voice_activity(cfg, &sc.mics).expect("valid");
+                for v in &verdicts {
+                    if active.get((v.t * 16_000.0) as usize / 256) == Some(&true) {
+                        speech += 1;
+                        voiced += usize::from(v.segment.is_some());
+                    }
+                }
+            }
+            voiced as f64 / speech.max(1) as f64
+        };
+        let with_gain = heard(&VadConfig::meeting());
+        let without = heard(&VadConfig {
+            input_gain_db: 0.0,
+            ..VadConfig::meeting()
+        });
+        assert!(
+            with_gain >= 0.75 && with_gain >= without + 0.15,
+            "speech frames in a segment: {with_gain:.2} with the gain, {without:.2} without"
+        );
     }
 
     #[test]
