@@ -481,16 +481,19 @@ mod tests {
     }
 
     /// The names of the clips in which the VAD confirms a segment, each clip played dry three
-    /// times with a second of silence around it.
+    /// times with a second of silence around it, at the level a talker 1 m away reaches the
+    /// array in the simulated room (RMS 0.0056, about -45 dBFS).
     fn clips_heard_as_voice(cfg: &VadConfig, clips: &[(String, Vec<f32>)]) -> Vec<String> {
         let silence = vec![0.0f32; 16_000];
         clips
             .iter()
             .filter(|(_, clip)| {
+                let rms = (clip.iter().map(|x| x * x).sum::<f32>() / clip.len() as f32).sqrt();
+                let level = 0.0056 / rms.max(1e-9);
                 let played: Vec<f32> = (0..3)
                     .flat_map(|_| silence.iter().chain(clip))
                     .chain(&silence)
-                    .copied()
+                    .map(|x| x * level)
                     .collect();
                 crate::audio::offline::voice_activity(cfg, &[played])
                     .expect("valid config")
@@ -589,7 +592,13 @@ mod tests {
                         .any(|i| n.contains(i))
                 })
                 .collect();
-        let without = clips_heard_as_voice(&VadConfig::new(VadEngine::Earshot), &instruments);
+        let without = clips_heard_as_voice(
+            &VadConfig {
+                silero: None,
+                ..VadConfig::meeting()
+            },
+            &instruments,
+        );
         let with = clips_heard_as_voice(&meeting, &instruments);
         assert!(without.len() >= 5, "only {without:?} pass without Silero");
         assert!(
