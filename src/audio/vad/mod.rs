@@ -1,10 +1,11 @@
 //! Voice activity: which frames hold a human voice, and the voiced segments they make.
 //!
-//! A [`VadCore`] mixes the array to mono, cuts it into the engine's frames, asks the engine for
-//! a verdict per frame, and runs the [`Segmenter`]: a segment is confirmed once it holds
-//! `min_segment_s` of voiced frames (clicks never are), goes on at a lower engine score than it
-//! took to start (`continue_threshold`), lasts through gaps shorter than `hangover_s`, and is
-//! speech activity once longer than `speech_activity_s` (docs/design.md section 4).
+//! A [`VadCore`] mixes the array to mono (raised by `input_gain_db`, any DC offset taken out),
+//! cuts it into the engine's frames, asks the engine for a verdict per frame, and runs the
+//! [`Segmenter`]: a segment is confirmed once it holds `min_segment_s` of voiced frames (clicks
+//! never are), goes on at a lower engine score than it took to start (`continue_threshold`),
+//! lasts through gaps shorter than `hangover_s`, and is speech activity once longer than
+//! `speech_activity_s` (docs/design.md section 4).
 //!
 //! Engines, compared in `avatar bench audio` on labelled speech and non-speech sounds:
 //! - `earshot`: a small neural VAD in pure Rust (16 ms frames);
@@ -116,8 +117,8 @@ pub struct VadConfig {
     pub quiet_margin_db: f64,
     /// Gain on the mono mix before every test, dB. earshot's and Silero's scores depend on
     /// the input's level, not only on its shape, and a talker 1-2 m from the array reaches it
-    /// at about -45 dBFS (the simulated room's level, and a MEMS array's without much
-    /// preamplifier gain); both engines hear such a voice better 20 dB up (docs/benchmarks.md,
+    /// at about -45 dBFS in the simulated room (a real array's level depends on its
+    /// preamplifier); both engines hear such a voice better 20 dB up (docs/benchmarks.md,
     /// "The input's level"), which `pipelines/meeting.toml` sets. The other tests compare
     /// levels and do not care. 0 dB by default: the paper's pipeline has no such gain.
     pub input_gain_db: f32,
