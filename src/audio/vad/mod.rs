@@ -283,6 +283,8 @@ pub struct VadCore {
     onsets: OnsetFinder,
     frame_len: usize,
     mono: Vec<f32>,
+    /// `input_gain_db` as a factor, computed once.
+    mix_gain: f32,
     dc_blocker: DcBlocker,
     frame: Vec<f32>,
     /// Capture time of `mono[0]`.
@@ -335,6 +337,7 @@ impl VadCore {
             engine,
             frame_len,
             mono: Vec::with_capacity(frame_len * 4),
+            mix_gain: 10f32.powf(cfg.input_gain_db / 20.0),
             dc_blocker: DcBlocker::new(cfg.sample_rate),
             frame: Vec::with_capacity(frame_len),
             mono_t: 0.0,
@@ -394,7 +397,7 @@ impl VadCore {
             self.dc_blocker.reset();
         }
         let n = channels.iter().map(|c| c.len()).min().unwrap_or(0);
-        let scale = 10f32.powf(self.cfg.input_gain_db / 20.0) / channels.len().max(1) as f32;
+        let scale = self.mix_gain / channels.len().max(1) as f32;
         let from = self.mono.len();
         self.mono.resize(from + n, 0.0);
         // Channel by channel over slices: the per-sample sum across channels did not vectorise
@@ -481,6 +484,10 @@ mod tests {
         assert!(w.validate().unwrap_err().contains("10, 20 or 30 ms"));
     }
 
+    fn rms(x: &[f32]) -> f32 {
+        (x.iter().map(|v| v * v).sum::<f32>() / x.len().max(1) as f32).sqrt()
+    }
+
     /// The names of the clips in which the VAD confirms a segment, each clip played dry three
     /// times with a second of silence around it, at the level a talker 1 m away reaches the
     /// array in the simulated room (RMS 0.0056, about -45 dBFS).
@@ -489,7 +496,7 @@ mod tests {
         clips
             .iter()
             .filter(|(_, clip)| {
-                let rms = (clip.iter().map(|x| x * x).sum::<f32>() / clip.len() as f32).sqrt();
+                let rms = rms(clip);
                 let level = 0.0056 / rms.max(1e-9);
                 let played: Vec<f32> = (0..3)
                     .flat_map(|_| silence.iter().chain(clip))
@@ -512,7 +519,7 @@ mod tests {
         let mut rng = crate::sim::room::Rng::new(3);
         let voices = crate::fixtures::clips("speech").expect("speech fixtures");
         for (name, clip) in voices.iter().take(3) {
-            let rms = (clip.iter().map(|x| x * x).sum::<f32>() / clip.len() as f32).sqrt();
+            let rms = rms(clip);
             let played: Vec<f32> = std::iter::repeat_n(0.0, 16_000)
                 .chain(clip.iter().map(|x| 0.01 * x / rms))
                 .chain(std::iter::repeat_n(0.0, 16_000))
