@@ -572,8 +572,8 @@ fn doa(
         }
     } else {
         println!(
-            "{:>8} {:>8} {:>6} {:>9} {:>6}",
-            "t0_s", "t1_s", "voice", "azimuth", "conf"
+            "{:>8} {:>8} {:>6} {:>9} {:>6} {:>7}",
+            "t0_s", "t1_s", "voice", "azimuth", "conf", "dBFS"
         );
         for w in &windows {
             let az = w.azimuth_deg.map_or("-".to_string(), |a| format!("{a:.1}"));
@@ -581,16 +581,46 @@ fn doa(
                 format!("  also {:.1} ({:.2})", s.azimuth_deg, s.confidence)
             });
             println!(
-                "{:>8.3} {:>8.3} {:>6} {:>9} {:>6.2}{second}",
+                "{:>8.3} {:>8.3} {:>6} {:>9} {:>6.2} {:>7.1}{second}",
                 w.t0,
                 w.t1,
                 if w.voice { "yes" } else { "no" },
                 az,
-                w.confidence
+                w.confidence,
+                w.level_dbfs
             );
         }
+        println!("\n{}", voice_level_note(&windows));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// What the recording's voice level says about the VAD's `input_gain_db`: earshot's and
+/// Silero's scores depend on the level, and a real array's depends on its preamplifier.
+fn voice_level_note(windows: &[avatar::audio::offline::WindowDoa]) -> String {
+    use avatar::audio::vad::{SIMULATED_TALKER_DBFS, VadConfig};
+    let mut levels: Vec<f64> = windows
+        .iter()
+        .filter(|w| w.voice)
+        .map(|w| w.level_dbfs)
+        .collect();
+    if levels.is_empty() {
+        let loudest = windows
+            .iter()
+            .map(|w| w.level_dbfs)
+            .fold(f64::NEG_INFINITY, f64::max);
+        return format!(
+            "no voice heard; the loudest window is at {loudest:.1} dBFS (a voice far quieter than {SIMULATED_TALKER_DBFS} dBFS may need a larger input_gain_db)"
+        );
+    }
+    levels.sort_by(f64::total_cmp);
+    let median = levels[levels.len() / 2];
+    format!(
+        "voice windows: {}, median level {median:.1} dBFS; for talkers at this level set the VAD's input_gain_db to about {:.0} dB (pipelines/meeting.toml's {:.0} dB is for {SIMULATED_TALKER_DBFS} dBFS)",
+        levels.len(),
+        VadConfig::input_gain_for(median),
+        VadConfig::meeting().input_gain_db
+    )
 }
 
 fn generate(count: usize, seed: u64, out: &Path) -> Result<ExitCode, Failure> {

@@ -24,6 +24,29 @@ pub struct WindowDoa {
     /// Every source heard in the window, strongest first (the first is `azimuth_deg`'s): up to
     /// two when two people talk at once.
     pub sources: Vec<WindowSource>,
+    /// The level of the mics' mean over the window, dBFS (RMS against full scale; -120 for
+    /// digital silence): what the VAD hears before its `input_gain_db`.
+    pub level_dbfs: f64,
+}
+
+/// The floor `WindowDoa::level_dbfs` gives digital silence.
+const SILENCE_DBFS: f64 = -120.0;
+
+/// The RMS level, dBFS, of the mean of `channels` over samples `from..to`.
+fn mean_level_dbfs(channels: &[Vec<f32>], from: usize, to: usize) -> f64 {
+    let n = channels.len().max(1) as f64;
+    let power = (from..to)
+        .map(|i| {
+            let mean = channels.iter().map(|c| c[i] as f64).sum::<f64>() / n;
+            mean * mean
+        })
+        .sum::<f64>()
+        / (to - from).max(1) as f64;
+    if power > 0.0 {
+        (10.0 * power.log10()).max(SILENCE_DBFS)
+    } else {
+        SILENCE_DBFS
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -190,6 +213,7 @@ impl OfflineDoa {
                 azimuth_deg: est.as_ref().map(|e| e.azimuth_deg),
                 confidence: est.map_or(0.0, |e| e.confidence),
                 sources,
+                level_dbfs: mean_level_dbfs(channels, start, start + win),
             });
             start += win;
         }

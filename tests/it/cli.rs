@@ -194,6 +194,52 @@ fn doa_takes_mic_positions_that_start_with_a_minus() {
     );
 }
 
+/// The median voice level and the input gain `avatar doa`'s table ends with.
+fn voice_level_and_gain(wav: &std::path::Path) -> (f64, f64) {
+    let o = avatar(&["doa", wav.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let last = out.lines().last().unwrap_or_default();
+    let number_before = |marker: &str| -> f64 {
+        let head = &last[..last.find(marker).unwrap_or_else(|| panic!("{last}"))];
+        head.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    let after = |marker: &str| -> f64 {
+        let tail = &last[last.find(marker).unwrap_or_else(|| panic!("{last}")) + marker.len()..];
+        tail.split(' ').next().unwrap().parse().unwrap()
+    };
+    (number_before(" dBFS;"), after("input_gain_db to about "))
+}
+
+#[test]
+fn doa_gives_the_voices_level_and_the_input_gain_that_matches_it() {
+    // The recording is the simulated room's: talkers 1.5 m from the array, where the meeting's
+    // 20 dB gain was chosen. The same recording 12 dB louder, as a hotter preamplifier gives.
+    let wav = meeting_wav();
+    let recording = avatar::audio::wav::read_planar(&wav).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let louder = dir.path().join("louder.wav");
+    let factor = 10f32.powf(12.0 / 20.0);
+    let scaled: Vec<Vec<f32>> = recording
+        .channels
+        .iter()
+        .map(|c| c.iter().map(|x| x * factor).collect())
+        .collect();
+    avatar::audio::wav::write_planar(&louder, &scaled, 16_000).unwrap();
+    let (level, gain) = voice_level_and_gain(&wav);
+    let (louder_level, louder_gain) = voice_level_and_gain(&louder);
+    assert!((-51.0..=-39.0).contains(&level), "{level} dBFS");
+    assert!((14.0..=26.0).contains(&gain), "{gain} dB");
+    assert!(
+        (louder_level - level - 12.0).abs() <= 1.5,
+        "{level} → {louder_level}"
+    );
+    assert!(
+        (gain - louder_gain - 12.0).abs() <= 2.0,
+        "{gain} → {louder_gain}"
+    );
+}
+
 #[test]
 fn a_wav_cut_off_mid_recording_gives_its_windows_and_one_warning() {
     let dir = tempfile::tempdir().unwrap();

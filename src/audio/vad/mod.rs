@@ -66,6 +66,11 @@ impl Default for SileroConfig {
     }
 }
 
+/// The level a talker 1-2 m from the array reaches it at in the simulated room, dBFS (a dry
+/// voice's RMS over the image-source model's 4πd): the level the meeting's `input_gain_db` was
+/// chosen for.
+pub const SIMULATED_TALKER_DBFS: f64 = -45.0;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct VadConfig {
     pub engine: VadEngine,
@@ -162,6 +167,14 @@ impl VadConfig {
             silero: Some(SileroConfig::default()),
             ..VadConfig::new(VadEngine::Earshot)
         }
+    }
+
+    /// The `input_gain_db` that brings voices arriving at `voice_dbfs` where the meeting's gain
+    /// brings the simulated talker, within the range `validate` allows: how a real array's
+    /// level is matched (`avatar doa` measures it).
+    pub fn input_gain_for(voice_dbfs: f64) -> f32 {
+        let meeting = VadConfig::meeting().input_gain_db as f64;
+        (meeting + SIMULATED_TALKER_DBFS - voice_dbfs).clamp(-40.0, 60.0) as f32
     }
 
     /// The default `continue_threshold` for a start `threshold`: 0.15 under it, as Silero's.
