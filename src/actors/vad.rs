@@ -72,6 +72,8 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
                     .optional::<String>("silero_model_path")
                     .map_or(d.model_path, |path| ctx.resolve(&path)),
                 threshold: p.or("silero_threshold", d.threshold),
+                min_heard_s: p.or("silero_min_heard_s", d.min_heard_s),
+                alone_threshold: p.or("silero_alone_threshold", d.alone_threshold),
                 sure_threshold: p.or("silero_sure_threshold", d.sure_threshold),
             }
         }),

@@ -42,12 +42,24 @@ pub enum VadEngine {
 const SILERO_VOUCH_S: f64 = 0.5;
 
 /// Silero's VAD as a second opinion on a segment's start: until a segment is confirmed, a frame
-/// is voice only if Silero scored a chunk at least `threshold` (its authors' default, 0.5, not
-/// tuned here) within the last `SILERO_VOUCH_S`.
+/// is voice only if, within the last `SILERO_VOUCH_S`, Silero scored at least `threshold` (its
+/// authors' default, 0.5, not tuned here) for `min_heard_s`, or `alone_threshold` once.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SileroConfig {
     pub model_path: std::path::PathBuf,
     pub threshold: f32,
+    /// How long, of the last `SILERO_VOUCH_S`, Silero must have scored `threshold` (counted in
+    /// 16-ms frames, two to each of its 32-ms chunks). A single chunk let harmonic sounds it
+    /// wavers on (organs, synth sweeps, chimes) start segments; a voice keeps scoring. 0.128 s
+    /// (8 frames) was chosen on the development part of the hearing corpus: development
+    /// non-speech alone 1.29 / 0.37 / 0.87 → 0.81 / 0.14 / 0.19 DOAs a minute (once, repeated,
+    /// on-off), development voices' windows with a DOA at SNR ≥ 10 at least 95.5 % in every
+    /// room (docs/benchmarks.md, "Silero's word, heard for longer").
+    pub min_heard_s: f64,
+    /// A score this high vouches by itself: a word alone in a reverberant room may score
+    /// `threshold` too briefly for `min_heard_s` (without it, the development voices at
+    /// RT60 1.0 / SNR 20 had a DOA in 86.7 % of their speech windows, not 98.4 %).
+    pub alone_threshold: f32,
     /// A score this high stands in for the spectral motion test (`min_motion_db`) on the
     /// frame it is given for. A word that glides into its vowel ("rear", "well", "yes") moves
     /// the spectrum less than the test asks, so its segment began a word late; Silero is sure
@@ -61,6 +73,8 @@ impl Default for SileroConfig {
         SileroConfig {
             model_path: default_silero_model(),
             threshold: 0.5,
+            min_heard_s: 0.128,
+            alone_threshold: 0.8,
             sure_threshold: 0.9,
         }
     }
@@ -229,6 +243,14 @@ impl VadConfig {
                     "silero_sure_threshold {} is not silero_threshold ({}) to 1",
                     s.sure_threshold, s.threshold
                 )),
+                Some(s) if !(s.threshold..=1.0).contains(&s.alone_threshold) => Err(format!(
+                    "silero_alone_threshold {} is not silero_threshold ({}) to 1",
+                    s.alone_threshold, s.threshold
+                )),
+                Some(s) if !(0.0..=SILERO_VOUCH_S).contains(&s.min_heard_s) => Err(format!(
+                    "silero_min_heard_s {} is not 0 to {SILERO_VOUCH_S} s",
+                    s.min_heard_s
+                )),
                 _ => Ok(()),
             },
         }
@@ -305,8 +327,9 @@ pub struct VadCore {
     /// Last frame's engine score (earshot) or 0/1 (webrtc), and our check's verdict.
     pub last_score: f32,
     pub last_voicing: Option<Voicing>,
-    /// The last frame time Silero's probability passed its threshold.
-    silero_heard_t: Option<f64>,
+    /// The frames of the last `SILERO_VOUCH_S` in which Silero's probability passed its
+    /// threshold: their times and probabilities.
+    silero_heard: std::collections::VecDeque<(f64, f32)>,
     /// `quiet_margin_db` as a power ratio, for the engine that skips quiet frames (earshot;
     /// webrtc sees every frame, see `quiet_margin_db`).
     quiet_ratio: Option<f32>,
@@ -356,7 +379,7 @@ impl VadCore {
             mono_t: 0.0,
             last_score: 0.0,
             last_voicing: None,
-            silero_heard_t: None,
+            silero_heard: std::collections::VecDeque::new(),
             quiet_ratio: (cfg.engine == VadEngine::Earshot)
                 .then(|| 10f32.powf(cfg.quiet_margin_db as f32 / 10.0)),
             cfg,
@@ -446,12 +469,26 @@ impl VadCore {
             // reverberant room scores under its threshold in many chunks, and asking it of every
             // frame cost such voices most of their DOAs.
             let mut silero_sure = false;
+            let mut silero_vouches = true;
             if let (Some(vad), Some(c)) = (&mut self.silero, &self.cfg.silero) {
                 let p = vad.push(&frame);
                 if p >= c.threshold {
-                    self.silero_heard_t = Some(frame_t);
+                    self.silero_heard.push_back((frame_t, p));
+                }
+                while self
+                    .silero_heard
+                    .front()
+                    .is_some_and(|&(heard, _)| frame_t - heard > SILERO_VOUCH_S)
+                {
+                    self.silero_heard.pop_front();
                 }
                 silero_sure = p >= c.sure_threshold;
+                let heard_s = self.silero_heard.len() as f64 * self.cfg.frame_s;
+                silero_vouches = heard_s >= c.min_heard_s - 1e-9
+                    || self
+                        .silero_heard
+                        .iter()
+                        .any(|&(_, p)| p >= c.alone_threshold);
             }
             // A segment starts only where the spectrum moves as speech does, or where Silero is
             // sure of a voice; once it is confirmed, a voice's held vowels and pauses must not
@@ -462,11 +499,7 @@ impl VadCore {
                     .motion
                     .recent_db()
                     .is_some_and(|m| m >= self.cfg.min_motion_db);
-            let vouched = self.cfg.silero.is_none()
-                || self.segmenter.is_confirmed()
-                || self
-                    .silero_heard_t
-                    .is_some_and(|heard| frame_t - heard <= SILERO_VOUCH_S);
+            let vouched = silero_vouches || self.segmenter.is_confirmed();
             let voiced = !quiet && self.classify(&frame) && moving && vouched;
             let onset = self.onsets.push(frame_t, power);
             self.frame = frame;
@@ -495,6 +528,42 @@ mod tests {
         let mut w = VadConfig::new(VadEngine::Webrtc);
         w.frame_s = 0.016;
         assert!(w.validate().unwrap_err().contains("10, 20 or 30 ms"));
+    }
+
+    #[test]
+    fn silero_settings_out_of_range_are_refused_by_name() {
+        let with = |s: SileroConfig| VadConfig {
+            silero: Some(s),
+            ..VadConfig::meeting()
+        };
+        let d = SileroConfig::default();
+        for (cfg, name) in [
+            (
+                with(SileroConfig {
+                    alone_threshold: 0.3,
+                    ..d.clone()
+                }),
+                "silero_alone_threshold 0.3",
+            ),
+            (
+                with(SileroConfig {
+                    min_heard_s: 0.6,
+                    ..d.clone()
+                }),
+                "silero_min_heard_s 0.6",
+            ),
+            (
+                with(SileroConfig {
+                    sure_threshold: 0.4,
+                    ..d.clone()
+                }),
+                "silero_sure_threshold 0.4",
+            ),
+        ] {
+            let e = cfg.validate().unwrap_err();
+            assert!(e.starts_with(name), "{e}");
+        }
+        assert_eq!(with(d).validate(), Ok(()));
     }
 
     fn rms(x: &[f32]) -> f32 {
@@ -625,6 +694,32 @@ mod tests {
         assert!(
             with.len() * 3 <= without.len(),
             "with Silero {with:?} of {without:?}"
+        );
+    }
+
+    #[test]
+    fn silero_must_hear_a_voice_for_longer_than_the_single_chunk_it_wavers_on_sounds_with() {
+        // Every development non-speech recording. The fixture voices are all still heard with
+        // the meeting's VAD (the test above).
+        let sounds =
+            crate::fixtures::corpus("corpus/nonspeech", crate::fixtures::Part::Development)
+                .expect("hearing corpus");
+        let one_chunk = VadConfig {
+            silero: Some(SileroConfig {
+                alone_threshold: 0.5,
+                ..SileroConfig::default()
+            }),
+            ..VadConfig::meeting()
+        };
+        let on_one_chunk = clips_heard_as_voice(&one_chunk, &sounds);
+        let heard = clips_heard_as_voice(&VadConfig::meeting(), &sounds);
+        assert!(
+            on_one_chunk.len() >= 6,
+            "only {on_one_chunk:?} pass on one chunk"
+        );
+        assert!(
+            heard.len() * 2 <= on_one_chunk.len(),
+            "{heard:?} still pass, of {on_one_chunk:?}"
         );
     }
 
