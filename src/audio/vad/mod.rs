@@ -49,9 +49,9 @@ pub struct SileroConfig {
     pub model_path: std::path::PathBuf,
     pub threshold: f32,
     /// How long, of the last `SILERO_VOUCH_S`, Silero must have scored `threshold` (counted in
-    /// 16-ms frames, two to each of its 32-ms chunks). A single chunk let harmonic sounds it
-    /// wavers on (organs, synth sweeps, chimes) start segments; a voice keeps scoring. 0.128 s
-    /// (8 frames) was chosen on the development part of the hearing corpus: development
+    /// the engine's frames: earshot's 16 ms are two to each of Silero's 32-ms chunks). A single
+    /// chunk let harmonic sounds it wavers on (organs, synth sweeps, chimes) start segments; a
+    /// voice keeps scoring. 0.128 s (8 of earshot's frames) was chosen on the development part of the hearing corpus: development
     /// non-speech alone 1.29 / 0.37 / 0.87 → 0.81 / 0.14 / 0.19 DOAs a minute (once, repeated,
     /// on-off), development voices' windows with a DOA at SNR ≥ 10 at least 95.5 % in every
     /// room (docs/benchmarks.md, "Silero's word, heard for longer").
