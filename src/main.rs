@@ -605,10 +605,9 @@ fn voice_level_note(windows: &[avatar::audio::offline::WindowDoa]) -> String {
         .map(|w| w.level_dbfs)
         .collect();
     if levels.is_empty() {
-        let loudest = windows
-            .iter()
-            .map(|w| w.level_dbfs)
-            .fold(f64::NEG_INFINITY, f64::max);
+        let Some(loudest) = windows.iter().map(|w| w.level_dbfs).reduce(f64::max) else {
+            return "no voice heard: the recording is shorter than one window".into();
+        };
         return format!(
             "no voice heard; the loudest window is at {loudest:.1} dBFS (a voice far quieter than {SIMULATED_TALKER_DBFS} dBFS may need a larger input_gain_db)"
         );

@@ -241,6 +241,21 @@ fn doa_gives_the_voices_level_and_the_input_gain_that_matches_it() {
 }
 
 #[test]
+fn doa_on_a_recording_shorter_than_a_window_says_it_heard_no_voice() {
+    let dir = tempfile::tempdir().unwrap();
+    let short = dir.path().join("short.wav");
+    avatar::audio::wav::write_planar(&short, &vec![vec![0.01f32; 1600]; 4], 16_000).unwrap();
+    let o = avatar(&["doa", short.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert_eq!(
+        out.lines().last(),
+        Some("no voice heard: the recording is shorter than one window"),
+        "{out}"
+    );
+}
+
+#[test]
 fn a_wav_cut_off_mid_recording_gives_its_windows_and_one_warning() {
     let dir = tempfile::tempdir().unwrap();
     let cut = dir.path().join("cut.wav");
