@@ -282,12 +282,14 @@ impl TdoaCore {
                     .unwrap_or(seg.start)
                     .max(v.t_end - self.cfg.max_window_s);
                 // A window with too few voiced frames (a pause, the hangover) gets no estimate.
-                // After a turn or a pause it waits for more voice; otherwise the next window
-                // starts where it ended, `update_s` later.
+                // The segment's first, after a turn or a pause, waits for more voice: a segment
+                // the VAD confirmed late (Silero vouching a few frames after its onset) would
+                // otherwise wait a whole `update_s` for its first direction. Any other starts
+                // where the last ended, `update_s` later.
                 let voiced =
                     due && self.voiced_fraction(from, v.t_end) >= self.cfg.min_voiced_fraction;
                 let track = self.track.as_mut().expect("just set");
-                if due && (voiced || fresh.is_none()) {
+                if due && (voiced || (fresh.is_none() && covered.is_some())) {
                     track.covered = Some((from, v.t_end));
                 }
                 if voiced {
@@ -840,6 +842,27 @@ mod tests {
         // first.
         let times: Vec<f64> = answer(None).iter().map(|d| d.t).collect();
         assert!(times.iter().all(|t| !(0.81..=1.8).contains(t)), "{times:?}");
+    }
+
+    #[test]
+    fn a_segment_whose_first_frames_are_unvoiced_gets_its_first_estimate_once_voice_fills_it() {
+        let mut c = core();
+        for b in blocks() {
+            c.on_audio(&b).unwrap();
+        }
+        // The segment starts at its onset, 0.496 s; its frames are voiced only from 0.704 s
+        // (as when Silero vouches for the voice a little after the onset).
+        let mut out = Vec::new();
+        for mut v in verdicts() {
+            v.voiced &= v.t >= 0.7;
+            out.extend(c.on_voice(&v));
+        }
+        // At 0.35 voiced, the window from the onset is full enough at about 0.82 s; a whole
+        // update later would be 1.8 s.
+        let first = &out[0];
+        assert!(first.t < 0.9, "{first:?}");
+        assert!((first.window_start - 0.496).abs() < 1e-6, "{first:?}");
+        assert!(wrap_error(first.robot_azimuth_deg, 60.0) < 1.5, "{first:?}");
     }
 
     #[test]
