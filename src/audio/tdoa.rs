@@ -846,17 +846,9 @@ mod tests {
 
     #[test]
     fn a_segment_whose_first_frames_are_unvoiced_gets_its_first_estimate_once_voice_fills_it() {
-        let mut c = core();
-        for b in blocks() {
-            c.on_audio(&b).unwrap();
-        }
         // The segment starts at its onset, 0.496 s; its frames are voiced only from 0.704 s
-        // (as when Silero vouches for the voice a little after the onset).
-        let mut out = Vec::new();
-        for mut v in verdicts() {
-            v.voiced &= v.t >= 0.7;
-            out.extend(c.on_voice(&v));
-        }
+        // (as when Silero vouches for the voice a little after the onset). No turn.
+        let out = estimates_around(core(), -1.0, |v| v.t < 0.7);
         // At 0.35 voiced, the window from the onset is full enough at about 0.82 s; a whole
         // update later would be 1.8 s.
         let first = &out[0];
