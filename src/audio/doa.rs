@@ -25,7 +25,8 @@
 //!
 //! A noise louder than the voice the VAD heard: beside the window's map, a voice map of the
 //! voiced frames' harmonic bins points to the person, and a source must lie where it does
-//! ([`VoiceDirectionConfig`]).
+//! ([`VoiceDirectionConfig`]). The same harmonic bins also vote apart: where the voice map's
+//! lobe still takes in the noise, their votes place the person ([`VOICE_VOTE_AWAY_DEG`]).
 
 use super::geometry::{ArrayGeometry, SPEED_OF_SOUND};
 use realfft::num_complex::Complex;
@@ -213,6 +214,14 @@ const VOTE_REFINE_DEG: f64 = 8.0;
 /// the benchmarks score).
 const LOBE_BETWEEN_DEG: f64 = 10.0;
 
+/// How far the voice's votes must peak from the strongest source to move it there
+/// ([`DoaEstimator::voice_votes_talker`]). Chosen on the development part of the hearing
+/// corpus (docs/benchmarks.md, "The voice's own votes"): with no least distance, a lone
+/// talker's estimates in reverberant rooms moved off them onto their voice's votes, which
+/// the harmonics' low frequencies place less sharply than the window does; in windows
+/// shorter than `split_min_s` they moved at any distance.
+const VOICE_VOTE_AWAY_DEG: f64 = 25.0;
+
 /// Each time-frequency bin's own direction, voted into a histogram over azimuth. Speech is
 /// sparse in time and frequency: where two people talk at once, most bins hold one of them,
 /// so the histogram has a peak at each, where the window's steered response (summed over
@@ -231,6 +240,8 @@ struct Votes {
     /// One bin's steered response at each azimuth (reused).
     response: Vec<f32>,
     histogram: Vec<f64>,
+    /// The votes of voiced frames' harmonic bins alone, each weighted by its harmonic mask.
+    voice_histogram: Vec<f64>,
 }
 
 impl Votes {
@@ -267,11 +278,13 @@ impl Votes {
             weight: vec![0.0; bins],
             response: vec![0.0; VOTE_AZIMUTHS],
             histogram: vec![0.0; VOTE_AZIMUTHS],
+            voice_histogram: vec![0.0; VOTE_AZIMUTHS],
         }
     }
 
     fn clear(&mut self) {
         self.histogram.iter_mut().for_each(|h| *h = 0.0);
+        self.voice_histogram.iter_mut().for_each(|h| *h = 0.0);
         self.weight.iter_mut().for_each(|w| *w = 0.0);
     }
 
@@ -287,10 +300,13 @@ impl Votes {
     }
 
     /// Every bin of the frame set by [`Votes::set_pair`] votes for its best azimuth, with its
-    /// weight; the weights then start over for the next frame.
-    fn cast(&mut self) {
+    /// weight, and in a voiced frame (`harmonic_mask`, per bin of the band) into the voice's
+    /// votes too, with its weight times its mask; the weights then start over for the next
+    /// frame.
+    fn cast(&mut self, harmonic_mask: Option<&[f32]>) {
         let n = VOTE_AZIMUTHS;
         let Votes {
+            voice_histogram,
             pairs,
             bins,
             cos,
@@ -333,6 +349,11 @@ impl Votes {
             let low = low as usize % n;
             histogram[low] += (w * (1.0 - high_share)) as f64;
             histogram[(low + 1) % n] += (w * high_share) as f64;
+            if let Some(mask) = harmonic_mask {
+                let w = w * mask[b];
+                voice_histogram[low] += (w * (1.0 - high_share)) as f64;
+                voice_histogram[(low + 1) % n] += (w * high_share) as f64;
+            }
         }
         weight.iter_mut().for_each(|w| *w = 0.0);
     }
@@ -342,28 +363,9 @@ impl Votes {
     /// height; smoothed over ±10° (a triangle), refined by a parabola.
     fn two_peaks(&self, c: SecondSourceConfig) -> Option<[f64; 2]> {
         let n = VOTE_AZIMUTHS;
-        let kernel = [1.0, 2.0, 3.0, 2.0, 1.0];
-        let smooth: Vec<f64> = (0..n)
-            .map(|a| {
-                kernel
-                    .iter()
-                    .enumerate()
-                    .map(|(k, w)| w * self.histogram[(a + n + k - 2) % n])
-                    .sum()
-            })
-            .collect();
+        let smooth = smoothed(&self.histogram);
         let step = 360.0 / n as f64;
-        let refined = |a: usize| {
-            let offset = peak_offset(smooth[(a + n - 1) % n], smooth[a], smooth[(a + 1) % n]);
-            ((a as f64 + offset) * step).rem_euclid(360.0)
-        };
-        let (first, &top) = smooth
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))?;
-        if top <= 0.0 {
-            return None;
-        }
+        let first = highest(&smooth)?;
         let away = (c.min_separation_deg / step).ceil() as usize;
         let second = (0..n)
             .filter(|&a| {
@@ -373,9 +375,50 @@ impl Votes {
                     && smooth[a] >= smooth[(a + 1) % n]
             })
             .max_by(|&a, &b| smooth[a].total_cmp(&smooth[b]))
-            .filter(|&a| smooth[a] >= c.min_share * top)?;
-        Some([refined(first), refined(second)])
+            .filter(|&a| smooth[a] >= c.min_share * smooth[first])?;
+        Some([
+            refined_azimuth(&smooth, first),
+            refined_azimuth(&smooth, second),
+        ])
     }
+
+    /// The azimuth of the voice's votes' highest peak (smoothed as in [`Votes::two_peaks`]),
+    /// when any voiced bin voted.
+    fn voice_peak(&self) -> Option<f64> {
+        let smooth = smoothed(&self.voice_histogram);
+        highest(&smooth).map(|a| refined_azimuth(&smooth, a))
+    }
+}
+
+/// A vote histogram smoothed over ±10° (a triangle).
+fn smoothed(histogram: &[f64]) -> Vec<f64> {
+    let n = histogram.len();
+    let kernel = [1.0, 2.0, 3.0, 2.0, 1.0];
+    (0..n)
+        .map(|a| {
+            kernel
+                .iter()
+                .enumerate()
+                .map(|(k, w)| w * histogram[(a + n + k - 2) % n])
+                .sum()
+        })
+        .collect()
+}
+
+/// The index of a smoothed histogram's highest bin, when it holds any vote.
+fn highest(smooth: &[f64]) -> Option<usize> {
+    let (a, &top) = smooth
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))?;
+    (top > 0.0).then_some(a)
+}
+
+/// The azimuth of a smoothed histogram's peak at bin `a`, refined by a parabola.
+fn refined_azimuth(smooth: &[f64], a: usize) -> f64 {
+    let n = smooth.len();
+    let offset = peak_offset(smooth[(a + n - 1) % n], smooth[a], smooth[(a + 1) % n]);
+    ((a as f64 + offset) * 360.0 / n as f64).rem_euclid(360.0)
 }
 
 /// Pitch range of the voice map's sieve, and the top of the band its harmonics are sought in:
@@ -830,7 +873,7 @@ impl DoaEstimator {
         }
         if accumulate {
             if let Some(votes) = &mut self.votes {
-                votes.cast();
+                votes.cast(voiced.then_some(&self.harmonic_mask[..]));
             }
             self.frames += 1;
         }
@@ -940,6 +983,9 @@ impl DoaEstimator {
                         first = talker;
                     }
                 }
+                if let Some(talker) = self.voice_votes_talker(peaks, first) {
+                    first = talker;
+                }
                 let (first, second) = match self.cfg.second_source {
                     Some(c) => self.talkers(c, peaks, first, voice.is_some()),
                     None => (first, None),
@@ -1020,6 +1066,24 @@ impl DoaEstimator {
             confidence: self.response(Map::Window, row, col).clamp(0.0, 1.0),
             ..talker
         })
+    }
+
+    /// The talker the voiced bins' votes point to, where that is not `first`: in a window of
+    /// at least `split_min_s` (a shorter one's votes are too few, as for the split in
+    /// [`DoaEstimator::talkers`]), the voice's votes peak at least [`VOICE_VOTE_AWAY_DEG`]
+    /// from it, within [`LOBE_BETWEEN_DEG`] of a peak of all the bins' votes. The voice map sums its bins into one steered response,
+    /// whose lobe is tens of degrees wide at the low frequencies speech's harmonics hold, so a
+    /// louder sound beside the person pulls its peak toward the sound; voting, each harmonic
+    /// bin the person dominates points at them alone.
+    fn voice_votes_talker(&self, peaks: Option<[f64; 2]>, first: Source) -> Option<Source> {
+        let hop_s = (self.cfg.frame_len / 2) as f64 / self.cfg.sample_rate as f64;
+        if (self.frames as f64) * hop_s < self.cfg.second_source?.split_min_s {
+            return None;
+        }
+        let az = self.votes.as_ref()?.voice_peak()?;
+        let off = |a: f64, b: f64| crate::angles::wrap_delta(a, b).abs();
+        let on_a_peak = peaks?.iter().any(|&p| off(p, az) <= LOBE_BETWEEN_DEG);
+        (on_a_peak && off(az, first.azimuth_deg) >= VOICE_VOTE_AWAY_DEG).then(|| self.source_at(az))
     }
 
     /// The voice map's best response over elevations at a source's azimuth.
@@ -1473,6 +1537,80 @@ mod tests {
                 "{voice_az}°: {r:?}"
             );
         }
+    }
+
+    /// A person speaking in a reverberant room (RT60 0.6 s) while bursts of white noise sound
+    /// 50-80° beside them, as loud at the array: of the 1-s windows whose plain steered
+    /// response points at the noise, at least a third are placed at the person (13 of 30).
+    #[test]
+    fn bursts_of_noise_one_lobe_beside_a_voice_give_the_voices_direction() {
+        use crate::bench::audio::{ArrayPose, active_frames};
+        let g = ArrayGeometry::preset("respeaker4").unwrap();
+        let voices = crate::fixtures::clips("speech").expect("speech fixtures");
+        let room = crate::sim::room::Room::new([6.0, 5.0, 3.0], 0.6, 16000);
+        let plain_cfg = DoaConfig {
+            voice_direction: None,
+            ..meeting_band()
+        };
+        let (mut won_by_noise, mut voice_found) = (0, 0);
+        for seed in 0..12u64 {
+            let mut rng = crate::sim::room::Rng::new(seed);
+            let pose = ArrayPose {
+                center: [3.0, 2.5, 0.5],
+                heading_deg: 360.0 * rng.uniform(),
+            };
+            let mics = pose.mics(&g);
+            let voice_az = 360.0 * rng.uniform();
+            let side = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+            let noise_az = (voice_az + side * (50.0 + 30.0 * rng.uniform())).rem_euclid(360.0);
+            let clip = &voices[seed as usize % voices.len()].1;
+            let voice = room.render(clip, pose.point(voice_az, 1.5, 1.2), &mics, seed);
+            let bursts: Vec<f32> = white_noise(clip.len(), seed + 100)
+                .into_iter()
+                .enumerate()
+                .map(|(i, x)| if i % 12800 < 8000 { x } else { 0.0 })
+                .collect();
+            let mut noise = room.render(&bursts, pose.point(noise_az, 2.0, 1.0), &mics, seed + 7);
+            // Power of mic 0 over the voice's active 16-ms frames, and of the noise throughout.
+            let active = active_frames(clip);
+            let speech_power = voice[0]
+                .chunks(256)
+                .zip(&active)
+                .filter(|(_, a)| **a)
+                .flat_map(|(c, _)| c)
+                .map(|x| x * x)
+                .sum::<f32>()
+                / (256 * active.iter().filter(|a| **a).count()).max(1) as f32;
+            let noise_power = noise[0].iter().map(|x| x * x).sum::<f32>() / noise[0].len() as f32;
+            let gain = (speech_power / noise_power).sqrt();
+            noise.iter_mut().flatten().for_each(|x| *x *= gain);
+            let both = mix(&voice, &noise, 1.0);
+            for start in (0..clip.len().saturating_sub(16000)).step_by(8000) {
+                let estimate = |cfg: &DoaConfig| {
+                    let mut est = DoaEstimator::new(&g, cfg.clone()).unwrap();
+                    est.accumulate_span(&both, start, start + 16000);
+                    est.estimate()
+                };
+                let Some(plain) = estimate(&plain_cfg) else {
+                    continue;
+                };
+                if wrap_error(plain.azimuth_deg, noise_az) > 10.0 {
+                    continue;
+                }
+                won_by_noise += 1;
+                let r = estimate(&meeting_band()).unwrap();
+                voice_found += usize::from(wrap_error(r.azimuth_deg, voice_az) <= 10.0);
+            }
+        }
+        // Without the voice's own votes, the voice map alone found them in 3 of these 30.
+        assert!(
+            won_by_noise >= 20,
+            "only {won_by_noise} windows won by the noise"
+        );
+        assert!(
+            3 * voice_found >= won_by_noise,
+            "the person found in {voice_found} of {won_by_noise} windows the noise won"
+        );
     }
 
     #[test]
