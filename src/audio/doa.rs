@@ -1071,10 +1071,10 @@ impl DoaEstimator {
     /// The talker the voiced bins' votes point to, where that is not `first`: in a window of
     /// at least `split_min_s` (a shorter one's votes are too few, as for the split in
     /// [`DoaEstimator::talkers`]), the voice's votes peak at least [`VOICE_VOTE_AWAY_DEG`]
-    /// from it, within [`LOBE_BETWEEN_DEG`] of a peak of all the bins' votes. The voice map sums its bins into one steered response,
-    /// whose lobe is tens of degrees wide at the low frequencies speech's harmonics hold, so a
-    /// louder sound beside the person pulls its peak toward the sound; voting, each harmonic
-    /// bin the person dominates points at them alone.
+    /// from it, within [`LOBE_BETWEEN_DEG`] of a peak of all the bins' votes. The voice map
+    /// sums its bins into one steered response, whose lobe is tens of degrees wide at the low
+    /// frequencies speech's harmonics hold, so a louder sound beside the person pulls its peak
+    /// toward the sound; voting, each harmonic bin the person dominates points at them alone.
     fn voice_votes_talker(&self, peaks: Option<[f64; 2]>, first: Source) -> Option<Source> {
         let hop_s = (self.cfg.frame_len / 2) as f64 / self.cfg.sample_rate as f64;
         if (self.frames as f64) * hop_s < self.cfg.second_source?.split_min_s {
