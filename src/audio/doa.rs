@@ -1030,8 +1030,7 @@ impl DoaEstimator {
         let between = da.signum() != db.signum()
             && da.abs() + db.abs() < 180.0
             && da.abs().min(db.abs()) > LOBE_BETWEEN_DEG;
-        let hop_s = (self.cfg.frame_len / 2) as f64 / self.cfg.sample_rate as f64;
-        if between && self.frames as f64 * hop_s >= c.split_min_s {
+        if between && self.window_s() >= c.split_min_s {
             let (sa, sb) = (self.source_at(a), self.source_at(b));
             if sa.confidence.min(sb.confidence) >= c.split_min_response * first.confidence {
                 let a_first = if voice_judges {
@@ -1076,14 +1075,18 @@ impl DoaEstimator {
     /// frequencies speech's harmonics hold, so a louder sound beside the person pulls its peak
     /// toward the sound; voting, each harmonic bin the person dominates points at them alone.
     fn voice_votes_talker(&self, peaks: Option<[f64; 2]>, first: Source) -> Option<Source> {
-        let hop_s = (self.cfg.frame_len / 2) as f64 / self.cfg.sample_rate as f64;
-        if (self.frames as f64) * hop_s < self.cfg.second_source?.split_min_s {
+        if self.window_s() < self.cfg.second_source?.split_min_s {
             return None;
         }
         let az = self.votes.as_ref()?.voice_peak()?;
         let off = |a: f64, b: f64| crate::angles::wrap_delta(a, b).abs();
         let on_a_peak = peaks?.iter().any(|&p| off(p, az) <= LOBE_BETWEEN_DEG);
         (on_a_peak && off(az, first.azimuth_deg) >= VOICE_VOTE_AWAY_DEG).then(|| self.source_at(az))
+    }
+
+    /// The accumulated frames' span in seconds, at half a frame each.
+    fn window_s(&self) -> f64 {
+        (self.frames * self.cfg.frame_len / 2) as f64 / self.cfg.sample_rate as f64
     }
 
     /// The voice map's best response over elevations at a source's azimuth.
@@ -1544,7 +1547,7 @@ mod tests {
     /// response points at the noise, at least a third are placed at the person (13 of 30).
     #[test]
     fn bursts_of_noise_one_lobe_beside_a_voice_give_the_voices_direction() {
-        use crate::bench::audio::{ArrayPose, active_frames};
+        use crate::bench::audio::{ArrayPose, active_frames, power};
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let voices = crate::fixtures::clips("speech").expect("speech fixtures");
         let room = crate::sim::room::Room::new([6.0, 5.0, 3.0], 0.6, 16000);
@@ -1571,18 +1574,9 @@ mod tests {
                 .map(|(i, x)| if i % 12800 < 8000 { x } else { 0.0 })
                 .collect();
             let mut noise = room.render(&bursts, pose.point(noise_az, 2.0, 1.0), &mics, seed + 7);
-            // Power of mic 0 over the voice's active 16-ms frames, and of the noise throughout.
+            // As loud at mic 0 as the voice is over its active frames.
             let active = active_frames(clip);
-            let speech_power = voice[0]
-                .chunks(256)
-                .zip(&active)
-                .filter(|(_, a)| **a)
-                .flat_map(|(c, _)| c)
-                .map(|x| x * x)
-                .sum::<f32>()
-                / (256 * active.iter().filter(|a| **a).count()).max(1) as f32;
-            let noise_power = noise[0].iter().map(|x| x * x).sum::<f32>() / noise[0].len() as f32;
-            let gain = (speech_power / noise_power).sqrt();
+            let gain = (power(&voice[0], Some(&active)) / power(&noise[0], None)).sqrt() as f32;
             noise.iter_mut().flatten().for_each(|x| *x *= gain);
             let both = mix(&voice, &noise, 1.0);
             for start in (0..clip.len().saturating_sub(16000)).step_by(8000) {

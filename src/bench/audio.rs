@@ -108,7 +108,8 @@ fn utterance(clips: &[(String, Vec<f32>)], rng: &mut Rng, n: usize) -> Vec<f32> 
     out
 }
 
-pub(super) fn power(x: &[f32], mask: Option<&[bool]>) -> f64 {
+/// Mean power of `x`, over the 16-ms frames `mask` marks active when given.
+pub(crate) fn power(x: &[f32], mask: Option<&[bool]>) -> f64 {
     let mut s = 0.0;
     let mut n = 0usize;
     for (i, v) in x.iter().enumerate() {
