@@ -114,6 +114,18 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     doa.az_step_deg = p.or("az_step_deg", doa.az_step_deg);
     doa.elevations_deg = p.or("elevations_deg", doa.elevations_deg.clone());
     doa.onset_weighting = p.or("onset_weighting", doa.onset_weighting);
+    doa.broadband_onset_share = p.or_within(
+        "broadband_onset_share",
+        doa.broadband_onset_share,
+        0.0..=1.0,
+        "expected 0 (off) to 1",
+    );
+    doa.broadband_onset_falloff = p.or_within(
+        "broadband_onset_falloff",
+        doa.broadband_onset_falloff,
+        1..=16,
+        "expected a whole number from 1 to 16",
+    );
     doa.cdr_sharpness = p.or_within(
         "cdr_sharpness",
         doa.cdr_sharpness,

@@ -6,11 +6,12 @@
 //! the search grid, each pair's position on that lag grid. Frames fed by
 //! [`DoaEstimator::accumulate_span`] only accumulate PHAT-weighted cross-spectra (no allocation);
 //! each time-frequency bin of each pair is weighted by its onset (power rising over the past
-//! frames) and by its estimated share of direct sound, from the coherent-to-diffuse ratio of
-//! smoothed spectra ([`coherent_to_diffuse_ratio`]), raised to a sharpness power so that only
-//! bins the direct wave dominates count: in a room at RT60 1 s this took the mean error of
-//! 200 ms windows from 18° to 6° (`bench audio`). The smoothed spectra are warmed up on the
-//! frames before a window ([`DoaEstimator::accumulate_span`]).
+//! frames; a frame rising across much of the band at once, a sound's attack, is damped:
+//! [`DoaConfig::broadband_onset_share`]) and by its estimated share of direct sound, from the
+//! coherent-to-diffuse ratio of smoothed spectra ([`coherent_to_diffuse_ratio`]), raised to a
+//! sharpness power so that only bins the direct wave dominates count: in a room at RT60 1 s
+//! this took the mean error of 200 ms windows from 18° to 6° (`bench audio`). The smoothed
+//! spectra are warmed up on the frames before a window ([`DoaEstimator::accumulate_span`]).
 //! [`DoaEstimator::estimate`] turns them into each pair's GCC on the fine lag grid (an exact,
 //! band-limited evaluation, so there is no integer-sample quantisation), sums the GCCs along
 //! each direction's delays, and refines the best azimuth by a parabola. Searching elevations
@@ -53,6 +54,16 @@ pub struct DoaConfig {
     /// Weight each time-frequency bin by how much its power rose over the previous frames
     /// (0 when it fell): onsets carry the direct sound, the decay carries the room.
     pub onset_weighting: bool,
+    /// A frame whose power rises in more than `broadband_onset_share` of the band at once (the
+    /// onset weights' mean) is a struck, plucked or switched-on sound, not a voice, whose
+    /// onsets rise in its harmonics and formants: its weights are scaled by
+    /// `(share / mean)^broadband_onset_falloff`. Without it, a sound's attack, every bin
+    /// rising and the direct wave alone, outweighs a second of a voice beside it. 0: off.
+    /// 0.3 and 4 were chosen on the development part of the hearing corpus (docs/benchmarks.md,
+    /// "A sound's attack").
+    pub broadband_onset_share: f32,
+    /// How steeply a broadband onset's weights fall ([`DoaConfig::broadband_onset_share`]).
+    pub broadband_onset_falloff: i32,
     /// Weight each pair's bin by `(CDR / (1 + CDR))^cdr_sharpness`, its estimated share of
     /// coherent (direct) sound; 0 leaves it out. See [`coherent_to_diffuse_ratio`].
     pub cdr_sharpness: i32,
@@ -154,6 +165,8 @@ impl DoaConfig {
             az_step_deg: 1.0,
             elevations_deg: vec![0.0, 10.0, 20.0, 30.0, 40.0, 50.0],
             onset_weighting: method == DoaMethod::Srp,
+            broadband_onset_share: if method == DoaMethod::Srp { 0.3 } else { 0.0 },
+            broadband_onset_falloff: 4,
             cdr_sharpness: if method == DoaMethod::Srp { 12 } else { 0 },
             cdr_smoothing: 0.68,
             min_evidence: if method == DoaMethod::Srp { 0.01 } else { 0.0 },
@@ -720,6 +733,10 @@ impl DoaEstimator {
                 // The room's decay: about 20 dB over ten frames (160 ms) forgets the past.
                 self.background[b] = (0.63 * bg).max(p);
             }
+            // A warm-up frame's weights are not used.
+            if accumulate {
+                self.damp_broadband_onset();
+            }
         }
         let cdr = self.cfg.cdr_sharpness > 0;
         // The first frame starts the smoothed spectra; later ones are blended in.
@@ -876,6 +893,21 @@ impl DoaEstimator {
                 votes.cast(voiced.then_some(&self.harmonic_mask[..]));
             }
             self.frames += 1;
+        }
+    }
+
+    /// Scales this frame's onset weights down where they rise across more of the band than a
+    /// voice's do ([`DoaConfig::broadband_onset_share`]); not the first frame's, all 1 for
+    /// want of a past.
+    fn damp_broadband_onset(&mut self) {
+        let share = self.cfg.broadband_onset_share;
+        if share <= 0.0 || self.observed == 0 {
+            return;
+        }
+        let mean = self.weights.iter().sum::<f32>() / self.bins as f32;
+        if mean > share {
+            let scale = (share / mean).powi(self.cfg.broadband_onset_falloff);
+            self.weights.iter_mut().for_each(|w| *w *= scale);
         }
     }
 
@@ -1542,60 +1574,86 @@ mod tests {
         }
     }
 
-    /// A person speaking in a reverberant room (RT60 0.6 s) while bursts of white noise sound
-    /// 50-80° beside them, as loud at the array: of the 1-s windows whose plain steered
-    /// response points at the noise, at least a third are placed at the person (13 of 30).
-    #[test]
-    fn bursts_of_noise_one_lobe_beside_a_voice_give_the_voices_direction() {
+    /// Over 12 placements of a fixture voice and a sound as loud at the array (RT60 0.6): the
+    /// one-second windows whose estimate by `plain` lies within 10° of the sound, and how many
+    /// of those the meeting band's estimator places within 10° of the person. Each placement
+    /// draws the array's heading and the person's azimuth from `Rng::new(seed + rng_offset)`,
+    /// then the sound's from `sound_azimuth(person, rng)`; `sound(len, seed)` is what it plays.
+    fn windows_the_sound_wins(
+        plain: &DoaConfig,
+        rng_offset: u64,
+        sound_azimuth: impl Fn(f64, &mut crate::sim::room::Rng) -> f64,
+        sound: impl Fn(usize, u64) -> Vec<f32>,
+    ) -> (usize, usize) {
         use crate::bench::audio::{ArrayPose, active_frames, power};
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let voices = crate::fixtures::clips("speech").expect("speech fixtures");
         let room = crate::sim::room::Room::new([6.0, 5.0, 3.0], 0.6, 16000);
-        let plain_cfg = DoaConfig {
-            voice_direction: None,
-            ..meeting_band()
-        };
-        let (mut won_by_noise, mut voice_found) = (0, 0);
+        let (mut won_by_sound, mut voice_found) = (0, 0);
         for seed in 0..12u64 {
-            let mut rng = crate::sim::room::Rng::new(seed);
+            let mut rng = crate::sim::room::Rng::new(seed + rng_offset);
             let pose = ArrayPose {
                 center: [3.0, 2.5, 0.5],
                 heading_deg: 360.0 * rng.uniform(),
             };
             let mics = pose.mics(&g);
             let voice_az = 360.0 * rng.uniform();
-            let side = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
-            let noise_az = (voice_az + side * (50.0 + 30.0 * rng.uniform())).rem_euclid(360.0);
+            let sound_az = sound_azimuth(voice_az, &mut rng);
             let clip = &voices[seed as usize % voices.len()].1;
             let voice = room.render(clip, pose.point(voice_az, 1.5, 1.2), &mics, seed);
-            let bursts: Vec<f32> = white_noise(clip.len(), seed + 100)
-                .into_iter()
-                .enumerate()
-                .map(|(i, x)| if i % 12800 < 8000 { x } else { 0.0 })
-                .collect();
-            let mut noise = room.render(&bursts, pose.point(noise_az, 2.0, 1.0), &mics, seed + 7);
+            let played = sound(clip.len(), seed + 100);
+            let mut other = room.render(&played, pose.point(sound_az, 2.0, 1.0), &mics, seed + 7);
             // As loud at mic 0 as the voice is over its active frames.
             let active = active_frames(clip);
-            let gain = (power(&voice[0], Some(&active)) / power(&noise[0], None)).sqrt() as f32;
-            noise.iter_mut().flatten().for_each(|x| *x *= gain);
-            let both = mix(&voice, &noise, 1.0);
+            let gain = (power(&voice[0], Some(&active)) / power(&other[0], None)).sqrt() as f32;
+            other.iter_mut().flatten().for_each(|x| *x *= gain);
+            let both = mix(&voice, &other, 1.0);
             for start in (0..clip.len().saturating_sub(16000)).step_by(8000) {
                 let estimate = |cfg: &DoaConfig| {
                     let mut est = DoaEstimator::new(&g, cfg.clone()).unwrap();
                     est.accumulate_span(&both, start, start + 16000);
                     est.estimate()
                 };
-                let Some(plain) = estimate(&plain_cfg) else {
+                let Some(p) = estimate(plain) else {
                     continue;
                 };
-                if wrap_error(plain.azimuth_deg, noise_az) > 10.0 {
+                if wrap_error(p.azimuth_deg, sound_az) > 10.0 {
                     continue;
                 }
-                won_by_noise += 1;
+                won_by_sound += 1;
                 let r = estimate(&meeting_band()).unwrap();
                 voice_found += usize::from(wrap_error(r.azimuth_deg, voice_az) <= 10.0);
             }
         }
+        (won_by_sound, voice_found)
+    }
+
+    /// A person speaking in a reverberant room (RT60 0.6 s) while bursts of white noise sound
+    /// 50-80° beside them, as loud at the array: of the 1-s windows whose plain steered
+    /// response points at the noise, at least a third are placed at the person (16 of 30; 13
+    /// before broadband onsets were damped).
+    #[test]
+    fn bursts_of_noise_one_lobe_beside_a_voice_give_the_voices_direction() {
+        let plain = DoaConfig {
+            voice_direction: None,
+            broadband_onset_share: 0.0,
+            ..meeting_band()
+        };
+        let (won_by_noise, voice_found) = windows_the_sound_wins(
+            &plain,
+            0,
+            |voice_az, rng| {
+                let side = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+                (voice_az + side * (50.0 + 30.0 * rng.uniform())).rem_euclid(360.0)
+            },
+            |len, seed| {
+                white_noise(len, seed)
+                    .into_iter()
+                    .enumerate()
+                    .map(|(i, x)| if i % 12800 < 8000 { x } else { 0.0 })
+                    .collect()
+            },
+        );
         // Without the voice's own votes, the voice map alone found them in 3 of these 30.
         assert!(
             won_by_noise >= 20,
@@ -1604,6 +1662,55 @@ mod tests {
         assert!(
             3 * voice_found >= won_by_noise,
             "the person found in {voice_found} of {won_by_noise} windows the noise won"
+        );
+    }
+
+    /// Plucked notes, a new one every 0.4-0.7 s: each a harmonic series on a pitch of
+    /// 150-600 Hz that dies away in a few tenths of a second, struck by a click of noise a few
+    /// milliseconds long, as a string is plucked or hammered.
+    fn plucked_notes(len: usize, seed: u64) -> Vec<f32> {
+        let mut rng = crate::sim::room::Rng::new(seed);
+        let mut out = vec![0.0f32; len];
+        let mut at = 0;
+        while at < len {
+            let f0 = 150.0 * 4f64.powf(rng.uniform());
+            let harmonics = (6000.0 / f0) as usize;
+            for (i, y) in out[at..].iter_mut().enumerate().take(16000) {
+                let t = i as f64 / 16000.0;
+                let note: f64 = (1..=harmonics)
+                    .map(|h| (2.0 * std::f64::consts::PI * f0 * h as f64 * t).sin() / h as f64)
+                    .sum();
+                let click = rng.normal() * (-t / 0.005).exp();
+                *y += (note * (-t / 0.25).exp() + click) as f32;
+            }
+            at += (16000.0 * (0.4 + 0.3 * rng.uniform())) as usize;
+        }
+        out
+    }
+
+    /// Plucked notes 60-300° from a person speaking, as loud at the array: of the 1-s windows
+    /// whose estimate without the damping of broadband onsets points at the notes (where the
+    /// person is found in none, by that choice), the damped estimate finds the person in at
+    /// least a quarter (6 of 21).
+    #[test]
+    fn plucked_notes_beside_a_voice_do_not_outweigh_it() {
+        let undamped = DoaConfig {
+            broadband_onset_share: 0.0,
+            ..meeting_band()
+        };
+        let (won_by_notes, voice_found) = windows_the_sound_wins(
+            &undamped,
+            50,
+            |voice_az, rng| (voice_az + 60.0 + 240.0 * rng.uniform()).rem_euclid(360.0),
+            plucked_notes,
+        );
+        assert!(
+            won_by_notes >= 15,
+            "only {won_by_notes} windows won by the notes"
+        );
+        assert!(
+            4 * voice_found >= won_by_notes,
+            "the person found in {voice_found} of {won_by_notes} windows the notes won"
         );
     }
 
