@@ -11,7 +11,7 @@ use crate::messages::Message;
 use crate::pipeline::schema::OverflowPolicy;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, OnceLock, RwLock};
+use std::sync::{Arc, Mutex, OnceLock, RwLock, RwLockWriteGuard};
 use std::time::Duration;
 
 /// How a blocked sender re-checks whether the run is shutting down.
@@ -232,9 +232,11 @@ impl Edge {
     /// into it, oldest first. Never waits: the controller rewires while the consumer may be
     /// stopped, so nobody would make room. What does not fit a smaller `block` edge is dropped,
     /// newest first, and counted there; a sender still waiting here, and any later push, goes on
-    /// to `to` under its policy.
+    /// to `to` under its policy, after what was queued here: the rewire gate is held until the
+    /// queue has moved (released between retiring and moving, a waiting sender's message could
+    /// take the one place of a shrunk edge first, and every queued message was dropped).
     pub fn transfer_into(&self, to: &Arc<Edge>) {
-        self.retire(Some(to.clone()));
+        let _gate = self.retire(Some(to.clone()));
         let policy = match to.policy {
             OverflowPolicy::Block => OverflowPolicy::DropNewest,
             other => other,
@@ -248,13 +250,16 @@ impl Edge {
     /// Retires an edge that a reload removed: a sender waiting here, and any later push, drops
     /// its message and counts it.
     pub fn remove(&self) {
-        self.retire(None);
+        drop(self.retire(None));
     }
 
-    fn retire(&self, successor: Option<Arc<Edge>>) {
-        let _gate = self.rewire_gate.write().unwrap_or_else(|e| e.into_inner());
+    /// Sets where later pushes go, and holds the rewire gate until the guard is dropped: no
+    /// push gets in or on before then.
+    fn retire(&self, successor: Option<Arc<Edge>>) -> RwLockWriteGuard<'_, ()> {
+        let gate = self.rewire_gate.write().unwrap_or_else(|e| e.into_inner());
         // The runtime forgets a retired edge, so it is never retired twice.
         let _ = self.successor.set(successor);
+        gate
     }
 }
 
