@@ -722,6 +722,7 @@ impl DoaEstimator {
             }
         }
         if self.cfg.onset_weighting {
+            let mut rising = 0.0f32;
             for b in 0..self.bins {
                 let p = self.frame_power[b];
                 let bg = self.background[b];
@@ -730,12 +731,14 @@ impl DoaEstimator {
                 } else {
                     ((p - bg) / p).clamp(0.0, 1.0)
                 };
+                rising += self.weights[b];
                 // The room's decay: about 20 dB over ten frames (160 ms) forgets the past.
                 self.background[b] = (0.63 * bg).max(p);
             }
-            // A warm-up frame's weights are not used.
-            if accumulate {
-                self.damp_broadband_onset();
+            // A warm-up frame's weights are not used, and the first frame's are all 1 for want
+            // of a past.
+            if accumulate && self.observed > 0 {
+                self.damp_broadband_onset(rising / self.bins as f32);
             }
         }
         let cdr = self.cfg.cdr_sharpness > 0;
@@ -897,15 +900,10 @@ impl DoaEstimator {
     }
 
     /// Scales this frame's onset weights down where they rise across more of the band than a
-    /// voice's do ([`DoaConfig::broadband_onset_share`]); not the first frame's, all 1 for
-    /// want of a past.
-    fn damp_broadband_onset(&mut self) {
+    /// voice's do (their `mean` over the band above [`DoaConfig::broadband_onset_share`]).
+    fn damp_broadband_onset(&mut self, mean: f32) {
         let share = self.cfg.broadband_onset_share;
-        if share <= 0.0 || self.observed == 0 {
-            return;
-        }
-        let mean = self.weights.iter().sum::<f32>() / self.bins as f32;
-        if mean > share {
+        if share > 0.0 && mean > share {
             let scale = (share / mean).powi(self.cfg.broadband_onset_falloff);
             self.weights.iter_mut().for_each(|w| *w *= scale);
         }
