@@ -423,8 +423,8 @@ pub fn score(s: &Scenario, events: &[Event]) -> Metrics {
             .iter()
             .any(|&p| wrap_delta(final_heading, person_dir(p)).abs() <= NOISE_TOLERANCE_DEG);
         let toward_noise = s.noises.iter().any(|n| {
-            n.start_s <= t
-                && n.start_s >= t - CAUSE_WINDOW_S
+            n.starts()
+                .any(|start| start <= t && start >= t - CAUSE_WINDOW_S)
                 && wrap_delta(final_heading, s.room_azimuth(n.azimuth_deg)).abs()
                     <= NOISE_TOLERANCE_DEG
         });
@@ -854,6 +854,14 @@ start_s = 20.0
         assert_eq!(m.unnecessary, 3, "{m:?}");
         assert!(m.p1_unnecessary_turns <= 0.0 + 1e-9);
         assert!(m.uei < 8.0, "{m:?}");
+    }
+
+    #[test]
+    fn turning_to_a_repeating_sound_as_it_sounds_again_is_unnecessary() {
+        // The bell rings at 1 s and every 5 s after; b begins at 10 s, the bell again at 11 s.
+        let s = scenario_with(&[("start_s = 20.0", "start_s = 1.0\nrepeat_s = 5.0")]);
+        let m = score(&s, &robot(&[(2.5, 40.0), (11.5, 300.0)]));
+        assert_eq!((m.turns, m.unnecessary), (2, 1), "{m:?}");
     }
 
     #[test]

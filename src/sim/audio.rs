@@ -206,18 +206,13 @@ impl AudioScene {
             let mut dry = vec![0.0f32; len];
             let gain = 10f32.powf(n.gain_db as f32 / 20.0);
             let peak = clip.iter().fold(0.0f32, |m, x| m.max(x.abs())).max(1e-6);
-            let mut start_s = n.start_s;
-            while start_s < n.until_s {
+            for start_s in n.starts() {
                 let start = (start_s * fs) as usize;
                 for (i, &x) in clip.iter().enumerate() {
                     if let Some(o) = dry.get_mut(start + i) {
                         // Non-speech sounds are loud: their peak is twice a voice's.
                         *o += x / peak * 2.0 * VOICE_RMS * 3.0 * gain;
                     }
-                }
-                match n.repeat_s {
-                    Some(r) => start_s += r,
-                    None => break,
                 }
             }
             sources.push((

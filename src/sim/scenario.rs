@@ -179,6 +179,14 @@ pub struct Noise {
     pub until_s: f64,
 }
 
+impl Noise {
+    /// When each play of the sound starts.
+    pub fn starts(&self) -> impl Iterator<Item = f64> + '_ {
+        std::iter::successors(Some(self.start_s), |t| self.repeat_s.map(|r| t + r))
+            .take_while(|t| *t < self.until_s)
+    }
+}
+
 /// The remote attendee speaking through the robot's loudspeaker.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RemoteUtterance {
