@@ -11,7 +11,12 @@
 //!   interrupting), group talk (three or more taking turns), and side conversations (two people
 //!   talking while the rest are silent);
 //! - non-speech: single sounds at random times and places, and repeated bursts of one sound
-//!   from one place (a device that keeps ringing), during silence and under speech.
+//!   from one place (a device that keeps ringing), during silence and under speech;
+//! - continuous noises in some meetings: a fan humming, someone typing, a vacuum cleaner going
+//!   on and off, for a stretch of the meeting;
+//! - in about a third of the meetings, the remote attendee speaking through the robot's
+//!   loudspeaker in some of the pauses between acts, sometimes still talking when the room
+//!   starts again (double talk).
 //!
 //! Files are plain scenario TOML with a comment saying what was drawn.
 
@@ -100,12 +105,22 @@ impl Utterance {
     }
 }
 
+#[derive(Clone)]
 struct Sound {
-    sound: &'static str,
+    sound: String,
     azimuth_deg: f64,
     distance_m: f64,
     start_s: f64,
     gain_db: f64,
+    /// Played again every so often, until a time.
+    repeat: Option<(f64, f64)>,
+}
+
+/// The remote attendee's voice through the loudspeaker, and when it speaks.
+struct RemoteTalk {
+    voice: &'static str,
+    gain_db: f64,
+    turns: Vec<(f64, f64)>,
 }
 
 const NAMES: [&str; 6] = ["ana", "ben", "cara", "dan", "eve", "finn"];
@@ -123,6 +138,87 @@ fn to_wall(size: [f64; 3], robot: [f64; 2], azimuth_deg: f64) -> f64 {
         }
     };
     along(robot[0], c, size[0]).min(along(robot[1], s, size[1]))
+}
+
+/// A place for a sound: anywhere round the robot, short of the wall.
+fn place(d: &mut Draw, size: [f64; 3], robot: [f64; 2]) -> (f64, f64) {
+    let azimuth = d.range(0.0, 360.0);
+    let room_for = to_wall(size, robot, azimuth) - WALL_CLEARANCE_M;
+    (azimuth, d.range(0.8, room_for.clamp(0.9, 3.0)))
+}
+
+/// A continuous noise for a stretch of the meeting, in some meetings. The synthesised sounds'
+/// seeds lie past the hearing corpus's (sim::sounds), so no meeting replays a corpus sound.
+fn continuous_noise(d: &mut Draw, size: [f64; 3], robot: [f64; 2], duration: f64) -> Option<Sound> {
+    if !d.chance(0.35) {
+        return None;
+    }
+    let (azimuth_deg, distance_m) = place(d, size, robot);
+    let start_s = d.range(0.0, duration / 2.0);
+    // A fan is quieter than a voice, typing about as loud, a vacuum cleaner louder; the
+    // repeats of a fan's and of typing's recordings (4 s and 3 s, faded) join into one sound.
+    let (kind, repeat_s, gain_db) = match d.int(0, 2) {
+        0 => ("fan_hum", 3.8, d.range(-20.0, -12.0)),
+        1 => ("keyboard", 3.0, d.range(-8.0, -2.0)),
+        _ => ("pink_burst", d.range(1.8, 3.0), d.range(-6.0, 0.0)),
+    };
+    let until_s = (start_s + d.range(8.0, 20.0)).min(duration);
+    Some(Sound {
+        sound: format!("synth-{kind}-{}", d.int(10, 99)),
+        azimuth_deg,
+        distance_m,
+        start_s,
+        gain_db,
+        repeat: Some((repeat_s, until_s)),
+    })
+}
+
+/// The remote attendee of half the meetings: it speaks in some of the pauses of at least
+/// `GAP_S` between the room's talk (the first one before anyone speaks), each time for at
+/// least 1 s (so about a third of all meetings hear it), from a voice nobody in the room has,
+/// at a loudspeaker volume set once (0 dB is a telepresence robot's usual level). Now and then
+/// it is still talking when the room starts again.
+fn remote_talk(
+    d: &mut Draw,
+    talk: &[Utterance],
+    duration: f64,
+    voices: &[&'static str],
+) -> Option<RemoteTalk> {
+    if !d.chance(0.5) {
+        return None;
+    }
+    let voice = d.pick(voices);
+    let gain_db = d.range(-6.0, 0.0);
+    let mut pauses = Vec::new();
+    let mut busy_until = 0.0f64;
+    for u in talk {
+        if u.start_s - busy_until >= crate::eval::metrics::GAP_S {
+            pauses.push((busy_until, u.start_s));
+        }
+        busy_until = busy_until.max(u.start_s + u.duration_s);
+    }
+    pauses.push((busy_until, duration));
+    let mut turns = Vec::new();
+    for (from, to) in pauses {
+        if !d.chance(0.5) {
+            continue;
+        }
+        let start = from + d.range(0.3, 0.8);
+        let end = if to < duration && d.chance(0.3) {
+            to + d.range(0.5, 2.0)
+        } else {
+            to - d.range(0.3, 0.8)
+        }
+        .min(duration - 0.5);
+        if end - start >= 1.0 {
+            turns.push((start, end - start));
+        }
+    }
+    (!turns.is_empty()).then_some(RemoteTalk {
+        voice,
+        gain_db,
+        turns,
+    })
 }
 
 /// One meeting's scenario file.
@@ -251,24 +347,20 @@ pub fn meeting(index: usize, seed: u64) -> String {
         + 2.0;
 
     let mut sounds: Vec<Sound> = Vec::new();
-    let place = |d: &mut Draw| {
-        let azimuth = d.range(0.0, 360.0);
-        let room_for = to_wall(size, robot, azimuth) - WALL_CLEARANCE_M;
-        (azimuth, d.range(0.8, room_for.clamp(0.9, 3.0)))
-    };
     for _ in 0..d.int(0, 3) {
-        let (azimuth, distance) = place(&mut d);
+        let (azimuth, distance) = place(&mut d, size, robot);
         sounds.push(Sound {
-            sound: d.pick(&SOUNDS),
+            sound: d.pick(&SOUNDS).to_string(),
             azimuth_deg: azimuth,
             distance_m: distance,
             start_s: d.range(0.5, duration - 2.0),
             gain_db: d.range(-6.0, 3.0),
+            repeat: None,
         });
     }
     if d.chance(0.4) {
         // A device that keeps sounding from one place.
-        let (azimuth, distance) = place(&mut d);
+        let (azimuth, distance) = place(&mut d, size, robot);
         let sound = d.pick(&SOUNDS);
         let mut at = d.range(1.0, duration / 2.0);
         for _ in 0..d.int(3, 6) {
@@ -276,15 +368,32 @@ pub fn meeting(index: usize, seed: u64) -> String {
                 break;
             }
             sounds.push(Sound {
-                sound,
+                sound: sound.to_string(),
                 azimuth_deg: azimuth,
                 distance_m: distance,
                 start_s: at,
                 gain_db: -3.0,
+                repeat: None,
             });
             at += d.range(1.5, 3.0);
         }
     }
+    // The continuous noise and the remote attendee draw from streams of their own, so that
+    // either can change without redrawing the rest of the meeting.
+    let continuous = continuous_noise(
+        &mut Draw(Rng::new(seed ^ 0x6E6F_6973_6500)),
+        size,
+        robot,
+        duration,
+    );
+    sounds.extend(continuous.clone());
+    talk.sort_by(|a, b| a.start_s.total_cmp(&b.start_s));
+    let remote = remote_talk(
+        &mut Draw(Rng::new(seed ^ 0x7265_6D6F_7465)),
+        &talk,
+        duration,
+        &voices,
+    );
 
     let name = format!("generated_{index:04}");
     let mut f = String::new();
@@ -294,6 +403,25 @@ pub fn meeting(index: usize, seed: u64) -> String {
         count
     );
     let _ = writeln!(f, "# Acts: {}.", acts.join("; "));
+    if let Some(c) = &continuous {
+        let _ = writeln!(
+            f,
+            "# A continuous noise: {} from {:.0}°, {:.1}-{:.1} s.",
+            c.sound,
+            c.azimuth_deg,
+            c.start_s,
+            c.repeat.map_or(c.start_s, |(_, until)| until)
+        );
+    }
+    if let Some(r) = &remote {
+        let _ = writeln!(
+            f,
+            "# The remote attendee speaks {} times through the robot ({}, {:.1} dB).",
+            r.turns.len(),
+            r.voice,
+            r.gain_db
+        );
+    }
     let _ = writeln!(
         f,
         "name = \"{name}\"\nduration_s = {duration:.2}\nseed = {seed}\n"
@@ -315,7 +443,6 @@ pub fn meeting(index: usize, seed: u64) -> String {
             p.name, p.azimuth_deg, p.distance_m, p.voice, p.face
         );
     }
-    talk.sort_by(|a, b| a.start_s.total_cmp(&b.start_s));
     for u in &talk {
         let _ = writeln!(
             f,
@@ -327,9 +454,22 @@ pub fn meeting(index: usize, seed: u64) -> String {
     for s in &sounds {
         let _ = writeln!(
             f,
-            "[[noise]]\nsound = \"{}\"\nazimuth_deg = {:.1}\ndistance_m = {:.2}\nstart_s = {:.2}\ngain_db = {:.1}\n",
+            "[[noise]]\nsound = \"{}\"\nazimuth_deg = {:.1}\ndistance_m = {:.2}\nstart_s = {:.2}\ngain_db = {:.1}",
             s.sound, s.azimuth_deg, s.distance_m, s.start_s, s.gain_db
         );
+        if let Some((repeat_s, until_s)) = s.repeat {
+            let _ = writeln!(f, "repeat_s = {repeat_s:.2}\nuntil_s = {until_s:.2}");
+        }
+        f.push('\n');
+    }
+    for r in remote.iter() {
+        for &(start_s, duration_s) in &r.turns {
+            let _ = writeln!(
+                f,
+                "[[remote_utterance]]\nvoice = \"{}\"\nstart_s = {start_s:.2}\nduration_s = {duration_s:.2}\ngain_db = {:.1}\n",
+                r.voice, r.gain_db
+            );
+        }
     }
     f
 }
@@ -357,6 +497,7 @@ mod tests {
         let all = meetings(60, 7);
         let mut people = std::collections::BTreeSet::new();
         let (mut behind, mut close, mut overlaps, mut noises) = (0, 0, 0, 0);
+        let (mut continuous, mut remote, mut double_talk) = (0, 0, 0);
         for (name, text) in &all {
             let s = Scenario::parse(&SourceText::new(name, text))
                 .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
@@ -390,9 +531,21 @@ mod tests {
                 .filter(|w| w[1].start_s < w[0].start_s + w[0].duration_s && w[0].who != w[1].who)
                 .count();
             noises += s.noises.len();
+            continuous += s.noises.iter().filter(|n| n.repeat_s.is_some()).count();
+            remote += usize::from(!s.remote_utterances.is_empty());
+            double_talk += s
+                .remote_utterances
+                .iter()
+                .filter(|r| {
+                    u.iter().any(|l| {
+                        l.start_s < r.start_s + r.duration_s && r.start_s < l.start_s + l.duration_s
+                    })
+                })
+                .count();
         }
         assert_eq!(people, (1..=6).collect(), "every group size from 1 to 6");
         assert!(behind > 0 && close > 0 && overlaps > 0 && noises > 0);
+        assert!(continuous > 0 && remote > 0 && double_talk > 0);
         assert_eq!(meetings(3, 7), all[..3].to_vec(), "the seed fixes the set");
     }
 }
