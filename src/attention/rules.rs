@@ -9,10 +9,10 @@
 //! activity from a cluster of two or more people, or from two people heard talking at once
 //! who fit in the view together) aims at the middle of the cluster's talkers (each one's mean
 //! counted once, as Rule 2 counts clusters), or of the two clusters; Rule 1 (more than
-//! `gap_s` since `p`, or the same segment continuing) aims at `d`; Rule 2 (a different segment
-//! within `gap_s`) aims at the neutral direction: the circular mean of the last `gap_s` seconds
-//! of DOAs, taken per cluster first so that a talker who speaks twice does not pull the middle
-//! toward them (A, B, A looks between A and B, and stays there), but only when everyone involved
+//! `gap_s` since `p`, or the same segment continuing, its last DOA within `gap_s`) aims at
+//! `d`; Rule 2 (a different segment within `gap_s`) aims at the neutral direction: the
+//! circular mean of the last `gap_s` seconds of DOAs, taken per cluster first so that a
+//! talker who speaks twice does not pull the middle toward them (A, B, A looks between A and B, and stays there), but only when everyone involved
 //! fits in the camera's view together (their spread at most `fit_spread_deg`, the HFOV less
 //! 10°): people farther apart cannot be framed together, and then the current speaker is
 //! followed (Rule 1). Rule 4's clusters always fit (their members lie within the clusterer's
@@ -102,8 +102,11 @@ impl RuleGate {
             qualified: None,
             aim_deg: None,
         };
-        let continuing = self.last.is_some_and(|p| p.segment_id == d.segment_id);
         let lone = self.last.is_none_or(|p| d.t - p.t > self.cfg.gap_s);
+        // A segment whose DOAs stopped reaching the rules for more than `gap_s` (held back
+        // as the robot's own loudspeaker's, which can hold a segment open across the room's
+        // turns) starts afresh.
+        let continuing = !lone && self.last.is_some_and(|p| p.segment_id == d.segment_id);
         self.last = Some(d);
         while self
             .recent
@@ -120,7 +123,13 @@ impl RuleGate {
         if d.confidence < self.cfg.min_confidence {
             return reject(Verdict::LowConfidence);
         }
+        // Carrying on inside a middle's framing needs no turn; a DOA beyond it is someone
+        // else, whose turn the VAD heard as the same segment.
+        let framed = self.target.is_some_and(|t| {
+            wrap_delta(d.room_azimuth_deg, t).abs() <= self.cfg.fit_spread_deg / 2.0
+        });
         if continuing
+            && framed
             && matches!(
                 self.target_kind,
                 Some(QualifiedKind::Neutral | QualifiedKind::Group)
@@ -395,6 +404,47 @@ mod tests {
                 (Verdict::Rule2, Some(90.0)),
                 (Verdict::Continuing, None),
                 (Verdict::Continuing, None),
+            ],
+        );
+    }
+
+    #[test]
+    fn someone_beyond_the_middles_framing_in_the_same_segment_is_turned_to() {
+        // The VAD heard C's reply as B's segment going on.
+        check(
+            "exchange, then C far off",
+            &[
+                lone(1.0, 70.0, 1),
+                lone(2.0, 110.0, 2),
+                lone(3.0, 112.0, 2),
+                lone(4.0, 250.0, 2),
+            ],
+            &[
+                (Verdict::Rule1, Some(70.0)),
+                (Verdict::Rule2, Some(90.0)),
+                (Verdict::Continuing, None),
+                (Verdict::Rule1, Some(250.0)),
+            ],
+        );
+    }
+
+    #[test]
+    fn a_segment_whose_doas_paused_longer_than_the_gap_starts_afresh() {
+        // The loudspeaker held the segment open from 4 s to 8 s, its DOAs held back; then C,
+        // far from the exchange's middle, speaks in the same segment.
+        check(
+            "exchange, the loudspeaker, then C",
+            &[
+                lone(1.0, 70.0, 1),
+                lone(2.0, 110.0, 2),
+                lone(3.0, 111.0, 2),
+                lone(8.0, 150.0, 2),
+            ],
+            &[
+                (Verdict::Rule1, Some(70.0)),
+                (Verdict::Rule2, Some(90.0)),
+                (Verdict::Continuing, None),
+                (Verdict::Rule1, Some(150.0)),
             ],
         );
     }
