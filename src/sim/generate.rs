@@ -112,11 +112,12 @@ struct Sound {
     distance_m: f64,
     start_s: f64,
     gain_db: f64,
-    /// Played again every so often, until a time.
+    /// Played again every `.0` seconds while it starts before `.1`.
     repeat: Option<(f64, f64)>,
 }
 
-/// The remote attendee's voice through the loudspeaker, and when it speaks.
+/// The remote attendee's voice through the loudspeaker, its volume, and its turns (start and
+/// length, seconds).
 struct RemoteTalk {
     voice: &'static str,
     gain_db: f64,
