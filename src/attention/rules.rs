@@ -12,8 +12,8 @@
 //! `gap_s` since `p`, or the same segment continuing, its last DOA within `gap_s`) aims at
 //! `d`; Rule 2 (a different segment within `gap_s`) aims at the neutral direction: the
 //! circular mean of the last `gap_s` seconds of DOAs, taken per cluster first so that a
-//! talker who speaks twice does not pull the middle toward them (A, B, A looks between A and B, and stays there), but only when everyone involved
-//! fits in the camera's view together (their spread at most `fit_spread_deg`, the HFOV less
+//! talker who speaks twice does not pull the middle toward them (A, B, A looks between A and
+//! B, and stays there), but only when everyone involved fits in the camera's view together (their spread at most `fit_spread_deg`, the HFOV less
 //! 10°): people farther apart cannot be framed together, and then the current speaker is
 //! followed (Rule 1). Rule 4's clusters always fit (their members lie within the clusterer's
 //! radius, 20°, of the mean). Rule 3 then vetoes the turn if `d`, or the aim, is within
@@ -125,15 +125,14 @@ impl RuleGate {
         }
         // Carrying on inside a middle's framing needs no turn; a DOA beyond it is someone
         // else, whose turn the VAD heard as the same segment.
-        let framed = self.target.is_some_and(|t| {
-            wrap_delta(d.room_azimuth_deg, t).abs() <= self.cfg.fit_spread_deg / 2.0
-        });
         if continuing
-            && framed
             && matches!(
                 self.target_kind,
                 Some(QualifiedKind::Neutral | QualifiedKind::Group)
             )
+            && self.target.is_some_and(|t| {
+                wrap_delta(d.room_azimuth_deg, t).abs() <= self.cfg.fit_spread_deg / 2.0
+            })
         {
             return RuleDecision {
                 verdict: Verdict::Continuing,
@@ -408,44 +407,40 @@ mod tests {
         );
     }
 
-    #[test]
-    fn someone_beyond_the_middles_framing_in_the_same_segment_is_turned_to() {
-        // The VAD heard C's reply as B's segment going on.
+    /// An exchange of A (70°) and B (110°) that sets the middle (90°), B carrying on in its
+    /// segment, then `next` in the same segment: `next_aim` is where it turns.
+    fn exchange_then(name: &str, next: ClusteredDoa, next_aim: f64) {
         check(
-            "exchange, then C far off",
+            name,
             &[
                 lone(1.0, 70.0, 1),
                 lone(2.0, 110.0, 2),
-                lone(3.0, 112.0, 2),
-                lone(4.0, 250.0, 2),
+                lone(3.0, 111.0, 2),
+                next,
             ],
             &[
                 (Verdict::Rule1, Some(70.0)),
                 (Verdict::Rule2, Some(90.0)),
                 (Verdict::Continuing, None),
-                (Verdict::Rule1, Some(250.0)),
+                (Verdict::Rule1, Some(next_aim)),
             ],
         );
     }
 
     #[test]
+    fn someone_beyond_the_middles_framing_in_the_same_segment_is_turned_to() {
+        // The VAD heard C's reply as B's segment going on.
+        exchange_then("exchange, then C far off", lone(4.0, 250.0, 2), 250.0);
+    }
+
+    #[test]
     fn a_segment_whose_doas_paused_longer_than_the_gap_starts_afresh() {
         // The loudspeaker held the segment open from 4 s to 8 s, its DOAs held back; then C,
-        // far from the exchange's middle, speaks in the same segment.
-        check(
+        // inside the middle's framing but 15° off it, speaks in the same segment.
+        exchange_then(
             "exchange, the loudspeaker, then C",
-            &[
-                lone(1.0, 70.0, 1),
-                lone(2.0, 110.0, 2),
-                lone(3.0, 111.0, 2),
-                lone(8.0, 150.0, 2),
-            ],
-            &[
-                (Verdict::Rule1, Some(70.0)),
-                (Verdict::Rule2, Some(90.0)),
-                (Verdict::Continuing, None),
-                (Verdict::Rule1, Some(150.0)),
-            ],
+            lone(8.0, 105.0, 2),
+            105.0,
         );
     }
 
