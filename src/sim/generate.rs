@@ -105,7 +105,6 @@ impl Utterance {
     }
 }
 
-#[derive(Clone)]
 struct Sound {
     sound: String,
     azimuth_deg: f64,
@@ -387,7 +386,16 @@ pub fn meeting(index: usize, seed: u64) -> String {
         robot,
         duration,
     );
-    sounds.extend(continuous.clone());
+    let continuous_note = continuous.as_ref().map(|c| {
+        format!(
+            "# A continuous noise: {} from {:.0}°, {:.1}-{:.1} s.",
+            c.sound,
+            c.azimuth_deg,
+            c.start_s,
+            c.repeat.map_or(c.start_s, |(_, until)| until)
+        )
+    });
+    sounds.extend(continuous);
     talk.sort_by(|a, b| a.start_s.total_cmp(&b.start_s));
     let remote = remote_talk(
         &mut Draw(Rng::new(seed ^ 0x7265_6D6F_7465)),
@@ -404,15 +412,8 @@ pub fn meeting(index: usize, seed: u64) -> String {
         count
     );
     let _ = writeln!(f, "# Acts: {}.", acts.join("; "));
-    if let Some(c) = &continuous {
-        let _ = writeln!(
-            f,
-            "# A continuous noise: {} from {:.0}°, {:.1}-{:.1} s.",
-            c.sound,
-            c.azimuth_deg,
-            c.start_s,
-            c.repeat.map_or(c.start_s, |(_, until)| until)
-        );
+    if let Some(note) = &continuous_note {
+        let _ = writeln!(f, "{note}");
     }
     if let Some(r) = &remote {
         let _ = writeln!(
@@ -463,7 +464,7 @@ pub fn meeting(index: usize, seed: u64) -> String {
         }
         f.push('\n');
     }
-    for r in remote.iter() {
+    if let Some(r) = &remote {
         for &(start_s, duration_s) in &r.turns {
             let _ = writeln!(
                 f,
