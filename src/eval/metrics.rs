@@ -21,7 +21,9 @@
 //! - **Missed** (p2): a necessary episode whose target the heading does not come within 10° of
 //!   in the 5 s after it starts.
 //! - **Accurate** (p3): a turn whose final heading is within ±5° of its episode's target, or of a
-//!   participant speaking in the 3 s after the turn.
+//!   participant speaking in the 3 s after the turn. A turn's episode is the one under way, or
+//!   one beginning within `ANTICIPATE_S` after it, whichever it aims at (a turn to someone
+//!   still speaking as another replies answers the first).
 //! - **Wrong person** (p4): a turn during an episode that ends within 10° of someone who is not
 //!   taking part, and not within 10° of the episode's target.
 //! - **Unreacted** (p5): an utterance of at least 1 s with no DOA within 20° of its speaker
@@ -58,6 +60,8 @@ const FINAL_AFTER_S: f64 = 4.0;
 const CAUSE_WINDOW_S: f64 = 4.0;
 const NOISE_TOLERANCE_DEG: f64 = 15.0;
 const FACED_DEG: f64 = 10.0;
+/// A turn may come this long before the onset of the episode it answers (a DOA window).
+const ANTICIPATE_S: f64 = 0.5;
 const FACE_WITHIN_S: f64 = 5.0;
 const ACCURATE_DEG: f64 = 5.0;
 const REACT_DEG: f64 = 20.0;
@@ -351,13 +355,19 @@ pub fn score(s: &Scenario, events: &[Event]) -> Metrics {
         who.dedup();
         who
     };
-    // The latest episode begun by `t` (or about to begin: a turn may anticipate its onset by
-    // the length of a DOA window), if it has not long ended.
-    let episode_at = |t: f64| {
-        eps.iter()
+    // The episodes a turn at `t` may answer: the latest begun by `t`, if it has not long
+    // ended, and one about to begin (a turn may anticipate its onset by the length of a DOA
+    // window), first.
+    let episodes_at = |t: f64| {
+        let begun = eps
+            .iter()
             .rev()
-            .find(|e| t >= e.start - 0.5)
-            .filter(|e| t <= e.end + GAP_S)
+            .find(|e| t >= e.start)
+            .filter(|e| t <= e.end + GAP_S);
+        let beginning = eps
+            .iter()
+            .find(|e| e.start > t && t >= e.start - ANTICIPATE_S);
+        [beginning, begun].into_iter().flatten()
     };
 
     let mut necessary = Vec::new();
@@ -428,7 +438,18 @@ pub fn score(s: &Scenario, events: &[Event]) -> Metrics {
                 && wrap_delta(final_heading, s.room_azimuth(n.azimuth_deg)).abs()
                     <= NOISE_TOLERANCE_DEG
         });
-        let episode = episode_at(t);
+        let aims_at = |e: &Episode| {
+            wrap_delta(final_heading, e.target_deg).abs() <= ACCURATE_DEG
+                || e.participants.iter().any(|&p| {
+                    speaking.contains(&p)
+                        && wrap_delta(final_heading, person_dir(p)).abs() <= ACCURATE_DEG
+                })
+        };
+        // A turn answers the episode it aims at: a reply starting just after it does not make
+        // a turn to the one still speaking a miss, nor the other way round.
+        let episode = episodes_at(t)
+            .find(|e| aims_at(e))
+            .or_else(|| episodes_at(t).next());
         let active = active_at(t);
         let all_in_view = |h: f64| {
             !active.is_empty()
@@ -445,12 +466,7 @@ pub fn score(s: &Scenario, events: &[Event]) -> Metrics {
             unnecessary += 1;
         }
         if let Some(e) = episode {
-            let on_target = wrap_delta(final_heading, e.target_deg).abs() <= ACCURATE_DEG;
-            let on_speaker = e.participants.iter().any(|&p| {
-                speaking.contains(&p)
-                    && wrap_delta(final_heading, person_dir(p)).abs() <= ACCURATE_DEG
-            });
-            if on_target || on_speaker {
+            if aims_at(e) {
                 accurate += 1;
             }
             let outsider = (0..s.people.len())
@@ -755,6 +771,19 @@ start_s = 20.0
         );
         let follows = score(&s, &robot(&[(2.5, 40.0), (10.5, 120.0), (12.8, 40.0)]));
         assert_eq!((follows.missed, follows.accurate), (0, 3), "{follows:?}");
+    }
+
+    #[test]
+    fn a_turn_to_the_one_still_speaking_as_a_reply_begins_is_accurate() {
+        // b (120°) speaks 10-12.5 s and a (40°) replies at 12.5: a turn at 12.1 s may answer
+        // either, whichever it aims at.
+        let s = scenario_with(&[("azimuth_deg = 70.0", "azimuth_deg = 120.0")]);
+        let to_b = score(&s, &robot(&[(2.5, 40.0), (12.1, 120.0)]));
+        assert_eq!((to_b.turns, to_b.accurate), (2, 2), "{to_b:?}");
+        let to_a = score(&s, &robot(&[(2.5, 40.0), (10.5, 120.0), (12.1, 40.0)]));
+        assert_eq!((to_a.turns, to_a.accurate), (3, 3), "{to_a:?}");
+        let to_c = score(&s, &robot(&[(2.5, 40.0), (12.1, 220.0)]));
+        assert_eq!((to_c.turns, to_c.accurate), (2, 1), "{to_c:?}");
     }
 
     #[test]
