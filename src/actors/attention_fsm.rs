@@ -80,6 +80,7 @@ fn parse(p: &mut Params<'_>, _ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         center_window_deg: p.or("center_window_deg", d.center_window_deg),
         fit_spread_deg: p.or("fit_spread_deg", d.fit_spread_deg),
         manual_hold_s: p.or("manual_hold_s", d.manual_hold_s),
+        face_memory_s: p.or("face_memory_s", d.face_memory_s),
     }))
 }
 

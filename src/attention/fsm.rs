@@ -13,7 +13,9 @@
 //! target reached holds until the next qualified DOA, except that in a group a change of who is
 //! speaking moves θ4 again (when it changes the aim). Faces must be stable (seen
 //! `stable_frames` frames in a row within `stable_spread_deg`) before they move anything: a
-//! robot that never stops twitching is a bug.
+//! robot that never stops twitching is a bug. Faces seen from a still base are remembered in
+//! the room for `face_memory_s` (ours; the paper's model remembers none): a speaker's DOA with
+//! exactly one of them within `center_window_deg` aims at that face.
 //!
 //! The remote attendee outranks all of it (docs/design.md section 10): a look turns the robot at
 //! once and silences autonomy for `manual_hold_s` after the last one; hold silences it until
@@ -45,6 +47,9 @@ pub struct FsmConfig {
     pub fit_spread_deg: f64,
     /// How long a remote look silences autonomy after it.
     pub manual_hold_s: f64,
+    /// How long a face seen while the base held still is remembered in the room, for a later
+    /// speaker's turn to aim at (0: never, the paper's model).
+    pub face_memory_s: f64,
 }
 
 impl Default for FsmConfig {
@@ -59,8 +64,19 @@ impl Default for FsmConfig {
             center_window_deg: 12.0,
             fit_spread_deg: 50.0,
             manual_hold_s: 10.0,
+            face_memory_s: 0.0,
         }
     }
+}
+
+/// Faces closer together than this in the room are remembered as one.
+const SAME_FACE_DEG: f64 = 4.0;
+
+/// Where a face was seen in the room, and when last.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SeenFace {
+    room_deg: f64,
+    t: f64,
 }
 
 /// One face as the state model sees it.
@@ -105,6 +121,8 @@ pub struct AttentionFsm {
     speaking_history: VecDeque<BTreeSet<u64>>,
     /// The speaking set the current θ4 aims at.
     aimed_speakers: BTreeSet<u64>,
+    /// Faces seen while the base held still, for `face_memory_s`.
+    seen_faces: Vec<SeenFace>,
     reached: bool,
     /// The remote attendee's hold and privacy, and until when their last look holds.
     held: bool,
@@ -126,6 +144,7 @@ impl AttentionFsm {
             tracks: BTreeMap::new(),
             speaking_history: VecDeque::new(),
             aimed_speakers: BTreeSet::new(),
+            seen_faces: Vec::new(),
             reached: false,
             held: false,
             privacy: false,
@@ -296,7 +315,13 @@ impl AttentionFsm {
             return self.transition(q.t, None, format!("qualified DOA ignored: {why}"));
         }
         let (heading, _) = self.now_heading();
-        let rotation = wrap_delta(q.target_room_deg, heading);
+        let target = match q.kind {
+            QualifiedKind::Speaker => self.remembered_face_near(q.t, q.target_room_deg),
+            QualifiedKind::Neutral | QualifiedKind::Group => None,
+        };
+        let remembered = target.is_some();
+        let target = target.unwrap_or(q.target_room_deg);
+        let rotation = wrap_delta(target, heading);
         let (index, mode, reason, why) = match q.kind {
             QualifiedKind::Speaker => (0, Mode::Speaker, TurnReason::Speaker, "speaker (rule 1)"),
             QualifiedKind::Neutral => (
@@ -312,15 +337,20 @@ impl AttentionFsm {
         self.f = [false; 4];
         self.f[index] = true;
         self.mode = mode;
-        self.audio_target = Some(q.target_room_deg);
+        self.audio_target = Some(target);
         self.reached = false;
         self.aimed_speakers.clear();
         self.speaking_history.clear();
+        let why = if remembered {
+            format!("{why}, at the face remembered there")
+        } else {
+            why.to_string()
+        };
         // The rules measure Rule 3 against their own last aim; a visual correction may have
         // moved the robot's since. An aim within the deadband of where it looks now is no turn.
         if self
             .target
-            .is_some_and(|now| wrap_delta(q.target_room_deg, now).abs() <= self.cfg.deadband_deg)
+            .is_some_and(|now| wrap_delta(target, now).abs() <= self.cfg.deadband_deg)
         {
             return self.transition(
                 q.t,
@@ -330,14 +360,53 @@ impl AttentionFsm {
         }
         self.transition(
             q.t,
-            Some((wrap_360(q.target_room_deg), reason)),
+            Some((wrap_360(target), reason)),
             format!("qualified DOA: {why}"),
         )
     }
 
+    /// The room direction of the one face remembered within `center_window_deg` of a
+    /// speaker's DOA at capture time `t`, if exactly one is. A DOA errs by several degrees
+    /// where the room's reflections pull it (the same ones every time the person speaks); a
+    /// face seen while the base held still is where the person is, within a degree. Two faces
+    /// near the DOA leave it to the DOA, as θ2 does.
+    fn remembered_face_near(&self, t: f64, doa_deg: f64) -> Option<f64> {
+        let mut near = self.seen_faces.iter().filter(|f| {
+            t - f.t <= self.cfg.face_memory_s
+                && wrap_delta(f.room_deg, doa_deg).abs() <= self.cfg.center_window_deg
+        });
+        match (near.next(), near.next()) {
+            (Some(f), None) => Some(f.room_deg),
+            _ => None,
+        }
+    }
+
+    /// Remembers the stable faces of a frame at capture time `t`, seen while the base held
+    /// still, each in place of what was remembered within [`SAME_FACE_DEG`] of it.
+    fn remember_faces(&mut self, t: f64, rate_then: f64) {
+        if self.cfg.face_memory_s <= 0.0 || rate_then.abs() > self.cfg.settle_rate_dps {
+            return;
+        }
+        let memory_s = self.cfg.face_memory_s;
+        self.seen_faces.retain(|f| t - f.t <= memory_s);
+        let stable: Vec<f64> = self
+            .tracks
+            .values()
+            .filter(|tr| {
+                tr.len() >= self.cfg.stable_frames && spread(tr) <= self.cfg.stable_spread_deg
+            })
+            .filter_map(|tr| circular_mean(tr.iter().copied()))
+            .collect();
+        for room_deg in stable {
+            self.seen_faces
+                .retain(|f| wrap_delta(f.room_deg, room_deg).abs() > SAME_FACE_DEG);
+            self.seen_faces.push(SeenFace { room_deg, t });
+        }
+    }
+
     /// A frame's faces (with speaking flags when a lip detector is wired) at capture time `t`.
     pub fn on_faces(&mut self, t: f64, faces: &[ViewFace]) -> Option<Transition> {
-        let (heading_then, _) = self.heading_at(t);
+        let (heading_then, rate_then) = self.heading_at(t);
         let seen: BTreeSet<u64> = faces.iter().map(|f| f.id).collect();
         self.tracks.retain(|id, _| seen.contains(id));
         for f in faces {
@@ -356,6 +425,7 @@ impl AttentionFsm {
         while self.speaking_history.len() > self.cfg.stable_frames {
             self.speaking_history.pop_front();
         }
+        self.remember_faces(t, rate_then);
         if self.silenced(t).is_some() {
             return None;
         }
@@ -520,7 +590,11 @@ mod tests {
     type Expect = ([u8; 4], Option<f64>);
 
     fn run(name: &str, steps: Vec<(Step, Expect)>) {
-        let mut fsm = AttentionFsm::new(FsmConfig::default());
+        run_with(FsmConfig::default(), name, steps);
+    }
+
+    fn run_with(cfg: FsmConfig, name: &str, steps: Vec<(Step, Expect)>) {
+        let mut fsm = AttentionFsm::new(cfg);
         let mut heading = 0.0;
         for (i, (step, (flags, turn))) in steps.into_iter().enumerate() {
             let mut last_turn = None;
@@ -928,6 +1002,75 @@ mod tests {
         assert_eq!(fsm.control(60.0), ControlSide::Hold);
         fsm.on_remote(&remote(61.0, RemoteCommand::Auto));
         assert!(fsm.on_qualified(&q(62.0, Speaker, 120.0)).command.is_some());
+    }
+
+    /// The robot sees `faces` (room directions) from 90° while nobody speaks, looks away to
+    /// 300°, and a speaker's DOA comes from 88.6° at capture time `t`.
+    fn seen_then_heard(faces: &[f64], t: f64) -> Vec<(Step, Expect)> {
+        let faces = faces
+            .iter()
+            .enumerate()
+            .map(|(i, &d)| (i as u64, d, None))
+            .collect();
+        vec![
+            (Turned(0.0, 90.0), ([0, 0, 0, 0], None)),
+            (Frames(0.0, 5, faces), ([0, 0, 0, 0], None)),
+            (Turned(1.0, 300.0), ([0, 0, 0, 0], None)),
+            (Frames(1.0, 5, vec![(9, 305.0, None)]), ([0, 0, 0, 0], None)),
+        ]
+        .into_iter()
+        .chain([(Qualified(q(t, Speaker, 88.6)), ([1, 0, 0, 0], None))])
+        .collect()
+    }
+
+    fn with_the_turn(mut steps: Vec<(Step, Expect)>, target: f64) -> Vec<(Step, Expect)> {
+        if let Some(last) = steps.last_mut() {
+            last.1.1 = Some(target);
+        }
+        steps
+    }
+
+    fn remembering() -> FsmConfig {
+        FsmConfig {
+            face_memory_s: 60.0,
+            ..FsmConfig::default()
+        }
+    }
+
+    #[test]
+    fn a_speaker_seen_before_is_turned_to_at_their_face_not_at_the_doa() {
+        run_with(
+            remembering(),
+            "one face remembered near the DOA",
+            with_the_turn(seen_then_heard(&[95.0], 3.0), 95.0),
+        );
+        run(
+            "the paper's model remembers nothing",
+            with_the_turn(seen_then_heard(&[95.0], 3.0), 88.6),
+        );
+    }
+
+    #[test]
+    fn two_faces_remembered_near_the_doa_leave_the_aim_to_the_doa() {
+        run_with(
+            remembering(),
+            "two faces near the DOA",
+            with_the_turn(seen_then_heard(&[84.0, 95.0], 3.0), 88.6),
+        );
+        run_with(
+            remembering(),
+            "a face beyond the centring window",
+            with_the_turn(seen_then_heard(&[101.0], 3.0), 88.6),
+        );
+    }
+
+    #[test]
+    fn a_face_seen_longer_ago_than_the_memory_is_forgotten() {
+        run_with(
+            remembering(),
+            "seen 70 s before",
+            with_the_turn(seen_then_heard(&[95.0], 70.0), 88.6),
+        );
     }
 
     #[test]
