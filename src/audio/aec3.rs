@@ -26,8 +26,15 @@ const CAPTURE_DELAY: usize = 160;
 const SUPPRESSED_FRAMING: usize = 128;
 const LINEAR_FRAMING: usize = 64;
 
+/// Blocks of 64 samples AEC3's adaptive filters reach (32 ms; 13 by default). A shorter
+/// filter re-converges sooner when a local talker starts over the loudspeaker; on the
+/// development double talk of `avatar bench loudspeaker` 8 blocks kept as many of the talker's
+/// slots as 13 and found them in more windows, and its echo still comes down by more than
+/// 20 dB on the tests' 50-ms paths, which 7 blocks do not (docs/benchmarks.md).
+const FILTER_BLOCKS: usize = 8;
+
 /// Silent 10 ms frames after which the linear output is the capture delayed: more than the
-/// reach of AEC3's filters (13 blocks of 64 samples by default) and the capture delay.
+/// reach of AEC3's filters ([`FILTER_BLOCKS`]) and the capture delay.
 const QUIET_FRAMES: usize = 12;
 /// Most skipped frames replayed when the loudspeaker starts again (1 s). AEC3's slowest
 /// statistics keep decaying through any silence, so after a longer one it starts from states
@@ -104,6 +111,10 @@ impl Aec3Canceller {
         // delaying the capture by 10 ms first puts the echo where it looks.
         config.delay.fixed_capture_delay_samples = CAPTURE_DELAY;
         config.delay.use_external_delay_estimator = true;
+        config.filter.main.length_blocks = FILTER_BLOCKS;
+        config.filter.shadow.length_blocks = FILTER_BLOCKS;
+        config.filter.main_initial.length_blocks = FILTER_BLOCKS;
+        config.filter.shadow_initial.length_blocks = FILTER_BLOCKS;
         let mono = || AudioBuffer::from_sample_rates(rate, 1, rate, 1, rate);
         Ok(Aec3Canceller {
             per_mic: (0..mics)
