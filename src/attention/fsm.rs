@@ -315,12 +315,11 @@ impl AttentionFsm {
             return self.transition(q.t, None, format!("qualified DOA ignored: {why}"));
         }
         let (heading, _) = self.now_heading();
-        let target = match q.kind {
+        let remembered = match q.kind {
             QualifiedKind::Speaker => self.remembered_face_near(q.t, q.target_room_deg),
             QualifiedKind::Neutral | QualifiedKind::Group => None,
         };
-        let remembered = target.is_some();
-        let target = target.unwrap_or(q.target_room_deg);
+        let target = remembered.unwrap_or(q.target_room_deg);
         let rotation = wrap_delta(target, heading);
         let (index, mode, reason, why) = match q.kind {
             QualifiedKind::Speaker => (0, Mode::Speaker, TurnReason::Speaker, "speaker (rule 1)"),
@@ -341,7 +340,7 @@ impl AttentionFsm {
         self.reached = false;
         self.aimed_speakers.clear();
         self.speaking_history.clear();
-        let why = if remembered {
+        let why = if remembered.is_some() {
             format!("{why}, at the face remembered there")
         } else {
             why.to_string()
@@ -381,6 +380,17 @@ impl AttentionFsm {
         }
     }
 
+    /// The faces seen `stable_frames` frames in a row within `stable_spread_deg`, with their
+    /// room directions.
+    fn stable_faces(&self) -> impl Iterator<Item = (u64, f64)> + '_ {
+        self.tracks
+            .iter()
+            .filter(|(_, tr)| {
+                tr.len() >= self.cfg.stable_frames && spread(tr) <= self.cfg.stable_spread_deg
+            })
+            .filter_map(|(&id, tr)| circular_mean(tr.iter().copied()).map(|d| (id, d)))
+    }
+
     /// Remembers the stable faces of a frame at capture time `t`, seen while the base held
     /// still, each in place of what was remembered within [`SAME_FACE_DEG`] of it.
     fn remember_faces(&mut self, t: f64, rate_then: f64) {
@@ -389,14 +399,7 @@ impl AttentionFsm {
         }
         let memory_s = self.cfg.face_memory_s;
         self.seen_faces.retain(|f| t - f.t <= memory_s);
-        let stable: Vec<f64> = self
-            .tracks
-            .values()
-            .filter(|tr| {
-                tr.len() >= self.cfg.stable_frames && spread(tr) <= self.cfg.stable_spread_deg
-            })
-            .filter_map(|tr| circular_mean(tr.iter().copied()))
-            .collect();
+        let stable: Vec<f64> = self.stable_faces().map(|(_, d)| d).collect();
         for room_deg in stable {
             self.seen_faces
                 .retain(|f| wrap_delta(f.room_deg, room_deg).abs() > SAME_FACE_DEG);
@@ -439,12 +442,7 @@ impl AttentionFsm {
         }
         // Stable faces near the audio target, with their room directions.
         let candidates: Vec<(u64, f64)> = self
-            .tracks
-            .iter()
-            .filter(|(_, tr)| {
-                tr.len() >= self.cfg.stable_frames && spread(tr) <= self.cfg.stable_spread_deg
-            })
-            .filter_map(|(&id, tr)| circular_mean(tr.iter().copied()).map(|d| (id, d)))
+            .stable_faces()
             .filter(|&(_, d)| {
                 wrap_delta(d, audio_target).abs() <= self.cfg.max_visual_correction_deg
             })

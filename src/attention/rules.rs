@@ -1,27 +1,26 @@
-//! The paper's four rules, as docs/design.md section 4 reads them: which DOAs qualify for a turn, and
-//! to where. Pure: decisions depend only on the DOAs' capture times and directions.
+//! The paper's four rules, as docs/design.md section 4 reads them: which DOAs qualify for a turn,
+//! and to where. Pure: decisions depend only on the DOAs' capture times and directions.
 //!
-//! For each DOA `d` (room frame), against the last one heard `p` and the current attention
-//! target: a DOA captured while turning, or below `min_confidence`, never turns the robot, but
-//! it was still heard: it counts for the timing of the next one and for who took part in the
-//! last `gap_s` seconds (otherwise a turn's own smeared DOAs would make every reply look like a
-//! lone speaker after silence). Rule 4 (speech
-//! activity from a cluster of two or more people, or from two people heard talking at once
-//! who fit in the view together) aims at the middle of the cluster's talkers (each one's mean
-//! counted once, as Rule 2 counts clusters), or of the two clusters; Rule 1 (more than
-//! `gap_s` since `p`, or the same segment continuing, its last DOA within `gap_s`) aims at
-//! `d`; Rule 2 (a different segment within `gap_s`) aims at the neutral direction: the
-//! circular mean of the last `gap_s` seconds of DOAs, taken per cluster first so that a
-//! talker who speaks twice does not pull the middle toward them (A, B, A looks between A and
-//! B, and stays there), but only when everyone involved fits in the camera's view together (their spread at most `fit_spread_deg`, the HFOV less
-//! 10°): people farther apart cannot be framed together, and then the current speaker is
-//! followed (Rule 1). Rule 4's clusters always fit (their members lie within the clusterer's
-//! radius, 20°, of the mean). Rule 3 then vetoes the turn if `d`, or the aim, is within
-//! `min_turn_deg` of the current target, or if `d` comes from the cluster that set the target
-//! while that cluster's mean is still within `min_turn_deg` of it (two people close together
-//! in one cluster are both in view from there: turning between them is fidgeting), or if, while
-//! one voice segment goes on, two talk at once and the robot already looks at the weaker
-//! (turning to the other, then back as their levels cross, would be swinging).
+//! For each DOA `d` (room frame), against the last one heard `p` and the current attention target:
+//! a DOA captured while turning, or below `min_confidence`, never turns the robot, but it was still
+//! heard: it counts for the timing of the next one and for who took part in the last `gap_s`
+//! seconds (otherwise a turn's own smeared DOAs would make every reply look like a lone speaker
+//! after silence). Rule 4 (speech activity from a cluster of two or more people, or from two people
+//! heard talking at once who fit in the view together) aims at the middle of the cluster's talkers
+//! (each one's mean counted once, as Rule 2 counts clusters), or of the two clusters; Rule 1 (more
+//! than `gap_s` since `p`, or the same segment continuing, its last DOA within `gap_s`) aims at
+//! `d`; Rule 2 (a different segment within `gap_s`) aims at the neutral direction: the circular
+//! mean of the last `gap_s` seconds of DOAs, taken per cluster first so that a talker who speaks
+//! twice does not pull the middle toward them (A, B, A looks between A and B, and stays there), but
+//! only when everyone involved fits in the camera's view together (their spread at most
+//! `fit_spread_deg`, the HFOV less 10°): people farther apart cannot be framed together, and then
+//! the current speaker is followed (Rule 1). Rule 4's clusters always fit (their members lie within
+//! the clusterer's radius, 20°, of the mean). Rule 3 then vetoes the turn if `d`, or the aim, is
+//! within `min_turn_deg` of the current target, or if `d` comes from the cluster that set the
+//! target while that cluster's mean is still within `min_turn_deg` of it (two people close together
+//! in one cluster are both in view from there: turning between them is fidgeting), or if, while one
+//! voice segment goes on, two talk at once and the robot already looks at the weaker (turning to
+//! the other, then back as their levels cross, would be swinging).
 
 use crate::angles::{arc_spread, circular_mean, wrap_delta};
 use crate::messages::events::Verdict;
