@@ -119,12 +119,12 @@ impl Aec3Canceller {
         Ok(Aec3Canceller {
             per_mic: (0..mics)
                 .map(|_| {
-                    Aec3Instance(EchoCanceller3::new(
-                        config.clone(),
-                        sample_rate as i32,
-                        1,
-                        1,
-                    ))
+                    let mut aec = EchoCanceller3::new(config.clone(), sample_rate as i32, 1, 1);
+                    // The linear output is formed before the suppressor, which then has no
+                    // use: telling AEC3 so skips its residual echo estimate and gains (a
+                    // tenth of its CPU; the linear output is the same to the bit).
+                    aec.set_capture_output_usage(output == Aec3Output::Suppressed);
+                    Aec3Instance(aec)
                 })
                 .collect(),
             frame: rate / 100,
