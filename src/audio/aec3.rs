@@ -2,29 +2,35 @@
 //! ([`super::echo::EchoCanceller`]), so the pipeline can run either and `avatar bench
 //! loudspeaker` compares them on the same meetings (docs/design.md section 11).
 //!
-//! AEC3 takes 10 ms frames of samples on the 16-bit scale; blocks of any length are cut into
-//! them, one frame more of delay paying for the remainders.
-//! Its full output ends in a suppressor whose gains are shared by every capture channel (one
-//! gain per band for all mics, so the phases between mics survive it, less the comfort noise it
-//! adds per channel); its linear output is the adaptive filters' alone, as ours is.
+//! AEC3 takes blocks of 64 samples on the 16-bit scale; blocks of any length are cut into
+//! them. Its full output ends in a suppressor, here one per mic with gains of its own, which
+//! the DOA's phases between mics do not survive intact; its linear output is the adaptive
+//! filters' alone, as ours is.
 
 use super::echo::SILENT;
 use aec3::api::config::EchoCanceller3Config;
-use aec3::api::control::EchoControl;
-use aec3::audio_processing::aec3::echo_canceller3::EchoCanceller3;
-use aec3::audio_processing::audio_buffer::AudioBuffer;
+use aec3::audio_processing::aec3::aec3_common::BLOCK_SIZE;
+use aec3::audio_processing::aec3::block::Block;
+use aec3::audio_processing::aec3::echo_path_variability::{DelayAdjustment, EchoPathVariability};
+use aec3::audio_processing::aec3::echo_remover::EchoRemover;
+use aec3::audio_processing::aec3::render_delay_buffer::{BufferingEvent, RenderDelayBuffer};
 use ndarray::Array2;
 use std::collections::VecDeque;
 
 /// The sample scale AEC3 works on (WebRTC's float path keeps 16-bit magnitudes).
 const SCALE: f32 = 32_768.0;
+/// Magnitudes (on [`SCALE`]) from which AEC3 takes the capture as clipped.
+const SATURATED: f32 = 32_700.0;
 
 /// Samples the capture is delayed by before AEC3 sees it (see `new`).
 const CAPTURE_DELAY: usize = 160;
-/// Samples AEC3's framing into 64-sample blocks and back adds: two blocks to the suppressed
-/// output, one to the linear output.
-const SUPPRESSED_FRAMING: usize = 128;
-const LINEAR_FRAMING: usize = 64;
+/// Samples AEC3's suppressor delays its output by (its overlap-add, one block).
+const SUPPRESSOR_DELAY: usize = BLOCK_SIZE;
+/// Samples of silence the output starts with: a block, so that every block of the caller's
+/// can be handed back whole, and a 10 ms frame more. The frame is the lag AEC3's own framing
+/// (`EchoCanceller3`) added; without it the 150 development meetings of `avatar eval` scored
+/// worse (UEI 9.081 against 9.123, 11 more turns missed; docs/benchmarks.md).
+const OUTPUT_LEAD: usize = BLOCK_SIZE + 160;
 
 /// Blocks of 64 samples AEC3's adaptive filters reach (32 ms; 13 by default). A shorter
 /// filter re-converges sooner when a local talker starts over the loudspeaker; on the
@@ -33,21 +39,21 @@ const LINEAR_FRAMING: usize = 64;
 /// 20 dB on the tests' 50-ms paths, which 7 blocks do not (docs/benchmarks.md).
 const FILTER_BLOCKS: usize = 8;
 
-/// Silent 10 ms frames after which the linear output is the capture delayed: more than the
+/// Silent blocks after which the linear output is the capture delayed (120 ms): more than the
 /// reach of AEC3's filters ([`FILTER_BLOCKS`]) and the capture delay.
-const QUIET_FRAMES: usize = 12;
-/// Most skipped frames replayed when the loudspeaker starts again (1 s). AEC3's slowest
+const QUIET_BLOCKS: usize = 30;
+/// Most skipped blocks replayed when the loudspeaker starts again (1 s). AEC3's slowest
 /// statistics keep decaying through any silence, so after a longer one it starts from states
 /// a second of silence left, not the whole silence: the echo it leaves once the loudspeaker
 /// plays again differs by a fraction of a dB (the test below).
-const REPLAY_FRAMES: usize = 100;
+const REPLAY_BLOCKS: usize = 250;
 
-/// A frame [`Aec3Canceller::run_frame`] feeds AEC3.
-enum Frame {
-    /// The newest frame of `recent`, with this span of the pending reference played.
+/// A block [`Aec3Canceller::run_block`] feeds AEC3.
+enum Fed {
+    /// The newest block of `recent`, with this span of the pending reference played.
     Played(std::ops::Range<usize>),
-    /// The frame `ago` frames before the newest of `recent` (which holds every frame skipped
-    /// since, up to `REPLAY_FRAMES`), with silence played: a replay, its output dropped.
+    /// The block `ago` blocks before the newest of `recent` (which holds every block skipped
+    /// since, up to `REPLAY_BLOCKS`), with silence played: a replay, its output dropped.
     Replay { ago: usize },
 }
 
@@ -60,37 +66,34 @@ pub enum Aec3Output {
     Linear,
 }
 
-/// The AEC3 instance. It holds owned buffers only, but its block processor sits behind a trait
-/// object declared without `Send`, so the compiler cannot see that it may move between threads.
-struct Aec3Instance(EchoCanceller3);
-
-// SAFETY: `EchoCanceller3`'s only block processor at run time is `BlockProcessor`, made of
-// owned vectors and numbers (no `Rc`, no thread-locals, no raw pointers; checked in the
-// crate's 0.4.0 source and by `the_block_processor_is_send` below); it is only ever used by the
-// thread of the actor that owns it.
-unsafe impl Send for Aec3Instance {}
-
+/// AEC3 built from the port's parts rather than its `EchoCanceller3`, which holds what was
+/// played once per capture channel: its multichannel capture cancelled next to nothing of a
+/// two-mic echo that its mono capture took down by 44 dB (the same room, the same signals), so
+/// each mic needs its own mono echo remover, and four `EchoCanceller3`s buffered, decimated and
+/// transformed the same played signal four times. Here one render buffer serves every mic's
+/// remover, fed as `EchoCanceller3`'s block processor feeds it, in 64-sample blocks.
 pub struct Aec3Canceller {
-    /// One mono AEC3 per mic: the port's multichannel capture cancelled next to nothing of a
-    /// two-mic echo that its mono capture took down by 44 dB (the same room, the same signals).
-    per_mic: Vec<Aec3Instance>,
-    /// Samples of one 10 ms frame.
-    frame: usize,
-    /// What has come in and does not yet make a whole frame: per mic, and what was played.
+    /// What was played, as AEC3's filters read it.
+    render: RenderDelayBuffer,
+    /// One mono echo remover (AEC3's adaptive filters, and its suppressor) per mic.
+    per_mic: Vec<EchoRemover>,
+    output: Aec3Output,
+    /// Whether a capture block has been through; AEC3 resets the render buffer at the first.
+    capturing: bool,
+    /// What has come in and does not yet make a whole block: per mic, and what was played.
     pending: Vec<Vec<f32>>,
     pending_reference: Vec<f32>,
-    /// Per mic, what has come out and not yet been handed back (a frame of silence first, so
-    /// that every block can be handed back whole).
+    /// Per mic, what has come out and not yet been handed back ([`OUTPUT_LEAD`] first).
     ready: Vec<VecDeque<f32>>,
-    render: AudioBuffer,
-    capture: AudioBuffer,
-    linear: Option<AudioBuffer>,
-    /// Consecutive silent frames of what was played, and per mic the last `REPLAY_FRAMES + 1`
-    /// frames of capture with AEC3's delay's worth of samples before them (what AEC3 is fed,
-    /// what the bypass of the linear output hands out and what a replay feeds).
-    quiet_frames: usize,
+    render_block: Block,
+    capture_block: Block,
+    linear_block: Block,
+    /// Consecutive silent blocks of what was played, and per mic the last `REPLAY_BLOCKS + 1`
+    /// blocks of capture with `CAPTURE_DELAY` samples before them (what AEC3 is fed, what the
+    /// bypass of the linear output hands out and what a replay feeds).
+    quiet_blocks: usize,
     recent: Vec<VecDeque<f32>>,
-    /// Whether the linear output skips silence ([`QUIET_FRAMES`]); off only in tests, to
+    /// Whether the linear output skips silence ([`QUIET_BLOCKS`]); off only in tests, to
     /// compare against.
     skips_silence: bool,
 }
@@ -102,56 +105,58 @@ impl Aec3Canceller {
         if sample_rate != 16_000 {
             return Err(format!("AEC3 runs here at 16 kHz, not {sample_rate} Hz"));
         }
-        let rate = sample_rate as usize;
+        let rate = sample_rate as i32;
         let mut config = EchoCanceller3Config::default();
         config.filter.export_linear_aec_output = output == Aec3Output::Linear;
         // The array's loopback is sample-aligned with its mics, so the echo arrives within a
         // millisecond of what was played, ahead of the earliest delay AEC3's render buffer can
         // align (it cancelled nothing of an echo 10 samples late, all of one 1600 late);
-        // delaying the capture by 10 ms first puts the echo where it looks.
+        // delaying the capture by 10 ms first puts the echo where it looks. The render buffer
+        // aligns to this delay, which it is told of; the capture is delayed in `recent`.
         config.delay.fixed_capture_delay_samples = CAPTURE_DELAY;
+        // The delay is known; AEC3's own estimator would cost as much as the rest and first
+        // has to find it.
         config.delay.use_external_delay_estimator = true;
         config.filter.main.length_blocks = FILTER_BLOCKS;
         config.filter.shadow.length_blocks = FILTER_BLOCKS;
         config.filter.main_initial.length_blocks = FILTER_BLOCKS;
         config.filter.shadow_initial.length_blocks = FILTER_BLOCKS;
-        let mono = || AudioBuffer::from_sample_rates(rate, 1, rate, 1, rate);
+        config.validate();
+        let mut render = RenderDelayBuffer::new(config.clone(), rate, 1);
+        render.set_audio_buffer_delay(0);
+        let per_mic = (0..mics)
+            .map(|_| {
+                let mut remover = EchoRemover::new(config.clone(), rate, 1, 1);
+                // The linear output is formed before the suppressor, which then has no use:
+                // telling AEC3 so skips its residual echo estimate and gains.
+                remover.set_capture_output_usage(output == Aec3Output::Suppressed);
+                remover
+            })
+            .collect();
         Ok(Aec3Canceller {
-            per_mic: (0..mics)
-                .map(|_| {
-                    let mut aec = EchoCanceller3::new(config.clone(), sample_rate as i32, 1, 1);
-                    // The linear output is formed before the suppressor, which then has no
-                    // use: telling AEC3 so skips its residual echo estimate and gains (a
-                    // tenth of its CPU; the linear output is the same to the bit).
-                    aec.set_capture_output_usage(output == Aec3Output::Suppressed);
-                    Aec3Instance(aec)
-                })
-                .collect(),
-            frame: rate / 100,
+            render,
+            per_mic,
+            output,
+            capturing: false,
             pending: vec![Vec::new(); mics],
             pending_reference: Vec::new(),
-            ready: vec![std::iter::repeat_n(0.0, rate / 100).collect(); mics],
-            render: mono(),
-            capture: mono(),
-            linear: (output == Aec3Output::Linear).then(mono),
-            quiet_frames: 0,
-            recent: vec![VecDeque::new(); mics],
+            ready: vec![std::iter::repeat_n(0.0, OUTPUT_LEAD).collect(); mics],
+            render_block: Block::new(1, 1),
+            capture_block: Block::new(1, 1),
+            linear_block: Block::new(1, 1),
+            quiet_blocks: 0,
+            recent: vec![std::iter::repeat_n(0.0, CAPTURE_DELAY).collect(); mics],
             skips_silence: output == Aec3Output::Linear,
         })
     }
 
-    /// Samples AEC3 itself delays the capture by (the output lags by a frame more).
-    fn internal_delay(&self) -> usize {
-        self.latency() - self.frame
-    }
-
     /// How many samples the output lags the input by.
     pub fn latency(&self) -> usize {
-        self.frame
+        OUTPUT_LEAD
             + CAPTURE_DELAY
-            + match self.linear {
-                Some(_) => LINEAR_FRAMING,
-                None => SUPPRESSED_FRAMING,
+            + match self.output {
+                Aec3Output::Linear => 0,
+                Aec3Output::Suppressed => SUPPRESSOR_DELAY,
             }
     }
 
@@ -171,19 +176,19 @@ impl Aec3Canceller {
         for (pending, row) in self.pending.iter_mut().zip(mics.rows()) {
             pending.extend(row.iter());
         }
-        let frames = self.pending_reference.len() / self.frame;
-        for k in 0..frames {
-            let span = k * self.frame..(k + 1) * self.frame;
+        let blocks = self.pending_reference.len() / BLOCK_SIZE;
+        for k in 0..blocks {
+            let span = k * BLOCK_SIZE..(k + 1) * BLOCK_SIZE;
             let silent = self.pending_reference[span.clone()]
                 .iter()
                 .all(|x| x.abs() < SILENT);
             let skipped = if self.skips_silence {
-                self.quiet_frames.saturating_sub(QUIET_FRAMES)
+                self.quiet_blocks.saturating_sub(QUIET_BLOCKS)
             } else {
                 0
             };
-            self.quiet_frames = if silent { self.quiet_frames + 1 } else { 0 };
-            let bypass = self.skips_silence && self.quiet_frames > QUIET_FRAMES;
+            self.quiet_blocks = if silent { self.quiet_blocks + 1 } else { 0 };
+            let bypass = self.skips_silence && self.quiet_blocks > QUIET_BLOCKS;
             self.remember(span.clone());
             if bypass {
                 self.pass_delayed();
@@ -192,13 +197,13 @@ impl Aec3Canceller {
             if skipped > 0 {
                 // Silence was skipped: AEC3 hears the last of it first, its output dropped
                 // (the bypass handed the same samples out).
-                for ago in (1..=skipped.min(REPLAY_FRAMES)).rev() {
-                    self.run_frame(Frame::Replay { ago });
+                for ago in (1..=skipped.min(REPLAY_BLOCKS)).rev() {
+                    self.run_block(Fed::Replay { ago });
                 }
             }
-            self.run_frame(Frame::Played(span));
+            self.run_block(Fed::Played(span));
         }
-        let used = frames * self.frame;
+        let used = blocks * BLOCK_SIZE;
         self.pending_reference.drain(..used);
         for pending in &mut self.pending {
             pending.drain(..used);
@@ -211,10 +216,10 @@ impl Aec3Canceller {
         Ok(())
     }
 
-    /// Keeps frame `span` of the capture in `recent`, beside as much before it as a replay
-    /// and the delay line need.
+    /// Keeps block `span` of the capture in `recent`, beside as much before it as a replay
+    /// and the delay need.
     fn remember(&mut self, span: std::ops::Range<usize>) {
-        let keep = (REPLAY_FRAMES + 1) * self.frame + self.internal_delay();
+        let keep = (REPLAY_BLOCKS + 1) * BLOCK_SIZE + CAPTURE_DELAY;
         for (recent, pending) in self.recent.iter_mut().zip(&self.pending) {
             recent.extend(&pending[span.clone()]);
             let excess = recent.len().saturating_sub(keep);
@@ -222,71 +227,81 @@ impl Aec3Canceller {
         }
     }
 
-    /// The capture of the newest frame in `recent`, as late as AEC3 would hand it out (the
-    /// bypass starts after `QUIET_FRAMES` frames, so `recent` holds more than the delay).
+    /// The delayed capture of the block `ago` blocks before the newest in `recent`.
+    fn delayed(recent: &VecDeque<f32>, ago: usize) -> std::collections::vec_deque::Iter<'_, f32> {
+        let end = recent.len() - ago * BLOCK_SIZE - CAPTURE_DELAY;
+        recent.range(end - BLOCK_SIZE..end)
+    }
+
+    /// The capture of the newest block in `recent`, as late as AEC3 would hand it out.
     fn pass_delayed(&mut self) {
-        let (frame, delay) = (self.frame, self.internal_delay());
         for (recent, ready) in self.recent.iter().zip(&mut self.ready) {
-            // The newest frame ends at the back; its output is `delay` samples older.
-            let end = recent.len() - delay;
-            ready.extend(recent.range(end - frame..end));
+            ready.extend(Self::delayed(recent, 0));
         }
     }
 
-    /// One 10 ms frame through every mic's AEC3; only a played frame's output is kept.
-    fn run_frame(&mut self, which: Frame) {
-        let ago = match &which {
-            Frame::Played(span) => {
-                for (dst, &x) in self
-                    .render
-                    .channel_mut(0)
-                    .iter_mut()
-                    .zip(&self.pending_reference[span.clone()])
-                {
+    /// One block through the render buffer and every mic's remover, in the order AEC3's
+    /// block processor takes them; only a played block's output is kept.
+    fn run_block(&mut self, fed: Fed) {
+        let played = self.render_block.view_mut(0, 0);
+        let ago = match &fed {
+            Fed::Played(span) => {
+                for (dst, &x) in played.iter_mut().zip(&self.pending_reference[span.clone()]) {
                     *dst = x * SCALE;
                 }
                 0
             }
-            Frame::Replay { ago } => {
-                self.render.channel_mut(0).fill(0.0);
+            Fed::Replay { ago } => {
+                played.fill(0.0);
                 *ago
             }
         };
-        let keep = matches!(which, Frame::Played(_));
-        let frame = self.frame;
-        for ((aec, recent), ready) in self
+        let overrun = matches!(
+            self.render.insert(&self.render_block),
+            BufferingEvent::RenderOverrun
+        );
+        if !self.capturing {
+            self.capturing = true;
+            self.render.reset();
+        }
+        self.render.prepare_capture_processing();
+        self.render.align_from_external_delay();
+        let render = self.render.render_buffer();
+        let delay_change = if overrun {
+            DelayAdjustment::BufferFlush
+        } else {
+            DelayAdjustment::None
+        };
+        let keep = matches!(fed, Fed::Played(_));
+        for ((remover, recent), ready) in self
             .per_mic
             .iter_mut()
             .zip(&self.recent)
             .zip(&mut self.ready)
         {
-            let aec = &mut aec.0;
-            let end = recent.len() - ago * frame;
-            for (dst, &x) in self
-                .capture
-                .channel_mut(0)
-                .iter_mut()
-                .zip(recent.range(end - frame..end))
-            {
+            let capture = self.capture_block.view_mut(0, 0);
+            for (dst, &x) in capture.iter_mut().zip(Self::delayed(recent, ago)) {
                 *dst = x * SCALE;
             }
-            aec.analyze_render(&mut self.render);
-            aec.analyze_capture(&mut self.capture);
-            // The delay is known (see `new`); AEC3's own estimator would cost it as much
-            // again and first has to find it.
-            aec.set_audio_buffer_delay(0);
-            let out = match self.linear.as_mut() {
-                Some(linear) => {
-                    aec.process_capture_with_linear_output(&mut self.capture, linear, false);
-                    &*linear
-                }
-                None => {
-                    aec.process_capture(&mut self.capture, false);
-                    &self.capture
-                }
+            let saturated = capture.iter().any(|x| x.abs() >= SATURATED);
+            let linear = match self.output {
+                Aec3Output::Linear => Some(&mut self.linear_block),
+                Aec3Output::Suppressed => None,
             };
+            remover.process_capture(
+                EchoPathVariability::new(false, delay_change, false),
+                saturated,
+                None,
+                &render,
+                linear,
+                &mut self.capture_block,
+            );
             if keep {
-                ready.extend(out.channel(0).iter().map(|y| y / SCALE));
+                let out = match self.output {
+                    Aec3Output::Linear => &self.linear_block,
+                    Aec3Output::Suppressed => &self.capture_block,
+                };
+                ready.extend(out.view(0, 0).iter().map(|y| y / SCALE));
             }
         }
     }
@@ -296,12 +311,6 @@ impl Aec3Canceller {
 mod tests {
     use super::*;
     use crate::audio::echo::Canceller;
-
-    #[test]
-    fn the_block_processor_is_send() {
-        fn send<T: Send>() {}
-        send::<aec3::audio_processing::aec3::block_processor::BlockProcessor>();
-    }
 
     #[test]
     fn its_output_lags_its_input_by_its_latency_in_blocks_of_any_length() {
