@@ -48,6 +48,27 @@ const QUIET_BLOCKS: usize = 30;
 /// plays again differs by a fraction of a dB (the test below).
 const REPLAY_BLOCKS: usize = 250;
 
+/// AEC3's settings here, for `output`.
+fn config(output: Aec3Output) -> EchoCanceller3Config {
+    let mut config = EchoCanceller3Config::default();
+    config.filter.export_linear_aec_output = output == Aec3Output::Linear;
+    // The array's loopback is sample-aligned with its mics, so the echo arrives within a
+    // millisecond of what was played, ahead of the earliest delay AEC3's render buffer can
+    // align (it cancelled nothing of an echo 10 samples late, all of one 1600 late);
+    // delaying the capture by 10 ms first puts the echo where it looks. The render buffer
+    // aligns to this delay, which it is told of; the capture is delayed in `recent`.
+    config.delay.fixed_capture_delay_samples = CAPTURE_DELAY;
+    // The delay is known; AEC3's own estimator would cost as much as the rest and first
+    // has to find it.
+    config.delay.use_external_delay_estimator = true;
+    config.filter.main.length_blocks = FILTER_BLOCKS;
+    config.filter.shadow.length_blocks = FILTER_BLOCKS;
+    config.filter.main_initial.length_blocks = FILTER_BLOCKS;
+    config.filter.shadow_initial.length_blocks = FILTER_BLOCKS;
+    config.validate();
+    config
+}
+
 /// A block [`Aec3Canceller::run_block`] feeds AEC3.
 enum Fed {
     /// The newest block of `recent`, with this span of the pending reference played.
@@ -106,22 +127,7 @@ impl Aec3Canceller {
             return Err(format!("AEC3 runs here at 16 kHz, not {sample_rate} Hz"));
         }
         let rate = sample_rate as i32;
-        let mut config = EchoCanceller3Config::default();
-        config.filter.export_linear_aec_output = output == Aec3Output::Linear;
-        // The array's loopback is sample-aligned with its mics, so the echo arrives within a
-        // millisecond of what was played, ahead of the earliest delay AEC3's render buffer can
-        // align (it cancelled nothing of an echo 10 samples late, all of one 1600 late);
-        // delaying the capture by 10 ms first puts the echo where it looks. The render buffer
-        // aligns to this delay, which it is told of; the capture is delayed in `recent`.
-        config.delay.fixed_capture_delay_samples = CAPTURE_DELAY;
-        // The delay is known; AEC3's own estimator would cost as much as the rest and first
-        // has to find it.
-        config.delay.use_external_delay_estimator = true;
-        config.filter.main.length_blocks = FILTER_BLOCKS;
-        config.filter.shadow.length_blocks = FILTER_BLOCKS;
-        config.filter.main_initial.length_blocks = FILTER_BLOCKS;
-        config.filter.shadow_initial.length_blocks = FILTER_BLOCKS;
-        config.validate();
+        let config = config(output);
         let mut render = RenderDelayBuffer::new(config.clone(), rate, 1);
         render.set_audio_buffer_delay(0);
         let per_mic = (0..mics)
@@ -341,6 +347,62 @@ mod tests {
             assert_eq!(peak, Some(at + aec.latency()), "{case}");
             assert!((out[[1, at + aec.latency()]] - 0.5).abs() < 1e-3, "{case}");
             assert!(out.row(0).iter().all(|x| x.abs() < 1e-6), "{case}");
+        }
+    }
+
+    #[test]
+    fn each_mic_gets_what_the_ports_own_canceller_gives_it() {
+        use aec3::api::control::EchoControl;
+        use aec3::audio_processing::aec3::echo_canceller3::EchoCanceller3;
+        use aec3::audio_processing::audio_buffer::AudioBuffer;
+        // 3 s played; each mic hears its echo (a delay and a decaying tail) over a noise of
+        // its own.
+        let (fs, len) = (16_000, 48_000);
+        let noise = crate::audio::testing::white_noise(len * 3, 5);
+        let played: Vec<f32> = noise[..len].iter().map(|x| 0.3 * x).collect();
+        let mics: Vec<Vec<f32>> = (0..2)
+            .map(|m| {
+                (0..len)
+                    .map(|i| {
+                        let echo = |d: usize, g: f32| if i >= d { g * played[i - d] } else { 0.0 };
+                        echo(5 + m, 0.5) + echo(300 + 7 * m, 0.1) + 0.01 * noise[len * (m + 1) + i]
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut ours = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear).unwrap();
+        ours.skips_silence = false;
+        let ours = Canceller::Aec3(Box::new(ours))
+            .process_recording(&mics, &played, 320)
+            .unwrap();
+        // The port's whole canceller, one per mic, fed its 10 ms frames; it delays the capture
+        // itself by the same setting, and its framing adds a block.
+        let port_lag = CAPTURE_DELAY + BLOCK_SIZE;
+        for (m, mic) in mics.iter().enumerate() {
+            let mut aec = EchoCanceller3::new(config(Aec3Output::Linear), fs as i32, 1, 1);
+            let buffer = || AudioBuffer::from_sample_rates(fs, 1, fs, 1, fs);
+            let (mut render, mut capture, mut linear) = (buffer(), buffer(), buffer());
+            let mut port = Vec::new();
+            for (x, y) in played
+                .chunks_exact(fs / 100)
+                .zip(mic.chunks_exact(fs / 100))
+            {
+                for (dst, v) in render.channel_mut(0).iter_mut().zip(x) {
+                    *dst = v * SCALE;
+                }
+                for (dst, v) in capture.channel_mut(0).iter_mut().zip(y) {
+                    *dst = v * SCALE;
+                }
+                aec.analyze_render(&mut render);
+                aec.analyze_capture(&mut capture);
+                aec.set_audio_buffer_delay(0);
+                aec.process_capture_with_linear_output(&mut capture, &mut linear, false);
+                port.extend(linear.channel(0).iter().map(|v| v / SCALE));
+            }
+            let port = &port[port_lag..];
+            let n = ours[m].len().min(port.len());
+            assert!(n > len - fs / 10, "mic {m}: {n} samples compared");
+            assert_eq!(ours[m][..n], port[..n], "mic {m}");
         }
     }
 
