@@ -123,6 +123,25 @@ pub fn voice_clips(voice: &str) -> Result<Vec<Vec<f32>>, String> {
     }
 }
 
+/// What a person with `voice` says in a simulated meeting: the voice's own clips, and where it
+/// has only one (the ALSA and freedesktop channel names, two words each), that one first and
+/// then the other recordings of its set (`alsa_`, `fd_`), the same speaker. Played in turn for
+/// a whole meeting, one clip of two words is a loop no person speaks, and Silero's recurrent
+/// state learns to ignore it within seconds: after 8 s of it a fresh state still scored it
+/// 0.95 where the carried one scored 0.21 (onnxruntime's and ours alike; docs/benchmarks.md).
+pub fn speaker_clips(voice: &str) -> Result<Vec<Vec<f32>>, String> {
+    let mut clips = voice_clips(voice)?;
+    if let ([own], Some((set, _))) = (clips.as_slice(), voice.split_once('_')) {
+        let own = own.clone();
+        clips.extend(
+            voice_clips(&format!("{set}_"))?
+                .into_iter()
+                .filter(|c| *c != own),
+        );
+    }
+    Ok(clips)
+}
+
 /// Which part of the hearing corpus a recording belongs to. Nothing is tuned on the held-out
 /// part: its figures are quoted beside the development part's, never chosen by them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -176,6 +195,23 @@ pub fn corpus(set: &str, part: Part) -> Result<Vec<(String, Vec<f32>)>, String> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_voice_of_one_recording_speaks_its_whole_set_and_one_of_several_its_own() {
+        let own = voice_clips("fd_front_right").expect("speech fixtures");
+        let spoken = speaker_clips("fd_front_right").expect("speech fixtures");
+        // The freedesktop set names eight channels, one recording each.
+        assert_eq!((own.len(), spoken.len()), (1, 8));
+        assert_eq!(spoken[0], own[0]);
+        for c in &spoken[1..] {
+            assert_ne!(*c, own[0]);
+            assert!(voice_clips("fd_").expect("speech fixtures").contains(c));
+        }
+        assert_eq!(
+            speaker_clips("espeak_v3").expect("speech fixtures"),
+            voice_clips("espeak_v3").expect("speech fixtures")
+        );
+    }
 
     #[test]
     fn a_clip_is_loaded_without_its_recorders_offset_and_keeps_its_sound() {

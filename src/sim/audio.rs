@@ -191,7 +191,7 @@ impl AudioScene {
         let mut rng = Rng::new(s.seed ^ 0xA0D1_0000);
         let mut sources: Vec<(Vec<f32>, [f64; 3])> = Vec::new();
         for (pi, p) in s.people.iter().enumerate() {
-            let clips = crate::fixtures::voice_clips(&p.voice)?;
+            let clips = crate::fixtures::speaker_clips(&p.voice)?;
             let mut dry = vec![0.0f32; len];
             for (ui, u) in s.utterances.iter().enumerate().filter(|(_, u)| u.who == pi) {
                 place_speech(&mut dry, &clips, u.start_s, u.duration_s, ui * 3 + pi, 1.0);
@@ -263,7 +263,7 @@ impl AudioScene {
         }
         let mut scripted = vec![0.0f32; len];
         for (i, u) in s.remote_utterances.iter().enumerate() {
-            let clips = crate::fixtures::voice_clips(&u.voice)?;
+            let clips = crate::fixtures::speaker_clips(&u.voice)?;
             let gain = SPEAKER_OVER_VOICE * 10f32.powf(u.gain_db as f32 / 20.0);
             place_speech(&mut scripted, &clips, u.start_s, u.duration_s, i * 3, gain);
         }
