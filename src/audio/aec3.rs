@@ -318,6 +318,22 @@ mod tests {
     use super::*;
     use crate::audio::echo::Canceller;
 
+    /// Two mics, each hearing the echo of `played` (a delay and a decaying tail) over a noise
+    /// of its own (from `noise`, which holds three times `played`'s length).
+    fn echoed(played: &[f32], noise: &[f32]) -> Vec<Vec<f32>> {
+        let len = played.len();
+        (0..2)
+            .map(|m| {
+                (0..len)
+                    .map(|i| {
+                        let echo = |d: usize, g: f32| if i >= d { g * played[i - d] } else { 0.0 };
+                        echo(5 + m, 0.5) + echo(300 + 7 * m, 0.1) + 0.01 * noise[len * (m + 1) + i]
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
     #[test]
     fn its_output_lags_its_input_by_its_latency_in_blocks_of_any_length() {
         for (output, block) in [
@@ -355,21 +371,11 @@ mod tests {
         use aec3::api::control::EchoControl;
         use aec3::audio_processing::aec3::echo_canceller3::EchoCanceller3;
         use aec3::audio_processing::audio_buffer::AudioBuffer;
-        // 3 s played; each mic hears its echo (a delay and a decaying tail) over a noise of
-        // its own.
+        // 3 s played and echoed.
         let (fs, len) = (16_000, 48_000);
         let noise = crate::audio::testing::white_noise(len * 3, 5);
         let played: Vec<f32> = noise[..len].iter().map(|x| 0.3 * x).collect();
-        let mics: Vec<Vec<f32>> = (0..2)
-            .map(|m| {
-                (0..len)
-                    .map(|i| {
-                        let echo = |d: usize, g: f32| if i >= d { g * played[i - d] } else { 0.0 };
-                        echo(5 + m, 0.5) + echo(300 + 7 * m, 0.1) + 0.01 * noise[len * (m + 1) + i]
-                    })
-                    .collect()
-            })
-            .collect();
+        let mics = echoed(&played, &noise);
         let mut ours = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear).unwrap();
         ours.skips_silence = false;
         let ours = Canceller::Aec3(Box::new(ours))
@@ -409,8 +415,7 @@ mod tests {
     #[test]
     fn skipping_silence_gives_what_running_through_it_gives() {
         let (fs, block) = (16_000, 320);
-        // Played 0-2 s and 6-9 s, silent between and after; each mic hears its echo (a delay
-        // and a decaying tail) over a noise of its own.
+        // Played 0-2 s and 6-9 s, silent between and after, and echoed.
         let len = 12 * fs;
         let noise = crate::audio::testing::white_noise(len * 3, 3);
         let played: Vec<f32> = (0..len)
@@ -423,16 +428,7 @@ mod tests {
                 }
             })
             .collect();
-        let mics: Vec<Vec<f32>> = (0..2)
-            .map(|m| {
-                (0..len)
-                    .map(|i| {
-                        let echo = |d: usize, g: f32| if i >= d { g * played[i - d] } else { 0.0 };
-                        echo(5 + m, 0.5) + echo(300 + 7 * m, 0.1) + 0.01 * noise[len * (m + 1) + i]
-                    })
-                    .collect()
-            })
-            .collect();
+        let mics = echoed(&played, &noise);
         // Each output sample at the index of the input sample it came from.
         let run = |skips: bool| {
             let mut aec = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear).unwrap();
