@@ -131,13 +131,10 @@ pub fn voice_clips(voice: &str) -> Result<Vec<Vec<f32>>, String> {
 /// 0.95 where the carried one scored 0.21 (onnxruntime's and ours alike; docs/benchmarks.md).
 pub fn speaker_clips(voice: &str) -> Result<Vec<Vec<f32>>, String> {
     let mut clips = voice_clips(voice)?;
-    if let ([own], Some((set, _))) = (clips.as_slice(), voice.split_once('_')) {
-        let own = own.clone();
-        clips.extend(
-            voice_clips(&format!("{set}_"))?
-                .into_iter()
-                .filter(|c| *c != own),
-        );
+    if let (1, Some((set, _))) = (clips.len(), voice.split_once('_')) {
+        let set = format!("{set}_");
+        let others = clips_named("speech", |n| n.starts_with(&set) && !n.starts_with(voice))?;
+        clips.extend(others.into_iter().map(|(_, c)| c));
     }
     Ok(clips)
 }
