@@ -66,7 +66,8 @@ struct Conv {
     inputs: usize,
     outputs: usize,
     stride: usize,
-    /// `[output][tap][input]`, so that each tap is one contiguous dot product with a frame.
+    /// `[tap][input][output]`: each input sample of a frame scales one contiguous row that is
+    /// added to the outputs ([`add_scaled_rows`]).
     weight: Vec<f32>,
     bias: Vec<f32>,
 }
@@ -81,7 +82,7 @@ impl Conv {
         for o in 0..outputs {
             for i in 0..inputs {
                 for k in 0..Self::TAPS {
-                    w[(o * Self::TAPS + k) * inputs + i] =
+                    w[(k * inputs + i) * outputs + o] =
                         weight.data[(o * inputs + i) * Self::TAPS + k];
                 }
             }
@@ -95,25 +96,29 @@ impl Conv {
         }
     }
 
-    /// `x` is frame-major (`[frame][input]`); so is the result.
-    fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
+    /// `x` is frame-major (`[frame][input]`), as is the result; `padded` is scratch.
+    fn forward(&self, x: &[f32], padded: &mut Vec<f32>, out: &mut Vec<f32>) {
         let frames = x.len() / self.inputs;
         let out_frames = (frames + 2 - Self::TAPS) / self.stride + 1;
+        // With a zero frame each side, output frame t is the weight's `TAPS·inputs` rows
+        // times the contiguous input frames t·stride .. t·stride + TAPS.
+        padded.clear();
+        padded.resize(self.inputs, 0.0);
+        padded.extend_from_slice(x);
+        padded.resize(padded.len() + self.inputs, 0.0);
         out.clear();
-        for t in 0..out_frames {
-            for o in 0..self.outputs {
-                let mut sum = self.bias[o];
-                for k in 0..Self::TAPS {
-                    // Input frame t·stride + k − 1; the padding frames are zero.
-                    let Some(f) = (t * self.stride + k).checked_sub(1).filter(|&f| f < frames)
-                    else {
-                        continue;
-                    };
-                    let w = &self.weight[(o * Self::TAPS + k) * self.inputs..][..self.inputs];
-                    sum += dot(w, &x[f * self.inputs..][..self.inputs]);
-                }
-                out.push(sum.max(0.0));
-            }
+        for _ in 0..out_frames {
+            out.extend_from_slice(&self.bias);
+        }
+        add_scaled_rows(
+            out,
+            self.outputs,
+            &self.weight,
+            padded,
+            self.stride * self.inputs,
+        );
+        for v in out.iter_mut() {
+            *v = v.max(0.0);
         }
     }
 }
@@ -123,10 +128,10 @@ struct Network {
     window: Vec<f32>,
     fft: Arc<dyn RealToComplex<f32>>,
     encoder: [Conv; 4],
-    /// The LSTM cell's input and recurrent weights, `[gate·HIDDEN + unit][HIDDEN]`, gates in
-    /// PyTorch's order (input, forget, cell, output), and their two biases summed.
-    lstm_input: Vec<f32>,
-    lstm_recurrent: Vec<f32>,
+    /// The LSTM cell's input and recurrent weights as rows, `[input or hidden unit][gate·HIDDEN
+    /// + unit]` (the `HIDDEN` input rows, then the `HIDDEN` recurrent ones), gates in PyTorch's
+    /// order (input, forget, cell, output); and its two biases summed.
+    lstm_rows: Vec<f32>,
     lstm_bias: Vec<f32>,
     /// The 1x1 convolution from the hidden state to the speech logit.
     out_weight: Vec<f32>,
@@ -139,9 +144,12 @@ struct Scratch {
     frame: Vec<f32>,
     spectrum: Vec<Complex<f32>>,
     fft_scratch: Vec<Complex<f32>>,
-    /// Two buffers the layers pass their output between.
+    /// Two buffers the layers pass their output between, and a layer's input padded.
     a: Vec<f32>,
     b: Vec<f32>,
+    conv_in: Vec<f32>,
+    /// The LSTM's input beside its hidden state, and its gates.
+    lstm_in: Vec<f32>,
     gates: Vec<f32>,
 }
 
@@ -180,6 +188,13 @@ impl Network {
         ];
         let lstm_input = take("model.decoder.rnn.weight_ih", &[4 * HIDDEN, HIDDEN])?.data;
         let lstm_recurrent = take("model.decoder.rnn.weight_hh", &[4 * HIDDEN, HIDDEN])?.data;
+        // ONNX's `[gate·HIDDEN + unit][input]`, turned to rows per input.
+        let lstm_rows = [&lstm_input, &lstm_recurrent]
+            .into_iter()
+            .flat_map(|w| {
+                (0..HIDDEN).flat_map(move |j| (0..4 * HIDDEN).map(move |g| w[g * HIDDEN + j]))
+            })
+            .collect();
         let bias_ih = take("model.decoder.rnn.bias_ih", &[4 * HIDDEN])?.data;
         let bias_hh = take("model.decoder.rnn.bias_hh", &[4 * HIDDEN])?.data;
         let out_weight = take("model.decoder.decoder.2.weight", &[1, HIDDEN, 1])?.data;
@@ -188,8 +203,7 @@ impl Network {
             window,
             fft: RealFftPlanner::<f32>::new().plan_fft_forward(FFT_LEN),
             encoder,
-            lstm_input,
-            lstm_recurrent,
+            lstm_rows,
             lstm_bias: bias_ih.iter().zip(&bias_hh).map(|(a, b)| a + b).collect(),
             out_weight,
             out_bias,
@@ -204,6 +218,8 @@ impl Network {
             fft_scratch: self.fft.make_scratch_vec(),
             a: Vec::with_capacity(FRAMES * BINS),
             b: Vec::with_capacity(FRAMES * BINS),
+            conv_in: Vec::with_capacity((FRAMES + 2) * BINS),
+            lstm_in: vec![0.0; 2 * HIDDEN],
             gates: vec![0.0; 4 * HIDDEN],
         }
     }
@@ -225,7 +241,7 @@ impl Network {
             self.fft
                 .process_with_scratch(&mut s.frame, &mut s.spectrum, &mut s.fft_scratch)
                 .expect("buffers made by the plan");
-            s.a.extend(s.spectrum.iter().map(|c| c.norm()));
+            s.a.extend(s.spectrum.iter().map(|c| c.norm_sqr().sqrt()));
         }
         for (n, conv) in self.encoder.iter().enumerate() {
             let (x, out) = if n % 2 == 0 {
@@ -233,22 +249,20 @@ impl Network {
             } else {
                 (&s.b, &mut s.a)
             };
-            conv.forward(x, out);
+            conv.forward(x, &mut s.conv_in, out);
         }
         // Four layers end in `a`, one frame of HIDDEN features.
-        let x = &s.a[..HIDDEN];
         let (h, c) = state.split_at_mut(HIDDEN);
-        for (g, gate) in s.gates.iter_mut().enumerate() {
-            *gate = self.lstm_bias[g]
-                + dot(&self.lstm_input[g * HIDDEN..][..HIDDEN], x)
-                + dot(&self.lstm_recurrent[g * HIDDEN..][..HIDDEN], h);
-        }
+        s.lstm_in[..HIDDEN].copy_from_slice(&s.a[..HIDDEN]);
+        s.lstm_in[HIDDEN..].copy_from_slice(h);
+        s.gates.copy_from_slice(&self.lstm_bias);
+        add_scaled_rows(&mut s.gates, 4 * HIDDEN, &self.lstm_rows, &s.lstm_in, 0);
         let (input_gate, rest) = s.gates.split_at(HIDDEN);
         let (forget_gate, rest) = rest.split_at(HIDDEN);
         let (cell_gate, output_gate) = rest.split_at(HIDDEN);
         for u in 0..HIDDEN {
-            c[u] = sigmoid(forget_gate[u]) * c[u] + sigmoid(input_gate[u]) * cell_gate[u].tanh();
-            h[u] = sigmoid(output_gate[u]) * c[u].tanh();
+            c[u] = sigmoid(forget_gate[u]) * c[u] + sigmoid(input_gate[u]) * tanh(cell_gate[u]);
+            h[u] = sigmoid(output_gate[u]) * tanh(c[u]);
         }
         let logit = self.out_bias
             + h.iter()
@@ -287,22 +301,69 @@ fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
-/// Eight partial sums, so that the compiler can keep them in one vector register.
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let (a8, b8) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f32 = a8
-        .remainder()
-        .iter()
-        .zip(b8.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in a8.zip(b8) {
-        for l in 0..8 {
-            acc[l] += x[l] * y[l];
+/// tanh by one `exp`, of the magnitude so that it cannot overflow: glibc's `tanhf` took a
+/// sixth of the network's time. Near 0 it is off by about 1e-7, as float rounding is.
+fn tanh(x: f32) -> f32 {
+    let e = (-2.0 * x.abs()).exp();
+    ((1.0 - e) / (1.0 + e)).copysign(x)
+}
+
+/// For each of the vectors `sums` holds (`width` long each), `sums[v] += Σ_i s_v[i]·rows[i]`,
+/// where `s_v` is the `rows.len() / width` values of `scales` from `v·step` on. Matrices times
+/// vectors taken by rows rather than by dot products: every output is its own sum, so the
+/// compiler keeps a block of them in vector registers and no dot product ends in a horizontal
+/// sum across lanes (a quarter of the dot-product form's time); and each block of a row is read
+/// once for all the vectors, not once per vector (docs/benchmarks.md, "Silero's forward pass").
+fn add_scaled_rows(sums: &mut [f32], width: usize, rows: &[f32], scales: &[f32], step: usize) {
+    let vectors = sums.len() / width;
+    assert!(vectors == 0 || (vectors - 1) * step + rows.len() / width <= scales.len());
+    // The count of vectors and the outputs summed at a time are known when compiled, which
+    // keeps the sums in vector registers: eight of them (64 floats under AVX2, 128 under
+    // AVX-512), as a block's length must divide every layer's width (64, 128, 512).
+    const FOUR_BLOCK: usize = if cfg!(target_feature = "avx512f") {
+        32
+    } else {
+        16
+    };
+    match vectors {
+        1 => add_scaled_rows_to::<1, 64>(sums, width, rows, scales, step),
+        2 => add_scaled_rows_to::<2, 32>(sums, width, rows, scales, step),
+        4 => add_scaled_rows_to::<4, FOUR_BLOCK>(sums, width, rows, scales, step),
+        _ => {
+            for (v, sums) in sums.chunks_exact_mut(width).enumerate() {
+                add_scaled_rows_to::<1, 64>(sums, width, rows, &scales[v * step..], 0);
+            }
         }
     }
-    acc.iter().sum::<f32>() + tail
+}
+
+/// [`add_scaled_rows`] for `V` vectors, `BLOCK` outputs at a time.
+fn add_scaled_rows_to<const V: usize, const BLOCK: usize>(
+    sums: &mut [f32],
+    width: usize,
+    rows: &[f32],
+    scales: &[f32],
+    step: usize,
+) {
+    assert_eq!(width % BLOCK, 0, "a layer {width} wide");
+    let block = |v: &[f32], start: usize| -> [f32; BLOCK] {
+        v[start..][..BLOCK].try_into().expect("BLOCK long")
+    };
+    for start in (0..width).step_by(BLOCK) {
+        let mut acc: [[f32; BLOCK]; V] = std::array::from_fn(|v| block(sums, v * width + start));
+        for (i, row) in rows.chunks_exact(width).enumerate() {
+            let row = block(row, start);
+            for (v, a) in acc.iter_mut().enumerate() {
+                let x = scales[v * step + i];
+                for l in 0..BLOCK {
+                    a[l] += row[l] * x;
+                }
+            }
+        }
+        for (v, a) in acc.iter().enumerate() {
+            sums[v * width + start..][..BLOCK].copy_from_slice(a);
+        }
+    }
 }
 
 pub struct SileroVad {
