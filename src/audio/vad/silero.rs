@@ -128,9 +128,9 @@ struct Network {
     window: Vec<f32>,
     fft: Arc<dyn RealToComplex<f32>>,
     encoder: [Conv; 4],
-    /// The LSTM cell's input and recurrent weights as rows, `[input or hidden unit][gate·HIDDEN
-    /// + unit]` (the `HIDDEN` input rows, then the `HIDDEN` recurrent ones), gates in PyTorch's
-    /// order (input, forget, cell, output); and its two biases summed.
+    /// The LSTM cell's input and recurrent weights as rows, one per input or hidden unit (the
+    /// `HIDDEN` input rows, then the `HIDDEN` recurrent ones), each `4·HIDDEN` long: gates in
+    /// PyTorch's order (input, forget, cell, output). And its two biases summed.
     lstm_rows: Vec<f32>,
     lstm_bias: Vec<f32>,
     /// The 1x1 convolution from the hidden state to the speech logit.
