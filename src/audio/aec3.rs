@@ -9,11 +9,20 @@
 
 use super::echo::SILENT;
 use aec3::api::config::EchoCanceller3Config;
-use aec3::audio_processing::aec3::aec3_common::BLOCK_SIZE;
+use aec3::audio_processing::aec3::aec_state::AecState;
+use aec3::audio_processing::aec3::aec3_common::{
+    BLOCK_SIZE, FFT_LENGTH_BY_2, NUM_BLOCKS_PER_SECOND, detect_optimization,
+};
 use aec3::audio_processing::aec3::block::Block;
 use aec3::audio_processing::aec3::echo_path_variability::{DelayAdjustment, EchoPathVariability};
 use aec3::audio_processing::aec3::echo_remover::EchoRemover;
+use aec3::audio_processing::aec3::filter_analyzer::FilterAnalyzer;
+use aec3::audio_processing::aec3::render_buffer::RenderBuffer;
 use aec3::audio_processing::aec3::render_delay_buffer::{BufferingEvent, RenderDelayBuffer};
+use aec3::audio_processing::aec3::render_signal_analyzer::RenderSignalAnalyzer;
+use aec3::audio_processing::aec3::subtractor::Subtractor;
+use aec3::audio_processing::aec3::subtractor_output::SubtractorOutput;
+use aec3::audio_processing::logging::apm_data_dumper::ApmDataDumper;
 use ndarray::Array2;
 use std::collections::VecDeque;
 
@@ -69,6 +78,154 @@ fn config(output: Aec3Output) -> EchoCanceller3Config {
     config
 }
 
+/// AEC3's adaptive filters for one mic, driven as the port's `EchoRemover` drives them, without
+/// what only its suppressor's output uses: the capture's and the error's spectra, the ERLE and
+/// ERL estimators, the reverberation model, comfort noise and metrics, which `EchoRemover` runs
+/// even when told its output is unused (a fifth of AEC3's CPU here,
+/// docs/benchmarks.md). What its filters do read of its state is kept: the capture's saturation
+/// (through an [`AecState`] that is otherwise never updated), the direct path's delay (the
+/// port's [`FilterAnalyzer`], for its render signal analyzer) and the end of its initial phase.
+/// The port keeps the last and the choice between its two filters' outputs private, so they
+/// are restated here; the test `each_mic_gets_what_the_ports_own_canceller_gives_it` holds them
+/// to the port's whole canceller, sample for sample.
+struct LinearRemover {
+    subtractor: Subtractor,
+    render_analyzer: RenderSignalAnalyzer,
+    state: AecState,
+    filter_analyzer: FilterAnalyzer,
+    /// The direct path's delay in blocks, from the filter analyzer at the last block.
+    filter_delay: i32,
+    /// Blocks of strong render with the capture not saturated, the blocks after which AEC3
+    /// leaves its initial phase (its faster initial filter settings), and whether the last
+    /// block left it.
+    strong_render_blocks: usize,
+    initial_blocks: f32,
+    initial_phase_ended: bool,
+    /// A render block's energy over which it is strong.
+    active_render_energy: f32,
+    output: Vec<SubtractorOutput>,
+    /// Whether the shadow filter's output may be taken where it is the better, and whether
+    /// the last block took the main filter's.
+    shadow_output_allowed: bool,
+    main_output_last: bool,
+}
+
+impl LinearRemover {
+    fn new(config: &EchoCanceller3Config) -> LinearRemover {
+        let initial_s = if config.filter.conservative_initial_phase {
+            5.0
+        } else {
+            config.filter.initial_state_seconds
+        };
+        let active = config.render_levels.active_render_limit;
+        LinearRemover {
+            subtractor: Subtractor::new(
+                config.clone(),
+                1,
+                1,
+                ApmDataDumper::new_unique(),
+                detect_optimization(),
+            ),
+            render_analyzer: RenderSignalAnalyzer::new(config),
+            state: AecState::new(config.clone(), 1),
+            filter_analyzer: FilterAnalyzer::new(config, 1),
+            filter_delay: 0,
+            strong_render_blocks: 0,
+            initial_blocks: initial_s * NUM_BLOCKS_PER_SECOND as f32,
+            initial_phase_ended: false,
+            active_render_energy: active * active * FFT_LENGTH_BY_2 as f32,
+            output: vec![SubtractorOutput::default()],
+            shadow_output_allowed: config.filter.enable_shadow_filter_output_usage,
+            main_output_last: true,
+        }
+    }
+
+    /// One block: the capture's echo removed by the filters, into `linear`.
+    fn process(
+        &mut self,
+        delay_change: DelayAdjustment,
+        saturated: bool,
+        render: &RenderBuffer<'_>,
+        capture: &Block,
+        linear: &mut Block,
+    ) {
+        self.state.update_capture_saturation(saturated);
+        if !matches!(delay_change, DelayAdjustment::None) {
+            let variability = EchoPathVariability::new(false, delay_change, false);
+            self.subtractor.handle_echo_path_change(&variability);
+            // AEC3's state starts over (its saturation flag included); its delay does not.
+            self.state.handle_echo_path_change(&variability);
+            self.filter_analyzer.reset();
+            self.strong_render_blocks = 0;
+            self.initial_phase_ended = false;
+        }
+        let delay = (self.filter_delay >= 0).then_some(self.filter_delay as usize);
+        self.render_analyzer.update(render, delay);
+        if self.initial_phase_ended {
+            self.subtractor.exit_initial_state();
+        }
+        self.subtractor.process(
+            render,
+            capture,
+            &self.render_analyzer,
+            &self.state,
+            &mut self.output,
+        );
+        self.form_linear_output(linear.view_mut(0, 0));
+
+        let (mut consistent, mut gain) = (false, 0.0);
+        self.filter_analyzer.update(
+            self.subtractor.filter_impulse_responses(),
+            render,
+            &mut consistent,
+            &mut gain,
+        );
+        self.filter_delay = self.filter_analyzer.filter_delays_blocks()[0];
+        let aligned = render.block(-(self.filter_delay as isize));
+        let active = aligned
+            .band_channels(0)
+            .any(|x| x.iter().map(|v| v * v).sum::<f32>() > self.active_render_energy);
+        let was_initial = (self.strong_render_blocks as f32) < self.initial_blocks;
+        if active && !self.state.saturated_capture() {
+            self.strong_render_blocks += 1;
+        }
+        let initial = (self.strong_render_blocks as f32) < self.initial_blocks;
+        self.initial_phase_ended = was_initial && !initial;
+    }
+
+    /// The main filter's error, or the shadow filter's where it is clearly the lower, with the
+    /// first 30 samples cross-faded when the choice changes (as the port's echo remover forms
+    /// its linear output).
+    fn form_linear_output(&mut self, out: &mut [f32; BLOCK_SIZE]) {
+        const CROSSFADE: usize = 30;
+        let o = &self.output[0];
+        let block_power = |level: f32| level * level * BLOCK_SIZE as f32;
+        let use_main = !self.shadow_output_allowed
+            || !((o.e2_shadow < 0.9 * o.e2_main
+                && o.y2 > block_power(30.0)
+                && (o.s2_main > block_power(60.0) || o.s2_shadow > block_power(60.0)))
+                || (o.e2_shadow < o.e2_main && o.y2 < o.e2_main));
+        let pick = |main: bool| if main { &o.e_main } else { &o.e_shadow };
+        let (from, to) = (pick(self.main_output_last), pick(use_main));
+        out.copy_from_slice(to);
+        if self.main_output_last != use_main {
+            let step = 1.0 / (CROSSFADE as f32 + 1.0);
+            for k in 0..CROSSFADE {
+                let a = (k as f32 + 1.0) * step;
+                out[k] = a * to[k] + (1.0 - a) * from[k];
+            }
+        }
+        self.main_output_last = use_main;
+    }
+}
+
+/// A mic's echo remover: AEC3's filters alone, or the port's whole echo remover (its filters,
+/// then its suppressor).
+enum MicRemover {
+    Linear(Box<LinearRemover>),
+    Suppressed(Box<EchoRemover>),
+}
+
 /// A block [`Aec3Canceller::run_block`] feeds AEC3.
 enum Fed {
     /// The newest block of `recent`, with this span of the pending reference played.
@@ -96,8 +253,8 @@ pub enum Aec3Output {
 pub struct Aec3Canceller {
     /// What was played, as AEC3's filters read it.
     render: RenderDelayBuffer,
-    /// One mono echo remover (AEC3's adaptive filters, and its suppressor) per mic.
-    per_mic: Vec<EchoRemover>,
+    /// One mono echo remover per mic.
+    per_mic: Vec<MicRemover>,
     output: Aec3Output,
     /// Whether a capture block has been through; AEC3 resets the render buffer at the first.
     capturing: bool,
@@ -131,12 +288,11 @@ impl Aec3Canceller {
         let mut render = RenderDelayBuffer::new(config.clone(), rate, 1);
         render.set_audio_buffer_delay(0);
         let per_mic = (0..mics)
-            .map(|_| {
-                let mut remover = EchoRemover::new(config.clone(), rate, 1, 1);
-                // The linear output is formed before the suppressor, which then has no use:
-                // telling AEC3 so skips its residual echo estimate and gains.
-                remover.set_capture_output_usage(output == Aec3Output::Suppressed);
-                remover
+            .map(|_| match output {
+                Aec3Output::Linear => MicRemover::Linear(Box::new(LinearRemover::new(&config))),
+                Aec3Output::Suppressed => {
+                    MicRemover::Suppressed(Box::new(EchoRemover::new(config.clone(), rate, 1, 1)))
+                }
             })
             .collect();
         Ok(Aec3Canceller {
@@ -290,23 +446,30 @@ impl Aec3Canceller {
                 *dst = x * SCALE;
             }
             let saturated = capture.iter().any(|x| x.abs() >= SATURATED);
-            let linear = match self.output {
-                Aec3Output::Linear => Some(&mut self.linear_block),
-                Aec3Output::Suppressed => None,
+            let out = match remover {
+                MicRemover::Linear(remover) => {
+                    remover.process(
+                        delay_change,
+                        saturated,
+                        &render,
+                        &self.capture_block,
+                        &mut self.linear_block,
+                    );
+                    &self.linear_block
+                }
+                MicRemover::Suppressed(remover) => {
+                    remover.process_capture(
+                        EchoPathVariability::new(false, delay_change, false),
+                        saturated,
+                        None,
+                        &render,
+                        None,
+                        &mut self.capture_block,
+                    );
+                    &self.capture_block
+                }
             };
-            remover.process_capture(
-                EchoPathVariability::new(false, delay_change, false),
-                saturated,
-                None,
-                &render,
-                linear,
-                &mut self.capture_block,
-            );
             if keep {
-                let out = match self.output {
-                    Aec3Output::Linear => &self.linear_block,
-                    Aec3Output::Suppressed => &self.capture_block,
-                };
                 ready.extend(out.view(0, 0).iter().map(|y| y / SCALE));
             }
         }
@@ -318,16 +481,19 @@ mod tests {
     use super::*;
     use crate::audio::echo::Canceller;
 
-    /// Two mics, each hearing the echo of `played` (a delay and a decaying tail) over a noise
-    /// of its own (from `noise`, which holds three times `played`'s length).
-    fn echoed(played: &[f32], noise: &[f32]) -> Vec<Vec<f32>> {
+    /// Two mics, each hearing the echo of `played` (its direct path `direct[m]` samples late,
+    /// and a decaying tail) over a noise of its own (from `noise`, which holds three times
+    /// `played`'s length).
+    fn echoed(played: &[f32], noise: &[f32], direct: [usize; 2]) -> Vec<Vec<f32>> {
         let len = played.len();
         (0..2)
             .map(|m| {
                 (0..len)
                     .map(|i| {
                         let echo = |d: usize, g: f32| if i >= d { g * played[i - d] } else { 0.0 };
-                        echo(5 + m, 0.5) + echo(300 + 7 * m, 0.1) + 0.01 * noise[len * (m + 1) + i]
+                        echo(direct[m], 0.5)
+                            + echo(300 + 7 * m, 0.1)
+                            + 0.01 * noise[len * (m + 1) + i]
                     })
                     .collect()
             })
@@ -371,11 +537,24 @@ mod tests {
         use aec3::api::control::EchoControl;
         use aec3::audio_processing::aec3::echo_canceller3::EchoCanceller3;
         use aec3::audio_processing::audio_buffer::AudioBuffer;
-        // 3 s played and echoed.
-        let (fs, len) = (16_000, 48_000);
+        // 4 s played: noise, half a second of silence, a tone (narrowband, which AEC3 treats
+        // apart, by the direct path's delay), noise again. The second mic's direct path is four
+        // blocks late, and the silence starts three blocks before AEC3 has heard the 2.5 s of
+        // playing that end its initial phase, as it takes them at that delay.
+        let (fs, len) = (16_000, 64_000);
         let noise = crate::audio::testing::white_noise(len * 3, 5);
-        let played: Vec<f32> = noise[..len].iter().map(|x| 0.3 * x).collect();
-        let mics = echoed(&played, &noise);
+        let silence = 622 * BLOCK_SIZE;
+        let played: Vec<f32> = (0..len)
+            .map(|i| match i {
+                _ if i < silence => 0.3 * noise[i],
+                _ if i < silence + fs / 2 => 0.0,
+                _ if i < silence + fs => {
+                    0.3 * (std::f32::consts::TAU * 1000.0 * i as f32 / fs as f32).sin()
+                }
+                _ => 0.3 * noise[i],
+            })
+            .collect();
+        let mics = echoed(&played, &noise, [5, 5 + 4 * BLOCK_SIZE]);
         let mut ours = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear).unwrap();
         ours.skips_silence = false;
         let ours = Canceller::Aec3(Box::new(ours))
@@ -428,7 +607,7 @@ mod tests {
                 }
             })
             .collect();
-        let mics = echoed(&played, &noise);
+        let mics = echoed(&played, &noise, [5, 6]);
         // Each output sample at the index of the input sample it came from.
         let run = |skips: bool| {
             let mut aec = Aec3Canceller::new(fs as u32, 2, Aec3Output::Linear).unwrap();
