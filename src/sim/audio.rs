@@ -440,7 +440,7 @@ impl AudioScene {
                         * fs
                 };
                 let (l0, l1) = (lead(&offsets.0[m]), lead(&offsets.1[m]));
-                self.add_delayed(ch, dry.0, img.gain, |k| {
+                self.add_delayed(ch, dry.0, img.gain, l0 == l1, |k| {
                     let l = l0 + (l1 - l0) * k as f64 / n as f64;
                     (n0 + k) as f64 - (img.delay - l) - dry.1 as f64
                 });
@@ -463,7 +463,9 @@ impl AudioScene {
             return;
         }
         for (ch, &(delay, gain)) in out.iter_mut().zip(&self.speaker.direct) {
-            self.add_delayed(ch, &signal, gain, |k| (n0 + k) as f64 - delay - from as f64);
+            self.add_delayed(ch, &signal, gain, true, |k| {
+                (n0 + k) as f64 - delay - from as f64
+            });
         }
         self.add_images(out, &self.speaker.images, (&signal, from), n0, offsets);
     }
@@ -505,11 +507,28 @@ impl AudioScene {
     /// the signal at one phase (all of a block while the robot stands still, long runs while it
     /// turns), the run is summed tap by tap across its samples instead: the same additions in
     /// the same order for each sample, so the same bits, without the wait.
-    fn add_delayed(&self, out: &mut [f32], dry: &[f32], gain: f32, at: impl Fn(usize) -> f64) {
+    ///
+    /// `steady` says that `at(k)` is `k` plus a constant (the robot stands still). The block's
+    /// first and last samples then tell whether it is one run: within a binade of `at`'s values
+    /// its fraction is the same for every `k`, and a run's phase, once broken where the values
+    /// cross a power of two, stays broken to the block's end. Finding runs sample by sample was
+    /// most of the simulated room's time.
+    fn add_delayed(
+        &self,
+        out: &mut [f32],
+        dry: &[f32],
+        gain: f32,
+        steady: bool,
+        at: impl Fn(usize) -> f64,
+    ) {
         let mut k = 0;
         while k < out.len() {
             let (base, phase) = tap_position(at(k));
+            let last = out.len() - 1;
             let mut end = k + 1;
+            if steady && k == 0 && tap_position(at(last)) == (base + last as i64, phase) {
+                end = out.len();
+            }
             while end < out.len() && tap_position(at(end)) == (base + (end - k) as i64, phase) {
                 end += 1;
             }
@@ -684,6 +703,26 @@ mod tests {
         assert!(s.played(16_000, 16_000).iter().any(|x| *x != 0.0));
     }
 
+    /// A still array's positions are a sample apart; where they cross a power of two inside a
+    /// block (here 2^20, at the 200th sample) their rounding changes, and the block read as one
+    /// run must still give what each sample gives on its own.
+    #[test]
+    fn a_still_arrays_block_read_as_one_run_gives_the_per_sample_bits() {
+        let s = scene("");
+        let dry = crate::audio::testing::white_noise(1 << 21, 3);
+        let n0 = (1 << 20) - 200 + 100;
+        for delay in [99.63, 99.0 + 1.0 / 64.0, 99.0 + 1e-10, 100.0 - 1e-10] {
+            let at = |k: usize| (n0 + k) as f64 - delay - 0.0;
+            let mut out = vec![0.5f32; 320];
+            s.add_delayed(&mut out, &dry, 0.25, true, at);
+            for (k, y) in out.iter().enumerate() {
+                let (base, phase) = tap_position(at(k));
+                let alone = 0.5 + 0.25 * s.sample_at(&dry, base, phase);
+                assert_eq!(y.to_bits(), alone.to_bits(), "delay {delay}, sample {k}");
+            }
+        }
+    }
+
     /// A slow tone read at fractional positions that drift as a turning array's delays do
     /// (runs of one phase, then the next): each sample is the tone at that position (the
     /// interpolator's error aside), and exactly what summing each sample on its own gives.
@@ -695,7 +734,7 @@ mod tests {
         let dry: Vec<f32> = (0..4000).map(|n| (omega * n as f64).sin() as f32).collect();
         let at = |k: usize| 100.0 + k as f64 + 0.37 + 0.9 * k as f64 / 1000.0;
         let mut out = vec![0.5f32; 1000];
-        s.add_delayed(&mut out, &dry, 0.25, at);
+        s.add_delayed(&mut out, &dry, 0.25, false, at);
         for (k, y) in out.iter().enumerate() {
             let (base, phase) = tap_position(at(k));
             let alone = 0.5 + 0.25 * s.sample_at(&dry, base, phase);
