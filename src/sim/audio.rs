@@ -261,11 +261,18 @@ impl AudioScene {
             let images = images_of(pos, true);
             tracks.push(Track { dry, span, images });
         }
+        // Each of the remote attendee's voices read once, however many utterances it speaks.
+        let mut remote_clips = std::collections::HashMap::new();
+        for u in &s.remote_utterances {
+            if !remote_clips.contains_key(u.voice.as_str()) {
+                remote_clips.insert(u.voice.as_str(), crate::fixtures::speaker_clips(&u.voice)?);
+            }
+        }
         let mut scripted = vec![0.0f32; len];
         for (i, u) in s.remote_utterances.iter().enumerate() {
-            let clips = crate::fixtures::speaker_clips(&u.voice)?;
+            let clips = &remote_clips[u.voice.as_str()];
             let gain = SPEAKER_OVER_VOICE * 10f32.powf(u.gain_db as f32 / 20.0);
-            place_speech(&mut scripted, &clips, u.start_s, u.duration_s, i * 3, gain);
+            place_speech(&mut scripted, clips, u.start_s, u.duration_s, i * 3, gain);
         }
         let speaker_pos = robot_point(center, s.speaker_offset_m, s.start_heading_deg);
         late_tail(&scripted, speaker_pos);
@@ -524,8 +531,8 @@ impl AudioScene {
         let mut k = 0;
         while k < out.len() {
             let (base, phase) = tap_position(at(k));
-            let last = out.len() - 1;
             let mut end = k + 1;
+            let last = out.len() - 1;
             if steady && k == 0 && tap_position(at(last)) == (base + last as i64, phase) {
                 end = out.len();
             }
@@ -712,7 +719,7 @@ mod tests {
         let dry = crate::audio::testing::white_noise(1 << 21, 3);
         let n0 = (1 << 20) - 200 + 100;
         for delay in [99.63, 99.0 + 1.0 / 64.0, 99.0 + 1e-10, 100.0 - 1e-10] {
-            let at = |k: usize| (n0 + k) as f64 - delay - 0.0;
+            let at = |k: usize| (n0 + k) as f64 - delay;
             let mut out = vec![0.5f32; 320];
             s.add_delayed(&mut out, &dry, 0.25, true, at);
             for (k, y) in out.iter().enumerate() {
