@@ -81,10 +81,10 @@ fn config(output: Aec3Output) -> EchoCanceller3Config {
 /// AEC3's adaptive filters for one mic, driven as the port's `EchoRemover` drives them, without
 /// what only its suppressor's output uses: the capture's and the error's spectra, the ERLE and
 /// ERL estimators, the reverberation model, comfort noise and metrics, which `EchoRemover` runs
-/// even when told its output is unused (a fifth of AEC3's CPU here,
-/// docs/benchmarks.md). What its filters do read of its state is kept: the capture's saturation
-/// (through an [`AecState`] that is otherwise never updated), the direct path's delay (the
-/// port's [`FilterAnalyzer`], for its render signal analyzer) and the end of its initial phase.
+/// even when told its output is unused (a fifth of AEC3's CPU here, docs/benchmarks.md). What
+/// its filters do read of its state is kept: the capture's saturation (through an [`AecState`]
+/// that is otherwise never updated), the direct path's delay (the port's [`FilterAnalyzer`],
+/// for its render signal analyzer) and the end of its initial phase.
 /// The port keeps the last and the choice between its two filters' outputs private, so they
 /// are restated here; the test `each_mic_gets_what_the_ports_own_canceller_gives_it` holds them
 /// to the port's whole canceller, sample for sample.

@@ -316,7 +316,7 @@ fn tanh(x: f32) -> f32 {
 /// once for all the vectors, not once per vector (docs/benchmarks.md, "Silero's forward pass").
 fn add_scaled_rows(sums: &mut [f32], width: usize, rows: &[f32], scales: &[f32], step: usize) {
     let vectors = sums.len() / width;
-    assert!(vectors == 0 || (vectors - 1) * step + rows.len() / width <= scales.len());
+    assert!((vectors - 1) * step + rows.len() / width <= scales.len());
     // The count of vectors and the outputs summed at a time are known when compiled, which
     // keeps the sums in vector registers: eight of them (64 floats under AVX2, 128 under
     // AVX-512), as a block's length must divide every layer's width (64, 128, 512).
@@ -329,11 +329,8 @@ fn add_scaled_rows(sums: &mut [f32], width: usize, rows: &[f32], scales: &[f32],
         1 => add_scaled_rows_to::<1, 64>(sums, width, rows, scales, step),
         2 => add_scaled_rows_to::<2, 32>(sums, width, rows, scales, step),
         4 => add_scaled_rows_to::<4, FOUR_BLOCK>(sums, width, rows, scales, step),
-        _ => {
-            for (v, sums) in sums.chunks_exact_mut(width).enumerate() {
-                add_scaled_rows_to::<1, 64>(sums, width, rows, &scales[v * step..], 0);
-            }
-        }
+        // The layers' frame counts follow from the fixed chunk (FRAMES, strides 1 and 2).
+        n => unreachable!("Silero's layers have 1, 2 or 4 output frames, not {n}"),
     }
 }
 
