@@ -12,6 +12,12 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 
+/// mimalloc rather than glibc's malloc: the audio chain's dependencies allocate and free small
+/// buffers every block (AEC3 a scratch for each of its FFTs), and glibc's took a fifth of
+/// AEC3's time (docs/benchmarks.md).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     name = "avatar",
