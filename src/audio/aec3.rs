@@ -24,7 +24,6 @@ use aec3::audio_processing::aec3::subtractor::Subtractor;
 use aec3::audio_processing::aec3::subtractor_output::SubtractorOutput;
 use aec3::audio_processing::logging::apm_data_dumper::ApmDataDumper;
 use ndarray::Array2;
-use std::collections::VecDeque;
 
 /// The sample scale AEC3 works on (WebRTC's float path keeps 16-bit magnitudes).
 const SCALE: f32 = 32_768.0;
@@ -262,7 +261,7 @@ pub struct Aec3Canceller {
     pending: Vec<Vec<f32>>,
     pending_reference: Vec<f32>,
     /// Per mic, what has come out and not yet been handed back ([`OUTPUT_LEAD`] first).
-    ready: Vec<VecDeque<f32>>,
+    ready: Vec<Vec<f32>>,
     render_block: Block,
     capture_block: Block,
     linear_block: Block,
@@ -270,7 +269,7 @@ pub struct Aec3Canceller {
     /// blocks of capture with `CAPTURE_DELAY` samples before them (what AEC3 is fed, what the
     /// bypass of the linear output hands out and what a replay feeds).
     quiet_blocks: usize,
-    recent: Vec<VecDeque<f32>>,
+    recent: Vec<Vec<f32>>,
     /// Whether the linear output skips silence ([`QUIET_BLOCKS`]); off only in tests, to
     /// compare against.
     skips_silence: bool,
@@ -302,12 +301,12 @@ impl Aec3Canceller {
             capturing: false,
             pending: vec![Vec::new(); mics],
             pending_reference: Vec::new(),
-            ready: vec![std::iter::repeat_n(0.0, OUTPUT_LEAD).collect(); mics],
+            ready: vec![vec![0.0; OUTPUT_LEAD]; mics],
             render_block: Block::new(1, 1),
             capture_block: Block::new(1, 1),
             linear_block: Block::new(1, 1),
             quiet_blocks: 0,
-            recent: vec![std::iter::repeat_n(0.0, CAPTURE_DELAY).collect(); mics],
+            recent: vec![vec![0.0; CAPTURE_DELAY]; mics],
             skips_silence: output == Aec3Output::Linear,
         })
     }
@@ -371,9 +370,8 @@ impl Aec3Canceller {
             pending.drain(..used);
         }
         for (ready, mut row) in self.ready.iter_mut().zip(mics.rows_mut()) {
-            for (dst, y) in row.iter_mut().zip(ready.drain(..block)) {
-                *dst = y;
-            }
+            row.assign(&ndarray::aview1(&ready[..block]));
+            ready.drain(..block);
         }
         Ok(())
     }
@@ -383,22 +381,25 @@ impl Aec3Canceller {
     fn remember(&mut self, span: std::ops::Range<usize>) {
         let keep = (REPLAY_BLOCKS + 1) * BLOCK_SIZE + CAPTURE_DELAY;
         for (recent, pending) in self.recent.iter_mut().zip(&self.pending) {
-            recent.extend(&pending[span.clone()]);
-            let excess = recent.len().saturating_sub(keep);
-            recent.drain(..excess);
+            recent.extend_from_slice(&pending[span.clone()]);
+            // Trimmed once it holds twice what is kept, so that a block costs a copy and
+            // not a shift of everything kept.
+            if recent.len() > 2 * keep {
+                recent.drain(..recent.len() - keep);
+            }
         }
     }
 
     /// The delayed capture of the block `ago` blocks before the newest in `recent`.
-    fn delayed(recent: &VecDeque<f32>, ago: usize) -> std::collections::vec_deque::Iter<'_, f32> {
+    fn delayed(recent: &[f32], ago: usize) -> &[f32] {
         let end = recent.len() - ago * BLOCK_SIZE - CAPTURE_DELAY;
-        recent.range(end - BLOCK_SIZE..end)
+        &recent[end - BLOCK_SIZE..end]
     }
 
     /// The capture of the newest block in `recent`, as late as AEC3 would hand it out.
     fn pass_delayed(&mut self) {
         for (recent, ready) in self.recent.iter().zip(&mut self.ready) {
-            ready.extend(Self::delayed(recent, 0));
+            ready.extend_from_slice(Self::delayed(recent, 0));
         }
     }
 
