@@ -212,6 +212,9 @@ const COARSE_STEP_DEG: f64 = 4.0;
 
 /// Directions of the single bins' votes: every 5°.
 const VOTE_AZIMUTHS: usize = 72;
+/// Azimuths of a bin's response summed at once in [`Votes::cast`]; it divides
+/// [`VOTE_AZIMUTHS`].
+const VOTE_RUN: usize = 24;
 
 /// Top of the band whose bins vote. Above it the array's 5.7 cm sides are more than half a
 /// wavelength, a single bin's response has lobes as high as its main one, and votes from
@@ -333,16 +336,23 @@ impl Votes {
         // Most bins of a frame carry no weight (the decay after an onset, the room's diffuse
         // sound): only the others are computed.
         for (b, &w) in weight.iter().enumerate().filter(|(_, w)| **w > 0.0) {
-            response.iter_mut().for_each(|r| *r = 0.0);
-            for p in 0..*pairs {
-                let (re, im) = (frame_re[p * *bins + b], frame_im[p * *bins + b]);
-                let at = (b * *pairs + p) * n;
-                for (r, (&c, &s)) in response
-                    .iter_mut()
-                    .zip(cos[at..at + n].iter().zip(&sin[at..at + n]))
-                {
-                    *r += re * c - im * s;
+            let table = b * *pairs * n..(b + 1) * *pairs * n;
+            let (cos, sin) = (&cos[table.clone()], &sin[table]);
+            // A run of azimuths at a time, its sums held in registers over the pairs (the sums
+            // in memory were read and written back once per pair).
+            for (chunk, r) in response.chunks_exact_mut(VOTE_RUN).enumerate() {
+                let mut sum = [0.0f32; VOTE_RUN];
+                for p in 0..*pairs {
+                    let (re, im) = (frame_re[p * *bins + b], frame_im[p * *bins + b]);
+                    let at = p * n + chunk * VOTE_RUN;
+                    for (s, (&c, &si)) in sum
+                        .iter_mut()
+                        .zip(cos[at..at + VOTE_RUN].iter().zip(&sin[at..at + VOTE_RUN]))
+                    {
+                        *s += re * c - im * si;
+                    }
                 }
+                r.copy_from_slice(&sum);
             }
             let best = (0..n)
                 .max_by(|&x, &y| response[x].total_cmp(&response[y]))
