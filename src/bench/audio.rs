@@ -764,13 +764,18 @@ fn audio_chain(
     Ok((estimates, (thread_cpu_time() - cpu0).as_secs_f64()))
 }
 
-/// CPU of the audio chain per second of audio over a minute of turn-taking (median of `runs`).
-pub(super) fn chain_cpu(band_hz: (f64, f64), runs: usize) -> Result<f64, String> {
+/// A run of the audio chain over a minute of turn-taking, set up once: each call gives its CPU
+/// per second of audio.
+pub(super) fn chain_cpu(
+    band_hz: (f64, f64),
+) -> Result<impl FnMut() -> Result<f64, String>, String> {
     let g = ArrayGeometry::preset("respeaker4").expect("preset exists");
     let speech = crate::fixtures::clips("speech")?;
     let chain = (VadConfig::meeting(), srp_in_band(band_hz));
-    let (cpu, _) = cpu_and_latency(&g, &speech, &[chain], runs, &mut Rng::new(3))?;
-    Ok(cpu[0])
+    let (mix, _) = turn_taking_minute(&g, &speech, &mut Rng::new(3));
+    let seconds = mix[0].len() as f64 / FS as f64;
+    let frames: Vec<AudioFrame> = blocks(&mix).collect();
+    Ok(move || Ok(audio_chain(&g, &frames, &chain)?.1 / seconds))
 }
 
 /// The shipped SRP estimator, on another band.

@@ -348,9 +348,14 @@ fn with_canceller(pipeline: &Path, name: &str, dir: &Path) -> Result<PathBuf, St
     Ok(path)
 }
 
-/// A canceller's CPU per second of 4-channel audio with our filters of `filter_s`, the
-/// loudspeaker playing throughout or silent throughout (median of `runs`).
-fn echo_cpu(kind: CancellerKind, filter_s: f64, playing: bool, runs: usize) -> Result<f64, String> {
+/// A run of a canceller over a minute of 4-channel audio with our filters of `filter_s`, the
+/// loudspeaker playing throughout or silent throughout, set up once: each call gives its CPU
+/// per second of audio.
+fn echo_cpu(
+    kind: CancellerKind,
+    filter_s: f64,
+    playing: bool,
+) -> Result<impl FnMut() -> Result<f64, String>, String> {
     let voice = crate::fixtures::voice_clips("espeak_v2")?.concat();
     let seconds = 60.0;
     let len = (seconds * 16_000.0) as usize;
@@ -360,8 +365,7 @@ fn echo_cpu(kind: CancellerKind, filter_s: f64, playing: bool, runs: usize) -> R
     let mics: Vec<Vec<f32>> = (0..4)
         .map(|_| (0..len).map(|_| 0.01 * rng.normal() as f32).collect())
         .collect();
-    let mut per_run = Vec::new();
-    for _ in 0..runs {
+    Ok(move || {
         let mut aec = Canceller::new(kind, filter_s, 16_000, 4)?;
         let cpu0 = thread_cpu_time();
         for (b, reference) in played.chunks(320).enumerate() {
@@ -369,10 +373,8 @@ fn echo_cpu(kind: CancellerKind, filter_s: f64, playing: bool, runs: usize) -> R
                 Array2::from_shape_fn((4, reference.len()), |(m, i)| mics[m][b * 320 + i]);
             aec.process(&mut block, reference)?;
         }
-        per_run.push((thread_cpu_time() - cpu0).as_secs_f64() / seconds);
-    }
-    per_run.sort_by(f64::total_cmp);
-    Ok(per_run[per_run.len() / 2])
+        Ok((thread_cpu_time() - cpu0).as_secs_f64() / seconds)
+    })
 }
 
 /// `found` of `of` and its percentage, or "-" when there was nothing to find.
@@ -491,16 +493,31 @@ pub fn run() -> Result<String, String> {
         report,
         "(echo left over the echo heard, all mics, while the loudspeaker plays alone and under local speech; echo > room: time-frequency bins of the double talk, the DOA's frames and band, in which the echo left outweighs the room's own sound; talker windows: {WINDOW_S}-s windows {WINDOW_STEP_S} s apart of local speech whose DOA passes the gate within {FOUND_DEG}° of the talker)"
     );
-    let chain = super::audio::chain_cpu((300.0, 6000.0), 5)?;
+    // The runs of every measurement take turns, a round at a time, so that a slower spell
+    // of a shared machine slows them all alike and the sums and ratios below hold.
+    const ROUNDS: usize = 5;
+    let mut chain_run = super::audio::chain_cpu((300.0, 6000.0))?;
+    let mut echo_runs = CancellerKind::ALL
+        .iter()
+        .map(|&kind| Ok([echo_cpu(kind, filter_s, true)?, echo_cpu(kind, filter_s, false)?]))
+        .collect::<Result<Vec<_>, String>>()?;
+    let mut chain = Vec::new();
+    let mut echo = vec![[Vec::new(), Vec::new()]; echo_runs.len()];
+    for _ in 0..ROUNDS {
+        chain.push(chain_run()?);
+        for (runs, cpu) in echo_runs.iter_mut().zip(&mut echo) {
+            for (run, cpu) in runs.iter_mut().zip(cpu) {
+                cpu.push(run()?);
+            }
+        }
+    }
+    let chain = super::median(&mut chain);
     let _ = writeln!(
         report,
-        "\nCPU, one core, per second of 4-channel 16 kHz audio, medians of 5 runs in this run: the audio chain (VAD + DOA 300-6000 Hz + clustering + rules) {chain:.5} s"
+        "\nCPU, one core, per second of 4-channel 16 kHz audio, medians of {ROUNDS} runs in this run, the measurements taking turns: the audio chain (VAD + DOA 300-6000 Hz + clustering + rules) {chain:.5} s"
     );
-    for kind in CancellerKind::ALL {
-        let (echo, idle) = (
-            echo_cpu(kind, filter_s, true, 5)?,
-            echo_cpu(kind, filter_s, false, 5)?,
-        );
+    for (kind, [playing, silent]) in CancellerKind::ALL.iter().zip(&mut echo) {
+        let (echo, idle) = (super::median(playing), super::median(silent));
         let _ = writeln!(
             report,
             "echo cancellation ({}), the loudspeaker playing throughout, {echo:.5} s; with the chain {:.5} s; the loudspeaker silent, {idle:.5} s",

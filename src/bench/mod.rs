@@ -10,6 +10,12 @@ pub mod pipeline;
 pub mod remote;
 pub mod vision;
 
+/// The median of `x` (the upper of the two middle values when their count is even).
+pub(crate) fn median(x: &mut [f64]) -> f64 {
+    x.sort_by(f64::total_cmp);
+    x[x.len() / 2]
+}
+
 /// `text` (a markdown document) with the section of bench `name` replaced by `report`: the
 /// lines between `<!-- avatar bench NAME -->` and `<!-- /avatar bench NAME -->`, appended at
 /// the end when the document has none. Prose outside the markers is kept as it is.

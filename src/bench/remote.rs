@@ -8,6 +8,7 @@
 use crate::audio::beam::Beamformer;
 use crate::audio::geometry::ArrayGeometry;
 use crate::bench::audio::ArrayPose;
+use crate::bench::median;
 use crate::runtime::stats::thread_cpu_time;
 use crate::sim::audio::AudioScene;
 use crate::sim::room::{Rng, Room};
@@ -350,11 +351,6 @@ fn sound(g: &ArrayGeometry) -> Result<String, String> {
         );
     }
     Ok(s)
-}
-
-fn median(x: &mut [f64]) -> f64 {
-    x.sort_by(f64::total_cmp);
-    x[x.len() / 2]
 }
 
 /// SNR of the beam toward `azimuth_deg` less SNR at mic 0, dB.

@@ -5,6 +5,7 @@
 
 use crate::angles::{circular_mean, wrap_delta};
 use crate::audio::geometry::ArrayGeometry;
+use crate::bench::median;
 use crate::sim::audio::AudioScene;
 use crate::sim::scenario::Scenario;
 use crate::sim::video::{HFOV_DEG, VideoScene};
@@ -54,11 +55,6 @@ fn scenario(name: &str) -> Result<Scenario, String> {
     Scenario::load(&path).map_err(|e| e.to_string())
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 /// Milliseconds per 640x480 frame of a simulated meeting with three faces, one core.
 fn speed(s: &mut String) -> Result<(), String> {
     let sc = scenario("group_of_three")?;
@@ -85,7 +81,7 @@ fn speed(s: &mut String) -> Result<(), String> {
                 ms.push(t0.elapsed().as_secs_f64() * 1e3);
             }
         }
-        let _ = writeln!(s, "{name:>10} {:>10.1} {runs:>8} {faces:>6}", median(ms));
+        let _ = writeln!(s, "{name:>10} {:>10.1} {runs:>8} {faces:>6}", median(&mut ms));
     }
     Ok(())
 }
@@ -234,7 +230,7 @@ impl Tally {
             if v.is_empty() {
                 f64::NAN
             } else {
-                median(v.to_vec())
+                median(&mut v.to_vec())
             }
         };
         format!(
@@ -483,7 +479,7 @@ fn composite_frames_row(
             }
         }
     }
-    let [talker_ratio, other_ratio, talker_growth, other_growth] = scores.map(median);
+    let [talker_ratio, other_ratio, talker_growth, other_growth] = scores.map(|mut v| median(&mut v));
     let _ = writeln!(
         s,
         "{:>9} {:>10} {:>5} {:>8} {:>15.1}% {:>16.1}% {:>7.2} / {:.2} {:>7.2} / {:.2}",
