@@ -9,11 +9,14 @@ this does not, so it is an estimate). Two bounds, from the scenario files alone:
 - an instant oracle, always turned to the right place at once: only people too far apart to be
   framed together are lost;
 - a reactive oracle that knows who speaks but, like the pipeline, can only start turning once
-  0.3 s of a voice has been heard (its first DOA), then turns at the base's 62.5°/s (90° in
-  1.44 s, `avatar bench base`) toward the middle of everyone speaking when they fit in the view
-  less 10°, else toward the newest speaker.
+  0.3 s of a voice has been heard (its first DOA), then turns at the base's top rate (the
+  pipeline's `max_rate_dps`, reached at once: a bound, since the real base accelerates) toward
+  the middle of everyone speaking when they fit in the view less 10°, else toward the newest
+  speaker.
 
-Usage: python3 scripts/view-share-bound.py DIR   (a folder of `avatar scenarios generate`)
+Usage: python3 scripts/view-share-bound.py DIR [PIPELINE]   (DIR: a folder of `avatar scenarios
+generate`; PIPELINE: the pipeline file whose base's rate to take, pipelines/meeting.toml by
+default)
 """
 import glob
 import math
@@ -24,7 +27,6 @@ HALF_VIEW_DEG = 30.0
 FIT_DEG = 2 * HALF_VIEW_DEG - 10.0
 CENTERED_DEG = 10.0
 FIRST_DOA_S = 0.3
-TURN_DPS = 62.5
 STEP_S = 0.01
 
 
@@ -46,6 +48,10 @@ def circular_mean(angles):
     c = sum(math.cos(math.radians(x)) for x in angles)
     return math.degrees(math.atan2(s, c))
 
+
+pipeline_path = sys.argv[2] if len(sys.argv) > 2 else "pipelines/meeting.toml"
+with open(pipeline_path, "rb") as f:
+    TURN_DPS = tomllib.load(f)["actor"]["base"]["params"]["max_rate_dps"]
 
 speech = instant = reactive = still = centered = 0.0
 for path in sorted(glob.glob(sys.argv[1] + "/*.toml")):
@@ -74,6 +80,6 @@ for path in sorted(glob.glob(sys.argv[1] + "/*.toml")):
         instant += STEP_S * (spread(dirs) <= 2 * HALF_VIEW_DEG)
         reactive += STEP_S * all(abs(wrap(d - heading)) <= HALF_VIEW_DEG for d in dirs)
         still += STEP_S * all(abs(d) <= HALF_VIEW_DEG for d in dirs)
-print(f"{sys.argv[1]}: {speech:.0f} s of speech; view_share: instant oracle {instant / speech:.3f}, "
+print(f"{sys.argv[1]}: {speech:.0f} s of speech, turns at {TURN_DPS:g}°/s; view_share: instant oracle {instant / speech:.3f}, "
       f"reactive oracle {reactive / speech:.3f}, a robot that never turns {still / speech:.3f}; "
       f"centered_share, reactive oracle {centered / speech:.3f}")
