@@ -499,7 +499,12 @@ pub fn run() -> Result<String, String> {
     let mut chain_run = super::audio::chain_cpu((300.0, 6000.0))?;
     let mut echo_runs = CancellerKind::ALL
         .iter()
-        .map(|&kind| Ok([echo_cpu(kind, filter_s, true)?, echo_cpu(kind, filter_s, false)?]))
+        .map(|&kind| {
+            Ok([
+                echo_cpu(kind, filter_s, true)?,
+                echo_cpu(kind, filter_s, false)?,
+            ])
+        })
         .collect::<Result<Vec<_>, String>>()?;
     let mut chain = Vec::new();
     let mut echo = vec![[Vec::new(), Vec::new()]; echo_runs.len()];

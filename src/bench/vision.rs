@@ -81,7 +81,11 @@ fn speed(s: &mut String) -> Result<(), String> {
                 ms.push(t0.elapsed().as_secs_f64() * 1e3);
             }
         }
-        let _ = writeln!(s, "{name:>10} {:>10.1} {runs:>8} {faces:>6}", median(&mut ms));
+        let _ = writeln!(
+            s,
+            "{name:>10} {:>10.1} {runs:>8} {faces:>6}",
+            median(&mut ms)
+        );
     }
     Ok(())
 }
@@ -479,7 +483,8 @@ fn composite_frames_row(
             }
         }
     }
-    let [talker_ratio, other_ratio, talker_growth, other_growth] = scores.map(|mut v| median(&mut v));
+    let [talker_ratio, other_ratio, talker_growth, other_growth] =
+        scores.map(|mut v| median(&mut v));
     let _ = writeln!(
         s,
         "{:>9} {:>10} {:>5} {:>8} {:>15.1}% {:>16.1}% {:>7.2} / {:.2} {:>7.2} / {:.2}",
