@@ -265,9 +265,9 @@ pub struct Aec3Canceller {
     render_block: Block,
     capture_block: Block,
     linear_block: Block,
-    /// Consecutive silent blocks of what was played, and per mic the last `REPLAY_BLOCKS + 1`
-    /// blocks of capture with `CAPTURE_DELAY` samples before them (what AEC3 is fed, what the
-    /// bypass of the linear output hands out and what a replay feeds).
+    /// Consecutive silent blocks of what was played, and per mic at least the last
+    /// `REPLAY_BLOCKS + 1` blocks of capture with `CAPTURE_DELAY` samples before them (what
+    /// AEC3 is fed, what the bypass of the linear output hands out and what a replay feeds).
     quiet_blocks: usize,
     recent: Vec<Vec<f32>>,
     /// Whether the linear output skips silence ([`QUIET_BLOCKS`]); off only in tests, to
