@@ -215,6 +215,7 @@ const VOTE_AZIMUTHS: usize = 72;
 /// Azimuths of a bin's response summed at once in [`Votes::cast`]; it divides
 /// [`VOTE_AZIMUTHS`].
 const VOTE_RUN: usize = 24;
+const _: () = assert!(VOTE_AZIMUTHS.is_multiple_of(VOTE_RUN));
 
 /// Top of the band whose bins vote. Above it the array's 5.7 cm sides are more than half a
 /// wavelength, a single bin's response has lobes as high as its main one, and votes from
