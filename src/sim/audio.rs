@@ -528,11 +528,11 @@ impl AudioScene {
         steady: bool,
         at: impl Fn(usize) -> f64,
     ) {
+        let last = out.len().saturating_sub(1);
         let mut k = 0;
         while k < out.len() {
             let (base, phase) = tap_position(at(k));
             let mut end = k + 1;
-            let last = out.len() - 1;
             if steady && k == 0 && tap_position(at(last)) == (base + last as i64, phase) {
                 end = out.len();
             }
