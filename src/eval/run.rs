@@ -65,7 +65,7 @@ pub fn run_in_scene(
     spec.without_kind(crate::actors::remote_station::KIND.spec.name);
     let world = Arc::new(World::in_scene(scenario.clone(), scene, cfg.pace)?);
     let env = world.env();
-    let rx = env.events.subscribe(1 << 20);
+    let rx = env.events.subscribe_all();
     let mut rt = Runtime::start(REGISTRY, spec, env.clone(), cfg.faults.clone())
         .map_err(|e| e.to_string())?;
     let started_wall = env.events.wall();

@@ -64,7 +64,18 @@ impl EventLog {
     /// A channel that receives every event from now on; `capacity` bounds what a slow reader
     /// can hold back (beyond it, events to that reader are dropped, never blocking the pipeline).
     pub fn subscribe(&self, capacity: usize) -> Receiver<Event> {
-        let (tx, rx) = crossbeam_channel::bounded(capacity);
+        self.add_subscriber(crossbeam_channel::bounded(capacity))
+    }
+
+    /// A channel that receives every event from now on and drops none, for a reader that
+    /// drains it as the run goes: the evaluation, whose scores need every event. A bounded
+    /// channel big enough never to drop would also allocate and touch all its slots at once
+    /// (at 2^20 events, a few percent of a simulated meeting's CPU).
+    pub fn subscribe_all(&self) -> Receiver<Event> {
+        self.add_subscriber(crossbeam_channel::unbounded())
+    }
+
+    fn add_subscriber(&self, (tx, rx): (Sender<Event>, Receiver<Event>)) -> Receiver<Event> {
         self.subscribers
             .lock()
             .unwrap_or_else(|e| e.into_inner())

@@ -304,8 +304,12 @@ impl FaceDetector {
 
 /// The grayscale pixels of a frame, row-major.
 pub fn gray_pixels(f: &Frame) -> Vec<u8> {
-    f.bgr
-        .chunks_exact(3)
+    // Pixels as arrays: the compiler then knows their length and vectorises the loop, which
+    // `chunks_exact(3)` left as a scalar loop over a stride it read at run time (about a
+    // fortieth of a simulated meeting's CPU).
+    let (pixels, _) = f.bgr.as_chunks::<3>();
+    pixels
+        .iter()
         .map(|p| ((p[0] as u32 * 29 + p[1] as u32 * 150 + p[2] as u32 * 77) >> 8) as u8)
         .collect()
 }

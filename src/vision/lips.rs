@@ -95,28 +95,47 @@ pub struct Gray<'a> {
     pub pixels: &'a [u8],
 }
 
-impl Gray<'_> {
-    fn at(&self, x: f32, y: f32) -> f32 {
-        let x = x.clamp(0.0, (self.width - 1) as f32);
-        let y = y.clamp(0.0, (self.height - 1) as f32);
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
-        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-        let p = |xx: usize, yy: usize| self.pixels[yy * self.width + xx] as f32;
-        (p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx) * (1.0 - fy)
-            + (p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx) * fy
-    }
+/// Where a sample at `x` falls on an axis `len` pixels long, clamped to it: the pixel before
+/// it, the one after, and its weight toward the latter.
+#[derive(Clone, Copy)]
+struct Tap {
+    before: usize,
+    after: usize,
+    weight: f32,
+}
 
-    /// The region centred at (cx, cy), `w` × `h` pixels, resampled to `pw` × `ph` into `p`
-    /// and normalised to zero mean and unit spread.
+impl Tap {
+    fn at(x: f32, len: usize) -> Tap {
+        let x = x.clamp(0.0, (len - 1) as f32);
+        let before = x.floor() as usize;
+        Tap {
+            before,
+            after: (before + 1).min(len - 1),
+            weight: x - before as f32,
+        }
+    }
+}
+
+impl Gray<'_> {
+    /// The region centred at (cx, cy), `w` × `h` pixels, resampled bilinearly to `pw` × `ph`
+    /// into `p` and normalised to zero mean and unit spread.
     fn patch(&self, (cx, cy, w, h): Region, pw: usize, ph: usize, p: &mut Vec<f32>) {
+        // A column's taps are the same in every row: found once, not per sample (the patches
+        // are a few percent of a simulated meeting's CPU).
+        let columns: Vec<Tap> = (0..pw)
+            .map(|i| Tap::at(cx - w / 2.0 + (i as f32 + 0.5) * w / pw as f32, self.width))
+            .collect();
         p.clear();
         for j in 0..ph {
-            for i in 0..pw {
-                let x = cx - w / 2.0 + (i as f32 + 0.5) * w / pw as f32;
-                let y = cy - h / 2.0 + (j as f32 + 0.5) * h / ph as f32;
-                p.push(self.at(x, y));
-            }
+            let row = Tap::at(cy - h / 2.0 + (j as f32 + 0.5) * h / ph as f32, self.height);
+            let above = &self.pixels[row.before * self.width..][..self.width];
+            let below = &self.pixels[row.after * self.width..][..self.width];
+            let fy = row.weight;
+            p.extend(columns.iter().map(|c| {
+                let fx = c.weight;
+                (above[c.before] as f32 * (1.0 - fx) + above[c.after] as f32 * fx) * (1.0 - fy)
+                    + (below[c.before] as f32 * (1.0 - fx) + below[c.after] as f32 * fx) * fy
+            }));
         }
         let mean = p.iter().sum::<f32>() / p.len() as f32;
         let sd = (p.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / p.len() as f32)

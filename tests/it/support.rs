@@ -181,7 +181,7 @@ impl Run {
         faults: Vec<avatar::pipeline::FaultSpec>,
         env: Arc<Env>,
     ) -> Run {
-        let rx = env.events.subscribe(100_000);
+        let rx = env.events.subscribe_all();
         let rt =
             Runtime::start(registry, spec, env.clone(), faults).unwrap_or_else(|e| panic!("{e}"));
         Run {
