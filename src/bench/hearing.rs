@@ -21,7 +21,7 @@ use crate::audio::tdoa::{TdoaConfig, TdoaCore};
 use crate::audio::vad::{VadConfig, VadCore};
 use crate::fixtures::Part;
 use crate::messages::{AudioFrame, DoaEstimate};
-use crate::sim::room::{Rng, Room, convolve};
+use crate::sim::room::{Rng, Room, convolve_each};
 use ndarray::Array2;
 use std::fmt::Write as _;
 use std::sync::Arc;
@@ -167,7 +167,7 @@ fn play(
     );
     // One set of impulse responses per place: computing them costs more than convolving.
     let rirs = room.rirs(pos, &mics, rng.next_u64());
-    let render = |x: &[f32]| -> Vec<Vec<f32>> { rirs.iter().map(|h| convolve(x, h)).collect() };
+    let render = |x: &[f32]| -> Vec<Vec<f32>> { convolve_each(x, &rirs) };
     let rendered_once = render(clip);
     let sound_power = power(&rendered_once[0], None).max(1e-12);
     // Repeats: at most 2 s of the sound each time, with gaps of 0.3-1.2 s.

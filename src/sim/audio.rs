@@ -16,7 +16,7 @@
 //! loudspeaker actor plays; the live part has no precomputed late tail. Each block also carries
 //! what the loudspeaker played (the array's playback loopback).
 
-use super::room::{Rng, Room, convolve};
+use super::room::{Rng, Room, convolve_each};
 use super::scenario::Scenario;
 use crate::audio::geometry::{ArrayGeometry, SPEED_OF_SOUND};
 use std::sync::{Arc, Mutex};
@@ -225,9 +225,9 @@ impl AudioScene {
             let span = span_of(dry);
             if span.0 < span.1 {
                 let late = room.rirs_beyond(pos, &start_mics, rng.next_u64(), Some(LIVE_ORDER));
-                let segment = &dry[span.0..span.1];
-                for (m, h) in late.iter().enumerate() {
-                    let y = convolve(&[segment, &vec![0.0; h.len()]].concat(), h);
+                let tail = late.iter().map(Vec::len).max().unwrap_or(0);
+                let segment = [&dry[span.0..span.1], &vec![0.0; tail]].concat();
+                for (m, y) in convolve_each(&segment, &late).into_iter().enumerate() {
                     for (i, v) in y.into_iter().enumerate() {
                         if let Some(b) = background[m].get_mut(span.0 + i) {
                             *b += v;

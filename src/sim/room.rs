@@ -225,7 +225,7 @@ impl Room {
         seed: u64,
     ) -> Vec<Vec<f32>> {
         let rirs = self.rirs(source, mics, seed);
-        rirs.iter().map(|h| convolve(signal, h)).collect()
+        convolve_each(signal, &rirs)
     }
 
     /// A stationary diffuse noise field (pink-ish) of unit power at each mic, `n` samples long.
@@ -425,33 +425,43 @@ fn add_fractional(out: &mut [f64], delay: f64, gain: f64) {
     }
 }
 
-/// Linear convolution by FFT; the output has the signal's length.
-pub fn convolve(signal: &[f32], h: &[f32]) -> Vec<f32> {
-    let n = (signal.len() + h.len()).next_power_of_two();
+/// Linear convolution of `signal` with each of `responses` (a source's path to each mic) by
+/// FFT; each output has the signal's length. One planner serves them all, and the signal's
+/// spectrum is taken once for every response of one transform length: planning a transform
+/// of a meeting's length computes its twiddles, and was a tenth of a simulated meeting's CPU
+/// when each response planned its own.
+pub fn convolve_each(signal: &[f32], responses: &[Vec<f32>]) -> Vec<Vec<f32>> {
     let mut planner = FftPlanner::<f32>::new();
-    let fwd = planner.plan_fft_forward(n);
-    let inv = planner.plan_fft_inverse(n);
-    let mut a: Vec<Complex<f32>> = signal
+    let padded = |x: &[f32], n: usize| -> Vec<Complex<f32>> {
+        x.iter()
+            .map(|&v| Complex::new(v, 0.0))
+            .chain(std::iter::repeat(Complex::new(0.0, 0.0)))
+            .take(n)
+            .collect()
+    };
+    let mut spectrum: Option<(usize, Vec<Complex<f32>>)> = None;
+    responses
         .iter()
-        .map(|&x| Complex::new(x, 0.0))
-        .chain(std::iter::repeat(Complex::new(0.0, 0.0)))
-        .take(n)
-        .collect();
-    let mut b: Vec<Complex<f32>> = h
-        .iter()
-        .map(|&x| Complex::new(x, 0.0))
-        .chain(std::iter::repeat(Complex::new(0.0, 0.0)))
-        .take(n)
-        .collect();
-    fwd.process(&mut a);
-    fwd.process(&mut b);
-    for (x, y) in a.iter_mut().zip(&b) {
-        *x *= *y;
-    }
-    inv.process(&mut a);
-    a.iter()
-        .take(signal.len())
-        .map(|c| c.re / n as f32)
+        .map(|h| {
+            let n = (signal.len() + h.len()).next_power_of_two();
+            let fwd = planner.plan_fft_forward(n);
+            if spectrum.as_ref().is_none_or(|(len, _)| *len != n) {
+                let mut a = padded(signal, n);
+                fwd.process(&mut a);
+                spectrum = Some((n, a));
+            }
+            let (_, a) = spectrum.as_ref().expect("taken above");
+            let mut b = padded(h, n);
+            fwd.process(&mut b);
+            for (y, x) in b.iter_mut().zip(a) {
+                *y = *x * *y;
+            }
+            planner.plan_fft_inverse(n).process(&mut b);
+            b.iter()
+                .take(signal.len())
+                .map(|c| c.re / n as f32)
+                .collect()
+        })
         .collect()
 }
 
