@@ -204,17 +204,21 @@ impl VideoScene {
     /// The frame at simulated time `t`, facing `heading_deg` (scenario frame).
     pub fn render(&self, t: f64, heading_deg: f64, audio: &AudioScene) -> Frame {
         let (w, h) = (WIDTH as usize, HEIGHT as usize);
+        // The room behind: each column's colour, darker toward the floor row by row. A row's
+        // shading is a table of the 256 levels, looked up in the order of memory (the room was
+        // most of the frame's CPU when each pixel was shaded on its own, column by column).
+        let columns: Vec<u8> = (0..w)
+            .flat_map(|x| {
+                let az = wrap_360(heading_deg + bearing_deg(x as f64 + 0.5, w as f64, HFOV_DEG));
+                self.panorama[((az * 10.0) as usize).min(3599)]
+            })
+            .collect();
         let mut px = vec![0u8; w * h * 3];
-        for x in 0..w {
-            let az = wrap_360(heading_deg + bearing_deg(x as f64 + 0.5, w as f64, HFOV_DEG));
-            let c = self.panorama[((az * 10.0) as usize).min(3599)];
-            for y in 0..h {
-                // Darker toward the floor.
-                let shade = 1.0 - 0.45 * (y as f64 / h as f64);
-                let o = (y * w + x) * 3;
-                for k in 0..3 {
-                    px[o + k] = (c[k] as f64 * shade) as u8;
-                }
+        for (y, row) in px.chunks_exact_mut(w * 3).enumerate() {
+            let shade = 1.0 - 0.45 * (y as f64 / h as f64);
+            let shaded: [u8; 256] = std::array::from_fn(|v| (v as f64 * shade) as u8);
+            for (p, &c) in row.iter_mut().zip(&columns) {
+                *p = shaded[c as usize];
             }
         }
         for s in &self.sprites {
