@@ -510,6 +510,43 @@ impl LipCore {
 mod tests {
     use super::*;
 
+    /// Bilinear resampling is exact on a plane: a patch of the ramp `x + 2y` holds the ramp's
+    /// own values at the samples' centres (normalised), and past the image's edge the edge's.
+    #[test]
+    fn a_patch_samples_a_ramp_at_its_samples_centres() {
+        let (w, h) = (40usize, 30usize);
+        let pixels: Vec<u8> = (0..w * h).map(|i| (i % w + 2 * (i / w)) as u8).collect();
+        let image = Gray {
+            width: w,
+            height: h,
+            pixels: &pixels,
+        };
+        let normalised = |v: Vec<f32>| -> Vec<f32> {
+            let mean = v.iter().sum::<f32>() / v.len() as f32;
+            let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / v.len() as f32)
+                .sqrt()
+                .max(4.0);
+            v.iter().map(|x| (x - mean) / sd).collect()
+        };
+        let mut got = Vec::new();
+        // Samples at x = 13, 15, ..., 27 and y = 12, 14, 16, 18.
+        image.patch((20.0, 15.0, 16.0, 8.0), 8, 4, &mut got);
+        let ramp: Vec<f32> = (0..4)
+            .flat_map(|j| (0..8).map(move |i| (13 + 2 * i) as f32 + 2.0 * (12 + 2 * j) as f32))
+            .collect();
+        for (g, e) in got.iter().zip(normalised(ramp)) {
+            assert!((g - e).abs() < 1e-4, "{g} against {e}");
+        }
+        // Samples at x = 30.5, 33.5, ..., 48.5: those past x = 39 read the last column.
+        image.patch((39.5, 10.5, 21.0, 1.0), 7, 1, &mut got);
+        let edge: Vec<f32> = (0..7)
+            .map(|i| (30.5 + 3.0 * i as f32).min(39.0) + 2.0 * 10.5)
+            .collect();
+        for (g, e) in got.iter().zip(normalised(edge)) {
+            assert!((g - e).abs() < 1e-4, "{g} against {e}");
+        }
+    }
+
     /// A 200 × 120 gray image with two textured "faces"; face 1's mouth opens when `open`.
     fn frame(open1: f32, shake: f32) -> Vec<u8> {
         let (w, h) = (200usize, 120usize);
