@@ -425,38 +425,33 @@ fn add_fractional(out: &mut [f64], delay: f64, gain: f64) {
     }
 }
 
-/// Linear convolution of `signal` with each of `responses` (a source's path to each mic) by
-/// FFT; each output has the signal's length. One planner serves them all, and the signal's
-/// spectrum is taken once for every response of one transform length: planning a transform
-/// of a meeting's length computes its twiddles, and was a tenth of a simulated meeting's CPU
-/// when each response planned its own.
+/// Linear convolution of `signal` with each of `responses` (a source's paths to the mics, all
+/// one length) by FFT; each output has the signal's length. The transforms are planned once and
+/// the signal's spectrum taken once: planning a transform of a meeting's length computes its
+/// twiddles, and was a tenth of a simulated meeting's CPU when each response planned its own.
 pub fn convolve_each(signal: &[f32], responses: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    let longest = responses.iter().map(Vec::len).max().unwrap_or(0);
+    let n = (signal.len() + longest).next_power_of_two();
     let mut planner = FftPlanner::<f32>::new();
-    let padded = |x: &[f32], n: usize| -> Vec<Complex<f32>> {
+    let (fwd, inv) = (planner.plan_fft_forward(n), planner.plan_fft_inverse(n));
+    let padded = |x: &[f32]| -> Vec<Complex<f32>> {
         x.iter()
             .map(|&v| Complex::new(v, 0.0))
             .chain(std::iter::repeat(Complex::new(0.0, 0.0)))
             .take(n)
             .collect()
     };
-    let mut spectrum: Option<(usize, Vec<Complex<f32>>)> = None;
+    let mut spectrum = padded(signal);
+    fwd.process(&mut spectrum);
     responses
         .iter()
         .map(|h| {
-            let n = (signal.len() + h.len()).next_power_of_two();
-            let fwd = planner.plan_fft_forward(n);
-            if spectrum.as_ref().is_none_or(|(len, _)| *len != n) {
-                let mut a = padded(signal, n);
-                fwd.process(&mut a);
-                spectrum = Some((n, a));
-            }
-            let (_, a) = spectrum.as_ref().expect("taken above");
-            let mut b = padded(h, n);
+            let mut b = padded(h);
             fwd.process(&mut b);
-            for (y, x) in b.iter_mut().zip(a) {
+            for (y, x) in b.iter_mut().zip(&spectrum) {
                 *y = *x * *y;
             }
-            planner.plan_fft_inverse(n).process(&mut b);
+            inv.process(&mut b);
             b.iter()
                 .take(signal.len())
                 .map(|c| c.re / n as f32)

@@ -74,6 +74,8 @@ pub struct VideoScene {
     sprites: Vec<Sprite>,
     /// Wall colors by tenth of a degree of azimuth (scenario frame).
     panorama: Vec<[u8; 3]>,
+    /// Per row of the frame, each of the 256 levels darkened as that row is, toward the floor.
+    shading: Vec<[u8; 256]>,
 }
 
 /// Where a face of a person at `distance` appears: (column of its center given its bearing,
@@ -188,7 +190,17 @@ impl VideoScene {
                 [0, 1, 2].map(|c| (c0[c] * (1.0 - step) + c1[c] * step) as u8)
             })
             .collect();
-        Ok(VideoScene { sprites, panorama })
+        let shading = (0..HEIGHT as usize)
+            .map(|y| {
+                let shade = 1.0 - 0.45 * (y as f64 / HEIGHT as f64);
+                std::array::from_fn(|v| (v as f64 * shade) as u8)
+            })
+            .collect();
+        Ok(VideoScene {
+            sprites,
+            panorama,
+            shading,
+        })
     }
 
     /// The true bearing (from the optical axis, positive left) of each visible person's face at
@@ -204,9 +216,9 @@ impl VideoScene {
     /// The frame at simulated time `t`, facing `heading_deg` (scenario frame).
     pub fn render(&self, t: f64, heading_deg: f64, audio: &AudioScene) -> Frame {
         let (w, h) = (WIDTH as usize, HEIGHT as usize);
-        // The room behind: each column's colour, darker toward the floor row by row. A row's
-        // shading is a table of the 256 levels, looked up in the order of memory (the room was
-        // most of the frame's CPU when each pixel was shaded on its own, column by column).
+        // The room behind: each column's colour through its row's shading, in the order of
+        // memory (the room was most of the frame's CPU when each pixel was shaded on its own,
+        // column by column).
         let columns: Vec<u8> = (0..w)
             .flat_map(|x| {
                 let az = wrap_360(heading_deg + bearing_deg(x as f64 + 0.5, w as f64, HFOV_DEG));
@@ -214,9 +226,7 @@ impl VideoScene {
             })
             .collect();
         let mut px = vec![0u8; w * h * 3];
-        for (y, row) in px.chunks_exact_mut(w * 3).enumerate() {
-            let shade = 1.0 - 0.45 * (y as f64 / h as f64);
-            let shaded: [u8; 256] = std::array::from_fn(|v| (v as f64 * shade) as u8);
+        for (row, shaded) in px.chunks_exact_mut(w * 3).zip(&self.shading) {
             for (p, &c) in row.iter_mut().zip(&columns) {
                 *p = shaded[c as usize];
             }

@@ -304,9 +304,9 @@ impl FaceDetector {
 
 /// The grayscale pixels of a frame, row-major.
 pub fn gray_pixels(f: &Frame) -> Vec<u8> {
-    // Pixels as arrays: the compiler then knows their length and vectorises the loop, which
-    // `chunks_exact(3)` left as a scalar loop over a stride it read at run time (about a
-    // fortieth of a simulated meeting's CPU).
+    // Pixels as arrays: the compiler then knows their length and unrolls the loop, which
+    // `chunks_exact(3)` left stepping by a stride read at run time (2.8 % of a simulated
+    // meeting's CPU, 0.3 % so).
     let (pixels, _) = f.bgr.as_chunks::<3>();
     pixels
         .iter()

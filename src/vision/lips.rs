@@ -137,12 +137,17 @@ impl Gray<'_> {
                     + (below[c.before] as f32 * (1.0 - fx) + below[c.after] as f32 * fx) * fy
             }));
         }
-        let mean = p.iter().sum::<f32>() / p.len() as f32;
-        let sd = (p.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / p.len() as f32)
-            .sqrt()
-            .max(4.0);
-        p.iter_mut().for_each(|v| *v = (*v - mean) / sd);
+        normalise(p);
     }
+}
+
+/// `p` less its mean, over its spread (at least 4 levels, so a flat region is not blown up).
+fn normalise(p: &mut [f32]) {
+    let mean = p.iter().sum::<f32>() / p.len() as f32;
+    let sd = (p.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / p.len() as f32)
+        .sqrt()
+        .max(4.0);
+    p.iter_mut().for_each(|v| *v = (*v - mean) / sd);
 }
 
 type Region = (f32, f32, f32, f32);
@@ -521,12 +526,9 @@ mod tests {
             height: h,
             pixels: &pixels,
         };
-        let normalised = |v: Vec<f32>| -> Vec<f32> {
-            let mean = v.iter().sum::<f32>() / v.len() as f32;
-            let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / v.len() as f32)
-                .sqrt()
-                .max(4.0);
-            v.iter().map(|x| (x - mean) / sd).collect()
+        let normalised = |mut v: Vec<f32>| -> Vec<f32> {
+            normalise(&mut v);
+            v
         };
         let mut got = Vec::new();
         // Samples at x = 13, 15, ..., 27 and y = 12, 14, 16, 18.
