@@ -943,7 +943,7 @@ fn faces(
         model,
         model_path: avatar::fixtures::path(file).map_err(Failure)?,
         hfov_deg: hfov,
-        score_threshold: 0.8,
+        score_threshold: avatar::actors::face_detector::DEFAULT_SCORE_THRESHOLD,
         input_scale,
         annotate,
     };

@@ -42,6 +42,12 @@ pub const KIND: ActorKind = ActorKind {
 /// uses the same by default).
 pub const DEFAULT_INPUT_SCALE: f32 = 0.5;
 
+/// The least YuNet score taken as a face unless the file says otherwise (`avatar faces` and
+/// `avatar bench vision` use the same). At the half size a portrait 150 rows tall scores
+/// about 0.79, and the first box on a face-free fixture photo comes at 0.6
+/// (docs/benchmarks.md, the vision section).
+pub const DEFAULT_SCORE_THRESHOLD: f32 = 0.7;
+
 #[derive(Clone, Debug)]
 pub struct DetectorConfig {
     pub model: FaceModel,
@@ -77,7 +83,7 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
         model,
         model_path,
         hfov_deg,
-        score_threshold: p.or("score_threshold", 0.8),
+        score_threshold: p.or("score_threshold", DEFAULT_SCORE_THRESHOLD),
         input_scale: p.or("input_scale", DEFAULT_INPUT_SCALE),
         period_s: 1.0 / ctx.rate_hz,
     }))

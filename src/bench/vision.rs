@@ -18,7 +18,7 @@ use std::path::Path;
 use std::time::Instant;
 
 /// The pipeline's detector settings (pipelines/meeting.toml).
-const SCORE_THRESHOLD: f32 = 0.8;
+const SCORE_THRESHOLD: f32 = crate::actors::face_detector::DEFAULT_SCORE_THRESHOLD;
 const PIPELINE_SCALE: f32 = 0.5;
 /// Simulated meetings whose people all fit in the view from their middle.
 const MEETINGS: [&str; 2] = ["group_of_two", "group_of_three"];

@@ -203,7 +203,7 @@ impl FaceDetector {
                 let (pw, ph) = ((w + 31) / 32 * 32, (h + 31) / 32 * 32);
                 let mut padded = Mat::default();
                 core::copy_make_border(
-                    bgr,
+                    input,
                     &mut padded,
                     0,
                     ph - h,

@@ -12,7 +12,13 @@ fn detector(model: FaceModel, scale: f32) -> FaceDetector {
         FaceModel::Yunet => "models/face_detection_yunet_2023mar.onnx",
         FaceModel::Haar => "models/haarcascade_frontalface_default.xml",
     };
-    FaceDetector::open(model, &avatar::fixtures::path(file).unwrap(), 0.8, scale).unwrap()
+    FaceDetector::open(
+        model,
+        &avatar::fixtures::path(file).unwrap(),
+        avatar::actors::face_detector::DEFAULT_SCORE_THRESHOLD,
+        scale,
+    )
+    .unwrap()
 }
 
 fn count_faces(d: &mut FaceDetector, set: &str) -> Vec<(String, usize)> {
@@ -61,7 +67,7 @@ fn view(people: &[(f64, f64)]) -> (Scenario, VideoScene) {
 }
 
 #[test]
-fn face_bearings_match_where_the_faces_were_placed_within_a_degree() {
+fn faces_are_found_where_they_were_placed_in_the_view_within_a_degree_and_3_px() {
     let geometry = avatar::audio::geometry::ArrayGeometry::preset("respeaker4").unwrap();
     for scale in [1.0, 0.5] {
         let mut d = detector(FaceModel::Yunet, scale);
@@ -75,21 +81,34 @@ fn face_bearings_match_where_the_faces_were_placed_within_a_degree() {
             let found = d.detect(&detect::to_mat(&frame).unwrap()).unwrap();
             let truth = v.bearings(1.0, heading);
             assert_eq!(found.len(), truth.len(), "scale {scale}, heading {heading}");
-            for (_, b) in truth {
+            let bearing_of = |f: &avatar::vision::yunet::Detection| {
+                bearing_deg(
+                    (f.x + f.w / 2.0) as f64,
+                    frame.width as f64,
+                    avatar::sim::video::HFOV_DEG,
+                )
+            };
+            for (person, b) in truth {
                 let best = found
                     .iter()
-                    .map(|f| {
-                        bearing_deg(
-                            (f.x + f.w / 2.0) as f64,
-                            frame.width as f64,
-                            avatar::sim::video::HFOV_DEG,
-                        )
+                    .min_by(|x, y| {
+                        (bearing_of(x) - b)
+                            .abs()
+                            .total_cmp(&(bearing_of(y) - b).abs())
                     })
-                    .min_by(|x, y| (x - b).abs().total_cmp(&(y - b).abs()))
                     .unwrap();
                 assert!(
-                    (best - b).abs() <= 1.0,
-                    "scale {scale}: face at {b:.2}°, found {best:.2}°"
+                    (bearing_of(best) - b).abs() <= 1.0,
+                    "scale {scale}: face at {b:.2}°, found {:.2}°",
+                    bearing_of(best)
+                );
+                // The row the simulator centred the face on: a shrunk image must be shrunk
+                // alike both ways, or the boxes (and the mouths read in them) slide down.
+                let (_, row, _) = avatar::sim::video::face_geometry(b, people[person].1);
+                let found_row = (best.y + best.h / 2.0) as f64;
+                assert!(
+                    (found_row - row).abs() <= 3.0,
+                    "scale {scale}: face centred on row {row:.1}, found on {found_row:.1}"
                 );
             }
         }
