@@ -276,7 +276,23 @@ enum BaseAction {
 /// A failure to report as one line with exit code 2.
 struct Failure(String);
 
+/// glibc's malloc, which OpenCV allocates through, told to keep its freed memory: by default it
+/// maps big buffers (a frame, the network's input) afresh and gives a heap's top back past
+/// 128 KiB, so every frame's buffers faulted in new zeroed pages. A simulated meeting run alone
+/// took 7000 page faults per simulated second that way, about half of its time in the kernel
+/// (docs/benchmarks.md). Both are settings, not a change to what is computed.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets two of malloc's parameters; it is called before any other
+    // thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 4 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 64 << 20);
+    }
+}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     let cli = Cli::parse();
     init_logging(default_log_filter(&cli.command));
     let result = match cli.command {
