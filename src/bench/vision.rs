@@ -19,7 +19,7 @@ use std::time::Instant;
 
 /// The pipeline's detector settings (pipelines/meeting.toml).
 const SCORE_THRESHOLD: f32 = crate::actors::face_detector::DEFAULT_SCORE_THRESHOLD;
-const PIPELINE_SCALE: f32 = 0.5;
+const PIPELINE_SCALE: f32 = crate::actors::face_detector::DEFAULT_INPUT_SCALE;
 /// Simulated meetings whose people all fit in the view from their middle.
 const MEETINGS: [&str; 2] = ["group_of_two", "group_of_three"];
 const FRAME_S: f64 = 0.1;
