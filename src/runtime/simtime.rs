@@ -24,6 +24,9 @@ pub enum Pace {
 
 #[derive(Debug, Default)]
 struct Part {
+    /// What this participant's thread waits on: each is woken alone, never the whole set, so a
+    /// step costs one hand-off per device due rather than one per device.
+    wake: Arc<Condvar>,
     /// Simulated time the participant waits for (infinite: input only).
     wake_at: f64,
     /// Doing work: time must not advance.
@@ -47,7 +50,8 @@ struct State {
 
 pub struct SimTime {
     state: Mutex<State>,
-    changed: Condvar,
+    /// What the controller waits on: a participant went quiet, left, or time ended.
+    quieted: Condvar,
     pace: Pace,
     /// The wall instant of simulated time 0, set at the first advance (paced runs only).
     origin: Mutex<Option<Instant>>,
@@ -67,7 +71,7 @@ impl SimTime {
     pub fn new(pace: Pace) -> Arc<SimTime> {
         Arc::new(SimTime {
             state: Mutex::new(State::default()),
-            changed: Condvar::new(),
+            quieted: Condvar::new(),
             pace,
             origin: Mutex::new(None),
         })
@@ -102,9 +106,11 @@ impl SimTime {
         let mut s = self.lock();
         let key = (name.to_string(), s.next_id);
         s.next_id += 1;
+        let wake = Arc::new(Condvar::new());
         s.parts.insert(
             key.clone(),
             Part {
+                wake: wake.clone(),
                 wake_at: f64::INFINITY,
                 running,
                 ..Part::default()
@@ -113,6 +119,7 @@ impl SimTime {
         Participant {
             time: self.clone(),
             key,
+            wake,
         }
     }
 
@@ -123,14 +130,18 @@ impl SimTime {
         for p in s.parts.values_mut().filter(|p| !p.running) {
             p.interrupted = true;
             p.running = true;
+            p.wake.notify_all();
         }
-        self.changed.notify_all();
     }
 
     /// Simulated time ends: every wait returns, now and later.
     pub fn end(&self) {
-        self.lock().ended = true;
-        self.changed.notify_all();
+        let mut s = self.lock();
+        s.ended = true;
+        for p in s.parts.values() {
+            p.wake.notify_all();
+        }
+        self.quieted.notify_all();
     }
 
     /// Waits until no participant is running, at most `limit` of wall time; false if one still
@@ -144,7 +155,7 @@ impl SimTime {
                 return false;
             }
             s = self
-                .changed
+                .quieted
                 .wait_timeout(s, left)
                 .unwrap_or_else(|e| e.into_inner())
                 .0;
@@ -195,7 +206,7 @@ impl SimTime {
                 p.running = true;
                 p.granted = true;
                 p.wake_at = f64::INFINITY;
-                self.changed.notify_all();
+                p.wake.notify_all();
                 true
             }
             None => false,
@@ -207,6 +218,7 @@ impl SimTime {
 pub struct Participant {
     time: Arc<SimTime>,
     key: (String, u64),
+    wake: Arc<Condvar>,
 }
 
 impl Participant {
@@ -241,7 +253,7 @@ impl Participant {
         p.running = false;
         p.wake_at = t;
         // Going quiet may be what the controller waits for.
-        time.changed.notify_all();
+        time.quieted.notify_all();
         loop {
             if s.ended {
                 return Woken::Ended;
@@ -260,7 +272,7 @@ impl Participant {
                     return Woken::Deadline;
                 }
                 p.running = false;
-                time.changed.notify_all();
+                time.quieted.notify_all();
             }
             if for_input && std::mem::take(&mut p.has_input) {
                 p.running = true;
@@ -273,9 +285,9 @@ impl Participant {
             if p.running {
                 // Input given to a participant that does not wait for any.
                 p.running = false;
-                time.changed.notify_all();
+                time.quieted.notify_all();
             }
-            s = time.changed.wait(s).unwrap_or_else(|e| e.into_inner());
+            s = self.wake.wait(s).unwrap_or_else(|e| e.into_inner());
         }
     }
 
@@ -287,14 +299,14 @@ impl Participant {
             p.has_input = true;
             p.running = true;
         }
-        self.time.changed.notify_all();
+        self.wake.notify_all();
     }
 }
 
 impl Drop for Participant {
     fn drop(&mut self) {
         self.time.lock().parts.remove(&self.key);
-        self.time.changed.notify_all();
+        self.time.quieted.notify_all();
     }
 }
 
