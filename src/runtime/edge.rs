@@ -27,14 +27,24 @@ pub trait Waker: Send + Sync {
 #[derive(Default)]
 pub struct Mailbox {
     scheduled: AtomicBool,
+    /// On simulated time the controller gives the actor its turns, so a push need not wake it;
+    /// only a capture thread's failure does.
+    turns_given: AtomicBool,
     waker: Mutex<Option<Box<dyn Waker>>>,
     /// A capture thread's fatal error, picked up by the actor on its next drain.
     source_failure: Mutex<Option<String>>,
 }
 
 impl Mailbox {
-    /// Asks the actor to drain its edges, unless a drain is already pending.
+    /// Asks the actor to drain its edges, unless a drain is already pending or the controller
+    /// gives it turns.
     pub fn wake(&self) {
+        if !self.turns_given.load(Ordering::Acquire) {
+            self.notify();
+        }
+    }
+
+    fn notify(&self) {
         if self.scheduled.swap(true, Ordering::AcqRel) {
             return;
         }
@@ -50,8 +60,11 @@ impl Mailbox {
         self.scheduled.store(false, Ordering::Release);
     }
 
-    pub fn install(&self, waker: Option<Box<dyn Waker>>) {
+    /// Installs the live actor's waker (none while it is down); `turns_given` when the controller
+    /// hands it its messages one turn at a time (simulated time).
+    pub fn install(&self, waker: Option<Box<dyn Waker>>, turns_given: bool) {
         *self.waker.lock().unwrap_or_else(|e| e.into_inner()) = waker;
+        self.turns_given.store(turns_given, Ordering::Release);
         self.scheduled.store(false, Ordering::Release);
     }
 
@@ -60,7 +73,7 @@ impl Mailbox {
             .source_failure
             .lock()
             .unwrap_or_else(|e| e.into_inner()) = Some(reason);
-        self.wake();
+        self.notify();
     }
 
     pub fn take_source_failure(&self) -> Option<String> {

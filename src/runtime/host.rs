@@ -31,6 +31,8 @@ pub struct Slot {
     pub stats: Arc<ActorStats>,
     /// On simulated time, a stalled actor handles nothing until this simulated time.
     pub held_until: Mutex<f64>,
+    /// The instance that is up, from its start until its exit is reported.
+    live: Mutex<Option<Arc<Mutex<Instance>>>>,
 }
 
 impl Slot {
@@ -50,92 +52,34 @@ impl Slot {
         );
         all
     }
-}
 
-/// Runtime-to-actor control, through the actix mailbox.
-#[derive(Message, Debug, Clone)]
-#[rtype(result = "()")]
-pub enum Control {
-    /// Stop abruptly: nothing more is handled.
-    Kill,
-    /// Panic inside the next handler.
-    Panic,
-    /// Block the next handler this long.
-    Stall(Duration),
-    /// Stop normally (shutdown, reload, or a rest_for_one sibling's restart).
-    Stop,
-    /// On simulated time: handle the first message waiting (inputs in file order, then capture
-    /// sources), then say so. The controller gives turns in an order fixed by the pipeline.
-    Turn(crossbeam_channel::Sender<()>),
-    /// On simulated time: says that every control message before it has been handled; if one
-    /// stopped the actor, the sender is dropped once the exit is reported.
-    Sync(crossbeam_channel::Sender<()>),
-}
-
-#[derive(Message)]
-#[rtype(result = "()")]
-struct Drain;
-
-struct AddrWaker(Recipient<Drain>);
-
-impl Waker for AddrWaker {
-    fn wake(&self) -> bool {
-        self.0.try_send(Drain).is_ok()
+    /// The instance that is up, if one is.
+    pub fn live(&self) -> Option<Arc<Mutex<Instance>>> {
+        self.live.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 }
 
-pub struct Host {
+/// One instance of a behavior and the faults injected into its next handler. Its host calls it
+/// on the actor's thread; on simulated time the controller calls it on its own thread, one turn
+/// at a time, so a turn is not a hand-off between two threads (two thread switches each, most
+/// of a meeting's kernel time).
+pub struct Instance {
     name: Arc<str>,
-    instance: u64,
     behavior: Option<Box<dyn Behavior>>,
     slot: Arc<Slot>,
     env: Arc<Env>,
-    lifecycle: crossbeam_channel::Sender<Lifecycle>,
     panic_next: bool,
     stall_next: Option<Duration>,
-    exit: Option<ExitReason>,
-    reported: bool,
-    /// Round-robin position over the queues, so one busy edge cannot starve another.
-    next_queue: usize,
-    /// The controller's turn that crashed the actor: answered (dropped) after the exit report,
-    /// so the controller sees the crash before simulated time moves on.
-    turn_ack: Option<crossbeam_channel::Sender<()>>,
 }
 
-impl Host {
-    pub fn new(
-        name: Arc<str>,
-        instance: u64,
-        behavior: Box<dyn Behavior>,
-        slot: Arc<Slot>,
-        env: Arc<Env>,
-        lifecycle: crossbeam_channel::Sender<Lifecycle>,
-    ) -> Self {
-        Host {
-            name,
-            instance,
-            behavior: Some(behavior),
-            slot,
-            env,
-            lifecycle,
-            panic_next: false,
-            stall_next: None,
-            exit: None,
-            reported: false,
-            next_queue: 0,
-            turn_ack: None,
-        }
-    }
-
-    fn crash(&mut self, reason: ExitReason, ctx: &mut Context<Self>) {
-        if self.exit.is_none() {
-            self.exit = Some(reason);
-        }
-        ctx.stop();
+impl Instance {
+    /// Not yet stopped.
+    pub fn is_live(&self) -> bool {
+        self.behavior.is_some()
     }
 
     /// Calls the behavior on one message with panic protection, timing and injected faults.
-    fn deliver(&mut self, msg: Message) -> Result<(), ExitReason> {
+    pub fn deliver(&mut self, msg: Message) -> Result<(), ExitReason> {
         let Some(behavior) = self.behavior.as_mut() else {
             return Ok(());
         };
@@ -169,13 +113,106 @@ impl Host {
             Err(payload) => Err(ExitReason::Panic(panic_message(payload.as_ref()))),
         }
     }
+}
+
+/// Runtime-to-actor control, through the actix mailbox.
+#[derive(Message, Debug, Clone)]
+#[rtype(result = "()")]
+pub enum Control {
+    /// Stop abruptly: nothing more is handled.
+    Kill,
+    /// Panic inside the next handler.
+    Panic,
+    /// Block the next handler this long.
+    Stall(Duration),
+    /// Stop normally (shutdown, reload, or a rest_for_one sibling's restart).
+    Stop,
+    /// On simulated time: the controller's turn found this failure (the behavior's, or a
+    /// capture source's); the sender is dropped once the exit is reported.
+    Crash(ExitReason, crossbeam_channel::Sender<()>),
+    /// On simulated time: says that every control message before it has been handled; if one
+    /// stopped the actor, the sender is dropped once the exit is reported.
+    Sync(crossbeam_channel::Sender<()>),
+}
+
+#[derive(Message)]
+#[rtype(result = "()")]
+struct Drain;
+
+struct AddrWaker(Recipient<Drain>);
+
+impl Waker for AddrWaker {
+    fn wake(&self) -> bool {
+        self.0.try_send(Drain).is_ok()
+    }
+}
+
+pub struct Host {
+    name: Arc<str>,
+    instance: u64,
+    /// The behavior and the faults injected into it, which the controller's turns call too.
+    core: Arc<Mutex<Instance>>,
+    slot: Arc<Slot>,
+    env: Arc<Env>,
+    lifecycle: crossbeam_channel::Sender<Lifecycle>,
+    exit: Option<ExitReason>,
+    reported: bool,
+    /// Round-robin position over the queues, so one busy edge cannot starve another.
+    next_queue: usize,
+    /// The controller's turn that crashed the actor: answered (dropped) after the exit report,
+    /// so the controller sees the crash before simulated time moves on.
+    turn_ack: Option<crossbeam_channel::Sender<()>>,
+}
+
+impl Host {
+    pub fn new(
+        name: Arc<str>,
+        instance: u64,
+        behavior: Box<dyn Behavior>,
+        slot: Arc<Slot>,
+        env: Arc<Env>,
+        lifecycle: crossbeam_channel::Sender<Lifecycle>,
+    ) -> Self {
+        let core = Arc::new(Mutex::new(Instance {
+            name: name.clone(),
+            behavior: Some(behavior),
+            slot: slot.clone(),
+            env: env.clone(),
+            panic_next: false,
+            stall_next: None,
+        }));
+        Host {
+            name,
+            instance,
+            core,
+            slot,
+            env,
+            lifecycle,
+            exit: None,
+            reported: false,
+            next_queue: 0,
+            turn_ack: None,
+        }
+    }
+
+    fn crash(&mut self, reason: ExitReason, ctx: &mut Context<Self>) {
+        if self.exit.is_none() {
+            self.exit = Some(reason);
+        }
+        ctx.stop();
+    }
+
+    fn core(&self) -> std::sync::MutexGuard<'_, Instance> {
+        self.core.lock().unwrap_or_else(|e| e.into_inner())
+    }
 
     fn report_exit(&mut self) {
         if self.reported {
             return;
         }
         self.reported = true;
-        self.slot.mailbox.install(None);
+        self.slot.mailbox.install(None, false);
+        *self.slot.live.lock().unwrap_or_else(|e| e.into_inner()) = None;
         let reason = self.exit.take().unwrap_or(ExitReason::Aborted);
         let _ = self.lifecycle.send(Lifecycle::Exited {
             actor: self.name.to_string(),
@@ -204,7 +241,8 @@ impl Actor for Host {
         // Control messages are few; data never comes through the actix mailbox.
         ctx.set_mailbox_capacity(64);
         let result = {
-            let behavior = self.behavior.as_mut().expect("a behavior until stopped");
+            let mut core = self.core();
+            let behavior = core.behavior.as_mut().expect("a behavior until stopped");
             let mut start = StartContext {
                 actor: &self.name,
                 instance: self.instance,
@@ -228,9 +266,11 @@ impl Actor for Host {
         });
         match result {
             Ok(()) => {
-                self.slot
-                    .mailbox
-                    .install(Some(Box::new(AddrWaker(ctx.address().recipient()))));
+                *self.slot.live.lock().unwrap_or_else(|e| e.into_inner()) = Some(self.core.clone());
+                self.slot.mailbox.install(
+                    Some(Box::new(AddrWaker(ctx.address().recipient()))),
+                    self.env.sim_time().is_some(),
+                );
                 // Whatever queued while the actor was down.
                 ctx.notify(Drain);
             }
@@ -239,7 +279,8 @@ impl Actor for Host {
     }
 
     fn stopped(&mut self, _ctx: &mut Context<Self>) {
-        let stopped = self.behavior.take().map(|mut b| {
+        let behavior = self.core().behavior.take();
+        let stopped = behavior.map(|mut b| {
             catch_unwind(AssertUnwindSafe(|| {
                 b.stop();
                 drop(b);
@@ -256,7 +297,8 @@ impl Drop for Host {
     fn drop(&mut self) {
         // Reached without `stopped` only when the actor's future was torn down by a panic that
         // escaped actix: the exit must still be reported so the actor is restarted.
-        if let Some(mut b) = self.behavior.take() {
+        let behavior = self.core().behavior.take();
+        if let Some(mut b) = behavior {
             let _ = catch_unwind(AssertUnwindSafe(|| b.stop()));
         }
         self.report_exit();
@@ -288,7 +330,8 @@ impl Handler<Drain> for Host {
                 Some(msg) => {
                     idle_in_a_row = 0;
                     handled += 1;
-                    if let Err(reason) = self.deliver(msg) {
+                    let delivered = self.core().deliver(msg);
+                    if let Err(reason) = delivered {
                         return self.crash(reason, ctx);
                     }
                 }
@@ -307,7 +350,7 @@ impl Handler<Control> for Host {
     fn handle(&mut self, c: Control, ctx: &mut Context<Self>) {
         match c {
             Control::Kill => self.crash(ExitReason::Killed, ctx),
-            Control::Panic => self.panic_next = true,
+            Control::Panic => self.core().panic_next = true,
             Control::Stall(d) => match self.env.sim_time() {
                 // A stall on simulated time lasts simulated time: the actor takes no turn.
                 Some(time) => {
@@ -317,24 +360,12 @@ impl Handler<Control> for Host {
                         .lock()
                         .unwrap_or_else(|e| e.into_inner()) = time.now() + d.as_secs_f64();
                 }
-                None => self.stall_next = Some(d),
+                None => self.core().stall_next = Some(d),
             },
             Control::Stop => self.crash(ExitReason::Shutdown, ctx),
-            Control::Turn(done) => {
-                if let Some(reason) = self.slot.mailbox.take_source_failure() {
-                    self.turn_ack = Some(done);
-                    return self.crash(ExitReason::Error(reason), ctx);
-                }
-                let msg = self.slot.queues().iter().find_map(|q| q.try_pop());
-                match msg.map(|m| self.deliver(m)) {
-                    Some(Err(reason)) => {
-                        self.turn_ack = Some(done);
-                        self.crash(reason, ctx);
-                    }
-                    _ => {
-                        let _ = done.send(());
-                    }
-                }
+            Control::Crash(reason, done) => {
+                self.turn_ack = Some(done);
+                self.crash(reason, ctx);
             }
             Control::Sync(done) => {
                 let _ = done.send(());

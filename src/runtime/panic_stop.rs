@@ -39,6 +39,24 @@ pub(super) fn hosting(env: &Arc<Env>, actor: &Arc<str>) {
     HOSTED.with(|h| *h.borrow_mut() = Some((env.clone(), actor.clone())));
 }
 
+/// Says that the calling thread hosts `actor` of `env` until the guard is dropped, then what it
+/// hosted before: the controller handles turns on simulated time on its own thread.
+pub(super) fn hosting_for_now(env: &Arc<Env>, actor: &Arc<str>) -> HostingForNow {
+    let before = HOSTED.with(|h| h.replace(Some((env.clone(), actor.clone()))));
+    HostingForNow { before }
+}
+
+pub(super) struct HostingForNow {
+    before: Option<(Arc<Env>, Arc<str>)>,
+}
+
+impl Drop for HostingForNow {
+    fn drop(&mut self) {
+        let before = self.before.take();
+        HOSTED.with(|h| *h.borrow_mut() = before);
+    }
+}
+
 fn stop_hosted_motors() {
     let Some((env, actor)) = HOSTED.with(|h| h.try_borrow().ok().and_then(|h| h.clone())) else {
         return;

@@ -7,9 +7,14 @@
 //! device works. Every actor therefore sees its inputs in an order fixed by the pipeline file
 //! and the scenario, never by thread timing, and crashes and restarts happen at fixed simulated
 //! times: the event log is the same on every run (apart from `wall`).
+//!
+//! Since one thing runs at a time, the controller takes each turn on its own thread, calling the
+//! actor's [`Instance`](super::host::Instance); the actor's thread only starts, stops and crashes
+//! it.
 
 use super::host::Control;
-use super::lifecycle::Outcome;
+use super::lifecycle::{ExitReason, Outcome};
+use super::panic_stop;
 use super::simtime::SimTime;
 use super::{Runtime, START_TIMEOUT, State, watchdog};
 use crate::pipeline::spec::PipelineSpec;
@@ -225,17 +230,39 @@ impl Runtime {
             .map(|(i, _)| i)
     }
 
-    /// Actor `i` handles one message; returns once it has (or has stopped, its exit reported).
+    /// Actor `i` handles one message, here on the controller's thread; returns once it has, or,
+    /// when that failed, once its exit is reported.
     fn turn(&mut self, i: usize) {
-        let Some(addr) = self.actors[i].addr.clone() else {
+        let r = &self.actors[i];
+        let Some(live) = r.slot.live() else {
             return;
         };
-        let (done, finished) = crossbeam_channel::bounded(1);
-        if addr.try_send(Control::Turn(done)).is_ok()
+        let failure = {
+            let mut instance = live.lock().unwrap_or_else(|e| e.into_inner());
+            if !instance.is_live() {
+                // Stopping on its own thread (a capture source failed): the message waits for
+                // the next instance.
+                return;
+            }
+            match r.slot.mailbox.take_source_failure() {
+                Some(reason) => Some(ExitReason::Error(reason)),
+                None => {
+                    let msg = r.slot.queues().iter().find_map(|q| q.try_pop());
+                    let name: Arc<str> = r.spec.name.as_str().into();
+                    let _hosting = panic_stop::hosting_for_now(&self.env, &name);
+                    msg.and_then(|m| instance.deliver(m).err())
+                }
+            }
+        };
+        let (Some(reason), Some(addr)) = (failure, r.addr.clone()) else {
+            return;
+        };
+        let (done, reported) = crossbeam_channel::bounded(1);
+        if addr.try_send(Control::Crash(reason, done)).is_ok()
             && let Err(crossbeam_channel::RecvTimeoutError::Timeout) =
-                finished.recv_timeout(TURN_TIMEOUT)
+                reported.recv_timeout(TURN_TIMEOUT)
         {
-            tracing::error!(actor = %self.actors[i].spec.name, "a turn took more than {} s", TURN_TIMEOUT.as_secs());
+            tracing::error!(actor = %r.spec.name, "a crash took more than {} s to be reported", TURN_TIMEOUT.as_secs());
         }
     }
 
