@@ -78,6 +78,14 @@ impl Instance {
         self.behavior.is_some()
     }
 
+    /// As [`Instance::deliver`], on a thread that does not host the actor (the controller's on
+    /// simulated time): the panic hook stands it for this actor meanwhile, so a driver's panic
+    /// still stops its motors first.
+    pub fn deliver_as_guest(&mut self, msg: Message) -> Result<(), ExitReason> {
+        let _hosting = super::panic_stop::hosting_for_now(&self.env, &self.name);
+        self.deliver(msg)
+    }
+
     /// Calls the behavior on one message with panic protection, timing and injected faults.
     pub fn deliver(&mut self, msg: Message) -> Result<(), ExitReason> {
         let Some(behavior) = self.behavior.as_mut() else {

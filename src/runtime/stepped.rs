@@ -14,7 +14,6 @@
 
 use super::host::Control;
 use super::lifecycle::{ExitReason, Outcome};
-use super::panic_stop;
 use super::simtime::SimTime;
 use super::{Runtime, START_TIMEOUT, State, watchdog};
 use crate::pipeline::spec::PipelineSpec;
@@ -248,9 +247,7 @@ impl Runtime {
                 Some(reason) => Some(ExitReason::Error(reason)),
                 None => {
                     let msg = r.slot.queues().iter().find_map(|q| q.try_pop());
-                    let name: Arc<str> = r.spec.name.as_str().into();
-                    let _hosting = panic_stop::hosting_for_now(&self.env, &name);
-                    msg.and_then(|m| instance.deliver(m).err())
+                    msg.and_then(|m| instance.deliver_as_guest(m).err())
                 }
             }
         };
