@@ -7,6 +7,7 @@
 use crate::audio::doa::{DoaConfig, DoaMethod, SecondSourceConfig, VoiceDirectionConfig};
 use crate::audio::geometry::ArrayGeometry;
 use crate::audio::tdoa::{LoudspeakerGate, TdoaConfig, TdoaCore};
+use crate::audio::voice_beams::VoiceBeamsConfig;
 use crate::messages::events::EventKind;
 use crate::messages::{Message, MessageKind};
 use crate::pipeline::params::Params;
@@ -182,6 +183,14 @@ fn parse(p: &mut Params<'_>, ctx: &ParseContext<'_>) -> Option<ActorConfig> {
     let on = doa.voice_direction.is_some();
     doa.voice_direction = srp_only(p, method, "voice_direction", on, voice);
     let mut tdoa = TdoaConfig::new(doa);
+    let on = tdoa.voice_beams.is_some();
+    tdoa.voice_beams = srp_only(p, method, "voice_beams", on, VoiceBeamsConfig::default());
+    if tdoa.voice_beams.is_some() && method == DoaMethod::Srp && tdoa.doa.second_source.is_none() {
+        p.reject(
+            "voice_beams",
+            "it weighs a second source: needs second_source = true",
+        );
+    }
     tdoa.update_s = 1.0 / ctx.rate_hz;
     tdoa.min_voiced_s = p.or("min_voiced_s", tdoa.min_voiced_s);
     tdoa.max_window_s = p.or("max_window_s", tdoa.max_window_s);

@@ -10,6 +10,9 @@
 //! so the mics' own noise is not blown up at low frequencies. Frames of 32 ms overlap by half
 //! under a square-root Hann window at both ends, which sums back exactly; the beam delays the
 //! sound by one frame.
+//!
+//! The same weights, with a soft null toward a second direction, beam a stored stretch of audio
+//! for the DOA tracker's voice beams ([`beams_over`], docs/design.md section 3).
 
 use crate::angles::wrap_delta;
 use crate::audio::geometry::{ArrayGeometry, SPEED_OF_SOUND, unit};
@@ -25,6 +28,10 @@ const HOP: usize = FRAME / 2;
 /// Added to the diffuse field's coherence on the diagonal: how much of the mics' own
 /// (uncorrelated) noise the weights must also keep down.
 const LOADING: f64 = 0.01;
+/// How much more than the diffuse field a nulled direction is held down
+/// ([`beams_over`]). 2 and 50 did as well as 10 on the hearing corpus's development part
+/// (docs/benchmarks.md).
+const NULL_WEIGHT: f64 = 10.0;
 /// Steering moves less than this are not worth new weights.
 const RESTEER_DEG: f64 = 1.0;
 
@@ -53,9 +60,7 @@ impl Beamformer {
         let forward = planner.plan_fft_forward(FRAME);
         let inverse = planner.plan_fft_inverse(FRAME);
         let spectrum = forward.make_output_vec();
-        let window = (0..FRAME)
-            .map(|i| (PI * i as f64 / FRAME as f64).sin() as f32)
-            .collect();
+        let window = sqrt_hann();
         Beamformer {
             geometry,
             sum: spectrum.clone(),
@@ -81,47 +86,9 @@ impl Beamformer {
         if close {
             return;
         }
-        let mics = &self.geometry.mics;
-        let toward = unit(azimuth_deg, 0.0);
-        // A mic further along `toward` hears the wave earlier by its projection / c.
-        let lead_s: Vec<f64> = mics
-            .iter()
-            .map(|m| (0..3).map(|k| m[k] * toward[k]).sum::<f64>() / SPEED_OF_SOUND)
-            .collect();
-        let bins = FRAME / 2 + 1;
-        self.weights = (0..bins)
-            .map(|k| {
-                let omega = 2.0 * PI * k as f64 * sample_rate as f64 / FRAME as f64;
-                let steering: Vec<Complex<f64>> = lead_s
-                    .iter()
-                    .map(|&lead| Complex::from_polar(1.0, omega * lead))
-                    .collect();
-                let coherence: Vec<Vec<f64>> = mics
-                    .iter()
-                    .enumerate()
-                    .map(|(i, a)| {
-                        mics.iter()
-                            .enumerate()
-                            .map(|(j, b)| {
-                                let x =
-                                    omega * crate::audio::geometry::distance(a, b) / SPEED_OF_SOUND;
-                                let sinc = if x.abs() < 1e-9 { 1.0 } else { x.sin() / x };
-                                sinc + if i == j { LOADING } else { 0.0 }
-                            })
-                            .collect()
-                    })
-                    .collect();
-                let g = solve(coherence, steering.clone());
-                let norm: Complex<f64> = steering.iter().zip(&g).map(|(d, x)| d.conj() * x).sum();
-                // Output = w^H x with w = g / (d^H g): kept conjugated, with the inverse
-                // transform's 1/N folded in.
-                g.iter()
-                    .map(|x| {
-                        let w = x / norm;
-                        Complex::new(w.re as f32, -w.im as f32) / FRAME as f32
-                    })
-                    .collect()
-            })
+        let toward = leads_s(&self.geometry, azimuth_deg);
+        self.weights = (0..FRAME / 2 + 1)
+            .map(|k| weights_at(&self.geometry, k, sample_rate, &toward, None))
             .collect();
         self.steered = Some((azimuth_deg, sample_rate));
     }
@@ -188,13 +155,149 @@ impl Beamformer {
     }
 }
 
-/// Solves `a x = b` for a small real matrix and a complex right side (Gaussian elimination
-/// with partial pivoting): four mics make a 4x4 system, not worth a linear algebra crate.
-fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<Complex<f64>>) -> Vec<Complex<f64>> {
+/// How much earlier than the array's centre each mic hears a plane wave from `azimuth_deg`
+/// (horizontal plane), seconds: a mic further along the wave's direction hears it first.
+fn leads_s(geometry: &ArrayGeometry, azimuth_deg: f64) -> Vec<f64> {
+    let toward = unit(azimuth_deg, 0.0);
+    geometry
+        .mics
+        .iter()
+        .map(|m| (0..3).map(|k| m[k] * toward[k]).sum::<f64>() / SPEED_OF_SOUND)
+        .collect()
+}
+
+/// The superdirective weights of bin `k` for a plane wave whose mics lead by `toward` (passed
+/// unchanged), and, with `null`, a wave leading by its leads held down as much as the diffuse
+/// field is times its weight (a soft null: a hard one would blow up the weights at low
+/// frequencies, where every direction's wave looks alike across 8 cm). Kept conjugated, with
+/// the inverse transform's 1/N folded in, so output = Σ w·x.
+fn weights_at(
+    geometry: &ArrayGeometry,
+    k: usize,
+    sample_rate: u32,
+    toward: &[f64],
+    null: Option<&[f64]>,
+) -> Vec<Complex<f32>> {
+    let mics = &geometry.mics;
+    let omega = 2.0 * PI * k as f64 * sample_rate as f64 / FRAME as f64;
+    let wave = |leads: &[f64]| -> Vec<Complex<f64>> {
+        leads
+            .iter()
+            .map(|&lead| Complex::from_polar(1.0, omega * lead))
+            .collect()
+    };
+    let steering = wave(toward);
+    let nulled = null.map(wave);
+    let covariance: Vec<Vec<Complex<f64>>> = mics
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            mics.iter()
+                .enumerate()
+                .map(|(j, b)| {
+                    let x = omega * crate::audio::geometry::distance(a, b) / SPEED_OF_SOUND;
+                    let sinc = if x.abs() < 1e-9 { 1.0 } else { x.sin() / x };
+                    let diffuse = Complex::new(sinc + if i == j { LOADING } else { 0.0 }, 0.0);
+                    match &nulled {
+                        Some(z) => diffuse + z[i] * z[j].conj() * NULL_WEIGHT,
+                        None => diffuse,
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let g = solve(covariance, steering.clone());
+    let norm: Complex<f64> = steering.iter().zip(&g).map(|(d, x)| d.conj() * x).sum();
+    // Output = w^H x with w = g / (d^H g).
+    g.iter()
+        .map(|x| {
+            let w = x / norm;
+            Complex::new(w.re as f32, -w.im as f32) / FRAME as f32
+        })
+        .collect()
+}
+
+/// A beam over a stored stretch of audio: toward `toward_deg`, with a soft null at `null_deg`.
+#[derive(Clone, Copy, Debug)]
+pub struct Aim {
+    pub toward_deg: f64,
+    pub null_deg: f64,
+}
+
+/// Samples `range` of `channels` (one per mic) through one beam per aim, each as long as the
+/// range (its last part-frame silent). Each frame's spectra are taken once for all the beams.
+pub fn beams_over(
+    geometry: &ArrayGeometry,
+    channels: &[Vec<f32>],
+    range: std::ops::Range<usize>,
+    sample_rate: u32,
+    aims: &[Aim],
+) -> Vec<Vec<f32>> {
+    let weights: Vec<Vec<Vec<Complex<f32>>>> = aims
+        .iter()
+        .map(|aim| {
+            let (toward, null) = (
+                leads_s(geometry, aim.toward_deg),
+                leads_s(geometry, aim.null_deg),
+            );
+            (0..FRAME / 2 + 1)
+                .map(|k| weights_at(geometry, k, sample_rate, &toward, Some(&null)))
+                .collect()
+        })
+        .collect();
+    let mut planner = RealFftPlanner::<f32>::new();
+    let forward = planner.plan_fft_forward(FRAME);
+    let inverse = planner.plan_fft_inverse(FRAME);
+    let window = sqrt_hann();
+    let mut time = vec![0.0f32; FRAME];
+    let mut spectra = vec![forward.make_output_vec(); channels.len()];
+    let mut sum = forward.make_output_vec();
+    let mut out = vec![vec![0.0f32; range.len() + FRAME]; aims.len()];
+    let end = range
+        .end
+        .min(channels.iter().map(Vec::len).min().unwrap_or(0));
+    let mut f = range.start;
+    while f + FRAME <= end {
+        for (c, spectrum) in channels.iter().zip(spectra.iter_mut()) {
+            for ((t, x), w) in time.iter_mut().zip(&c[f..f + FRAME]).zip(&window) {
+                *t = x * w;
+            }
+            // Lengths come from the plan, so this cannot fail.
+            let _ = forward.process(&mut time, spectrum);
+        }
+        for (beam, w) in out.iter_mut().zip(&weights) {
+            for (k, s) in sum.iter_mut().enumerate() {
+                *s = w[k].iter().zip(&spectra).map(|(w, x)| w * x[k]).sum();
+            }
+            sum[0].im = 0.0;
+            sum[FRAME / 2].im = 0.0;
+            let _ = inverse.process(&mut sum, &mut time);
+            let at = &mut beam[f - range.start..][..FRAME];
+            for ((o, t), w) in at.iter_mut().zip(&time).zip(&window) {
+                *o += t * w;
+            }
+        }
+        f += HOP;
+    }
+    out.iter_mut().for_each(|b| b.truncate(range.len()));
+    out
+}
+
+/// The square-root Hann window, at analysis and synthesis: at half-frame hops the two sum back
+/// to 1.
+fn sqrt_hann() -> Vec<f32> {
+    (0..FRAME)
+        .map(|i| (PI * i as f64 / FRAME as f64).sin() as f32)
+        .collect()
+}
+
+/// Solves `a x = b` for a small complex matrix (Gaussian elimination with partial pivoting):
+/// four mics make a 4x4 system, not worth a linear algebra crate.
+fn solve(mut a: Vec<Vec<Complex<f64>>>, mut b: Vec<Complex<f64>>) -> Vec<Complex<f64>> {
     let n = b.len();
     for col in 0..n {
         let pivot = (col..n)
-            .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
+            .max_by(|&i, &j| a[i][col].norm().total_cmp(&a[j][col].norm()))
             .expect("rows remain");
         a.swap(col, pivot);
         b.swap(col, pivot);

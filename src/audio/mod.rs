@@ -11,6 +11,7 @@ pub mod tdoa;
 #[cfg(test)]
 pub mod testing;
 pub mod vad;
+pub mod voice_beams;
 pub mod wav;
 
 /// The periodic Hann window of `n` samples (as `torch.hann_window` makes it), computed in f64.

@@ -25,9 +25,15 @@
 //! weak a peak to be a talker rather than the loudspeaker's reverberation (section 11). The
 //! same holds for an estimate's second source; when the gate claims the strongest and not the
 //! second, the second (a talker over the remote attendee's voice) is sent on in its place.
+//!
+//! Before that, where an estimate has a second source, [`VoiceBeams`] asks Silero which of the
+//! two directions carries the voice, from beams over the window's audio; if it is the second,
+//! the two change places (a harmonic sound under a person speaking can win the estimator's
+//! voice map, docs/design.md section 3).
 
-use super::doa::{DoaConfig, DoaEstimator};
+use super::doa::{DoaConfig, DoaEstimator, DoaMethod, Source};
 use super::geometry::ArrayGeometry;
+use super::voice_beams::{VoiceBeams, VoiceBeamsConfig};
 use crate::angles::{lerp_angle, wrap_360};
 use crate::messages::{AudioFrame, DoaEstimate, Heading, SecondDoa, VoiceActivity};
 use std::collections::VecDeque;
@@ -56,6 +62,9 @@ pub struct TdoaConfig {
     /// them voiced); speech is 0.5-0.8 voiced.
     pub min_voiced_fraction: f64,
     pub loudspeaker: Option<LoudspeakerGate>,
+    /// Where an estimate has a second source, Silero on a beam toward each decides which comes
+    /// first ([`crate::audio::voice_beams`]).
+    pub voice_beams: Option<VoiceBeamsConfig>,
 }
 
 /// Where the robot's loudspeaker is, and which DOAs are its.
@@ -87,7 +96,6 @@ const PLAYING_RMS: f32 = 3e-3;
 impl TdoaConfig {
     pub fn new(doa: DoaConfig) -> Self {
         TdoaConfig {
-            doa,
             min_voiced_s: 0.3,
             update_s: 1.0,
             max_window_s: 1.0,
@@ -97,6 +105,9 @@ impl TdoaConfig {
             history_s: 4.0,
             min_voiced_fraction: 0.35,
             loudspeaker: None,
+            voice_beams: (doa.method == DoaMethod::Srp && doa.second_source.is_some())
+                .then(VoiceBeamsConfig::default),
+            doa,
         }
     }
 }
@@ -136,11 +147,24 @@ pub struct TdoaCore {
     /// Capture times of the reference blocks in which the loudspeaker played: (start, end).
     playing: VecDeque<(f64, f64)>,
     from_loudspeaker: Vec<DoaEstimate>,
+    geometry: ArrayGeometry,
+    voice_beams: Option<VoiceBeams>,
 }
 
 impl TdoaCore {
     pub fn new(geometry: &ArrayGeometry, cfg: TdoaConfig) -> Result<Self, String> {
         let estimator = DoaEstimator::new(geometry, cfg.doa.clone())?;
+        let voice_beams = match &cfg.voice_beams {
+            Some(_) if cfg.doa.sample_rate != super::voice_beams::SAMPLE_RATE => {
+                return Err(format!(
+                    "voice_beams needs audio at {} Hz (Silero's rate), not {} Hz",
+                    super::voice_beams::SAMPLE_RATE,
+                    cfg.doa.sample_rate
+                ));
+            }
+            Some(c) => Some(VoiceBeams::new(c.clone())?),
+            None => None,
+        };
         Ok(TdoaCore {
             fs: cfg.doa.sample_rate as f64,
             audio: vec![Vec::new(); geometry.mics.len()],
@@ -151,6 +175,8 @@ impl TdoaCore {
             pending: VecDeque::new(),
             playing: VecDeque::new(),
             from_loudspeaker: Vec::new(),
+            geometry: geometry.clone(),
+            voice_beams,
             estimator,
             cfg,
         })
@@ -454,7 +480,24 @@ impl TdoaCore {
         let earliest = self.first_sample_from(r.segment_start);
         self.estimator
             .accumulate_back_to(&self.audio, earliest, first, last);
-        let result = self.estimator.estimate()?;
+        let mut result = self.estimator.estimate()?;
+        if let (Some(beams), Some(second)) = (&mut self.voice_beams, result.second)
+            && beams.second_carries_voice(
+                &self.geometry,
+                &self.audio,
+                first..last,
+                result.azimuth_deg,
+                second.azimuth_deg,
+            )
+        {
+            result.second = Some(Source {
+                azimuth_deg: result.azimuth_deg,
+                elevation_deg: result.elevation_deg,
+                confidence: result.confidence,
+            });
+            (result.azimuth_deg, result.elevation_deg, result.confidence) =
+                (second.azimuth_deg, second.elevation_deg, second.confidence);
+        }
         let (heading, _) = self.heading_at(0.5 * (r.t0 + r.t1));
         let estimate = DoaEstimate {
             t: r.t1,
@@ -574,6 +617,9 @@ mod tests {
     ) -> (Vec<DoaEstimate>, Vec<DoaEstimate>) {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let mut cfg = TdoaConfig::new(DoaConfig::new(DoaMethod::Srp, 16000));
+        // The gate alone: which of two synthetic vowels Silero hears more speech in is not
+        // what these tests are about.
+        cfg.voice_beams = None;
         cfg.loudspeaker = Some(LoudspeakerGate {
             azimuth_deg,
             half_width_deg: 20.0,

@@ -8,7 +8,8 @@
 //! (RT60 0.3, 0.6 or 1.0 s by turn) at a random place with diffuse noise 30 dB down. What is
 //! counted is what would reach the rules: DOA estimates, per minute of sound. Under speech, the
 //! estimates that point at the noise (within 20° of it and not of the talker) are counted, and
-//! the talker's speech windows (200 ms) with an estimate toward them.
+//! the talker's speech windows (200 ms) with an estimate toward them, and the chain's CPU there
+//! with the voice beams and without them.
 //! Real voices (telephone prompts, five speakers) are scored as `bench audio` scores the
 //! fixture voices: speech windows with a DOA, and its error, by room and SNR.
 
@@ -21,6 +22,7 @@ use crate::audio::tdoa::{TdoaConfig, TdoaCore};
 use crate::audio::vad::{VadConfig, VadCore};
 use crate::fixtures::Part;
 use crate::messages::{AudioFrame, DoaEstimate};
+use crate::runtime::stats::thread_cpu_time;
 use crate::sim::room::{Rng, Room, convolve_each};
 use ndarray::Array2;
 use std::fmt::Write as _;
@@ -66,6 +68,8 @@ struct Outcome {
     /// Under speech: the talker's speech windows, and those with an estimate within 10° of them.
     talker_windows: usize,
     talker_found: usize,
+    /// Under speech: the chain's CPU, seconds, with the voice beams and without them.
+    cpu_s: (f64, f64),
 }
 
 /// The pipeline's VAD and DOA tracker (`pipelines/meeting.toml`).
@@ -218,11 +222,25 @@ fn play(
             talker_truth = Some((az, voice));
         }
         add_noise(&room, &mut mix, &mics, sound_power, 30.0, rng.next_u64());
+        let cpu0 = thread_cpu_time();
         let estimates = chain_estimates(s.g, &mix, &s.vad, &s.tdoa)?;
         let mut o = Outcome {
             minutes: len as f64 / fs / 60.0,
             ..Outcome::default()
         };
+        if talker_truth.is_some() {
+            // What the voice beams cost where they are asked: the same chain without them.
+            let cpu1 = thread_cpu_time();
+            let without = TdoaConfig {
+                voice_beams: None,
+                ..s.tdoa.clone()
+            };
+            chain_estimates(s.g, &mix, &s.vad, &without)?;
+            o.cpu_s = (
+                (cpu1 - cpu0).as_secs_f64(),
+                (thread_cpu_time() - cpu1).as_secs_f64(),
+            );
+        }
         match &talker_truth {
             None => o.estimates = estimates.len(),
             Some((az, voice)) => {
@@ -361,6 +379,19 @@ pub fn run(seed: u64) -> Result<String, String> {
             report,
             "  under speech, the talker's speech windows with an estimate within 10° of them: {:.1}%",
             100.0 * talker.0 as f64 / talker.1.max(1) as f64
+        );
+        let (cpu, audio_s) = outcomes
+            .iter()
+            .flatten()
+            .filter(|(p, _)| *p == Playing::UnderSpeech)
+            .fold(((0.0, 0.0), 0.0), |((a, b), s), (_, o)| {
+                ((a + o.cpu_s.0, b + o.cpu_s.1), s + 60.0 * o.minutes)
+            });
+        let _ = writeln!(
+            report,
+            "  under speech, the chain's CPU: {:.5} s per second of audio with the voice beams, {:.5} without (the same runs, one core each)",
+            cpu.0 / audio_s.max(1e-9),
+            cpu.1 / audio_s.max(1e-9)
         );
         let mut families: Vec<&str> = sounds.iter().map(|(n, _)| family(n)).collect();
         families.dedup();

@@ -385,6 +385,14 @@ impl SileroVad {
         })
     }
 
+    /// Forgets everything heard: the next chunk is scored as the first of a stream.
+    pub fn reset(&mut self) {
+        self.state.iter_mut().for_each(|x| *x = 0.0);
+        self.input.clear();
+        self.input.resize(CONTEXT, 0.0);
+        self.probability = 0.0;
+    }
+
     /// Takes the next samples (16 kHz mono) and gives the speech probability of the last whole
     /// chunk (0 before the first).
     pub fn push(&mut self, samples: &[f32]) -> f32 {
