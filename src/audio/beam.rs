@@ -12,10 +12,10 @@
 //! sound by one frame.
 //!
 //! The same weights, with a soft null toward a second direction, beam a stored stretch of audio
-//! for the DOA tracker's voice beams ([`beams_over`], docs/design.md section 3).
+//! for the DOA tracker's voice beams ([`StoredBeams`], docs/design.md section 3).
 
 use crate::angles::wrap_delta;
-use crate::audio::geometry::{ArrayGeometry, SPEED_OF_SOUND, unit};
+use crate::audio::geometry::{ArrayGeometry, SPEED_OF_SOUND, distance, unit};
 use ndarray::Array2;
 use realfft::num_complex::Complex;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
@@ -29,7 +29,7 @@ const HOP: usize = FRAME / 2;
 /// (uncorrelated) noise the weights must also keep down.
 const LOADING: f64 = 0.01;
 /// How much more than the diffuse field a nulled direction is held down
-/// ([`beams_over`]). 2 and 50 did as well as 10 on the hearing corpus's development part
+/// ([`StoredBeams`]). 2 and 50 did as well as 10 on the hearing corpus's development part
 /// (docs/benchmarks.md).
 const NULL_WEIGHT: f64 = 10.0;
 /// Steering moves less than this are not worth new weights.
@@ -37,38 +37,25 @@ const RESTEER_DEG: f64 = 1.0;
 
 pub struct Beamformer {
     geometry: ArrayGeometry,
-    forward: Arc<dyn RealToComplex<f32>>,
-    inverse: Arc<dyn ComplexToReal<f32>>,
-    window: Vec<f32>,
+    frame: FrameBeam,
+    /// The diffuse field at the rate the beam was last steered for.
+    diffuse: Option<DiffuseField>,
     /// Per bin, per mic: the weights, conjugated, scaled for the inverse transform.
     weights: Vec<Vec<Complex<f32>>>,
     /// Per channel: samples not yet past a whole hop.
     pending: Vec<Vec<f32>>,
     /// The second half of the last frame out, to add to the next.
     overlap: Vec<f32>,
-    steered: Option<(f64, u32)>,
-    /// Scratch for one frame's transforms.
-    time: Vec<f32>,
-    spectrum: Vec<Complex<f32>>,
-    sum: Vec<Complex<f32>>,
+    steered: Option<f64>,
 }
 
 impl Beamformer {
     pub fn new(geometry: ArrayGeometry) -> Self {
         let n = geometry.mics.len();
-        let mut planner = RealFftPlanner::<f32>::new();
-        let forward = planner.plan_fft_forward(FRAME);
-        let inverse = planner.plan_fft_inverse(FRAME);
-        let spectrum = forward.make_output_vec();
-        let window = sqrt_hann();
         Beamformer {
             geometry,
-            sum: spectrum.clone(),
-            spectrum,
-            time: vec![0.0; FRAME],
-            forward,
-            inverse,
-            window,
+            frame: FrameBeam::new(n),
+            diffuse: None,
             weights: Vec::new(),
             // A hop's worth of silence ahead, so every frame out is whole from the start.
             pending: vec![vec![0.0; FRAME - HOP]; n],
@@ -80,17 +67,22 @@ impl Beamformer {
     /// Points the beam at `azimuth_deg` (robot frame, counter-clockwise from ahead), in the
     /// horizontal plane.
     fn steer(&mut self, azimuth_deg: f64, sample_rate: u32) {
-        let close = self.steered.is_some_and(|(a, r)| {
-            r == sample_rate && wrap_delta(a, azimuth_deg).abs() < RESTEER_DEG
-        });
-        if close {
-            return;
+        let diffuse = match self.diffuse.take() {
+            Some(d) if d.sample_rate == sample_rate => d,
+            _ => {
+                self.steered = None;
+                DiffuseField::new(&self.geometry, sample_rate)
+            }
+        };
+        let close = self
+            .steered
+            .is_some_and(|a| wrap_delta(a, azimuth_deg).abs() < RESTEER_DEG);
+        if !close {
+            let toward = leads_s(&self.geometry, azimuth_deg);
+            self.weights = diffuse.weights(&toward, None);
+            self.steered = Some(azimuth_deg);
         }
-        let toward = leads_s(&self.geometry, azimuth_deg);
-        self.weights = (0..FRAME / 2 + 1)
-            .map(|k| weights_at(&self.geometry, k, sample_rate, &toward, None))
-            .collect();
-        self.steered = Some((azimuth_deg, sample_rate));
+        self.diffuse = Some(diffuse);
     }
 
     /// One frame of `channels x samples` audio to one channel steered at `azimuth_deg`; what
@@ -114,42 +106,13 @@ impl Beamformer {
         }
         let mut out = Vec::new();
         while self.pending[0].len() >= FRAME {
-            self.sum
-                .iter_mut()
-                .for_each(|s| *s = Complex::new(0.0, 0.0));
-            for (m, pending) in self.pending.iter_mut().enumerate() {
-                for ((t, x), w) in self
-                    .time
-                    .iter_mut()
-                    .zip(&pending[..FRAME])
-                    .zip(&self.window)
-                {
-                    *t = x * w;
-                }
-                self.forward
-                    .process(&mut self.time, &mut self.spectrum)
-                    .map_err(|e| e.to_string())?;
-                for ((s, x), w) in self.sum.iter_mut().zip(&self.spectrum).zip(&self.weights) {
-                    *s += w[m] * x;
-                }
-                pending.drain(..HOP);
-            }
-            // A real signal's spectrum has no imaginary part at 0 Hz and at half the rate.
-            self.sum[0].im = 0.0;
-            self.sum[FRAME / 2].im = 0.0;
-            self.inverse
-                .process(&mut self.sum, &mut self.time)
-                .map_err(|e| e.to_string())?;
-            for (t, w) in self.time.iter_mut().zip(&self.window) {
-                *t *= w;
-            }
-            out.extend(
-                self.overlap
-                    .iter()
-                    .zip(&self.time[..HOP])
-                    .map(|(a, b)| a + b),
-            );
-            self.overlap.copy_from_slice(&self.time[HOP..]);
+            self.frame.analyse(self.pending.iter().map(|p| &p[..FRAME]));
+            let time = self.frame.synthesise(&self.weights);
+            out.extend(self.overlap.iter().zip(&time[..HOP]).map(|(a, b)| a + b));
+            self.overlap.copy_from_slice(&time[HOP..]);
+            self.pending.iter_mut().for_each(|p| {
+                p.drain(..HOP);
+            });
         }
         Ok(out)
     }
@@ -166,55 +129,141 @@ fn leads_s(geometry: &ArrayGeometry, azimuth_deg: f64) -> Vec<f64> {
         .collect()
 }
 
-/// The superdirective weights of bin `k` for a plane wave whose mics lead by `toward` (passed
-/// unchanged), and, with `null`, a wave leading by its leads held down as much as the diffuse
-/// field is times its weight (a soft null: a hard one would blow up the weights at low
-/// frequencies, where every direction's wave looks alike across 8 cm). Kept conjugated, with
-/// the inverse transform's 1/N folded in, so output = Σ w·x.
-fn weights_at(
-    geometry: &ArrayGeometry,
-    k: usize,
+/// What every beam holds down: the coherence of a diffuse field (sound from every direction at
+/// once) between every two mics, per bin, with the mics' own noise on the diagonal. It depends
+/// on the array and the rate only, so it is built once and shared by every direction.
+struct DiffuseField {
     sample_rate: u32,
-    toward: &[f64],
-    null: Option<&[f64]>,
-) -> Vec<Complex<f32>> {
-    let mics = &geometry.mics;
-    let omega = 2.0 * PI * k as f64 * sample_rate as f64 / FRAME as f64;
-    let wave = |leads: &[f64]| -> Vec<Complex<f64>> {
-        leads
+    /// Per bin, the mics x mics matrix.
+    bins: Vec<Vec<Vec<Complex<f64>>>>,
+}
+
+impl DiffuseField {
+    fn new(geometry: &ArrayGeometry, sample_rate: u32) -> Self {
+        let mics = &geometry.mics;
+        let bins = (0..FRAME / 2 + 1)
+            .map(|k| {
+                let omega = bin_omega(k, sample_rate);
+                mics.iter()
+                    .enumerate()
+                    .map(|(i, a)| {
+                        mics.iter()
+                            .enumerate()
+                            .map(|(j, b)| {
+                                let x = omega * distance(a, b) / SPEED_OF_SOUND;
+                                let sinc = if x.abs() < 1e-9 { 1.0 } else { x.sin() / x };
+                                Complex::new(sinc + if i == j { LOADING } else { 0.0 }, 0.0)
+                            })
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect();
+        DiffuseField { sample_rate, bins }
+    }
+
+    /// The superdirective weights of every bin for a plane wave whose mics lead by `toward`
+    /// (passed unchanged), and, with `null`, a wave leading by its leads held down as much as
+    /// the diffuse field is times its weight (a soft null: a hard one would blow up the
+    /// weights at low frequencies, where every direction's wave looks alike across 8 cm). Kept
+    /// conjugated, with the inverse transform's 1/N folded in, so output = Σ w·x.
+    fn weights(&self, toward: &[f64], null: Option<&[f64]>) -> Vec<Vec<Complex<f32>>> {
+        self.bins
             .iter()
-            .map(|&lead| Complex::from_polar(1.0, omega * lead))
-            .collect()
-    };
-    let steering = wave(toward);
-    let nulled = null.map(wave);
-    let covariance: Vec<Vec<Complex<f64>>> = mics
-        .iter()
-        .enumerate()
-        .map(|(i, a)| {
-            mics.iter()
-                .enumerate()
-                .map(|(j, b)| {
-                    let x = omega * crate::audio::geometry::distance(a, b) / SPEED_OF_SOUND;
-                    let sinc = if x.abs() < 1e-9 { 1.0 } else { x.sin() / x };
-                    let diffuse = Complex::new(sinc + if i == j { LOADING } else { 0.0 }, 0.0);
-                    match &nulled {
-                        Some(z) => diffuse + z[i] * z[j].conj() * NULL_WEIGHT,
-                        None => diffuse,
+            .enumerate()
+            .map(|(k, diffuse)| {
+                let omega = bin_omega(k, self.sample_rate);
+                let wave = |leads: &[f64]| -> Vec<Complex<f64>> {
+                    leads
+                        .iter()
+                        .map(|&lead| Complex::from_polar(1.0, omega * lead))
+                        .collect()
+                };
+                let steering = wave(toward);
+                let mut covariance = diffuse.clone();
+                if let Some(z) = null.map(wave) {
+                    for (i, row) in covariance.iter_mut().enumerate() {
+                        for (j, c) in row.iter_mut().enumerate() {
+                            *c += z[i] * z[j].conj() * NULL_WEIGHT;
+                        }
                     }
-                })
-                .collect()
-        })
-        .collect();
-    let g = solve(covariance, steering.clone());
-    let norm: Complex<f64> = steering.iter().zip(&g).map(|(d, x)| d.conj() * x).sum();
-    // Output = w^H x with w = g / (d^H g).
-    g.iter()
-        .map(|x| {
-            let w = x / norm;
-            Complex::new(w.re as f32, -w.im as f32) / FRAME as f32
-        })
-        .collect()
+                }
+                let g = solve(covariance, steering.clone());
+                let norm: Complex<f64> = steering.iter().zip(&g).map(|(d, x)| d.conj() * x).sum();
+                // Output = w^H x with w = g / (d^H g).
+                g.iter()
+                    .map(|x| {
+                        let w = x / norm;
+                        Complex::new(w.re as f32, -w.im as f32) / FRAME as f32
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// Angular frequency of bin `k`, rad/s.
+fn bin_omega(k: usize, sample_rate: u32) -> f64 {
+    2.0 * PI * k as f64 * sample_rate as f64 / FRAME as f64
+}
+
+/// One frame's transforms, shared by the live beam and the stored ones: each channel's frame
+/// windowed into a spectrum once, then as many weighted sums back to time as there are beams.
+struct FrameBeam {
+    forward: Arc<dyn RealToComplex<f32>>,
+    inverse: Arc<dyn ComplexToReal<f32>>,
+    window: Vec<f32>,
+    time: Vec<f32>,
+    /// Per channel, the frame's spectrum.
+    spectra: Vec<Vec<Complex<f32>>>,
+    sum: Vec<Complex<f32>>,
+}
+
+impl FrameBeam {
+    fn new(channels: usize) -> Self {
+        let mut planner = RealFftPlanner::<f32>::new();
+        let forward = planner.plan_fft_forward(FRAME);
+        let inverse = planner.plan_fft_inverse(FRAME);
+        let sum = forward.make_output_vec();
+        FrameBeam {
+            spectra: vec![sum.clone(); channels],
+            sum,
+            time: vec![0.0; FRAME],
+            window: sqrt_hann(),
+            forward,
+            inverse,
+        }
+    }
+
+    /// Takes one frame (`FRAME` samples) of each channel.
+    fn analyse<'a>(&mut self, frames: impl Iterator<Item = &'a [f32]>) {
+        for (frame, spectrum) in frames.zip(self.spectra.iter_mut()) {
+            for ((t, x), w) in self.time.iter_mut().zip(frame).zip(&self.window) {
+                *t = x * w;
+            }
+            self.forward
+                .process(&mut self.time, spectrum)
+                .expect("lengths come from the plan");
+        }
+    }
+
+    /// The frame taken last through `weights` (per bin, per channel), back in time under the
+    /// synthesis window, to be added to its neighbours at half-frame hops.
+    fn synthesise(&mut self, weights: &[Vec<Complex<f32>>]) -> &[f32] {
+        for (k, (s, w)) in self.sum.iter_mut().zip(weights).enumerate() {
+            *s = w.iter().zip(&self.spectra).map(|(w, x)| w * x[k]).sum();
+        }
+        // A real signal's spectrum has no imaginary part at 0 Hz and at half the rate.
+        self.sum[0].im = 0.0;
+        self.sum[FRAME / 2].im = 0.0;
+        self.inverse
+            .process(&mut self.sum, &mut self.time)
+            .expect("lengths come from the plan");
+        for (t, w) in self.time.iter_mut().zip(&self.window) {
+            *t *= w;
+        }
+        &self.time
+    }
 }
 
 /// A beam over a stored stretch of audio: toward `toward_deg`, with a soft null at `null_deg`.
@@ -224,63 +273,62 @@ pub struct Aim {
     pub null_deg: f64,
 }
 
-/// Samples `range` of `channels` (one per mic) through one beam per aim, each as long as the
-/// range (its last part-frame silent). Each frame's spectra are taken once for all the beams.
-pub fn beams_over(
-    geometry: &ArrayGeometry,
-    channels: &[Vec<f32>],
-    range: std::ops::Range<usize>,
-    sample_rate: u32,
-    aims: &[Aim],
-) -> Vec<Vec<f32>> {
-    let weights: Vec<Vec<Vec<Complex<f32>>>> = aims
-        .iter()
-        .map(|aim| {
-            let (toward, null) = (
-                leads_s(geometry, aim.toward_deg),
-                leads_s(geometry, aim.null_deg),
-            );
-            (0..FRAME / 2 + 1)
-                .map(|k| weights_at(geometry, k, sample_rate, &toward, Some(&null)))
-                .collect()
-        })
-        .collect();
-    let mut planner = RealFftPlanner::<f32>::new();
-    let forward = planner.plan_fft_forward(FRAME);
-    let inverse = planner.plan_fft_inverse(FRAME);
-    let window = sqrt_hann();
-    let mut time = vec![0.0f32; FRAME];
-    let mut spectra = vec![forward.make_output_vec(); channels.len()];
-    let mut sum = forward.make_output_vec();
-    let mut out = vec![vec![0.0f32; range.len() + FRAME]; aims.len()];
-    let end = range
-        .end
-        .min(channels.iter().map(Vec::len).min().unwrap_or(0));
-    let mut f = range.start;
-    while f + FRAME <= end {
-        for (c, spectrum) in channels.iter().zip(spectra.iter_mut()) {
-            for ((t, x), w) in time.iter_mut().zip(&c[f..f + FRAME]).zip(&window) {
-                *t = x * w;
-            }
-            // Lengths come from the plan, so this cannot fail.
-            let _ = forward.process(&mut time, spectrum);
+/// Beams over stored stretches of an array's audio, for the DOA tracker's voice beams: the
+/// transforms and the diffuse field are built once, the weights for each call's aims.
+pub struct StoredBeams {
+    geometry: ArrayGeometry,
+    diffuse: DiffuseField,
+    frame: FrameBeam,
+    out: Vec<Vec<f32>>,
+}
+
+impl StoredBeams {
+    pub fn new(geometry: &ArrayGeometry, sample_rate: u32) -> Self {
+        StoredBeams {
+            diffuse: DiffuseField::new(geometry, sample_rate),
+            frame: FrameBeam::new(geometry.mics.len()),
+            geometry: geometry.clone(),
+            out: Vec::new(),
         }
-        for (beam, w) in out.iter_mut().zip(&weights) {
-            for (k, s) in sum.iter_mut().enumerate() {
-                *s = w[k].iter().zip(&spectra).map(|(w, x)| w * x[k]).sum();
-            }
-            sum[0].im = 0.0;
-            sum[FRAME / 2].im = 0.0;
-            let _ = inverse.process(&mut sum, &mut time);
-            let at = &mut beam[f - range.start..][..FRAME];
-            for ((o, t), w) in at.iter_mut().zip(&time).zip(&window) {
-                *o += t * w;
-            }
-        }
-        f += HOP;
     }
-    out.iter_mut().for_each(|b| b.truncate(range.len()));
-    out
+
+    /// Samples `range` of `channels` (one per mic) through one beam per aim, each as long as
+    /// the range (its last part-frame silent). Each frame's spectra are taken once for all the
+    /// beams.
+    pub fn over(
+        &mut self,
+        channels: &[Vec<f32>],
+        range: std::ops::Range<usize>,
+        aims: &[Aim],
+    ) -> &[Vec<f32>] {
+        let weights: Vec<Vec<Vec<Complex<f32>>>> = aims
+            .iter()
+            .map(|aim| {
+                let null = leads_s(&self.geometry, aim.null_deg);
+                self.diffuse
+                    .weights(&leads_s(&self.geometry, aim.toward_deg), Some(&null))
+            })
+            .collect();
+        self.out.resize_with(aims.len(), Vec::new);
+        for beam in &mut self.out {
+            beam.clear();
+            beam.resize(range.len() + FRAME, 0.0);
+        }
+        let end = range
+            .end
+            .min(channels.iter().map(Vec::len).min().unwrap_or(0));
+        for f in (range.start..end.saturating_sub(FRAME - 1)).step_by(HOP) {
+            self.frame
+                .analyse(channels.iter().map(|c| &c[f..f + FRAME]));
+            for (beam, w) in self.out.iter_mut().zip(&weights) {
+                let time = self.frame.synthesise(w);
+                let at = &mut beam[f - range.start..][..FRAME];
+                at.iter_mut().zip(time).for_each(|(o, t)| *o += t);
+            }
+        }
+        self.out.iter_mut().for_each(|b| b.truncate(range.len()));
+        &self.out
+    }
 }
 
 /// The square-root Hann window, at analysis and synthesis: at half-frame hops the two sum back

@@ -193,6 +193,27 @@ pub struct DoaResult {
     pub second: Option<Source>,
 }
 
+impl DoaResult {
+    /// The same window with its second source named first and its first second, where other
+    /// evidence (the voice beams) says the weaker one is the talker.
+    pub fn second_first(self) -> Self {
+        let Some(second) = self.second else {
+            return self;
+        };
+        DoaResult {
+            azimuth_deg: second.azimuth_deg,
+            elevation_deg: second.elevation_deg,
+            confidence: second.confidence,
+            second: Some(Source {
+                azimuth_deg: self.azimuth_deg,
+                elevation_deg: self.elevation_deg,
+                confidence: self.confidence,
+            }),
+            ..self
+        }
+    }
+}
+
 /// One source of a window: where, and its steered response (0-1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Source {

@@ -31,7 +31,7 @@
 //! the two change places (a harmonic sound under a person speaking can win the estimator's
 //! voice map, docs/design.md section 3).
 
-use super::doa::{DoaConfig, DoaEstimator, DoaMethod, Source};
+use super::doa::{DoaConfig, DoaEstimator, DoaMethod};
 use super::geometry::ArrayGeometry;
 use super::voice_beams::{VoiceBeams, VoiceBeamsConfig};
 use crate::angles::{lerp_angle, wrap_360};
@@ -147,7 +147,6 @@ pub struct TdoaCore {
     /// Capture times of the reference blocks in which the loudspeaker played: (start, end).
     playing: VecDeque<(f64, f64)>,
     from_loudspeaker: Vec<DoaEstimate>,
-    geometry: ArrayGeometry,
     voice_beams: Option<VoiceBeams>,
 }
 
@@ -162,7 +161,7 @@ impl TdoaCore {
                     cfg.doa.sample_rate
                 ));
             }
-            Some(c) => Some(VoiceBeams::new(c.clone())?),
+            Some(c) => Some(VoiceBeams::new(c.clone(), geometry)?),
             None => None,
         };
         Ok(TdoaCore {
@@ -175,7 +174,6 @@ impl TdoaCore {
             pending: VecDeque::new(),
             playing: VecDeque::new(),
             from_loudspeaker: Vec::new(),
-            geometry: geometry.clone(),
             voice_beams,
             estimator,
             cfg,
@@ -483,20 +481,13 @@ impl TdoaCore {
         let mut result = self.estimator.estimate()?;
         if let (Some(beams), Some(second)) = (&mut self.voice_beams, result.second)
             && beams.second_carries_voice(
-                &self.geometry,
                 &self.audio,
                 first..last,
                 result.azimuth_deg,
                 second.azimuth_deg,
             )
         {
-            result.second = Some(Source {
-                azimuth_deg: result.azimuth_deg,
-                elevation_deg: result.elevation_deg,
-                confidence: result.confidence,
-            });
-            (result.azimuth_deg, result.elevation_deg, result.confidence) =
-                (second.azimuth_deg, second.elevation_deg, second.confidence);
+            result = result.second_first();
         }
         let (heading, _) = self.heading_at(0.5 * (r.t0 + r.t1));
         let estimate = DoaEstimate {

@@ -10,7 +10,7 @@
 //! before its word settles, so each beam starts `warm_up_s` before the window and only the
 //! window's chunks are scored.
 
-use super::beam::{Aim, beams_over};
+use super::beam::{Aim, StoredBeams};
 use super::geometry::ArrayGeometry;
 use super::vad::SileroVad;
 use std::ops::Range;
@@ -55,27 +55,29 @@ impl Default for VoiceBeamsConfig {
 
 pub struct VoiceBeams {
     cfg: VoiceBeamsConfig,
-    vad: SileroVad,
-    gain: f32,
-    chunk: Vec<f32>,
+    beams: StoredBeams,
+    silero: Silero,
 }
 
 impl VoiceBeams {
-    pub fn new(cfg: VoiceBeamsConfig) -> Result<Self, String> {
+    pub fn new(cfg: VoiceBeamsConfig, geometry: &ArrayGeometry) -> Result<Self, String> {
         Ok(VoiceBeams {
-            vad: SileroVad::load(&cfg.model_path)?,
-            gain: 10f32.powf(cfg.input_gain_db / 20.0),
-            chunk: Vec::with_capacity(CHUNK),
+            beams: StoredBeams::new(geometry, SAMPLE_RATE),
+            silero: Silero {
+                vad: SileroVad::load(&cfg.model_path)?,
+                gain: 10f32.powf(cfg.input_gain_db / 20.0),
+                chunk: Vec::with_capacity(CHUNK),
+            },
             cfg,
         })
     }
 
     /// Whether the beam toward `second_deg` (robot frame) holds more speech than the one
-    /// toward `first_deg`, by the margin, and the first's is not sure to hold speech, over samples `window` of `audio` (one vector per mic,
-    /// 16 kHz), each beam heard from up to `warm_up_s` earlier.
+    /// toward `first_deg`, by the margin, and the first's is not sure to hold speech, over
+    /// samples `window` of `audio` (one vector per mic, 16 kHz), each beam heard from up to
+    /// `warm_up_s` earlier.
     pub fn second_carries_voice(
         &mut self,
-        geometry: &ArrayGeometry,
         audio: &[Vec<f32>],
         window: Range<usize>,
         first_deg: f64,
@@ -83,11 +85,9 @@ impl VoiceBeams {
     ) -> bool {
         let warm_up = (self.cfg.warm_up_s * SAMPLE_RATE as f64) as usize;
         let from = window.start.saturating_sub(warm_up);
-        let beams = beams_over(
-            geometry,
+        let beams = self.beams.over(
             audio,
             from..window.end,
-            SAMPLE_RATE,
             &[
                 Aim {
                     toward_deg: first_deg,
@@ -100,11 +100,20 @@ impl VoiceBeams {
             ],
         );
         let scored_from = window.start - from;
-        let [first, second] = [&beams[0], &beams[1]].map(|b| self.speech(b, scored_from));
+        let [first, second] = [0, 1].map(|b| self.silero.speech(&beams[b], scored_from));
         first < self.cfg.sure && second > first + self.cfg.margin
     }
+}
 
-    /// Silero's mean probability over the chunks of `beam` that end past `scored_from`, from a
+/// Silero with its input gain, scoring one beam at a time.
+struct Silero {
+    vad: SileroVad,
+    gain: f32,
+    chunk: Vec<f32>,
+}
+
+impl Silero {
+    /// The mean probability over the chunks of `beam` that end past `scored_from`, from a
     /// fresh state.
     fn speech(&mut self, beam: &[f32], scored_from: usize) -> f64 {
         self.vad.reset();
@@ -159,7 +168,7 @@ mod tests {
         let voices = crate::fixtures::clips("speech").expect("speech fixtures");
         let room = Room::new([6.0, 5.0, 3.0], 0.6, SAMPLE_RATE);
         let mut beams =
-            VoiceBeams::new(VoiceBeamsConfig::default()).expect("model fetched by setup");
+            VoiceBeams::new(VoiceBeamsConfig::default(), &g).expect("model fetched by setup");
         let (mut windows, mut person_won, mut notes_won) = (0, 0, 0);
         for seed in 0..8u64 {
             let mut rng = Rng::new(seed);
@@ -194,14 +203,13 @@ mod tests {
                 let window = start..start + second;
                 windows += 1;
                 person_won += usize::from(beams.second_carries_voice(
-                    &g,
                     &both,
                     window.clone(),
                     notes_az,
                     voice_az,
                 ));
                 notes_won +=
-                    usize::from(beams.second_carries_voice(&g, &both, window, voice_az, notes_az));
+                    usize::from(beams.second_carries_voice(&both, window, voice_az, notes_az));
             }
         }
         assert!(windows >= 20, "only {windows} windows");
