@@ -12,7 +12,7 @@
 //! sound by one frame.
 //!
 //! The same weights, with a soft null toward a second direction, beam a stored stretch of audio
-//! for the DOA tracker's voice beams ([`StoredBeams`], docs/design.md section 3).
+//! for the DOA tracker's voice beams ([`BeamBank`], docs/design.md section 3).
 
 use crate::angles::wrap_delta;
 use crate::audio::geometry::{ArrayGeometry, SPEED_OF_SOUND, distance, unit};
@@ -23,13 +23,13 @@ use std::f64::consts::PI;
 use std::sync::Arc;
 
 /// Samples per frame at 16 kHz: 32 ms.
-const FRAME: usize = 512;
-const HOP: usize = FRAME / 2;
+pub const FRAME: usize = 512;
+pub const HOP: usize = FRAME / 2;
 /// Added to the diffuse field's coherence on the diagonal: how much of the mics' own
 /// (uncorrelated) noise the weights must also keep down.
 const LOADING: f64 = 0.01;
 /// How much more than the diffuse field a nulled direction is held down
-/// ([`StoredBeams`]). 2 and 50 did as well as 10 on the hearing corpus's development part
+/// ([`BeamBank::weights`]). 2 and 50 did as well as 10 on the hearing corpus's development part
 /// (docs/benchmarks.md).
 const NULL_WEIGHT: f64 = 10.0;
 /// Steering moves less than this are not worth new weights.
@@ -37,11 +37,9 @@ const RESTEER_DEG: f64 = 1.0;
 
 pub struct Beamformer {
     geometry: ArrayGeometry,
-    frame: FrameBeam,
-    /// The diffuse field at the rate the beam was last steered for.
-    diffuse: Option<DiffuseField>,
-    /// Per bin, per mic: the weights, conjugated, scaled for the inverse transform.
-    weights: Vec<Vec<Complex<f32>>>,
+    /// Built for the rate of the audio last beamed.
+    bank: Option<BeamBank>,
+    weights: Option<BeamWeights>,
     /// Per channel: samples not yet past a whole hop.
     pending: Vec<Vec<f32>>,
     /// The second half of the last frame out, to add to the next.
@@ -54,9 +52,8 @@ impl Beamformer {
         let n = geometry.mics.len();
         Beamformer {
             geometry,
-            frame: FrameBeam::new(n),
-            diffuse: None,
-            weights: Vec::new(),
+            bank: None,
+            weights: None,
             // A hop's worth of silence ahead, so every frame out is whole from the start.
             pending: vec![vec![0.0; FRAME - HOP]; n],
             overlap: vec![0.0; HOP],
@@ -67,22 +64,24 @@ impl Beamformer {
     /// Points the beam at `azimuth_deg` (robot frame, counter-clockwise from ahead), in the
     /// horizontal plane.
     fn steer(&mut self, azimuth_deg: f64, sample_rate: u32) {
-        let diffuse = match self.diffuse.take() {
-            Some(d) if d.sample_rate == sample_rate => d,
-            _ => {
-                self.steered = None;
-                DiffuseField::new(&self.geometry, sample_rate)
-            }
-        };
+        if self
+            .bank
+            .as_ref()
+            .is_none_or(|b| b.sample_rate != sample_rate)
+        {
+            self.bank = Some(BeamBank::new(&self.geometry, sample_rate));
+            self.steered = None;
+        }
         let close = self
             .steered
             .is_some_and(|a| wrap_delta(a, azimuth_deg).abs() < RESTEER_DEG);
-        if !close {
-            let toward = leads_s(&self.geometry, azimuth_deg);
-            self.weights = diffuse.weights(&toward, None);
+        if let (false, Some(bank)) = (close, &self.bank) {
+            self.weights = Some(bank.weights(Aim {
+                toward_deg: azimuth_deg,
+                null_deg: None,
+            }));
             self.steered = Some(azimuth_deg);
         }
-        self.diffuse = Some(diffuse);
     }
 
     /// One frame of `channels x samples` audio to one channel steered at `azimuth_deg`; what
@@ -101,16 +100,26 @@ impl Beamformer {
             ));
         }
         self.steer(azimuth_deg, sample_rate);
-        for (pending, row) in self.pending.iter_mut().zip(samples.rows()) {
+        let Beamformer {
+            bank: Some(bank),
+            weights: Some(weights),
+            pending,
+            overlap,
+            ..
+        } = self
+        else {
+            unreachable!("steered above");
+        };
+        for (pending, row) in pending.iter_mut().zip(samples.rows()) {
             pending.extend(row.iter());
         }
         let mut out = Vec::new();
-        while self.pending[0].len() >= FRAME {
-            self.frame.analyse(self.pending.iter().map(|p| &p[..FRAME]));
-            let time = self.frame.synthesise(&self.weights);
-            out.extend(self.overlap.iter().zip(&time[..HOP]).map(|(a, b)| a + b));
-            self.overlap.copy_from_slice(&time[HOP..]);
-            self.pending.iter_mut().for_each(|p| {
+        while pending[0].len() >= FRAME {
+            bank.analyse(pending.iter().map(|p| &p[..FRAME]));
+            let time = bank.synthesise(weights);
+            out.extend(overlap.iter().zip(&time[..HOP]).map(|(a, b)| a + b));
+            overlap.copy_from_slice(&time[HOP..]);
+            pending.iter_mut().for_each(|p| {
                 p.drain(..HOP);
             });
         }
@@ -129,19 +138,42 @@ fn leads_s(geometry: &ArrayGeometry, azimuth_deg: f64) -> Vec<f64> {
         .collect()
 }
 
-/// What every beam holds down: the coherence of a diffuse field (sound from every direction at
-/// once) between every two mics, per bin, with the mics' own noise on the diagonal. It depends
-/// on the array and the rate only, so it is built once and shared by every direction.
-struct DiffuseField {
-    sample_rate: u32,
-    /// Per bin, the mics x mics matrix.
-    bins: Vec<Vec<Vec<Complex<f64>>>>,
+/// Where a beam points: toward `toward_deg` (robot frame, horizontal plane), with a soft null
+/// at `null_deg` if there is one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aim {
+    pub toward_deg: f64,
+    pub null_deg: Option<f64>,
 }
 
-impl DiffuseField {
-    fn new(geometry: &ArrayGeometry, sample_rate: u32) -> Self {
+/// One beam's weights: per bin, per mic, conjugated, with the inverse transform's 1/N folded
+/// in, so output = Σ w·x.
+pub struct BeamWeights(Vec<Vec<Complex<f32>>>);
+
+/// What every beam of one array at one rate shares: the diffuse field the weights hold down,
+/// and one frame's transforms. Each channel's frame is windowed into a spectrum once
+/// ([`BeamBank::analyse`]), then summed back to time through as many beams' weights as wanted
+/// ([`BeamBank::synthesise`]); the caller adds the frames out at half-frame hops.
+pub struct BeamBank {
+    geometry: ArrayGeometry,
+    sample_rate: u32,
+    /// Per bin, the mics x mics coherence of a diffuse field (sound from every direction at
+    /// once), with the mics' own noise on the diagonal. It depends on the array and the rate
+    /// only, so it is built once for every direction.
+    diffuse: Vec<Vec<Vec<Complex<f64>>>>,
+    forward: Arc<dyn RealToComplex<f32>>,
+    inverse: Arc<dyn ComplexToReal<f32>>,
+    window: Vec<f32>,
+    time: Vec<f32>,
+    /// Per channel, the spectrum of the frame analysed last.
+    spectra: Vec<Vec<Complex<f32>>>,
+    sum: Vec<Complex<f32>>,
+}
+
+impl BeamBank {
+    pub fn new(geometry: &ArrayGeometry, sample_rate: u32) -> Self {
         let mics = &geometry.mics;
-        let bins = (0..FRAME / 2 + 1)
+        let diffuse = (0..FRAME / 2 + 1)
             .map(|k| {
                 let omega = bin_omega(k, sample_rate);
                 mics.iter()
@@ -159,74 +191,15 @@ impl DiffuseField {
                     .collect()
             })
             .collect();
-        DiffuseField { sample_rate, bins }
-    }
-
-    /// The superdirective weights of every bin for a plane wave whose mics lead by `toward`
-    /// (passed unchanged), and, with `null`, a wave leading by its leads held down as much as
-    /// the diffuse field is times its weight (a soft null: a hard one would blow up the
-    /// weights at low frequencies, where every direction's wave looks alike across 8 cm). Kept
-    /// conjugated, with the inverse transform's 1/N folded in, so output = Σ w·x.
-    fn weights(&self, toward: &[f64], null: Option<&[f64]>) -> Vec<Vec<Complex<f32>>> {
-        self.bins
-            .iter()
-            .enumerate()
-            .map(|(k, diffuse)| {
-                let omega = bin_omega(k, self.sample_rate);
-                let wave = |leads: &[f64]| -> Vec<Complex<f64>> {
-                    leads
-                        .iter()
-                        .map(|&lead| Complex::from_polar(1.0, omega * lead))
-                        .collect()
-                };
-                let steering = wave(toward);
-                let mut covariance = diffuse.clone();
-                if let Some(z) = null.map(wave) {
-                    for (i, row) in covariance.iter_mut().enumerate() {
-                        for (j, c) in row.iter_mut().enumerate() {
-                            *c += z[i] * z[j].conj() * NULL_WEIGHT;
-                        }
-                    }
-                }
-                let g = solve(covariance, steering.clone());
-                let norm: Complex<f64> = steering.iter().zip(&g).map(|(d, x)| d.conj() * x).sum();
-                // Output = w^H x with w = g / (d^H g).
-                g.iter()
-                    .map(|x| {
-                        let w = x / norm;
-                        Complex::new(w.re as f32, -w.im as f32) / FRAME as f32
-                    })
-                    .collect()
-            })
-            .collect()
-    }
-}
-
-/// Angular frequency of bin `k`, rad/s.
-fn bin_omega(k: usize, sample_rate: u32) -> f64 {
-    2.0 * PI * k as f64 * sample_rate as f64 / FRAME as f64
-}
-
-/// One frame's transforms, shared by the live beam and the stored ones: each channel's frame
-/// windowed into a spectrum once, then as many weighted sums back to time as there are beams.
-struct FrameBeam {
-    forward: Arc<dyn RealToComplex<f32>>,
-    inverse: Arc<dyn ComplexToReal<f32>>,
-    window: Vec<f32>,
-    time: Vec<f32>,
-    /// Per channel, the frame's spectrum.
-    spectra: Vec<Vec<Complex<f32>>>,
-    sum: Vec<Complex<f32>>,
-}
-
-impl FrameBeam {
-    fn new(channels: usize) -> Self {
         let mut planner = RealFftPlanner::<f32>::new();
         let forward = planner.plan_fft_forward(FRAME);
         let inverse = planner.plan_fft_inverse(FRAME);
         let sum = forward.make_output_vec();
-        FrameBeam {
-            spectra: vec![sum.clone(); channels],
+        BeamBank {
+            geometry: geometry.clone(),
+            sample_rate,
+            diffuse,
+            spectra: vec![sum.clone(); mics.len()],
             sum,
             time: vec![0.0; FRAME],
             window: sqrt_hann(),
@@ -235,8 +208,45 @@ impl FrameBeam {
         }
     }
 
-    /// Takes one frame (`FRAME` samples) of each channel.
-    fn analyse<'a>(&mut self, frames: impl Iterator<Item = &'a [f32]>) {
+    /// The superdirective weights of every bin for a plane wave from the aim (passed
+    /// unchanged), and, with a null, a wave from there held down as much as the diffuse field
+    /// is times its weight (a soft null: a hard one would blow up the weights at low
+    /// frequencies, where every direction's wave looks alike across 8 cm).
+    pub fn weights(&self, aim: Aim) -> BeamWeights {
+        let toward = leads_s(&self.geometry, aim.toward_deg);
+        let null = aim.null_deg.map(|d| leads_s(&self.geometry, d));
+        let bins = self.diffuse.iter().enumerate().map(|(k, diffuse)| {
+            let omega = bin_omega(k, self.sample_rate);
+            let wave = |leads: &[f64]| -> Vec<Complex<f64>> {
+                leads
+                    .iter()
+                    .map(|&lead| Complex::from_polar(1.0, omega * lead))
+                    .collect()
+            };
+            let steering = wave(&toward);
+            let mut covariance = diffuse.clone();
+            if let Some(z) = null.as_deref().map(wave) {
+                for (i, row) in covariance.iter_mut().enumerate() {
+                    for (j, c) in row.iter_mut().enumerate() {
+                        *c += z[i] * z[j].conj() * NULL_WEIGHT;
+                    }
+                }
+            }
+            let g = solve(covariance, steering.clone());
+            let norm: Complex<f64> = steering.iter().zip(&g).map(|(d, x)| d.conj() * x).sum();
+            // Output = w^H x with w = g / (d^H g).
+            g.iter()
+                .map(|x| {
+                    let w = x / norm;
+                    Complex::new(w.re as f32, -w.im as f32) / FRAME as f32
+                })
+                .collect()
+        });
+        BeamWeights(bins.collect())
+    }
+
+    /// Takes one frame ([`FRAME`] samples) of each channel.
+    pub fn analyse<'a>(&mut self, frames: impl Iterator<Item = &'a [f32]>) {
         for (frame, spectrum) in frames.zip(self.spectra.iter_mut()) {
             for ((t, x), w) in self.time.iter_mut().zip(frame).zip(&self.window) {
                 *t = x * w;
@@ -247,10 +257,10 @@ impl FrameBeam {
         }
     }
 
-    /// The frame taken last through `weights` (per bin, per channel), back in time under the
-    /// synthesis window, to be added to its neighbours at half-frame hops.
-    fn synthesise(&mut self, weights: &[Vec<Complex<f32>>]) -> &[f32] {
-        for (k, (s, w)) in self.sum.iter_mut().zip(weights).enumerate() {
+    /// The frame taken last through `weights`, back in time under the synthesis window, to be
+    /// added to its neighbours at half-frame hops ([`HOP`]).
+    pub fn synthesise(&mut self, weights: &BeamWeights) -> &[f32] {
+        for (k, (s, w)) in self.sum.iter_mut().zip(&weights.0).enumerate() {
             *s = w.iter().zip(&self.spectra).map(|(w, x)| w * x[k]).sum();
         }
         // A real signal's spectrum has no imaginary part at 0 Hz and at half the rate.
@@ -266,69 +276,9 @@ impl FrameBeam {
     }
 }
 
-/// A beam over a stored stretch of audio: toward `toward_deg`, with a soft null at `null_deg`.
-#[derive(Clone, Copy, Debug)]
-pub struct Aim {
-    pub toward_deg: f64,
-    pub null_deg: f64,
-}
-
-/// Beams over stored stretches of an array's audio, for the DOA tracker's voice beams: the
-/// transforms and the diffuse field are built once, the weights for each call's aims.
-pub struct StoredBeams {
-    geometry: ArrayGeometry,
-    diffuse: DiffuseField,
-    frame: FrameBeam,
-    out: Vec<Vec<f32>>,
-}
-
-impl StoredBeams {
-    pub fn new(geometry: &ArrayGeometry, sample_rate: u32) -> Self {
-        StoredBeams {
-            diffuse: DiffuseField::new(geometry, sample_rate),
-            frame: FrameBeam::new(geometry.mics.len()),
-            geometry: geometry.clone(),
-            out: Vec::new(),
-        }
-    }
-
-    /// Samples `range` of `channels` (one per mic) through one beam per aim, each as long as
-    /// the range (its last part-frame silent). Each frame's spectra are taken once for all the
-    /// beams.
-    pub fn over(
-        &mut self,
-        channels: &[Vec<f32>],
-        range: std::ops::Range<usize>,
-        aims: &[Aim],
-    ) -> &[Vec<f32>] {
-        let weights: Vec<Vec<Vec<Complex<f32>>>> = aims
-            .iter()
-            .map(|aim| {
-                let null = leads_s(&self.geometry, aim.null_deg);
-                self.diffuse
-                    .weights(&leads_s(&self.geometry, aim.toward_deg), Some(&null))
-            })
-            .collect();
-        self.out.resize_with(aims.len(), Vec::new);
-        for beam in &mut self.out {
-            beam.clear();
-            beam.resize(range.len() + FRAME, 0.0);
-        }
-        let end = range
-            .end
-            .min(channels.iter().map(Vec::len).min().unwrap_or(0));
-        for f in (range.start..end.saturating_sub(FRAME - 1)).step_by(HOP) {
-            self.frame
-                .analyse(channels.iter().map(|c| &c[f..f + FRAME]));
-            for (beam, w) in self.out.iter_mut().zip(&weights) {
-                let time = self.frame.synthesise(w);
-                let at = &mut beam[f - range.start..][..FRAME];
-                at.iter_mut().zip(time).for_each(|(o, t)| *o += t);
-            }
-        }
-        self.out.iter_mut().for_each(|b| b.truncate(range.len()));
-        &self.out
-    }
+/// Angular frequency of bin `k`, rad/s.
+fn bin_omega(k: usize, sample_rate: u32) -> f64 {
+    2.0 * PI * k as f64 * sample_rate as f64 / FRAME as f64
 }
 
 /// The square-root Hann window, at analysis and synthesis: at half-frame hops the two sum back

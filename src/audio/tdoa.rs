@@ -482,6 +482,7 @@ impl TdoaCore {
         if let (Some(beams), Some(second)) = (&mut self.voice_beams, result.second)
             && beams.second_carries_voice(
                 &self.audio,
+                (self.audio_t0 * self.fs).round() as i64,
                 first..last,
                 result.azimuth_deg,
                 second.azimuth_deg,

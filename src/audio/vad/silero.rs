@@ -139,6 +139,7 @@ struct Network {
 }
 
 /// A network's working buffers, one set per VAD.
+#[derive(Clone)]
 struct Scratch {
     padded: Vec<f32>,
     frame: Vec<f32>,
@@ -363,6 +364,8 @@ fn add_scaled_rows_to<const V: usize, const BLOCK: usize>(
     }
 }
 
+/// A clone shares the network and copies the state.
+#[derive(Clone)]
 pub struct SileroVad {
     network: Arc<Network>,
     scratch: Scratch,
