@@ -154,14 +154,7 @@ impl TdoaCore {
     pub fn new(geometry: &ArrayGeometry, cfg: TdoaConfig) -> Result<Self, String> {
         let estimator = DoaEstimator::new(geometry, cfg.doa.clone())?;
         let voice_beams = match &cfg.voice_beams {
-            Some(_) if cfg.doa.sample_rate != super::voice_beams::SAMPLE_RATE => {
-                return Err(format!(
-                    "voice_beams needs audio at {} Hz (Silero's rate), not {} Hz",
-                    super::voice_beams::SAMPLE_RATE,
-                    cfg.doa.sample_rate
-                ));
-            }
-            Some(c) => Some(VoiceBeams::new(c.clone(), geometry)?),
+            Some(c) => Some(VoiceBeams::new(c.clone(), geometry, cfg.doa.sample_rate)?),
             None => None,
         };
         Ok(TdoaCore {

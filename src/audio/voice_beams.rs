@@ -25,7 +25,7 @@ use std::path::PathBuf;
 /// Silero's chunk at 16 kHz.
 const CHUNK: usize = 512;
 /// The only rate Silero's model takes.
-pub const SAMPLE_RATE: u32 = 16_000;
+const SAMPLE_RATE: u32 = 16_000;
 /// A stream goes on for a window whose directions are within this of its own, each: the two
 /// sources' estimates wander from one window to the next, and the 8-cm array's beams are
 /// broad. On the hearing corpus's development part, under speech, 10°, 20° and 30° left 98,
@@ -101,7 +101,17 @@ struct Stream {
 }
 
 impl VoiceBeams {
-    pub fn new(cfg: VoiceBeamsConfig, geometry: &ArrayGeometry) -> Result<Self, String> {
+    /// Beams for `geometry`'s audio at `sample_rate`, which must be Silero's.
+    pub fn new(
+        cfg: VoiceBeamsConfig,
+        geometry: &ArrayGeometry,
+        sample_rate: u32,
+    ) -> Result<Self, String> {
+        if sample_rate != SAMPLE_RATE {
+            return Err(format!(
+                "voice_beams needs audio at {SAMPLE_RATE} Hz (Silero's rate), not {sample_rate} Hz"
+            ));
+        }
         let bank = BeamBank::new(geometry, SAMPLE_RATE);
         let vad = SileroVad::load(&cfg.model_path)?;
         let stream = || {
@@ -291,8 +301,8 @@ mod tests {
         let g = ArrayGeometry::preset("respeaker4").unwrap();
         let voices = crate::fixtures::clips("speech").expect("speech fixtures");
         let room = Room::new([6.0, 5.0, 3.0], 0.6, SAMPLE_RATE);
-        let mut beams =
-            VoiceBeams::new(VoiceBeamsConfig::default(), &g).expect("model fetched by setup");
+        let mut beams = VoiceBeams::new(VoiceBeamsConfig::default(), &g, SAMPLE_RATE)
+            .expect("model fetched by setup");
         let (mut windows, mut person_won, mut notes_won) = (0, 0, 0);
         for seed in 0..8u64 {
             let mut rng = Rng::new(seed);
